@@ -1,0 +1,35 @@
+"""descriptorlqr: Riccati-based boundary feedback for index-2 descriptor systems of incompressible flow.
+
+Public API (python-control style)::
+
+    from descriptorlqr import von_karman
+    model = von_karman(level=1, Re=300)
+    K, S, E = model.sys.lqr(lam=2)
+"""
+
+from .errors import ControlArgument, ControlDimension, ConvergenceError, SolverError, StabilityError
+from .flows.model import VonKarmanModel, von_karman
+from .io import load_feedback, load_mtx, load_npz, save_feedback, save_mtx, save_npz
+from .spectrum import finite_eigs, unstable_eigenpairs
+from .system import DescriptorSystem
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ControlArgument",
+    "ControlDimension",
+    "ConvergenceError",
+    "DescriptorSystem",
+    "SolverError",
+    "StabilityError",
+    "VonKarmanModel",
+    "finite_eigs",
+    "load_feedback",
+    "load_mtx",
+    "load_npz",
+    "save_feedback",
+    "save_mtx",
+    "save_npz",
+    "unstable_eigenpairs",
+    "von_karman",
+]

@@ -1,0 +1,32 @@
+"""Exception classes.  Where python-control has a class with the same meaning, ours subclass it."""
+
+from __future__ import annotations
+
+from control.exception import ControlArgument, ControlDimension
+
+__all__ = ["ControlArgument", "ControlDimension", "ConvergenceError", "SolverError", "StabilityError"]
+
+
+class SolverError(RuntimeError):
+    """A sparse factorisation or solve failed (e.g. a singular saddle-point matrix)."""
+
+
+class StabilityError(ControlArgument):
+    """A feedback that was required to stabilise the system does not."""
+
+
+class ConvergenceError(RuntimeError):
+    """An iteration did not reach its tolerance.
+
+    Attributes
+    ----------
+    history : object
+        The iteration history up to the failure (residuals, steps, timings).
+    result : object or None
+        The last iterate, where one exists (e.g. the last feedback ``K``).
+    """
+
+    def __init__(self, message: str, history=None, result=None):
+        super().__init__(message)
+        self.history = history
+        self.result = result

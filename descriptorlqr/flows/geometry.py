@@ -1,0 +1,268 @@
+"""Channel with an elliptic obstacle: gmsh geometry, refinement levels, boundary tags.
+
+The domain is the channel ``(0, L) x (0, 1)`` with an ellipse centred at ``(1, 0.5)``,
+``1/5`` wide and ``1/3`` high (section 4 of Bänsch, Benner, Saak, Weichelt 2015).
+Two feedback boundaries are arcs on the rear of the ellipse, symmetric about ``y = 0.5``.
+The mesh is generated with gmsh's Python API and handed to scikit-fem in memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from skfem import MeshTri
+
+__all__ = ["ChannelGeometry", "LEVEL_SIZES", "PAPER_TABLE1", "geometry_for_level", "build_mesh"]
+
+#: Free velocity / pressure unknowns of the paper's Table 1 (levels 1-6).
+PAPER_TABLE1: dict[int, tuple[int, int]] = {
+    1: (4796, 672),
+    2: (12292, 1650),
+    3: (28914, 3784),
+    4: (64634, 8318),
+    5: (140110, 17878),
+    6: (296888, 37601),
+}
+
+#: Mesh sizes ``(h_far, h_wake, h_obstacle)`` per refinement level.  Level 0 is the coarse
+#: wake-resolving teaching mesh; levels 1-6 are calibrated to the unknown counts of Table 1.
+LEVEL_SIZES: dict[int, tuple[float, float, float]] = {
+    0: (0.5, 0.15, 0.05),
+}
+_LEVEL1 = (0.16, 0.075, 0.022)
+# Per-level correction so that the unknown counts track Table 1 (measured, see tests).
+_CORRECTION = {1: 1.11, 2: 1.075, 3: 1.05, 4: 1.04, 5: 1.03, 6: 1.025}
+for _lvl, _c in _CORRECTION.items():
+    _s = _c * (PAPER_TABLE1[1][1] / PAPER_TABLE1[_lvl][1]) ** 0.5
+    LEVEL_SIZES[_lvl] = tuple(h * _s for h in _LEVEL1)
+
+
+@dataclass(frozen=True)
+class ChannelGeometry:
+    """Parameters of the von Kármán channel geometry.
+
+    Parameters
+    ----------
+    length : float
+        Channel length ``L`` (the channel is ``(0, L) x (0, 1)``).
+    center : tuple of float
+        Centre of the elliptic obstacle.
+    width, height : float
+        Full width (x) and height (y) of the ellipse.
+    feed_angles : tuple of float
+        Angular extent ``(start, end)`` in degrees of the upper feedback arc, measured from the
+        rear point of the ellipse; the lower arc is its mirror image.
+    h_far, h_wake, h_obstacle : float
+        Target mesh sizes in the far field, in the near-wake box and on the obstacle.
+    wake_box : tuple of float
+        ``(x0, x1, y0, y1)`` of the refined near-wake region.
+    probes : int or array_like
+        Number of observation points equispaced on ``y = 0.5`` for ``x`` in ``probe_range``,
+        or an explicit ``(n, 2)`` array of points.  Probe points are mesh vertices.
+    probe_range : tuple of float
+        ``x``-range of the default probes (the 3rd and 4th fifths of a length-5 channel).
+    """
+
+    length: float = 5.0
+    center: tuple[float, float] = (1.0, 0.5)
+    width: float = 0.2
+    height: float = 1.0 / 3.0
+    feed_angles: tuple[float, float] = (30.0, 60.0)
+    h_far: float = LEVEL_SIZES[1][0]
+    h_wake: float = LEVEL_SIZES[1][1]
+    h_obstacle: float = LEVEL_SIZES[1][2]
+    wake_box: tuple[float, float, float, float] = (0.8, 2.5, 0.2, 0.8)
+    probes: int | tuple = 7
+    probe_range: tuple[float, float] = (2.0, 4.0)
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        a0, a1 = self.feed_angles
+        if not 0.0 < a0 < a1 < 90.0:
+            raise ValueError(f"feed_angles must satisfy 0 < start < end < 90 degrees, got {self.feed_angles}")
+        for name in ("length", "width", "height", "h_far", "h_wake", "h_obstacle"):
+            if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive and finite, got {getattr(self, name)}")
+        cx, cy = self.center
+        if not (self.width / 2 < cx < self.length - self.width / 2 and self.height / 2 < cy < 1 - self.height / 2):
+            raise ValueError("the obstacle must lie strictly inside the channel")
+
+    @property
+    def semi_axes(self) -> tuple[float, float]:
+        """Semi-axes ``(a, b)`` of the ellipse in x and y."""
+        return self.width / 2.0, self.height / 2.0
+
+    def probe_points(self) -> np.ndarray:
+        """Observation points as an ``(n, 2)`` array."""
+        if isinstance(self.probes, (int, np.integer)):
+            if self.probes < 1:
+                raise ValueError(f"probes must be at least 1, got {self.probes}")
+            x = np.linspace(*self.probe_range, int(self.probes))
+            return np.column_stack([x, np.full_like(x, self.center[1])])
+        pts = np.asarray(self.probes, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f"probes must be an int or an (n, 2) array, got shape {pts.shape}")
+        return pts
+
+    def obstacle_angle(self, x: np.ndarray) -> np.ndarray:
+        """Angle in degrees of points ``x`` (shape ``(2, n)``) in the ellipse's parametrisation."""
+        a, b = self.semi_axes
+        return np.degrees(np.arctan2((x[1] - self.center[1]) / b, (x[0] - self.center[0]) / a))
+
+    def on_obstacle(self, x: np.ndarray, tol: float = 1e-3) -> np.ndarray:
+        """Boolean mask of points on (the polygonal approximation of) the ellipse."""
+        a, b = self.semi_axes
+        r = ((x[0] - self.center[0]) / a) ** 2 + ((x[1] - self.center[1]) / b) ** 2
+        return r < 1.0 + tol
+
+    def feed_parameter(self, x: np.ndarray, i: int) -> np.ndarray:
+        """Arc parameter ``s`` in ``[0, 1]`` of points on feedback arc ``i`` (``nan`` elsewhere)."""
+        a0, a1 = self.feed_angles
+        ang = self.obstacle_angle(x) * (1 if i == 0 else -1)
+        s = (ang - a0) / (a1 - a0)
+        inside = self.on_obstacle(x, tol=0.05) & (s >= -1e-9) & (s <= 1 + 1e-9)
+        return np.where(inside, np.clip(s, 0.0, 1.0), np.nan)
+
+    def feed_profile(self, x: np.ndarray, i: int) -> np.ndarray:
+        """Parabolic normal blowing profile ``q_i`` at points ``x``; shape ``(2, n)``.
+
+        ``q_i = 4 s (1 - s) n`` with the unit normal ``n`` pointing out of the obstacle into
+        the fluid and ``s`` the arc parameter; zero off the arc and at its ends.
+        """
+        s = self.feed_parameter(x, i)
+        mag = np.where(np.isnan(s), 0.0, 4.0 * np.nan_to_num(s) * (1.0 - np.nan_to_num(s)))
+        a, b = self.semi_axes
+        nx = (x[0] - self.center[0]) / a**2
+        ny = (x[1] - self.center[1]) / b**2
+        nrm = np.hypot(nx, ny)
+        nrm[nrm == 0] = 1.0
+        return np.vstack([mag * nx / nrm, mag * ny / nrm])
+
+
+def geometry_for_level(level: int, **overrides) -> ChannelGeometry:
+    """Geometry with the mesh sizes of a refinement level, overridden by keyword arguments."""
+    if level not in LEVEL_SIZES:
+        raise ValueError(f"level must be one of {sorted(LEVEL_SIZES)}, got {level!r}")
+    h_far, h_wake, h_obs = LEVEL_SIZES[level]
+    base = ChannelGeometry(h_far=h_far, h_wake=h_wake, h_obstacle=h_obs)
+    try:
+        return replace(base, **overrides)
+    except TypeError as exc:
+        raise TypeError(f"unknown geometry parameter: {exc}") from None
+
+
+def build_mesh(geom: ChannelGeometry) -> MeshTri:
+    """Mesh the channel with gmsh and return a scikit-fem ``MeshTri`` with named boundaries.
+
+    Boundaries: ``inflow`` (x = 0), ``outflow`` (x = L), ``walls`` (y = 0, 1), ``obstacle``
+    (whole ellipse), ``feed1`` (upper rear arc) and ``feed2`` (lower rear arc).
+    """
+    import gmsh
+
+    cx, cy = geom.center
+    a, b = geom.semi_axes
+    L = geom.length
+    a0, a1 = geom.feed_angles
+    own = not gmsh.isInitialized()
+    if own:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("von_karman")
+        geo = gmsh.model.geo
+        corners = [geo.addPoint(0, 0, 0), geo.addPoint(L, 0, 0), geo.addPoint(L, 1, 0), geo.addPoint(0, 1, 0)]
+        outer = [geo.addLine(corners[k], corners[(k + 1) % 4]) for k in range(4)]
+        centre = geo.addPoint(cx, cy, 0)
+        major = geo.addPoint(cx, cy + b, 0)  # the major axis is vertical (b > a)
+        angles = [0.0, a0, a1, 90.0, 180.0, 270.0, 360.0 - a1, 360.0 - a0]
+        pts = [geo.addPoint(cx + a * np.cos(np.radians(t)), cy + b * np.sin(np.radians(t)), 0) for t in angles]
+        arcs = [geo.addEllipseArc(pts[k], centre, major, pts[(k + 1) % len(pts)]) for k in range(len(pts))]
+        loop_out = geo.addCurveLoop(outer)
+        loop_obs = geo.addCurveLoop(arcs)
+        surf = geo.addPlaneSurface([loop_out, loop_obs])
+        probe_tags = [geo.addPoint(px, py, 0) for px, py in geom.probe_points()]
+        geo.synchronize()
+        gmsh.model.mesh.embed(0, probe_tags, 2, surf)
+
+        fields = gmsh.model.mesh.field
+        dist = fields.add("Distance")
+        fields.setNumbers(dist, "CurvesList", arcs)
+        fields.setNumber(dist, "Sampling", 200)
+        near = fields.add("Threshold")
+        fields.setNumber(near, "InField", dist)
+        fields.setNumber(near, "SizeMin", geom.h_obstacle)
+        fields.setNumber(near, "SizeMax", geom.h_far)
+        fields.setNumber(near, "DistMin", 0.02)
+        fields.setNumber(near, "DistMax", 0.6)
+        feed_dist = fields.add("Distance")
+        fields.setNumbers(feed_dist, "CurvesList", [arcs[1], arcs[6]])
+        fields.setNumber(feed_dist, "Sampling", 100)
+        feed = fields.add("Threshold")
+        fields.setNumber(feed, "InField", feed_dist)
+        fields.setNumber(feed, "SizeMin", 0.6 * geom.h_obstacle)
+        fields.setNumber(feed, "SizeMax", geom.h_far)
+        fields.setNumber(feed, "DistMin", 0.01)
+        fields.setNumber(feed, "DistMax", 0.3)
+        box = fields.add("Box")
+        x0, x1, y0, y1 = geom.wake_box
+        for key, val in (("VIn", geom.h_wake), ("VOut", geom.h_far), ("XMin", x0), ("XMax", x1),
+                         ("YMin", y0), ("YMax", y1), ("Thickness", 0.3)):
+            fields.setNumber(box, key, val)
+        total = fields.add("Min")
+        fields.setNumbers(total, "FieldsList", [near, feed, box])
+        fields.setAsBackgroundMesh(total)
+        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("Mesh.Algorithm", 6)
+        gmsh.model.mesh.generate(2)
+
+        tags, coords, _ = gmsh.model.mesh.getNodes()
+        etypes, _, enodes = gmsh.model.mesh.getElements(2)
+        tri = np.asarray(enodes[list(etypes).index(2)], dtype=np.int64).reshape(-1, 3)
+        gmsh.model.remove()
+    finally:
+        if own:
+            gmsh.finalize()
+    index = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
+    used = np.unique(tri)
+    index[used] = np.arange(used.size)
+    lookup = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
+    lookup[tags.astype(np.int64)] = np.arange(tags.size)
+    p = coords.reshape(-1, 3)[lookup[used], :2].T
+    t = index[tri].T
+    mesh = MeshTri(np.ascontiguousarray(p), np.ascontiguousarray(t))
+    return tag_boundaries(mesh, geom)
+
+
+def tag_boundaries(mesh: MeshTri, geom: ChannelGeometry) -> MeshTri:
+    """Attach named boundary facets to ``mesh`` by geometric tests on facet midpoints."""
+    tol = 1e-8
+    L = geom.length
+
+    def obstacle(x):
+        return geom.on_obstacle(x, tol=0.05) & (x[0] > tol) & (x[0] < L - tol) & (x[1] > tol) & (x[1] < 1 - tol)
+
+    def feed(i):
+        def mask(x):
+            return obstacle(x) & ~np.isnan(geom.feed_parameter(x, i)) & _strictly_inside_arc(geom, x, i)
+        return mask
+
+    return mesh.with_boundaries(
+        {
+            "inflow": lambda x: np.abs(x[0]) < tol,
+            "outflow": lambda x: np.abs(x[0] - L) < tol,
+            "walls": lambda x: (np.abs(x[1]) < tol) | (np.abs(x[1] - 1) < tol),
+            "obstacle": obstacle,
+            "feed1": feed(0),
+            "feed2": feed(1),
+        },
+        boundaries_only=True,
+    )
+
+
+def _strictly_inside_arc(geom: ChannelGeometry, x: np.ndarray, i: int) -> np.ndarray:
+    a0, a1 = geom.feed_angles
+    ang = geom.obstacle_angle(x) * (1 if i == 0 else -1)
+    return (ang > a0) & (ang < a1)

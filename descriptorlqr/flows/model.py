@@ -1,0 +1,233 @@
+"""The linearised von Kármán vortex street as a ``DescriptorSystem``.
+
+State relation under boundary control
+-------------------------------------
+Let ``z_f`` be the perturbation ``v − w`` of the flow at the free velocity DOFs while the
+Dirichlet data ``u_i q_i`` act on the feedback boundaries.  With the stationary lifting
+``V`` (free part of the steady linearised solution with Dirichlet data ``q_i``; section 2.4),
+the model state of ``M x' = A x + G p + B u, Gᵀx = 0`` is the Leray part
+
+    x = Πᵀ z_f,      and exactly      z_f = x + (I − Πᵀ) V u,
+
+with ``B = −Π A Πᵀ V``.  The relation is exact in continuous time and for any one-step
+implicit scheme applied to both (the non-solenoidal part of ``z_f`` follows the boundary
+data instantaneously).  Consequently ``y = C z_f = C x + D u`` with the feedthrough
+``D = C (I − Πᵀ) V`` (stored as ``model.feedthrough``, small because ``C`` measures the
+vertical velocity far downstream), and since every Riccati feedback satisfies ``K Πᵀ = K``,
+``u = −K (v − w) = −K x`` holds exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..system import DescriptorSystem
+from .geometry import PAPER_TABLE1, ChannelGeometry, build_mesh, geometry_for_level
+from .steady import SteadyState, solve_steady
+from .taylor_hood import TaylorHood
+
+__all__ = ["VonKarmanModel", "von_karman", "inflow_profile"]
+
+log = logging.getLogger(__name__)
+
+DIRICHLET = ("inflow", "walls", "obstacle")
+
+
+def inflow_profile(x: np.ndarray) -> np.ndarray:
+    """Parabolic inflow ``(4 (1 − y) y, 0)`` at points ``x`` of shape ``(2, n)``."""
+    return np.vstack([4.0 * (1.0 - x[1]) * x[1], np.zeros_like(x[1])])
+
+
+@dataclass
+class VonKarmanModel:
+    """The linearised flow model and everything the closed-loop simulation needs.
+
+    Attributes
+    ----------
+    sys : DescriptorSystem
+        ``M, A = −(S/Re + K + R), G, B, C`` on the free velocity DOFs.
+    level, Re : int, float
+    geometry : ChannelGeometry
+    fe : TaylorHood
+        Mesh, bases and constant matrices on all DOFs.
+    free, dirichlet : ndarray of int
+        Free and Dirichlet velocity DOFs (``sys`` lives on ``free``).
+    steady : SteadyState
+        Steady flow on all DOFs (``w_full``) with its Newton history.
+    w : ndarray
+        Steady velocity at the free DOFs.
+    feed : ndarray, (n_all, n_r)
+        Feedback profiles ``q_i`` on all velocity DOFs (non-zero only on Γ_feed,i).
+    lifting : ndarray, (n_v, n_r)
+        Stationary lifting ``V`` (free DOFs).
+    feedthrough : ndarray, (n_a, n_r)
+        ``D = C (I − Πᵀ) V``: the output of the non-solenoidal part of the lifting.
+    probes : ndarray, (n_a, 2)
+        Observation points.
+    timings : dict
+        Seconds spent per build phase.
+    """
+
+    sys: DescriptorSystem
+    level: int | None
+    Re: float
+    geometry: ChannelGeometry
+    fe: TaylorHood
+    free: np.ndarray
+    dirichlet: np.ndarray
+    steady: SteadyState
+    feed: np.ndarray
+    lifting: np.ndarray
+    feedthrough: np.ndarray
+    probes: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def w(self) -> np.ndarray:
+        """Steady velocity at the free DOFs."""
+        return self.steady.w[self.free]
+
+    @property
+    def w_full(self) -> np.ndarray:
+        """Steady velocity on all DOFs."""
+        return self.steady.w
+
+    def full_velocity(self, z_free: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
+        """Perturbation on all DOFs from free values and the boundary control ``u``."""
+        out = np.zeros(self.fe.velocity.N)
+        out[self.free] = z_free
+        if u is not None:
+            out += self.feed @ np.asarray(u)
+        return out
+
+    def sizes(self) -> dict:
+        """Unknown counts with the paper's Table 1 numbers for this level."""
+        paper = PAPER_TABLE1.get(self.level, (None, None))
+        return {"level": self.level, "n_v": self.sys.n_v, "n_p": self.sys.n_p,
+                "paper_n_v": paper[0], "paper_n_p": paper[1]}
+
+    def summary(self) -> str:
+        """One line describing the model."""
+        s = self.sizes()
+        paper = f" (paper: {s['paper_n_v']}/{s['paper_n_p']})" if s["paper_n_v"] else ""
+        return (f"von Karman level {self.level}, Re={self.Re:g}: n_v={s['n_v']}, n_p={s['n_p']}{paper}, "
+                f"n_r={self.sys.ninputs}, n_a={self.sys.noutputs}")
+
+
+def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memory_budget: int | None = None,
+               steady_tol: float = 1e-10, **geometry) -> VonKarmanModel:
+    """Build the linearised von Kármán vortex street model.
+
+    Parameters
+    ----------
+    level : int
+        Refinement level: 0 (coarse teaching mesh) or 1-6 (Table 1 of the paper).
+    Re : float
+        Reynolds number (reference velocity 1, channel width 1).
+    backend : {'auto', 'pardiso', 'superlu'}
+        Sparse direct solver for the steady solve and the saddle-point layer.
+    memory_budget : int, optional
+        Factor-cache budget in bytes for the system's saddle-point solver.
+    steady_tol : float
+        Tolerance of the steady Newton solve.
+    **geometry
+        Overrides of :class:`~descriptorlqr.flows.geometry.ChannelGeometry` fields (e.g.
+        ``length``, ``feed_angles``, ``h_far``, ``h_wake``, ``h_obstacle``, ``probes``).
+
+    Returns
+    -------
+    VonKarmanModel
+        See the module docstring for the relation between ``sys``'s state and ``v − w``.
+    """
+    timings = {}
+    t0 = time.perf_counter()
+    geom = geometry_for_level(level, **geometry)
+    mesh = build_mesh(geom)
+    timings["mesh"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fe = TaylorHood.assemble(mesh)
+    timings["assembly"] = time.perf_counter() - t0
+
+    vb = fe.velocity
+    dirichlet = np.unique(vb.get_dofs(list(DIRICHLET)).all()).astype(np.int64)
+    free = np.setdiff1d(np.arange(vb.N), dirichlet)
+    locs = vb.doflocs
+    comps = fe.components
+    boundary_values = np.zeros(vb.N)
+    inflow = np.unique(vb.get_dofs("inflow").all())
+    prof = inflow_profile(locs[:, inflow])
+    for c in range(2):
+        mask = np.isin(inflow, comps[c])
+        boundary_values[inflow[mask]] = prof[c, mask]
+    walls = np.unique(vb.get_dofs("walls").all())
+    boundary_values[walls] = 0.0
+
+    feed = np.zeros((vb.N, 2))
+    obstacle = np.unique(vb.get_dofs("obstacle").all())
+    for i in range(2):
+        q = geom.feed_profile(locs[:, obstacle], i)
+        for c in range(2):
+            mask = np.isin(obstacle, comps[c])
+            feed[obstacle[mask], i] = q[c, mask]
+
+    t0 = time.perf_counter()
+    steady = solve_steady(fe, dirichlet, boundary_values, Re, tol=steady_tol, backend=backend)
+    timings["steady"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    K, R = fe.convection_matrices(steady.w)
+    A_all = -(fe.S / Re + K + R)
+    A_all = sp.csr_matrix(A_all)
+    A = A_all[free][:, free]
+    M = fe.M[free][:, free]
+    G = fe.D[free]
+    probes = geom.probe_points()
+    C = _probe_matrix(fe, free, probes)
+    sysB = np.zeros((free.size, 2))
+    sys = DescriptorSystem(M, A, G, sysB, C, backend=backend, memory_budget=memory_budget, check_rank=False)
+
+    # stationary lifting: A V + A_fb q + G p = 0, Gᵀ V + G_bᵀ q = 0
+    rhs_mom = -(A_all[free] @ feed)
+    rhs_div = -(fe.D.T @ feed)
+    lifting = _stationary_solve(sys, rhs_mom, rhs_div, backend)
+    V_div = sys.project_velocity(lifting)
+    B = -sys.project_dual(A @ V_div)
+    sys.B = B
+    feedthrough = C @ (lifting - V_div)
+    timings["linearisation"] = time.perf_counter() - t0
+    model = VonKarmanModel(sys=sys, level=level, Re=float(Re), geometry=geom, fe=fe, free=free,
+                           dirichlet=dirichlet, steady=steady, feed=feed, lifting=lifting,
+                           feedthrough=feedthrough, probes=probes, timings=timings)
+    log.info(model.summary())
+    return model
+
+
+def _stationary_solve(sys, rhs_mom, rhs_div, backend):
+    from ..linalg.backends import factorize
+
+    F = sp.bmat([[sys.A, sys.G], [sys.G.T, None]], format="csr")
+    sol = factorize(F, backend).solve(np.vstack([rhs_mom, rhs_div]))
+    return sol[: sys.n_v]
+
+
+def _probe_matrix(fe: TaylorHood, free: np.ndarray, probes: np.ndarray) -> np.ndarray:
+    """Rows selecting the vertical velocity at mesh vertices closest to the probe points."""
+    p = fe.mesh.p
+    ydofs = fe.velocity.nodal_dofs[1]
+    pos = np.full(fe.velocity.N, -1)
+    pos[free] = np.arange(free.size)
+    C = np.zeros((len(probes), free.size))
+    for k, pt in enumerate(probes):
+        vtx = int(np.argmin(np.hypot(p[0] - pt[0], p[1] - pt[1])))
+        if np.hypot(*(p[:, vtx] - pt)) > 1e-8:
+            raise ValueError(f"probe {pt} is not a mesh vertex (nearest at distance {np.hypot(*(p[:, vtx] - pt)):.2e})")
+        col = pos[ydofs[vtx]]
+        if col < 0:
+            raise ValueError(f"probe {pt} lies on a Dirichlet boundary")
+        C[k, col] = 1.0
+    return C

@@ -1,0 +1,173 @@
+"""Sparse direct solver backends: MKL PARDISO (real and complex) and SciPy SuperLU.
+
+:func:`factorize` returns an object with ``solve(rhs)`` and ``nbytes`` (memory held by the
+factors).  PARDISO is reached through the MKL runtime that ``pypardiso`` loads; pypardiso
+itself only handles real matrices, so the calls (real unsymmetric ``mtype=11`` and complex
+unsymmetric ``mtype=13``) are made here directly.  SuperLU always runs with COLAMD ordering
+inside ``threadpool_limits(1)`` (threaded BLAS made complex SuperLU factorisations 10-20x
+slower on a loaded 2-core machine).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import platform
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
+
+from ..errors import SolverError
+
+__all__ = ["available_backends", "factorize", "resolve_backend"]
+
+
+@functools.cache
+def _pardiso_function():
+    """The MKL ``pardiso`` symbol with its argument types, or ``None`` if unavailable."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return None
+    try:
+        from pypardiso import PyPardisoSolver
+    except Exception:  # noqa: BLE001 - any import problem means "not available"
+        return None
+    try:
+        solver = PyPardisoSolver()
+    except Exception:  # noqa: BLE001
+        return None
+    return solver._mkl_pardiso, solver._pt_type
+
+
+def available_backends() -> list[str]:
+    """Names of the sparse direct backends that work on this machine."""
+    names = ["superlu"]
+    if _pardiso_function() is not None:
+        names.insert(0, "pardiso")
+    return names
+
+
+#: Saddle-point systems smaller than this use SuperLU under ``backend='auto'``: measured on
+#: level 1 (5.4k unknowns), SuperLU's single-right-hand-side solves were 2x faster than
+#: PARDISO's; PARDISO's factorisation wins on the large levels.
+AUTO_PARDISO_MIN_SIZE = 30_000
+
+
+def resolve_backend(backend: str, size: int | None = None) -> str:
+    """Map ``'auto'`` to the fastest available backend and validate explicit names."""
+    names = available_backends()
+    if backend == "auto":
+        if "pardiso" in names and (size is None or size >= AUTO_PARDISO_MIN_SIZE):
+            return "pardiso"
+        return "superlu"
+    if backend not in ("pardiso", "superlu"):
+        raise ValueError(f"backend must be 'auto', 'pardiso' or 'superlu', got {backend!r}")
+    if backend not in names:
+        raise ValueError(f"backend {backend!r} is not available here (available: {names})")
+    return backend
+
+
+class SuperLUFactor:
+    """SuperLU factorisation (COLAMD, one BLAS thread)."""
+
+    def __init__(self, matrix: sp.spmatrix):
+        with threadpool_limits(1):
+            try:
+                self._lu = spla.splu(sp.csc_matrix(matrix), permc_spec="COLAMD")
+            except RuntimeError as exc:
+                raise SolverError(f"SuperLU could not factorise the matrix: {exc}") from None
+        self.dtype = self._lu.L.dtype
+        self.nbytes = int((self._lu.L.nnz + self._lu.U.nnz) * self.dtype.itemsize * 1.5)
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        rhs = np.asarray(rhs)
+        if np.iscomplexobj(rhs) and self.dtype.kind != "c":
+            return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
+        with threadpool_limits(1):
+            return self._lu.solve(np.asarray(rhs, dtype=np.result_type(self.dtype, rhs.dtype)))
+
+
+class PardisoFactor:
+    """MKL PARDISO factorisation of a real (mtype 11) or complex (mtype 13) unsymmetric matrix."""
+
+    def __init__(self, matrix: sp.spmatrix):
+        fn, pt_type = _pardiso_function()
+        self._fn = fn
+        a = sp.csr_matrix(matrix)
+        a.sum_duplicates()
+        a.sort_indices()
+        self.dtype = np.dtype(np.complex128 if np.iscomplexobj(a.data) else np.float64)
+        self._mtype = 13 if self.dtype.kind == "c" else 11
+        self._data = np.ascontiguousarray(a.data, dtype=self.dtype)
+        self._ia = (a.indptr + 1).astype(np.int32)
+        self._ja = (a.indices + 1).astype(np.int32)
+        self._n = a.shape[0]
+        self._pt = np.zeros(64, dtype=pt_type[1])
+        self._pt_ctype = pt_type[0]
+        self._iparm = np.zeros(64, dtype=np.int32)
+        self._iparm[0] = 1  # use the values below
+        self._iparm[1] = 2  # METIS nested dissection
+        self._iparm[7] = 4  # up to 4 iterative refinement steps
+        self._iparm[9] = 13  # pivot perturbation 1e-13
+        self._iparm[10] = 1  # scaling
+        self._iparm[12] = 1  # weighted matching
+        self._call(12, np.zeros((self._n, 1), dtype=self.dtype))
+        self.nbytes = int(max(self._iparm[15], self._iparm[16]) * 1024) + self._data.nbytes
+        self._freed = False
+
+    def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
+        with threadpool_limits(limits={"openblas": 1}):
+            return self._call_unlimited(phase, rhs)
+
+    def _call_unlimited(self, phase: int, rhs: np.ndarray) -> np.ndarray:
+        b = np.asfortranarray(rhs, dtype=self.dtype)
+        x = np.zeros_like(b)
+        err = ctypes.c_int32(0)
+        i32 = ctypes.POINTER(ctypes.c_int32)
+        self._fn(
+            self._pt.ctypes.data_as(ctypes.POINTER(self._pt_ctype)),
+            ctypes.byref(ctypes.c_int32(1)),
+            ctypes.byref(ctypes.c_int32(1)),
+            ctypes.byref(ctypes.c_int32(self._mtype)),
+            ctypes.byref(ctypes.c_int32(phase)),
+            ctypes.byref(ctypes.c_int32(self._n)),
+            self._data.ctypes.data_as(ctypes.c_void_p),
+            self._ia.ctypes.data_as(i32),
+            self._ja.ctypes.data_as(i32),
+            np.zeros(1, dtype=np.int32).ctypes.data_as(i32),
+            ctypes.byref(ctypes.c_int32(b.shape[1])),
+            self._iparm.ctypes.data_as(i32),
+            ctypes.byref(ctypes.c_int32(0)),
+            b.ctypes.data_as(ctypes.c_void_p),
+            x.ctypes.data_as(ctypes.c_void_p),
+            ctypes.byref(err),
+        )
+        if err.value != 0:
+            raise SolverError(f"PARDISO phase {phase} failed with error code {err.value}")
+        return x
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        rhs = np.asarray(rhs)
+        if np.iscomplexobj(rhs) and self.dtype.kind != "c":
+            return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
+        vec = rhs.ndim == 1
+        x = self._call(33, rhs.reshape(self._n, -1))
+        return np.ascontiguousarray(x[:, 0] if vec else x)
+
+    def __del__(self):
+        if getattr(self, "_freed", True):
+            return
+        self._freed = True
+        try:
+            self._call(-1, np.zeros((self._n, 1), dtype=self.dtype))
+        except Exception:  # noqa: BLE001 - releasing memory at interpreter exit may fail
+            pass
+
+
+def factorize(matrix: sp.spmatrix, backend: str = "auto") -> SuperLUFactor | PardisoFactor:
+    """Factorise a square sparse matrix with the chosen backend."""
+    name = resolve_backend(backend, matrix.shape[0])
+    if name == "pardiso":
+        return PardisoFactor(matrix)
+    return SuperLUFactor(matrix)

@@ -1,0 +1,193 @@
+"""The one place that factorises the shifted saddle-point matrices of the index-2 pencil.
+
+For a shift ``q`` (real or complex) the *transposed* saddle matrix is
+
+    F(q) = [[Aᵀ + q M, G], [Gᵀ, 0]]
+
+(used by the Riccati/ADI iterations on ``Aᵀ X M + M X A``) and the *non-transposed* one is
+``[[A + q M, G], [Gᵀ, 0]]`` (the dual equation and the spectrum).  A feedback ``K`` enters as
+``Aᵀ − Kᵀ Bᵀ`` (resp. ``A − B K``) through the Sherman–Morrison–Woodbury formula (section 3.1
+of the paper), so no factorisation ever depends on ``K``.  Factorisations are cached per
+(form, shift) under a memory budget and evicted least-recently-used first.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import SolverError
+from .backends import factorize, resolve_backend
+
+__all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
+
+
+def default_memory_budget() -> int:
+    """Default factor-cache budget: 40 % of the machine's available memory, at most 12 GiB."""
+    try:
+        with open("/proc/meminfo") as fh:
+            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh}
+        avail = info.get("MemAvailable", 8 * 2**30)
+    except OSError:
+        avail = 8 * 2**30
+    return int(min(0.4 * avail, 12 * 2**30))
+
+
+@dataclass
+class CacheStats:
+    """Counters of the factorisation cache."""
+
+    hits: int = 0
+    misses: int = 0
+    evictions: int = 0
+    factor_seconds: float = 0.0
+    solve_seconds: float = 0.0
+    solves: int = 0
+    peak_bytes: int = 0
+    shifts: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {
+            "hits": self.hits,
+            "misses": self.misses,
+            "factorizations": self.misses,
+            "evictions": self.evictions,
+            "factor_seconds": self.factor_seconds,
+            "solve_seconds": self.solve_seconds,
+            "solved_columns": self.solves,
+            "peak_cache_bytes": self.peak_bytes,
+        }
+
+
+class SaddlePointSolver:
+    """Cached saddle-point solves ``[[Aᵀ + qM − KᵀBᵀ, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``.
+
+    Parameters
+    ----------
+    M, A, G : scipy.sparse matrices
+        Mass (``n_v x n_v``), system matrix and gradient (``n_v x n_p``).
+    backend : {'auto', 'pardiso', 'superlu'}
+        Sparse direct solver; ``'auto'`` prefers PARDISO.
+    memory_budget : int, optional
+        Bytes the cached factorisations may hold together (default :func:`default_memory_budget`).
+    """
+
+    def __init__(self, M, A, G, backend: str = "auto", memory_budget: int | None = None):
+        self.M = sp.csr_matrix(M)
+        self.A = sp.csr_matrix(A)
+        self.G = sp.csr_matrix(G)
+        self.n_v, self.n_p = self.G.shape
+        self.backend = resolve_backend(backend, self.n_v + self.n_p)
+        self.memory_budget = int(memory_budget if memory_budget is not None else default_memory_budget())
+        self._cache: OrderedDict = OrderedDict()
+        self._smw: dict = {}
+        self.stats = CacheStats()
+        self._zero = sp.csr_matrix((self.n_p, self.n_p))
+
+    # -- factorisations -------------------------------------------------------------------
+    def _matrix(self, key):
+        form, q = key
+        if form == "mass":
+            block = self.M
+        else:
+            base = self.A.T if form == "T" else self.A
+            block = base + q * self.M if q != 0 else base.astype(np.result_type(base.dtype, type(q)))
+        return sp.bmat([[block, self.G], [self.G.T, self._zero]], format="csr")
+
+    def factor(self, form: str, q: complex = 0.0):
+        """Return the (cached) factorisation for ``form`` in ``{'T', 'N', 'mass'}`` and shift ``q``."""
+        q = complex(q)
+        q = q.real if q.imag == 0 else q
+        key = (form, q if form != "mass" else 0.0)
+        if key in self._cache:
+            self.stats.hits += 1
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        self.stats.misses += 1
+        t0 = time.perf_counter()
+        try:
+            fac = factorize(self._matrix(key), self.backend)
+        except SolverError as exc:
+            raise SolverError(f"saddle-point matrix ({form}, q={q}) could not be factorised: {exc}") from None
+        self.stats.factor_seconds += time.perf_counter() - t0
+        self._cache[key] = fac
+        self._evict()
+        self.stats.peak_bytes = max(self.stats.peak_bytes, self.cached_bytes)
+        return fac
+
+    @property
+    def cached_bytes(self) -> int:
+        """Bytes held by the cached factorisations."""
+        return sum(f.nbytes for f in self._cache.values())
+
+    def _evict(self) -> None:
+        while len(self._cache) > 1 and self.cached_bytes > self.memory_budget:
+            key, _ = self._cache.popitem(last=False)
+            self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}
+            self.stats.evictions += 1
+
+    def clear(self) -> None:
+        """Drop all cached factorisations."""
+        self._cache.clear()
+        self._smw.clear()
+
+    # -- solves ---------------------------------------------------------------------------
+    def _raw_solve(self, form: str, q: complex, rhs: np.ndarray) -> np.ndarray:
+        fac = self.factor(form, q)
+        rhs = np.asarray(rhs)
+        vec = rhs.ndim == 1
+        rhs2 = rhs.reshape(self.n_v, -1)
+        full = np.zeros((self.n_v + self.n_p, rhs2.shape[1]), dtype=np.result_type(rhs2.dtype, fac.dtype))
+        full[: self.n_v] = rhs2
+        t0 = time.perf_counter()
+        sol = fac.solve(full)
+        self.stats.solve_seconds += time.perf_counter() - t0
+        self.stats.solves += rhs2.shape[1]
+        x = sol[: self.n_v]
+        return x[:, 0] if vec else x
+
+    def solve(self, q: complex, rhs: np.ndarray, *, transpose: bool = True,
+              K: np.ndarray | None = None, B: np.ndarray | None = None) -> np.ndarray:
+        """Velocity part ``x`` of the shifted saddle-point solve with optional feedback.
+
+        ``transpose=True`` solves ``[[Aᵀ − KᵀBᵀ + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``;
+        ``transpose=False`` solves ``[[A − BK + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``.
+        The result lies in ``ker Gᵀ``.
+        """
+        form = "T" if transpose else "N"
+        x = self._raw_solve(form, q, rhs)
+        if K is None:
+            return x
+        if B is None:
+            raise ValueError("B is required together with K")
+        # transposed: F - U Vᵀ with U = Kᵀ, V = B; non-transposed: U = B, V = Kᵀ.
+        U, V = (K.T, B) if transpose else (B, K.T)
+        Fu, small = self._smw_data(form, q, U, V)
+        vec = x.ndim == 1
+        x2 = x.reshape(self.n_v, -1)
+        x2 = x2 + Fu @ np.linalg.solve(small, V.T @ x2)
+        return x2[:, 0] if vec else x2
+
+    def _smw_data(self, form, q, U, V):
+        q = complex(q)
+        q = q.real if q.imag == 0 else q
+        token = hashlib.sha1(np.ascontiguousarray(U).tobytes() + np.ascontiguousarray(V).tobytes()).hexdigest()
+        key = (form, q, token)
+        if key not in self._smw:
+            Fu = self._raw_solve(form, q, U)
+            small = np.eye(U.shape[1]) - V.T @ Fu
+            if np.linalg.cond(small) > 1e14:
+                raise SolverError(f"Sherman-Morrison-Woodbury capacitance matrix is singular at q={q}")
+            # keep only entries for the current feedback (one K at a time per shift)
+            self._smw = {k: v for k, v in self._smw.items() if k[:2] != (form, q)}
+            self._smw[key] = (Fu, small)
+        return self._smw[key]
+
+    def solve_mass(self, rhs: np.ndarray) -> np.ndarray:
+        """Velocity part of ``[[M, G], [Gᵀ, 0]] [x; *] = [rhs; 0]`` (the Leray projection)."""
+        return self._raw_solve("mass", 0.0, rhs)

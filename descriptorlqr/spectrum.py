@@ -1,0 +1,135 @@
+"""Finite eigenvalues of the index-2 pencil near the imaginary axis.
+
+The pencil ``([[A, G], [Gᵀ, 0]], [[M, 0], [0, 0]])`` has ``n_v − n_p`` finite and ``2 n_p``
+infinite eigenvalues.  Shift-and-invert with the velocity-space operator
+
+    x ↦ velocity part of [[A − σM, G], [Gᵀ, 0]]⁻¹ [M x; 0]
+
+maps the finite eigenvalue ``λ`` to ``1/(λ − σ)`` and the infinite ones to ``0``.  Its range
+is ``ker Gᵀ`` and it vanishes on ``range(M⁻¹G)``, so the eigenvalue ``0`` is semisimple and
+ARPACK never returns spurious eigenvalues from the infinite part.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .errors import ControlArgument, ConvergenceError
+
+__all__ = ["finite_eigs", "unstable_eigenpairs"]
+
+
+def _operator(sys, sigma: complex, K, transpose: bool):
+    q = -complex(sigma)
+    q = q.real if q.imag == 0 else q
+    dtype = np.complex128 if isinstance(q, complex) else np.float64
+    n = sys.n_v
+
+    def matvec(x):
+        x = np.asarray(x).reshape(n)
+        return sys.saddle.solve(q, sys.M @ x, transpose=transpose, K=K, B=sys.B if K is not None else None)
+
+    return spla.LinearOperator((n, n), matvec=matvec, dtype=dtype)
+
+
+def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None = None,
+                vectors: bool = False, transpose: bool = False, tol: float = 1e-12, seed: int = 0):
+    """``k`` finite eigenvalues of the (closed-loop) pencil nearest ``sigma``.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    k : int
+        Number of eigenvalues (``1 <= k < n_v − n_p − 1``).
+    sigma : complex
+        Shift; eigenvalues nearest to it are returned.
+    K : ndarray, optional
+        Feedback ``(n_r, n_v)``: eigenvalues of the closed-loop pencil with ``A − BK``.
+    vectors : bool
+        Also return the velocity parts of the right eigenvectors (columns, in ``ker Gᵀ``).
+    transpose : bool
+        Use the transposed pencil (``Aᵀ − KᵀBᵀ``); its right eigenvectors are the conjugated
+        left eigenvectors of the original pencil.
+    tol : float
+        ARPACK tolerance.
+    seed : int
+        Seed of the (deterministic) ARPACK starting vector.
+
+    Returns
+    -------
+    lam : ndarray
+        Eigenvalues sorted by decreasing real part.
+    V : ndarray, optional
+        Eigenvectors, if ``vectors``.
+    """
+    n_fin = sys.nstates
+    if not 1 <= k < n_fin - 1:
+        raise ControlArgument(f"k must satisfy 1 <= k < n_v - n_p - 1 = {n_fin - 1}, got {k}")
+    if K is not None:
+        K = np.asarray(K, dtype=float)
+        if K.shape != (sys.ninputs, sys.n_v):
+            raise ControlArgument(f"K must have shape {(sys.ninputs, sys.n_v)}, got {K.shape}")
+    op = _operator(sys, sigma, K, transpose)
+    rng = np.random.default_rng(seed)
+    v0 = sys.saddle.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(op.dtype)
+    ncv = min(n_fin - 1, max(2 * k + 1, 20))
+    try:
+        mu, V = spla.eigs(op, k=k, which="LM", v0=v0, ncv=ncv, tol=tol)
+    except spla.ArpackNoConvergence as exc:
+        raise ConvergenceError(
+            f"ARPACK did not converge for {k} eigenvalues near sigma={sigma}: {len(exc.eigenvalues)} converged",
+            history={"converged": exc.eigenvalues},
+        ) from None
+    keep = np.abs(mu) > 1e-14 * np.abs(mu).max()
+    lam = complex(sigma) + 1.0 / mu[keep]
+    V = V[:, keep]
+    if np.isrealobj(np.asarray(sigma)) or complex(sigma).imag == 0:
+        lam = np.where(np.abs(lam.imag) < 1e-10 * np.maximum(1, np.abs(lam)), lam.real, lam)
+    order = np.lexsort((-lam.imag, -lam.real))
+    lam, V = lam[order], V[:, order]
+    return (lam, V) if vectors else lam
+
+
+def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=(0.5, 0.5 + 3j, 0.5 + 6j),
+                        k: int = 12, tol: float = 1e-12):
+    """All finite eigenvalues with positive real part that the shifts reach, with eigenvectors.
+
+    Each shift looks at its ``k`` nearest finite eigenvalues; for complex shifts the complex
+    conjugate eigenpairs are added.  Returns ``(lam, H, W)`` with right eigenvectors ``H`` and
+    left eigenvectors ``W`` (velocity parts, ``Wᴴ A = λ Wᴴ M`` on ``ker Gᵀ``), matched so
+    that column ``i`` of both belongs to ``lam[i]``.
+    """
+    k = min(k, sys.nstates - 3)
+    lams, Hs = [], []
+    for s in shifts:
+        lam, V = finite_eigs(sys, k=k, sigma=s, K=K, vectors=True, tol=tol)
+        lams.append(lam)
+        Hs.append(V)
+        if complex(s).imag != 0:
+            lams.append(lam.conj())
+            Hs.append(V.conj())
+    lam = np.concatenate(lams)
+    H = np.concatenate(Hs, axis=1)
+    sel = lam.real > 0
+    lam, H = lam[sel], H[:, sel]
+    lam, H = _unique(lam, H)
+    W = np.zeros_like(H, dtype=complex)
+    for i, li in enumerate(lam):
+        # left eigenvector: right eigenvector of the transposed pencil at conj... one shift near li
+        ml, Vl = finite_eigs(sys, k=1, sigma=li + 1e-6 * (1 + abs(li)), K=K, vectors=True,
+                             transpose=True, tol=tol)
+        if abs(ml[0] - li) > 1e-6 * max(1.0, abs(li)):
+            raise ConvergenceError(f"left eigenvector for eigenvalue {li} not found (got {ml[0]})")
+        W[:, i] = Vl[:, 0].conj()
+    return lam, H.astype(complex), W
+
+
+def _unique(lam, H, rtol=1e-8):
+    keep = []
+    for i, li in enumerate(lam):
+        if all(abs(li - lam[j]) > rtol * max(1.0, abs(li)) for j in keep):
+            keep.append(i)
+    keep = np.array(keep, dtype=int)
+    order = np.lexsort((-lam[keep].imag, -lam[keep].real))
+    return lam[keep][order], H[:, keep][:, order]
