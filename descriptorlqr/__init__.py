@@ -7,6 +7,10 @@ Public API (python-control style)::
     K, S, E = model.sys.lqr(lam=2)
 """
 
+from .equations.bernoulli import bernoulli, stabilize
+from .equations.dense import lqr_dense, verify
+from .equations.lyapunov import lyap
+from .equations.riccati import care, lqr
 from .errors import ControlArgument, ControlDimension, ConvergenceError, SolverError, StabilityError
 from .flows.model import VonKarmanModel, von_karman
 from .io import load_feedback, load_mtx, load_npz, save_feedback, save_mtx, save_npz
@@ -16,6 +20,13 @@ from .system import DescriptorSystem
 __version__ = "0.1.0"
 
 __all__ = [
+    "bernoulli",
+    "care",
+    "lqr",
+    "lqr_dense",
+    "lyap",
+    "stabilize",
+    "verify",
     "ControlArgument",
     "ControlDimension",
     "ConvergenceError",

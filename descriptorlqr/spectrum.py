@@ -17,7 +17,10 @@ import scipy.sparse.linalg as spla
 
 from .errors import ControlArgument, ConvergenceError
 
-__all__ = ["finite_eigs", "unstable_eigenpairs"]
+__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "DEFAULT_SHIFTS"]
+
+#: Shifts at which the unstable finite eigenvalues of the flow problems are looked for.
+DEFAULT_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
 
 
 def _operator(sys, sigma: complex, K, transpose: bool):
@@ -91,7 +94,21 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     return (lam, V) if vectors else lam
 
 
-def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=(0.5, 0.5 + 3j, 0.5 + 6j),
+def eigs_near(sys, shifts=DEFAULT_SHIFTS, k: int = 12, *, K: np.ndarray | None = None) -> np.ndarray:
+    """Finite eigenvalues nearest each shift (conjugates added), without duplicates."""
+    k = min(k, sys.nstates - 3)
+    lams = []
+    for s in shifts:
+        lam = finite_eigs(sys, k=k, sigma=s, K=K)
+        lams.append(lam)
+        if complex(s).imag != 0:
+            lams.append(lam.conj())
+    lam = np.concatenate(lams)
+    lam, _ = _unique(lam, np.zeros((1, lam.size)))
+    return lam
+
+
+def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIFTS,
                         k: int = 12, tol: float = 1e-12):
     """All finite eigenvalues with positive real part that the shifts reach, with eigenvectors.
 

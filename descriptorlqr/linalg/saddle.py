@@ -92,6 +92,8 @@ class SaddlePointSolver:
     # -- factorisations -------------------------------------------------------------------
     def _matrix(self, key):
         form, q = key
+        if form == "plain_mass":
+            return self.M
         if form == "mass":
             block = self.M
         else:
@@ -103,7 +105,7 @@ class SaddlePointSolver:
         """Return the (cached) factorisation for ``form`` in ``{'T', 'N', 'mass'}`` and shift ``q``."""
         q = complex(q)
         q = q.real if q.imag == 0 else q
-        key = (form, q if form != "mass" else 0.0)
+        key = (form, q if form in ("T", "N") else 0.0)
         if key in self._cache:
             self.stats.hits += 1
             self._cache.move_to_end(key)
@@ -142,7 +144,8 @@ class SaddlePointSolver:
         rhs = np.asarray(rhs)
         vec = rhs.ndim == 1
         rhs2 = rhs.reshape(self.n_v, -1)
-        full = np.zeros((self.n_v + self.n_p, rhs2.shape[1]), dtype=np.result_type(rhs2.dtype, fac.dtype))
+        n = self.n_v if form == "plain_mass" else self.n_v + self.n_p
+        full = np.zeros((n, rhs2.shape[1]), dtype=np.result_type(rhs2.dtype, fac.dtype))
         full[: self.n_v] = rhs2
         t0 = time.perf_counter()
         sol = fac.solve(full)
@@ -187,6 +190,10 @@ class SaddlePointSolver:
             self._smw = {k: v for k, v in self._smw.items() if k[:2] != (form, q)}
             self._smw[key] = (Fu, small)
         return self._smw[key]
+
+    def solve_plain_mass(self, rhs: np.ndarray) -> np.ndarray:
+        """``M⁻¹ rhs`` (no constraint); used for norms in the projected coordinates."""
+        return self._raw_solve("plain_mass", 0.0, rhs)
 
     def solve_mass(self, rhs: np.ndarray) -> np.ndarray:
         """Velocity part of ``[[M, G], [Gᵀ, 0]] [x; *] = [rhs; 0]`` (the Leray projection)."""

@@ -1,0 +1,204 @@
+"""Generalised low-rank Cholesky-factor ADI for projected Lyapunov equations (Algorithm 1).
+
+Solves, on ``ker Gᵀ`` and without forming ``Π``,
+
+    𝒜 X M + M X 𝒜ᵀ = −Π W Wᵀ Πᵀ,   𝒜 = (A − BK)ᵀ  (``transpose=True``, the Riccati case)
+                                     𝒜 = A − BK     (``transpose=False``, the filter case)
+
+for ``X ≈ Z Zᵀ``.  The residual-factor formulation (Benner, Kürschner, Saak 2013) keeps ``Z``
+real for complex shift pairs with one complex saddle-point solve per pair, and gives the
+Lyapunov residual ``W_j W_jᵀ`` in factored form, which stops the iteration.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConvergenceError
+from ..linalg.lowrank import LowRankFactor, factored_norm
+
+__all__ = ["ADIResult", "lradi", "lyap"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ADIResult:
+    """Outcome of one LR-ADI run.
+
+    Attributes
+    ----------
+    Z : ndarray
+        Real factor with ``X ≈ Z Zᵀ``.
+    W : ndarray
+        Residual factor: Lyapunov residual ``= W Wᵀ``.
+    residuals : list of float
+        Relative residual norm after each step (``‖Wⱼ Wⱼᵀ‖ / ‖W₀ W₀ᵀ‖`` in projected coordinates).
+    K : ndarray or None
+        ``Bᵀ Z Zᵀ M`` accumulated during the iteration (when ``accumulate`` was given).
+    steps : int
+        Number of ADI steps (a complex pair counts two).
+    converged : bool
+    shifts_used : list of complex
+    seconds : float
+    """
+
+    Z: np.ndarray
+    W: np.ndarray
+    residuals: list = field(default_factory=list)
+    K: np.ndarray | None = None
+    steps: int = 0
+    converged: bool = False
+    shifts_used: list = field(default_factory=list)
+    seconds: float = 0.0
+    kchange: list = field(default_factory=list)
+
+
+def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None, transpose: bool = True,
+          tol: float = 1e-12, norm0: float | None = None, maxiter: int = 500, accumulate: np.ndarray | None = None,
+          ktol: float | None = None, renew_shifts: bool = False) -> ADIResult:
+    """Run G-LRCF-ADI with cyclic ``shifts``.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    W : ndarray, (n_v, w)
+        Right-hand side factor, already projected (``W = Π W``).
+    shifts : array_like of complex
+        Shifts in the open left half-plane, conjugate pairs adjacent; used cyclically.
+    K : ndarray, optional
+        Feedback in ``𝒜``.
+    tol : float
+        Stop when ``‖Wⱼ Wⱼᵀ‖ ≤ tol * norm0``.
+    norm0 : float, optional
+        Reference norm (default ``‖W Wᵀ‖`` in projected coordinates).
+    accumulate : ndarray, optional
+        If given (``n_v x k`` matrix ``B``), accumulate ``Bᵀ Z Zᵀ M`` as ``result.K``.
+    ktol : float, optional
+        Also stop when the relative change of the accumulated ``K`` is below ``ktol`` (paper's
+        criterion in Algorithm 2).
+    renew_shifts : bool
+        Projection shifts: after each pass through ``shifts``, replace them by the Ritz values
+        of the pencil on the span of the factor columns of that pass (self-generating shifts).
+    """
+    t0 = time.perf_counter()
+    from .shifts import normalize_shifts
+
+    shifts = np.asarray(shifts, dtype=complex)
+    if shifts.size == 0 or np.any(shifts.real >= 0):
+        raise ValueError("ADI shifts must be non-empty and lie in the open left half-plane")
+    shifts = normalize_shifts(shifts)
+    mass_solve = sys.saddle.solve_plain_mass
+    Bsmw = sys.B if K is not None else None
+    Wj = np.array(W, dtype=float)
+    ones = np.ones(Wj.shape[1])
+    if norm0 is None:
+        norm0 = factored_norm(Wj, ones, mass_solve)
+    norm0 = max(norm0, 1e-300)
+    blocks = []
+    Kacc = None if accumulate is None else np.zeros((accumulate.shape[1], sys.n_v))
+    res = ADIResult(Z=np.zeros((sys.n_v, 0)), W=Wj)
+    i = 0
+    steps = 0
+    converged = False
+    cycle_start = 0
+    while steps < maxiter:
+        if renew_shifts and i >= shifts.size:
+            from .shifts import projection_shifts
+
+            new = projection_shifts(sys, np.hstack(blocks[cycle_start:]), K=K, transpose=transpose)
+            if new.size:
+                shifts = new
+            i, cycle_start = 0, len(blocks)
+        p = shifts[i % shifts.size]
+        V = sys.saddle.solve(p, Wj, transpose=transpose, K=K, B=Bsmw)
+        if p.imag == 0:
+            p = p.real
+            Wj = Wj - 2.0 * p * (sys.M @ V.real)
+            blk = np.sqrt(-2.0 * p) * V.real
+            steps += 1
+            i += 1
+        else:
+            gamma = 2.0 * np.sqrt(-p.real)
+            delta = p.real / p.imag
+            re = V.real + delta * V.imag
+            Wj = Wj + gamma**2 * (sys.M @ re)
+            blk = np.hstack([gamma * re, gamma * np.sqrt(delta**2 + 1.0) * V.imag])
+            steps += 2
+            i += 2  # the conjugate shift is adjacent and needs no solve of its own
+        blocks.append(blk)
+        res.shifts_used.append(complex(p))
+        if Kacc is not None:
+            dK = (accumulate.T @ blk) @ (sys.M @ blk).T
+            Kacc = Kacc + dK
+            rel_k = np.linalg.norm(dK) / max(np.linalg.norm(Kacc), 1e-300)
+            res.kchange.append(float(rel_k))
+        r = factored_norm(Wj, ones, mass_solve) / norm0
+        res.residuals.append(float(r))
+        if not np.isfinite(r):
+            break
+        if r <= tol or (ktol is not None and Kacc is not None and res.kchange[-1] <= ktol):
+            converged = True
+            break
+    res.Z = np.hstack(blocks) if blocks else res.Z
+    res.W = Wj
+    res.K = Kacc
+    res.steps = steps
+    res.converged = converged
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = None, shifts=None,
+         tol: float = 1e-12, maxiter: int = 500, raise_on_failure: bool = True) -> LowRankFactor:
+    """Low-rank solution of the projected Lyapunov equation ``𝒜 X M + M X 𝒜ᵀ = −Π W Wᵀ Πᵀ``.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    W : ndarray, (n_v, w)
+        Right-hand side factor (projected here).
+    transpose : bool
+        ``True``: ``𝒜 = (A − BK)ᵀ`` (observability type, as in Newton–Kleinman);
+        ``False``: ``𝒜 = A − BK`` (controllability type).
+    K : ndarray, optional
+        Feedback; ``A − BK`` must be stable on ``ker Gᵀ``.
+    shifts : array_like or None
+        ADI shifts; default Penzl shifts of the operator.
+    tol : float
+        Relative residual tolerance.
+
+    Returns
+    -------
+    LowRankFactor
+        ``S`` with ``S.Z`` real; ``S.adi`` holds the :class:`ADIResult`.
+
+    Raises
+    ------
+    ConvergenceError
+        If the tolerance is not met in ``maxiter`` steps (``raise_on_failure``).
+    """
+    from .shifts import penzl_shifts
+
+    W = np.asarray(W, dtype=float)
+    if W.ndim == 1:
+        W = W[:, None]
+    if W.shape[0] != sys.n_v:
+        from ..errors import ControlDimension
+
+        raise ControlDimension(f"W must have {sys.n_v} rows, got shape {W.shape}")
+    Wp = sys.project_dual(W)
+    if shifts is None:
+        shifts = penzl_shifts(sys, K=K, transpose=transpose)
+    out = lradi(sys, Wp, shifts, K=K, transpose=transpose, tol=tol, maxiter=maxiter)
+    if not out.converged and raise_on_failure:
+        raise ConvergenceError(
+            f"LR-ADI did not reach tol={tol:.1e} in {out.steps} steps (last residual {out.residuals[-1]:.2e})",
+            history=out, result=LowRankFactor(out.Z))
+    S = LowRankFactor(out.Z)
+    S.adi = out
+    return S

@@ -1,0 +1,277 @@
+"""Newton–Kleinman–ADI for the projected GARE (Algorithm 2) and the ``lqr`` / ``care`` API.
+
+The GARE (2.10) in the velocity coordinates reads, on ``ker Gᵀ``,
+
+    λ CᵀC + Aᵀ X M + M X A − M X B Bᵀ X M = 0,    K = Bᵀ X M,   u = −K z.
+
+Each Newton step solves the Lyapunov equation (2.11) with right-hand side factor
+``Wᵀ = [√λ Cᵀ, Kᵀ]`` by LR-ADI on the saddle-point layer and accumulates the new ``K``
+directly.  The Riccati residual of the new iterate is exactly
+``R(X_m) = L_m − ΔKᵀΔK`` (``L_m`` the ADI residual ``W_res W_resᵀ``, ``ΔK = K_m − K_{m−1}``),
+so its norm costs one small eigenvalue problem per step.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ControlArgument, ControlDimension, ConvergenceError, StabilityError
+from ..linalg.lowrank import LowRankFactor, factored_norm
+from ..spectrum import DEFAULT_SHIFTS, eigs_near
+from .bernoulli import bernoulli
+from .lyapunov import lradi
+from .shifts import penzl_shifts, projection_shifts
+
+__all__ = ["lqr", "care", "newton_adi", "NewtonHistory", "LQRResult"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class NewtonHistory:
+    """Evidence of a Newton–ADI run.
+
+    Attributes
+    ----------
+    steps : list of dict
+        Per Newton step: ``residual`` (relative, ‖R(X)‖₂/‖λCᵀC‖₂), ``kchange``
+        (‖K_m − K_{m−1}‖_F/‖K_m‖_F), ``adi_steps``, ``adi_residual``, ``rank``, ``seconds``.
+    K0_source : str
+        ``'zero'`` (stable open loop), ``'bernoulli'`` (computed automatically) or ``'user'``.
+    open_loop_unstable : ndarray
+        Unstable finite eigenvalues found when ``K0`` was computed automatically.
+    shifts : ndarray
+        ADI shifts used.
+    timings : dict
+        Seconds per phase (``initial_feedback``, ``shifts``, ``newton``, ``closed_loop``).
+    solver : dict
+        Factor-cache statistics of the saddle-point layer.
+    converged : bool
+    """
+
+    steps: list = field(default_factory=list)
+    K0_source: str = "zero"
+    open_loop_unstable: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    shifts: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    timings: dict = field(default_factory=dict)
+    solver: dict = field(default_factory=dict)
+    converged: bool = False
+
+    @property
+    def residuals(self) -> list[float]:
+        """Relative Riccati residual after each Newton step."""
+        return [s["residual"] for s in self.steps]
+
+    @property
+    def final_residual(self) -> float:
+        return self.steps[-1]["residual"] if self.steps else float("nan")
+
+    def table(self) -> str:
+        """The convergence table as text."""
+        lines = [" step   rel. residual   rel. K change   ADI steps   rank   time [s]"]
+        for i, s in enumerate(self.steps, 1):
+            lines.append(f"{i:5d}   {s['residual']:13.3e}   {s['kchange']:13.3e}   {s['adi_steps']:9d}   "
+                         f"{s['rank']:4d}   {s['seconds']:8.2f}")
+        return "\n".join(lines)
+
+
+class LQRResult(tuple):
+    """``(K, S, E)`` like ``control.lqr``, with ``.K``, ``.S``, ``.E`` and ``.history``."""
+
+    def __new__(cls, K, S, E, history):
+        obj = super().__new__(cls, (K, S, E))
+        obj.K, obj.S, obj.E, obj.history = K, S, E, history
+        return obj
+
+
+def _check_inputs(sys, lam, K0):
+    if not np.isscalar(lam) or not np.isfinite(lam) or lam <= 0:
+        raise ControlArgument(f"lam must be a positive finite number, got {lam!r}")
+    if K0 is not None:
+        K0 = np.asarray(K0, dtype=float)
+        if K0.shape != (sys.ninputs, sys.n_v):
+            raise ControlDimension(f"K0 must have shape (n_r, n_v) = {(sys.ninputs, sys.n_v)}, got {K0.shape}")
+        if not np.all(np.isfinite(K0)):
+            raise ControlArgument("K0 has non-finite entries")
+    return K0
+
+
+def _progress(msg: str, verbose: bool) -> None:
+    log.info(msg)
+    if verbose:
+        print(msg, flush=True)
+
+
+def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
+               kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | None = None,
+               adi_maxiter: int = 600, shifts="penzl", num_shifts: int = 20, verbose: bool = False,
+               on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS) -> LQRResult:
+    """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2).
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    lam : float
+        Output weight ``λ`` in the cost (2.9).
+    K0 : ndarray, optional
+        Initial feedback stabilising ``A − BK0`` on ``ker Gᵀ``.  Default: zero if the open
+        loop is stable, else the Bernoulli feedback of section 2.7 (recorded in the history).
+    tol : float
+        Stop when the relative residual ``‖R(X)‖₂ / ‖λCᵀC‖₂`` is below ``tol``.
+    kchange_tol : float, optional
+        Alternatively stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's rule).
+    maxiter : int
+        Newton steps at most.
+    adi_tol : float, optional
+        ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂`` (default
+        ``tol / 10``, so that the inner error does not limit the outer one).
+    shifts : {'penzl', 'projection'} or array_like
+        ADI shifts: Penzl's heuristic once for the initial closed loop, projection shifts
+        renewed each Newton step, or given values (used cyclically).
+    on_failure : {'raise', 'warn'}
+        Non-convergence raises :class:`ConvergenceError` (with history and last ``K``) or warns.
+    """
+    K0 = _check_inputs(sys, lam, K0)
+    if on_failure not in ("raise", "warn"):
+        raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
+    hist = NewtonHistory()
+    t0 = time.perf_counter()
+    if K0 is None:
+        bern = bernoulli(sys, shifts=eig_shifts)
+        K = bern.K0
+        hist.open_loop_unstable = bern.eigenvalues
+        hist.K0_source = "bernoulli" if bern.eigenvalues.size else "zero"
+        if bern.eigenvalues.size:
+            _progress(f"open loop has {bern.eigenvalues.size} unstable eigenvalue(s) "
+                      f"{np.round(bern.eigenvalues, 4)}; K0 from the Bernoulli equation", verbose)
+    else:
+        K = sys.project_dual(K0.T).T  # only the Leray part of K0 acts on ker Gᵀ
+        hist.K0_source = "user"
+    if hist.K0_source != "zero":
+        unstable = eigs_near(sys, eig_shifts, K=K)
+        unstable = unstable[unstable.real > 0]
+        if unstable.size:
+            raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues {np.round(unstable, 6)} "
+                                 "have positive real part")
+    hist.timings["initial_feedback"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+    mass_solve = sys.saddle.solve_plain_mass
+    normC = factored_norm(Cp, np.ones(Cp.shape[1]), mass_solve)
+    if isinstance(shifts, str):
+        if shifts not in ("penzl", "projection"):
+            raise ControlArgument(f"shifts must be 'penzl', 'projection' or an array, got {shifts!r}")
+        mode = shifts
+        p = penzl_shifts(sys, K=K, num=num_shifts)
+    else:
+        mode = "given"
+        p = np.asarray(shifts, dtype=complex)
+    hist.shifts = p
+    hist.timings["shifts"] = time.perf_counter() - t0
+    adi_tol = tol / 10 if adi_tol is None else adi_tol
+
+    t0 = time.perf_counter()
+    Z = np.zeros((sys.n_v, 0))
+    for m in range(1, maxiter + 1):
+        ts = time.perf_counter()
+        W = np.hstack([Cp, K.T])
+        adi = lradi(sys, W, p, K=K, tol=adi_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
+                    renew_shifts=mode == "projection")
+        Knew = adi.K
+        dK = Knew - K
+        U = np.hstack([adi.W, dK.T])
+        signs = np.concatenate([np.ones(adi.W.shape[1]), -np.ones(dK.shape[0])])
+        res = factored_norm(U, signs, mass_solve) / normC
+        kchange = float(np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
+        K, Z = Knew, adi.Z
+        step = {"residual": res, "kchange": kchange, "adi_steps": adi.steps,
+                "adi_residual": adi.residuals[-1] if adi.residuals else float("nan"),
+                "adi_converged": adi.converged, "rank": Z.shape[1], "seconds": time.perf_counter() - ts,
+                "shifts": len(p)}
+        hist.steps.append(step)
+        _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
+                  f"ADI steps {adi.steps:4d}  rank {Z.shape[1]:5d}  {step['seconds']:.2f} s", verbose)
+        if not np.isfinite(res):
+            break
+        if res < tol or (kchange_tol is not None and kchange < kchange_tol):
+            hist.converged = True
+            break
+        if mode == "projection":
+            # start the next Newton step from the shifts of this step's last pass
+            last = projection_shifts(sys, adi.Z[:, -min(adi.Z.shape[1], 4 * W.shape[1]):], K=K)
+            p = last if last.size else p
+    hist.timings["newton"] = time.perf_counter() - t0
+    S = LowRankFactor(Z)
+    t0 = time.perf_counter()
+    E = eigs_near(sys, eig_shifts, K=K)
+    hist.timings["closed_loop"] = time.perf_counter() - t0
+    hist.solver = sys.saddle.stats.as_dict()
+    result = LQRResult(K, S, E, hist)
+    if not hist.converged:
+        msg = (f"Newton-ADI did not converge in {len(hist.steps)} steps: last relative residual "
+               f"{hist.final_residual:.3e} (tol {tol:.1e})")
+        if on_failure == "raise":
+            raise ConvergenceError(msg, history=hist, result=result)
+        warnings.warn(msg, RuntimeWarning, stacklevel=2)
+    if np.any(E.real >= 0):
+        raise StabilityError(f"computed K does not stabilise: closed-loop eigenvalues {E[E.real >= 0]}")
+    return result
+
+
+def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "newton-adi", tol: float = 1e-10,
+        maxiter: int = 30, shifts="penzl", backend: str | None = None, verbose: bool = False, **kwargs) -> LQRResult:
+    """Riccati feedback ``u = −K z`` of the index-2 system, in the style of ``control.lqr``.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    lam : float
+        Output weight ``λ > 0`` of the cost ``½∫ λ‖y‖² + ‖u‖² dt``.
+    K0 : ndarray, optional
+        Initial stabilising feedback (default: computed from the Bernoulli equation when the
+        open loop is unstable, see the history's ``K0_source``).
+    method : {'newton-adi'}
+        Algorithm.
+    tol : float
+        Relative Riccati residual tolerance.
+    maxiter : int
+        Newton steps at most.
+    shifts : {'penzl', 'projection'} or array_like
+        ADI shift strategy.
+    backend : {'auto', 'pardiso', 'superlu'}, optional
+        Switch the system's saddle-point backend before solving.
+    verbose : bool
+        Print a progress line per Newton step.
+    **kwargs
+        Passed to :func:`newton_adi` (``adi_tol``, ``kchange_tol``, ``on_failure``, ...).
+
+    Returns
+    -------
+    K : ndarray, (n_r, n_v)
+    S : LowRankFactor
+        ``X ≈ S.Z S.Zᵀ``.
+    E : ndarray
+        Closed-loop finite eigenvalues nearest the imaginary axis (all in the left half-plane).
+
+    The returned tuple also has ``.history`` (:class:`NewtonHistory`).
+    """
+    if backend is not None:
+        from ..linalg.backends import resolve_backend
+
+        sys.saddle.backend = resolve_backend(backend, sys.n_v + sys.n_p)
+        sys.saddle.clear()
+    if method != "newton-adi":
+        raise ControlArgument(f"method must be 'newton-adi', got {method!r}")
+    return newton_adi(sys, lam, K0=K0, tol=tol, maxiter=maxiter, shifts=shifts, verbose=verbose, **kwargs)
+
+
+def care(sys, lam: float = 1.0, **kwargs):
+    """Solve the projected GARE; returns ``(S, E, K)`` like ``control.care``'s ``(X, L, G)``."""
+    K, S, E = lqr(sys, lam, **kwargs)
+    return S, E, K

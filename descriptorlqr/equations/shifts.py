@@ -1,0 +1,141 @@
+"""ADI shift parameters: Penzl's heuristic on Ritz values, and projection shifts.
+
+Ritz values come from Arnoldi processes on the *projected* operator ``Πᵀ M⁻¹ 𝒜`` and its
+inverse, applied by saddle-point solves only, so the infinite eigenvalues of the index-2
+pencil never enter (section 3.2).  ``𝒜`` is ``(A − BK)ᵀ`` (``transpose=True``) or ``A − BK``.
+Shifts lie in the open left half-plane; complex ones come in adjacent conjugate pairs.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+__all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts"]
+
+log = logging.getLogger(__name__)
+
+
+def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, inner=None) -> np.ndarray:
+    n = v0.size
+    steps = min(steps, n - 1)
+    V = np.zeros((n, steps + 1))
+    Hm = np.zeros((steps + 1, steps))
+    V[:, 0] = v0 / np.linalg.norm(v0)
+    for j in range(steps):
+        w = apply(V[:, j])
+        for _ in range(2):  # re-orthogonalise
+            h = V[:, : j + 1].T @ w
+            w = w - V[:, : j + 1] @ h
+            Hm[: j + 1, j] += h
+        Hm[j + 1, j] = np.linalg.norm(w)
+        if Hm[j + 1, j] < 1e-12 * np.abs(Hm[: j + 1, j]).max():
+            steps = j + 1
+            break
+        V[:, j + 1] = w / Hm[j + 1, j]
+    return np.linalg.eigvals(Hm[:steps, :steps])
+
+
+def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = 30, km: int = 20, seed: int = 0) -> np.ndarray:
+    """Ritz values of the projected (closed-loop) operator: ``kp`` forward and ``km`` inverse steps."""
+    sad = sys.saddle
+    B = sys.B if K is not None else None
+    if transpose:
+        def op(x):
+            ax = sys.A.T @ x - (K.T @ (B.T @ x) if K is not None else 0)
+            return sad.solve_mass(ax)
+    else:
+        def op(x):
+            ax = sys.A @ x - (B @ (K @ x) if K is not None else 0)
+            return sad.solve_mass(ax)
+
+    def inv(x):
+        return sad.solve(0.0, sys.M @ x, transpose=transpose, K=K, B=B)
+
+    rng = np.random.default_rng(seed)
+    v0 = sad.solve_mass(sys.M @ rng.standard_normal(sys.n_v))
+    rp = _arnoldi_ritz(op, v0, kp)
+    rm = _arnoldi_ritz(inv, v0, km)
+    rm = rm[np.abs(rm) > 1e-300]
+    return np.concatenate([rp, 1.0 / rm])
+
+
+def normalize_shifts(p: np.ndarray) -> np.ndarray:
+    """Stable shifts with adjacent conjugate pairs (unstable candidates are mirrored)."""
+    p = np.asarray(p, dtype=complex)
+    p = np.where(p.real >= 0, -np.abs(p.real) - 1e-12 * np.abs(p) + 1j * p.imag, p)
+    p = p[np.isfinite(p)]
+    tol = 1e-8
+    out, used = [], np.zeros(p.size, bool)
+    for i, z in enumerate(p):
+        if used[i]:
+            continue
+        used[i] = True
+        if abs(z.imag) <= tol * abs(z):
+            out.append(complex(z.real, 0.0))
+            continue
+        z = complex(z.real, abs(z.imag))
+        out.extend([z, z.conjugate()])
+        near = (np.abs(p - z.conjugate()) <= 1e-6 * abs(z)) | (np.abs(p - z) <= 1e-6 * abs(z))
+        j = np.flatnonzero(~used & near)
+        if j.size:
+            used[j[0]] = True
+    return np.array(out)
+
+
+def select_penzl(candidates: np.ndarray, num: int) -> np.ndarray:
+    """Penzl's heuristic: greedily pick shifts from ``candidates`` minimising the ADI rational function."""
+    cand = np.asarray(candidates, dtype=complex)
+    cand = cand[cand.real < 0]
+    if cand.size == 0:
+        raise ValueError("no stable Ritz values to choose ADI shifts from")
+    if cand.size <= num:
+        return normalize_shifts(cand)
+
+    def sfun(x, P):
+        return np.prod(np.abs((x[:, None] - P[None, :]) / (x[:, None] + P[None, :])), axis=1)
+
+    # first shift: the candidate that minimises the maximum of |s| over all candidates
+    vals = [np.max(sfun(cand, np.array([p, p.conjugate()]) if p.imag else np.array([p]))) for p in cand]
+    P = [cand[int(np.argmin(vals))]]
+    if P[0].imag:
+        P.append(P[0].conjugate())
+    while len(P) < num:
+        s = sfun(cand, np.array(P))
+        p = cand[int(np.argmax(s))]
+        P.append(p)
+        if p.imag:
+            P.append(p.conjugate())
+    return normalize_shifts(np.array(P))
+
+
+def penzl_shifts(sys, *, K=None, transpose: bool = True, num: int = 20, kp: int = 40, km: int = 30,
+                 seed: int = 0) -> np.ndarray:
+    """Penzl shifts for the projected closed-loop operator (see :func:`ritz_values`)."""
+    r = ritz_values(sys, K=K, transpose=transpose, kp=kp, km=km, seed=seed)
+    unstable = r[r.real >= 0]
+    if unstable.size:
+        log.warning("discarding %d Ritz values in the closed right half-plane", unstable.size)
+    return select_penzl(r, num)
+
+
+def projection_shifts(sys, V: np.ndarray, *, K=None, transpose: bool = True, max_shifts: int = 20) -> np.ndarray:
+    """Self-generating shifts: Ritz values of the pencil on ``span V`` (``V`` in ``ker Gᵀ``)."""
+    V = np.asarray(V)
+    if np.iscomplexobj(V):
+        V = np.hstack([V.real, V.imag])
+    Q, R = np.linalg.qr(V)
+    d = np.abs(np.diag(R))
+    Q = Q[:, d > 1e-12 * d.max()] if d.size else Q
+    AQ = (sys.A.T @ Q if transpose else sys.A @ Q)
+    if K is not None:
+        AQ = AQ - (K.T @ (sys.B.T @ Q) if transpose else sys.B @ (K @ Q))
+    import scipy.linalg as sla
+
+    theta = sla.eigvals(Q.T @ AQ, Q.T @ (sys.M @ Q))
+    theta = theta[np.isfinite(theta)]
+    theta = np.where(theta.real >= 0, -np.abs(theta.real) + 1j * theta.imag, theta)
+    theta = theta[np.argsort(-np.abs(theta))]
+    p = normalize_shifts(theta)
+    return p[:max_shifts] if p.size <= max_shifts or p[max_shifts - 1].imag == 0 else p[: max_shifts - 1]

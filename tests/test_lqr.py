@@ -1,0 +1,189 @@
+"""Large-scale LQR against dense python-control on the projected level-0 model."""
+
+import numpy as np
+import pytest
+
+import descriptorlqr as dl
+from descriptorlqr.equations.bernoulli import bernoulli_sign
+from descriptorlqr.equations.dense import lqr_dense, lyap_dense, verify
+from descriptorlqr.equations.lyapunov import lyap
+from descriptorlqr.equations.shifts import penzl_shifts
+from descriptorlqr.linalg.backends import available_backends
+from descriptorlqr.linalg.saddle import SaddlePointSolver
+from descriptorlqr.spectrum import eigs_near
+
+
+@pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
+@pytest.mark.parametrize("lam", [0.1, 1.0, 2.0])
+def test_newton_adi_matches_dense_care(model_factory, Re, lam):
+    sys = model_factory(Re).sys
+    res = sys.lqr(lam=lam)
+    K, S, E = res
+    Kd, _, Ed = lqr_dense(sys, lam)
+    err = np.linalg.norm(K - Kd) / np.linalg.norm(Kd)
+    check = verify(sys, K, lam, S, compare=False)
+    print(f"Re={Re:g} lam={lam:g}: |K-Kd|/|Kd|={err:.2e}, residual {res.history.final_residual:.2e} "
+          f"(dense {check.residual:.2e}), Newton {len(res.history.steps)}, K0 {res.history.K0_source}, "
+          f"max Re(E) {check.closed_loop.real.max():.3f}")
+    assert err <= 1e-6
+    assert res.history.final_residual <= 1e-10
+    assert check.residual <= 1e-10
+    # the factored residual is the dense projected residual
+    assert check.residual == pytest.approx(res.history.final_residual, rel=1e-3, abs=1e-13)
+    assert check.stable and np.all(E.real < 0)
+    assert res.history.K0_source == ("zero" if Re < 250 else "bernoulli")
+
+
+def test_lyapunov_adi_matches_dense(model_factory):
+    sys = model_factory(100.0).sys
+    W = sys.C.T
+    S = lyap(sys, W, tol=1e-13)
+    T = sys.nullspace_basis()
+    ZT = T.T @ (sys.M @ S.Z)
+    X = ZT @ ZT.T
+    Xd = lyap_dense(sys, sys.project_dual(W))
+    err = np.linalg.norm(X - Xd) / np.linalg.norm(Xd)
+    print(f"ADI vs dense Lyapunov: {err:.2e} with rank {S.rank}")
+    assert err <= 1e-8
+    assert np.isrealobj(S.Z)
+
+
+def test_lyapunov_controllability_form(model_factory):
+    sys = model_factory(100.0).sys
+    S = sys.lyap(sys.B, transpose=False, tol=1e-13)
+    T = sys.nullspace_basis()
+    ZT = T.T @ (sys.M @ S.Z)
+    Xd = lyap_dense(sys, sys.project_dual(sys.B), transpose=False)
+    assert np.linalg.norm(ZT @ ZT.T - Xd) / np.linalg.norm(Xd) <= 1e-8
+
+
+@pytest.mark.parametrize("Re", [300.0, 500.0])
+def test_bernoulli_K0_mirrors_unstable_eigenvalues(model_factory, Re):
+    sys = model_factory(Re).sys
+    b = sys.bernoulli()
+    assert b.eigenvalues.size == 2
+    open_loop = eigs_near(sys, k=12)
+    closed = eigs_near(sys, k=12, K=b.K0)
+    mirrored = -b.eigenvalues.real + 1j * b.eigenvalues.imag
+    for z in mirrored:
+        d = np.min(np.abs(closed - z))
+        print(f"mirrored {z:.6f}: distance {d:.1e}")
+        assert d < 1e-8 * abs(z)
+    stable_open = open_loop[open_loop.real < 0]
+    # nothing else moved (compare the eigenvalues both computations found)
+    common = [z for z in stable_open if np.min(np.abs(closed - z)) < 1e-2]
+    assert len(common) >= len(stable_open) - 4
+    for z in common:
+        assert np.min(np.abs(closed - z)) < 1e-8 * max(1, abs(z))
+    assert np.all(closed.real < 0)
+
+
+def test_bernoulli_sign_solves_small_equation():
+    rng = np.random.default_rng(5)
+    A = np.diag([0.3 + 2j, 0.3 - 2j, 1.0]) + 0.1 * rng.standard_normal((3, 3))
+    B = rng.standard_normal((3, 2))
+    E = np.eye(3) + 0.1 * rng.standard_normal((3, 3))
+    X = bernoulli_sign(A, B, E)
+    R = A.conj().T @ X @ E + E.conj().T @ X @ A - E.conj().T @ X @ B @ B.conj().T @ X @ E
+    assert np.abs(R).max() < 1e-10 * np.abs(X).max()
+    cl = np.linalg.eigvals(np.linalg.solve(E, A - B @ B.conj().T @ X @ E))
+    ol = np.linalg.eigvals(np.linalg.solve(E, A))
+    np.testing.assert_allclose(np.sort_complex(cl), np.sort_complex(-ol.conj()), atol=1e-9)
+
+
+@pytest.mark.parametrize("q", [-0.7, -0.7 + 2.5j])
+@pytest.mark.parametrize("transpose", [True, False])
+def test_backends_agree(model_factory, q, transpose, rng):
+    sys = model_factory(300.0).sys
+    names = available_backends()
+    K = 1e-2 * rng.standard_normal((2, sys.n_v))
+    rhs = rng.standard_normal((sys.n_v, 3))
+    sols = {}
+    for name in names:
+        sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend=name)
+        sols[name] = sad.solve(q, rhs, transpose=transpose, K=K, B=sys.B)
+    ref = sols["superlu"]
+    for name, x in sols.items():
+        assert np.linalg.norm(x - ref) / np.linalg.norm(ref) <= 1e-12, name
+    # the SMW solve is the solve with the dense low-rank update
+    import scipy.sparse as sp
+
+    Ablk = (sys.A.T - K.T @ sys.B.T) if transpose else (sys.A - sys.B @ K)
+    F = np.block([[Ablk + q * sys.M.toarray(), sys.G.toarray()], [sys.G.T.toarray(), np.zeros((sys.n_p, sys.n_p))]])
+    full = np.linalg.solve(F, np.vstack([rhs, np.zeros((sys.n_p, 3))]))[: sys.n_v]
+    assert np.linalg.norm(full - ref) / np.linalg.norm(full) <= 1e-10
+    assert sp.issparse(sys.A)
+
+
+def test_factor_cache_reuses_and_respects_budget(model_factory, rng):
+    sys = model_factory(100.0).sys
+    sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu")
+    x = rng.standard_normal(sys.n_v)
+    for q in (-1.0, -2.0, -1.0):
+        sad.solve(q, x)
+    assert sad.stats.misses == 2 and sad.stats.hits == 1
+    one = sad.cached_bytes / 2
+    small = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu", memory_budget=int(1.5 * one))
+    for q in (-1.0, -2.0, -3.0):
+        small.solve(q, x)
+    assert small.stats.evictions == 2 and len(small._cache) == 1
+
+
+def test_shifts_are_stable_and_paired(model_factory):
+    sys = model_factory(100.0).sys
+    p = penzl_shifts(sys, num=12)
+    assert np.all(p.real < 0)
+    i = 0
+    while i < p.size:
+        if p[i].imag != 0:
+            assert p[i + 1] == np.conj(p[i])
+            i += 2
+        else:
+            i += 1
+
+
+def test_bad_input_errors(model_factory):
+    sys = model_factory(300.0).sys
+    with pytest.raises(dl.ControlArgument, match="lam must be a positive"):
+        sys.lqr(lam=0.0)
+    with pytest.raises(dl.ControlArgument, match="lam must be a positive"):
+        sys.lqr(lam=-1.0)
+    with pytest.raises(dl.ControlDimension, match="K0 must have shape"):
+        sys.lqr(lam=1.0, K0=np.zeros((3, 5)))
+    with pytest.raises(dl.StabilityError, match="K0 does not stabilise"):
+        sys.lqr(lam=1.0, K0=np.zeros((2, sys.n_v)))
+    K0 = np.zeros((2, sys.n_v))
+    K0[0, 0] = np.nan
+    with pytest.raises(dl.ControlArgument, match="K0 has non-finite"):
+        sys.lqr(lam=1.0, K0=K0)
+
+
+def test_nonconvergence_carries_history(model_factory):
+    sys = model_factory(100.0).sys
+    with pytest.raises(dl.ConvergenceError) as info:
+        sys.lqr(lam=1.0, maxiter=1)
+    assert len(info.value.history.steps) == 1
+    assert info.value.result.K.shape == (2, sys.n_v)
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        res = sys.lqr(lam=1.0, maxiter=1, on_failure="warn")
+    assert not res.history.converged
+
+
+def test_user_K0_and_kchange_criterion(model_factory):
+    sys = model_factory(300.0).sys
+    K0 = sys.stabilize()
+    res = sys.lqr(lam=1.0, K0=K0, tol=1e-14, kchange_tol=1e-8, maxiter=30)
+    assert res.history.K0_source == "user"
+    assert res.history.steps[-1]["kchange"] < 1e-8
+    Kd, _, _ = lqr_dense(sys, 1.0)
+    assert np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) < 1e-6
+
+
+def test_care_and_lowrank_factor(model_factory):
+    sys = model_factory(100.0).sys
+    S, E, K = dl.care(sys, lam=1.0)
+    assert S.Z.shape[0] == sys.n_v and S.rank == S.Z.shape[1]
+    v = np.ones(sys.n_v)
+    np.testing.assert_allclose(S @ v, S.Z @ (S.Z.T @ v))
+    Kx = sys.B.T @ (S @ (sys.M @ np.eye(sys.n_v)[:, :3]))
+    np.testing.assert_allclose(Kx, K[:, :3], rtol=1e-8, atol=1e-12)
