@@ -94,12 +94,13 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     return (lam, V) if vectors else lam
 
 
-def eigs_near(sys, shifts=DEFAULT_SHIFTS, k: int = 12, *, K: np.ndarray | None = None) -> np.ndarray:
+def eigs_near(sys, shifts=DEFAULT_SHIFTS, k: int = 12, *, K: np.ndarray | None = None,
+              tol: float = 1e-10) -> np.ndarray:
     """Finite eigenvalues nearest each shift (conjugates added), without duplicates."""
     k = min(k, sys.nstates - 3)
     lams = []
     for s in shifts:
-        lam = finite_eigs(sys, k=k, sigma=s, K=K)
+        lam = finite_eigs(sys, k=k, sigma=s, K=K, tol=tol)
         lams.append(lam)
         if complex(s).imag != 0:
             lams.append(lam.conj())
@@ -133,13 +134,30 @@ def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIF
     lam, H = _unique(lam, H)
     W = np.zeros_like(H, dtype=complex)
     for i, li in enumerate(lam):
-        # left eigenvector: right eigenvector of the transposed pencil at conj... one shift near li
-        ml, Vl = finite_eigs(sys, k=1, sigma=li + 1e-6 * (1 + abs(li)), K=K, vectors=True,
-                             transpose=True, tol=tol)
-        if abs(ml[0] - li) > 1e-6 * max(1.0, abs(li)):
-            raise ConvergenceError(f"left eigenvector for eigenvalue {li} not found (got {ml[0]})")
-        W[:, i] = Vl[:, 0].conj()
+        if i > 0 and abs(li - np.conj(lam[i - 1])) <= 1e-8 * abs(li):
+            W[:, i] = W[:, i - 1].conj()  # left eigenvector of the conjugate eigenvalue
+            continue
+        W[:, i] = _left_eigenvector(sys, li, H[:, i], K)
     return lam, H.astype(complex), W
+
+
+def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 3) -> np.ndarray:
+    """Left eigenvector ``ω`` (``ωᴴ A = λ ωᴴ M`` on ``ker Gᵀ``) by inverse iteration on the transposed pencil.
+
+    One factorisation at (almost exactly) the known eigenvalue; the iteration converges in a
+    step or two.  ``ω`` is scaled so that ``ωᴴ M right = 1``.
+    """
+    q = -(lam + 1e-10 * (1 + abs(lam)))
+    B = sys.B if K is not None else None
+    y = sys.saddle.solve_mass(sys.M @ right.conj())
+    for _ in range(steps):
+        y = sys.saddle.solve(q, sys.M @ y, transpose=True, K=K, B=B)
+        y /= np.linalg.norm(y)
+    omega = y.conj()
+    scale = omega.conj() @ (sys.M @ right)
+    if abs(scale) < 1e-12 * np.linalg.norm(omega) * np.linalg.norm(sys.M @ right):
+        raise ConvergenceError(f"left and right eigenvectors of {lam} are M-orthogonal: defective eigenvalue?")
+    return omega / np.conj(scale)
 
 
 def _unique(lam, H, rtol=1e-8):

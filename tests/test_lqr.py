@@ -187,3 +187,23 @@ def test_care_and_lowrank_factor(model_factory):
     np.testing.assert_allclose(S @ v, S.Z @ (S.Z.T @ v))
     Kx = sys.B.T @ (S @ (sys.M @ np.eye(sys.n_v)[:, :3]))
     np.testing.assert_allclose(Kx, K[:, :3], rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
+def test_radi_matches_dense_and_newton(model_factory, Re):
+    sys = model_factory(Re).sys
+    res = sys.lqr(lam=1.0, method="radi")
+    Kd, _, _ = lqr_dense(sys, 1.0)
+    err = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)
+    check = verify(sys, res.K, 1.0, res.S, compare=False)
+    print(f"RADI Re={Re:g}: |K-Kd|/|Kd| = {err:.2e}, residual {res.history.final_residual:.2e} "
+          f"(dense {check.residual:.2e}), {res.history.steps[0]['adi_steps']} steps")
+    assert err <= 1e-7
+    assert res.history.final_residual <= 1e-10 and check.residual <= 1e-10
+    assert check.stable
+
+
+def test_radi_rejects_user_K0(model_factory):
+    sys = model_factory(300.0).sys
+    with pytest.raises(dl.ControlArgument, match="radi"):
+        sys.lqr(lam=1.0, method="radi", K0=np.zeros((2, sys.n_v)))

@@ -85,6 +85,18 @@ class BernoulliResult:
     X0: np.ndarray
     K0: np.ndarray
 
+    def factor(self) -> np.ndarray:
+        """Real ``Z0`` with ``Z0 Z0ᵀ = W X0 Wᴴ`` (the lifted Bernoulli solution, rank ``n_us``)."""
+        n = self.eigenvalues.size
+        if n == 0:
+            return np.zeros((self.W.shape[0], 0))
+        Wr = np.hstack([self.W.real, self.W.imag])
+        J = np.vstack([np.eye(n), 1j * np.eye(n)])
+        mid = (J @ self.X0 @ J.conj().T).real
+        d, U = np.linalg.eigh(0.5 * (mid + mid.T))
+        keep = d > 1e-14 * max(d.max(), 1e-300)
+        return Wr @ (U[:, keep] * np.sqrt(d[keep]))
+
 
 def bernoulli(sys, *, shifts=(0.5, 0.5 + 3j, 0.5 + 6j), k: int = 12) -> BernoulliResult:
     """Solve (2.14) on the unstable eigenspace of ``sys`` and build ``K0``.

@@ -95,9 +95,10 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     mass_solve = sys.saddle.solve_plain_mass
     Bsmw = sys.B if K is not None else None
     Wj = np.array(W, dtype=float)
+    MinvW = mass_solve(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
     ones = np.ones(Wj.shape[1])
     if norm0 is None:
-        norm0 = factored_norm(Wj, ones, mass_solve)
+        norm0 = factored_norm(Wj, ones, MinvU=MinvW)
     norm0 = max(norm0, 1e-300)
     blocks = []
     Kacc = None if accumulate is None else np.zeros((accumulate.shape[1], sys.n_v))
@@ -119,6 +120,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         if p.imag == 0:
             p = p.real
             Wj = Wj - 2.0 * p * (sys.M @ V.real)
+            MinvW = MinvW - 2.0 * p * V.real
             blk = np.sqrt(-2.0 * p) * V.real
             steps += 1
             i += 1
@@ -127,6 +129,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             delta = p.real / p.imag
             re = V.real + delta * V.imag
             Wj = Wj + gamma**2 * (sys.M @ re)
+            MinvW = MinvW + gamma**2 * re
             blk = np.hstack([gamma * re, gamma * np.sqrt(delta**2 + 1.0) * V.imag])
             steps += 2
             i += 2  # the conjugate shift is adjacent and needs no solve of its own
@@ -137,7 +140,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             Kacc = Kacc + dK
             rel_k = np.linalg.norm(dK) / max(np.linalg.norm(Kacc), 1e-300)
             res.kchange.append(float(rel_k))
-        r = factored_norm(Wj, ones, mass_solve) / norm0
+        r = factored_norm(Wj, ones, MinvU=MinvW) / norm0
         res.residuals.append(float(r))
         if not np.isfinite(r):
             break

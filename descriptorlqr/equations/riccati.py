@@ -27,7 +27,7 @@ from .bernoulli import bernoulli
 from .lyapunov import lradi
 from .shifts import penzl_shifts, projection_shifts
 
-__all__ = ["lqr", "care", "newton_adi", "NewtonHistory", "LQRResult"]
+__all__ = ["lqr", "care", "newton_adi", "radi_lqr", "NewtonHistory", "LQRResult"]
 
 log = logging.getLogger(__name__)
 
@@ -107,8 +107,104 @@ def _progress(msg: str, verbose: bool) -> None:
         print(msg, flush=True)
 
 
+def _initial_feedback(sys, K0, eig_shifts, verbose, hist):
+    """``K0`` as given (checked to stabilise), or zero / Bernoulli; records the choice in ``hist``."""
+    t0 = time.perf_counter()
+    bern = None
+    if K0 is None:
+        bern = bernoulli(sys, shifts=eig_shifts)
+        K = bern.K0
+        hist.open_loop_unstable = bern.eigenvalues
+        hist.K0_source = "bernoulli" if bern.eigenvalues.size else "zero"
+        if bern.eigenvalues.size:
+            _progress(f"open loop has {bern.eigenvalues.size} unstable eigenvalue(s) "
+                      f"{np.round(bern.eigenvalues, 4)}; K0 from the Bernoulli equation", verbose)
+    else:
+        K = sys.project_dual(K0.T).T  # only the Leray part of K0 acts on ker Gᵀ
+        hist.K0_source = "user"
+        unstable = eigs_near(sys, eig_shifts, K=K)
+        unstable = unstable[unstable.real > 0]
+        if unstable.size:
+            raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues {np.round(unstable, 6)} "
+                                 "have positive real part")
+    hist.timings["initial_feedback"] = time.perf_counter() - t0
+    return K, bern
+
+
+def _finish(sys, K, S, hist, tol, on_failure, eig_shifts, what):
+    t0 = time.perf_counter()
+    E = eigs_near(sys, eig_shifts, K=K)
+    hist.timings["closed_loop"] = time.perf_counter() - t0
+    hist.solver = sys.saddle.stats.as_dict()
+    result = LQRResult(K, S, E, hist)
+    if not hist.converged:
+        msg = (f"{what} did not converge in {len(hist.steps)} steps: last relative residual "
+               f"{hist.final_residual:.3e} (tol {tol:.1e})")
+        if on_failure == "raise":
+            raise ConvergenceError(msg, history=hist, result=result)
+        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+    if np.any(E.real >= 0):
+        raise StabilityError(f"computed K does not stabilise: closed-loop eigenvalues {E[E.real >= 0]}")
+    return result
+
+
+def _shift_setup(sys, K, shifts, num_shifts, hist):
+    t0 = time.perf_counter()
+    if isinstance(shifts, str):
+        if shifts not in ("penzl", "projection", "hamiltonian"):
+            raise ControlArgument(f"shifts must be 'penzl', 'projection', 'hamiltonian' or an array, got {shifts!r}")
+        p = penzl_shifts(sys, K=K, num=num_shifts)
+        mode = shifts
+    else:
+        p = np.asarray(shifts, dtype=complex)
+        mode = "given"
+    hist.shifts = p
+    hist.timings["shifts"] = time.perf_counter() - t0
+    return p, mode
+
+
+def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10, maxiter: int = 3000,
+             shifts="penzl", num_shifts: int = 20, verbose: bool = False, on_failure: str = "raise",
+             eig_shifts=DEFAULT_SHIFTS) -> LQRResult:
+    """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); same interface as :func:`newton_adi`.
+
+    ``shifts='penzl'`` cycles Penzl shifts (cached factorisations); ``'hamiltonian'`` renews
+    them from the projected Hamiltonian after each pass.  A user ``K0`` is not supported
+    (RADI needs ``R(X0) = λCᵀC``, which holds for ``K0 = 0`` and the Bernoulli feedback).
+    """
+    from .radi import radi
+
+    if K0 is not None:
+        raise ControlArgument("method='radi' computes K0 itself (zero or Bernoulli); pass K0 to 'newton-adi'")
+    _check_inputs(sys, lam, None)
+    hist = NewtonHistory()
+    K, bern = _initial_feedback(sys, None, eig_shifts, verbose, hist)
+    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+    p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
+    t0 = time.perf_counter()
+    last = [0]
+
+    def report(step, res):
+        if verbose and step - last[0] >= 50:
+            last[0] = step
+            _progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {time.perf_counter() - t0:.2f} s", True)
+
+    K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter,
+                                     renew="hamiltonian" if mode == "hamiltonian" else None, progress=report)
+    hist.timings["radi"] = time.perf_counter() - t0
+    Z0 = bern.factor() if bern is not None else np.zeros((sys.n_v, 0))
+    Zall = np.hstack([Z0, Z])
+    hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
+                       "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= tol, "rank": Zall.shape[1],
+                       "seconds": hist.timings["radi"], "shifts": len(p), "radi_residuals": residuals})
+    hist.converged = bool(residuals[-1] <= tol)
+    _progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {Zall.shape[1]}, "
+              f"{hist.timings['radi']:.2f} s", verbose)
+    return _finish(sys, K, LowRankFactor(Zall), hist, tol, on_failure, eig_shifts, "RADI")
+
+
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
-               kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | None = None,
+               kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str | None = None,
                adi_maxiter: int = 600, shifts="penzl", num_shifts: int = 20, verbose: bool = False,
                on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS) -> LQRResult:
     """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2).
@@ -127,9 +223,14 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         Alternatively stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's rule).
     maxiter : int
         Newton steps at most.
-    adi_tol : float, optional
-        ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂`` (default
-        ``tol / 10``, so that the inner error does not limit the outer one).
+    adi_tol : float or 'adaptive', optional
+        ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂``.  A number
+        fixes it for every step (the default ``None`` means ``tol / 10``, which keeps the inner
+        error from limiting the outer one); ``'adaptive'`` ties it to the current Riccati residual,
+        ``max(tol/10, 0.1·res_{m−1})`` (inexact Newton with linear forcing; both the Bernoulli
+        ``K0`` and ``K0 = 0`` have relative residual 1), and falls back to ``tol / 10`` if
+        the residual grows.  Measured on level 1, Re = 500: adaptive 16 Newton steps / 2400 ADI
+        steps vs fixed 8 / 2744 and no faster without a line search, hence not the default.
     shifts : {'penzl', 'projection'} or array_like
         ADI shifts: Penzl's heuristic once for the initial closed loop, projection shifts
         renewed each Newton step, or given values (used cyclically).
@@ -140,60 +241,36 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
     hist = NewtonHistory()
-    t0 = time.perf_counter()
-    if K0 is None:
-        bern = bernoulli(sys, shifts=eig_shifts)
-        K = bern.K0
-        hist.open_loop_unstable = bern.eigenvalues
-        hist.K0_source = "bernoulli" if bern.eigenvalues.size else "zero"
-        if bern.eigenvalues.size:
-            _progress(f"open loop has {bern.eigenvalues.size} unstable eigenvalue(s) "
-                      f"{np.round(bern.eigenvalues, 4)}; K0 from the Bernoulli equation", verbose)
-    else:
-        K = sys.project_dual(K0.T).T  # only the Leray part of K0 acts on ker Gᵀ
-        hist.K0_source = "user"
-    if hist.K0_source != "zero":
-        unstable = eigs_near(sys, eig_shifts, K=K)
-        unstable = unstable[unstable.real > 0]
-        if unstable.size:
-            raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues {np.round(unstable, 6)} "
-                                 "have positive real part")
-    hist.timings["initial_feedback"] = time.perf_counter() - t0
+    K, _ = _initial_feedback(sys, K0, eig_shifts, verbose, hist)
 
-    t0 = time.perf_counter()
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
-    mass_solve = sys.saddle.solve_plain_mass
-    normC = factored_norm(Cp, np.ones(Cp.shape[1]), mass_solve)
-    if isinstance(shifts, str):
-        if shifts not in ("penzl", "projection"):
-            raise ControlArgument(f"shifts must be 'penzl', 'projection' or an array, got {shifts!r}")
-        mode = shifts
-        p = penzl_shifts(sys, K=K, num=num_shifts)
-    else:
-        mode = "given"
-        p = np.asarray(shifts, dtype=complex)
-    hist.shifts = p
-    hist.timings["shifts"] = time.perf_counter() - t0
+    normC = factored_norm(Cp, np.ones(Cp.shape[1]), sys.saddle.solve_plain_mass)
+    p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
+    adaptive = isinstance(adi_tol, str) and adi_tol == "adaptive"
     adi_tol = tol / 10 if adi_tol is None else adi_tol
+    if not adaptive and not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
+        raise ControlArgument(f"adi_tol must be 'adaptive' or a number in (0, 1), got {adi_tol!r}")
+    step_tol = 0.1 if adaptive else adi_tol
+    prev_res = 1.0
 
     t0 = time.perf_counter()
     Z = np.zeros((sys.n_v, 0))
     for m in range(1, maxiter + 1):
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
-        adi = lradi(sys, W, p, K=K, tol=adi_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
+        adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
                     renew_shifts=mode == "projection")
         Knew = adi.K
         dK = Knew - K
         U = np.hstack([adi.W, dK.T])
         signs = np.concatenate([np.ones(adi.W.shape[1]), -np.ones(dK.shape[0])])
-        res = factored_norm(U, signs, mass_solve) / normC
+        res = factored_norm(U, signs, sys.saddle.solve_plain_mass) / normC
         kchange = float(np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
         K, Z = Knew, adi.Z
         step = {"residual": res, "kchange": kchange, "adi_steps": adi.steps,
                 "adi_residual": adi.residuals[-1] if adi.residuals else float("nan"),
-                "adi_converged": adi.converged, "rank": Z.shape[1], "seconds": time.perf_counter() - ts,
-                "shifts": len(p)}
+                "adi_converged": adi.converged, "adi_tol": step_tol, "rank": Z.shape[1],
+                "seconds": time.perf_counter() - ts, "shifts": len(p)}
         hist.steps.append(step)
         _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
                   f"ADI steps {adi.steps:4d}  rank {Z.shape[1]:5d}  {step['seconds']:.2f} s", verbose)
@@ -202,26 +279,15 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         if res < tol or (kchange_tol is not None and kchange < kchange_tol):
             hist.converged = True
             break
+        if adaptive:
+            step_tol = tol / 10 if res > prev_res else max(tol / 10, 0.1 * res)
+        prev_res = res
         if mode == "projection":
             # start the next Newton step from the shifts of this step's last pass
             last = projection_shifts(sys, adi.Z[:, -min(adi.Z.shape[1], 4 * W.shape[1]):], K=K)
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
-    S = LowRankFactor(Z)
-    t0 = time.perf_counter()
-    E = eigs_near(sys, eig_shifts, K=K)
-    hist.timings["closed_loop"] = time.perf_counter() - t0
-    hist.solver = sys.saddle.stats.as_dict()
-    result = LQRResult(K, S, E, hist)
-    if not hist.converged:
-        msg = (f"Newton-ADI did not converge in {len(hist.steps)} steps: last relative residual "
-               f"{hist.final_residual:.3e} (tol {tol:.1e})")
-        if on_failure == "raise":
-            raise ConvergenceError(msg, history=hist, result=result)
-        warnings.warn(msg, RuntimeWarning, stacklevel=2)
-    if np.any(E.real >= 0):
-        raise StabilityError(f"computed K does not stabilise: closed-loop eigenvalues {E[E.real >= 0]}")
-    return result
+    return _finish(sys, K, LowRankFactor(Z), hist, tol, on_failure, eig_shifts, "Newton-ADI")
 
 
 def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "newton-adi", tol: float = 1e-10,
@@ -236,8 +302,8 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "n
     K0 : ndarray, optional
         Initial stabilising feedback (default: computed from the Bernoulli equation when the
         open loop is unstable, see the history's ``K0_source``).
-    method : {'newton-adi'}
-        Algorithm.
+    method : {'newton-adi', 'radi'}
+        Newton–Kleinman with LR-ADI (Algorithm 2 of the paper) or RADI.
     tol : float
         Relative Riccati residual tolerance.
     maxiter : int
@@ -266,8 +332,11 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "n
 
         sys.saddle.backend = resolve_backend(backend, sys.n_v + sys.n_p)
         sys.saddle.clear()
+    if method == "radi":
+        return radi_lqr(sys, lam, K0=K0, tol=tol, maxiter=kwargs.pop("maxiter_radi", 3000), shifts=shifts,
+                        verbose=verbose, **kwargs)
     if method != "newton-adi":
-        raise ControlArgument(f"method must be 'newton-adi', got {method!r}")
+        raise ControlArgument(f"method must be 'newton-adi' or 'radi', got {method!r}")
     return newton_adi(sys, lam, K0=K0, tol=tol, maxiter=maxiter, shifts=shifts, verbose=verbose, **kwargs)
 
 

@@ -58,11 +58,15 @@ def compress_columns(Z: np.ndarray, rtol: float = 1e-14) -> np.ndarray:
     return Q @ (U[:, keep] * s[keep])
 
 
-def factored_norm(U: np.ndarray, signs: np.ndarray, mass_solve) -> float:
-    """``‖Tᵀ U diag(signs) Uᵀ T‖₂`` for projected ``U``; ``mass_solve(x) = M⁻¹ x``."""
+def factored_norm(U: np.ndarray, signs: np.ndarray, mass_solve=None, *, MinvU: np.ndarray | None = None) -> float:
+    """``‖Tᵀ U diag(signs) Uᵀ T‖₂`` for projected ``U``.
+
+    Give either ``mass_solve(x) = M⁻¹ x`` or the product ``MinvU = M⁻¹ U`` (which the ADI
+    and RADI recurrences update without solves).
+    """
     if U.shape[1] == 0:
         return 0.0
-    gram = U.T @ mass_solve(U)
+    gram = U.T @ (MinvU if MinvU is not None else mass_solve(U))
     gram = 0.5 * (gram + gram.T)
     # eigenvalues of D·gram equal those of gram^½ D gram^½ (symmetric)
     w, V = np.linalg.eigh(gram)

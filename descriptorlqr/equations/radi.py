@@ -1,0 +1,132 @@
+"""RADI for the projected GARE (Benner, Bujanović, Kürschner, Saak 2018), on the saddle-point layer.
+
+Solves ``λ CᵀC + Aᵀ X M + M X A − M X B Bᵀ X M = 0`` on ``ker Gᵀ`` as ``X = Z Y⁻¹ Zᵀ``
+with the residual in factored form, ``R(X) = R Rᵀ``, at every step — no outer Newton loop.
+An unstable system starts from the Bernoulli feedback ``K0 = Bᵀ X0 M``: since ``X0`` solves the
+Bernoulli GARE exactly, ``R(X0) = λ CᵀC`` and the iteration continues on the stable closed loop
+``A − BK0`` with the same residual factor.  Complex shift pairs are handled in real
+arithmetic (one complex solve per pair).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..linalg.lowrank import factored_norm
+
+__all__ = ["radi", "hamiltonian_shifts"]
+
+
+def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: int = 8) -> np.ndarray:
+    """Stable eigenvalues of the Hamiltonian projected onto ``span Q``, most influential first.
+
+    The influence of an eigenvector ``[x; y]`` is ``‖y‖² / |yᴴ Ep x|`` (BBKS18, sec. 4.3).
+    """
+    Q, _ = np.linalg.qr(Q)
+    Fp = Q.T @ (sys.A.T @ Q) - (Q.T @ K.T) @ (sys.B.T @ Q)
+    QB = Q.T @ sys.B
+    QR = Q.T @ R
+    Ep = Q.T @ (sys.M @ Q)
+    H = np.block([[Fp, -QB @ QB.T], [-QR @ QR.T, -Fp.T]])
+    E = sla.block_diag(Ep, Ep)
+    w, V = sla.eig(H, E)
+    ok = np.isfinite(w) & (w.real < 0)
+    w, V = w[ok], V[:, ok]
+    n = Q.shape[1]
+    infl = np.linalg.norm(V[n:], axis=0) ** 2 / np.maximum(np.abs(np.sum(V[n:].conj() * (Ep @ V[:n]), 0)), 1e-300)
+    order = np.argsort(-infl)
+    from .shifts import normalize_shifts
+
+    return normalize_shifts(w[order][:num])
+
+
+def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
+         norm0: float | None = None, renew: str | None = None, progress=None):
+    """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    Cp : ndarray, (n_v, n_a)
+    K0 : ndarray, (n_r, n_v)
+        Zero or the Bernoulli feedback (with ``R(X0) = λCᵀC``).
+    shifts : array_like
+        Initial shifts (stable, conjugate pairs adjacent), used cyclically.
+    tol : float
+        Stop when ``‖R Rᵀ‖ ≤ tol * norm0`` (projected coordinates).
+    renew : {None, 'hamiltonian'}
+        Replace the shifts after each pass by projected-Hamiltonian shifts.
+    progress : callable, optional
+        Called as ``progress(step, relres)`` after each step.
+
+    Returns
+    -------
+    K, Z, Yinv_chol, residuals, steps
+        ``X = Z L Lᵀ Zᵀ`` with ``L = Yinv_chol``; residual history relative to ``norm0``.
+    """
+    from .shifts import normalize_shifts
+
+    shifts = normalize_shifts(np.asarray(shifts, dtype=complex))
+    mass_solve = sys.saddle.solve_plain_mass
+    R = np.array(Cp, dtype=float)
+    w = R.shape[1]
+    ones = np.ones(w)
+    MinvR = mass_solve(R)  # updated by the recurrence, no further solves with M
+    norm0 = factored_norm(R, ones, MinvU=MinvR) if norm0 is None else norm0
+    K = np.array(K0, dtype=float)
+    blocks, Yblocks, residuals = [], [], []
+    i = steps = 0
+    while steps < maxiter:
+        if i >= shifts.size:
+            if renew == "hamiltonian" and blocks:
+                new = hamiltonian_shifts(sys, np.hstack(blocks[-2:]), K, R)
+                shifts = new if new.size else shifts
+            i = 0
+        s = shifts[i]
+        V = sys.saddle.solve(s, R, transpose=True, K=K, B=sys.B) * np.sqrt(-2.0 * s.real)
+        if s.imag == 0:
+            s = s.real
+            V = V.real
+            VB = V.T @ sys.B
+            Yt = np.eye(w) - (VB @ VB.T) / (2.0 * s)
+            Yi = np.linalg.inv(Yt)
+            EVY = (sys.M @ V) @ Yi
+            R = R + np.sqrt(-2.0 * s) * EVY
+            MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
+            K = K + (EVY @ VB).T
+            blocks.append(V)
+            Yblocks.append(Yt)
+            steps += 1
+            i += 1
+        else:
+            Vr, Vi = V.real, V.imag
+            VrB, ViB = Vr.T @ sys.B, Vi.T @ sys.B
+            sa = abs(s)
+            F1 = np.vstack([-s.real / sa * VrB - s.imag / sa * ViB, s.imag / sa * VrB - s.real / sa * ViB])
+            F2 = np.vstack([VrB, ViB])
+            F3 = np.vstack([s.imag / sa * np.eye(w), s.real / sa * np.eye(w)])
+            Yt = (sla.block_diag(np.eye(w), 0.5 * np.eye(w)) - (F1 @ F1.T) / (4 * s.real)
+                  - (F2 @ F2.T) / (4 * s.real) - (F3 @ F3.T) / 2)
+            VV = np.hstack([Vr, Vi])
+            Yi = np.linalg.inv(Yt)
+            EVY = (sys.M @ VV) @ Yi
+            R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
+            MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
+            K = K + (EVY @ F2).T
+            blocks.append(VV)
+            Yblocks.append(Yt)
+            steps += 2
+            i += 2
+        res = factored_norm(R, ones, MinvU=MinvR) / norm0
+        residuals.append(res)
+        if progress is not None:
+            progress(steps, res)
+        if not np.isfinite(res) or res <= tol:
+            break
+    Z = np.hstack(blocks)
+    Y = sla.block_diag(*Yblocks)
+    L = sla.cholesky(0.5 * (Y + Y.T), lower=True)
+    # X = Z Y⁻¹ Zᵀ = (Z L⁻ᵀ)(Z L⁻ᵀ)ᵀ
+    Zc = sla.solve_triangular(L, Z.T, lower=True).T
+    return K, Zc, R, residuals, steps
