@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 __all__ = ["main"]
 
@@ -37,23 +34,49 @@ def cmd_eigs(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    from .plotting import plot_spectrum, save
+def cmd_lqr(args) -> int:
+    from .io import save_feedback
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     model = _model(args)
-    s = model.sizes()
-    print(f"sizes: n_v={s['n_v']} n_p={s['n_p']}  (paper Table 1: {s['paper_n_v']} / {s['paper_n_p']})")
-    lam = model.sys.eigs(k=args.k, sigma=0.5 + 3j)
-    unstable = lam[lam.real > 0]
-    print(f"finite eigenvalues nearest 0.5+3j (k={args.k}); unstable: "
-          + (", ".join(f"{z.real:+.4f}{z.imag:+.4f}j" for z in unstable) or "none"))
-    save(plot_spectrum({f"Re={args.re:g}": np.concatenate([lam, lam.conj()])},
-                       title=f"Finite eigenvalues, level {args.level}, Re={args.re:g}"), out / "spectrum.png")
-    summary = {"sizes": s, "unstable": [[z.real, z.imag] for z in unstable], "timings": model.timings}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"wrote {out / 'spectrum.png'} and {out / 'summary.json'}")
+    t0 = time.perf_counter()
+    res = model.sys.lqr(lam=args.lam, method=args.method, tol=args.tol, shifts=args.shifts, verbose=True,
+                        on_failure="warn")
+    hist = res.history
+    print(hist.table())
+    print(f"K0: {hist.K0_source}; final relative residual {hist.final_residual:.3e}; "
+          f"max Re(closed-loop eigenvalue) {res.E.real.max():.4f}; {time.perf_counter() - t0:.2f} s")
+    print("time per phase: " + ", ".join(f"{k} {v:.2f} s" for k, v in hist.timings.items()))
+    path = save_feedback(res.K, args.output)
+    print(f"wrote K ({res.K.shape[0]} x {res.K.shape[1]}) to {path}")
+    return 0 if hist.converged else 1
+
+
+def cmd_demo(args) -> int:
+    from .report import run_demo
+
+    return run_demo(args)
+
+
+def cmd_simulate(args) -> int:
+    from .closed_loop import decay_rate, shedding_frequency
+    from .flows.simulate import initial_perturbation, simulate
+    from .io import load_feedback
+    from .plotting import plot_outputs, save
+
+    model = _model(args)
+    K = load_feedback(args.K) if args.K else None
+    if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
+        raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
+    z0 = initial_perturbation(model, amplitude=args.amplitude)
+    res = simulate(model, K, T=args.T, dt=args.dt, z0=z0, progress=True,
+                   checkpoint=Path(args.out) / "checkpoint.npz" if args.checkpoint else None)
+    out = Path(args.out)
+    res.save(out / "simulation.npz")
+    save(plot_outputs({"K" if K is not None else "no feedback": res}), out / "simulation.png")
+    d = res.decay()
+    print(f"final/peak ‖y‖ = {d['y_final_over_peak']:.3e}, final/peak ‖v-w‖ = {d['state_final_over_peak']:.3e}, "
+          f"decay rate {decay_rate(res):.3f}, dominant angular frequency {shedding_frequency(res):.3f}")
+    print(f"wrote {out / 'simulation.npz'} and {out / 'simulation.png'}")
     return 0
 
 
@@ -69,10 +92,34 @@ def build_parser() -> argparse.ArgumentParser:
                        help="sparse direct solver (default auto)")
         p.add_argument("--out", default=out, help=f"output folder (default {out})")
 
-    p = sub.add_parser("demo", help="the main job on its defaults: level 1, Re 300")
+    p = sub.add_parser("demo", help="the main job on its defaults: level 1, Re 300, lambda 2, three closed-loop runs")
     common(p, out="out/demo")
     p.add_argument("--k", type=int, default=12, help="eigenvalues to compute (default 12)")
+    p.add_argument("--lam", type=float, default=2.0, help="output weight lambda (default 2, section 4.5)")
+    p.add_argument("--T", type=float, default=60.0, help="simulated time (default 60)")
+    p.add_argument("--dt", type=float, default=0.01, help="time step (default 0.01)")
+    p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
+    p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("simulate", help="one nonlinear closed-loop run from a saved K (Matrix Market)")
+    common(p, out="out/simulate")
+    p.add_argument("--K", default=None, help="feedback K.mtx (default: no feedback)")
+    p.add_argument("--T", type=float, default=40.0, help="simulated time (default 40)")
+    p.add_argument("--dt", type=float, default=0.01, help="time step (default 0.01)")
+    p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
+    p.add_argument("--checkpoint", action="store_true", help="write/resume out/.../checkpoint.npz")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("lqr", help="compute the Riccati feedback K and write it as Matrix Market")
+    common(p)
+    p.add_argument("--lam", type=float, default=1.0, help="output weight lambda (default 1)")
+    p.add_argument("--method", default="newton-adi", choices=["newton-adi", "radi"], help="algorithm")
+    p.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual tolerance (default 1e-10)")
+    p.add_argument("--shifts", default="penzl", choices=["penzl", "projection", "hamiltonian"],
+                   help="ADI shift strategy (default penzl)")
+    p.add_argument("-o", "--output", default="out/K.mtx", help="Matrix Market file for K (default out/K.mtx)")
+    p.set_defaults(func=cmd_lqr)
 
     p = sub.add_parser("eigs", help="finite eigenvalues of the linearised flow near a shift")
     common(p)

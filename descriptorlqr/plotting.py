@@ -7,10 +7,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.colors  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.tri  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_spectrum", "plot_newton", "save"]
+__all__ = ["plot_spectrum", "plot_newton", "plot_outputs", "plot_snapshots", "animate", "save", "FIG13_CMAP"]
 
 
 def save(fig, path: str | Path) -> Path:
@@ -57,3 +59,79 @@ def plot_newton(histories: dict, title: str = "Newton–ADI convergence"):
     ax2.grid(alpha=0.3, axis="y")
     fig.suptitle(title)
     return fig
+
+
+#: Figure 13's colour convention: red = strongest downward, yellow = zero, white = strongest upward.
+FIG13_CMAP = matplotlib.colors.LinearSegmentedColormap.from_list("fig13", ["#b00000", "#ff2000", "#ffd800", "#fffbe0",
+                                                                           "#ffffff"])
+
+
+def plot_outputs(results: dict, title: str = "Closed-loop outputs and controls"):
+    """‖y(t)‖, one probe's y(t) and the controls u(t) for each run (log and linear panels)."""
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True)
+    for label, r in results.items():
+        ny = np.linalg.norm(r.y, axis=1)
+        axes[0].semilogy(r.t, np.maximum(ny, 1e-16), label=label)
+        axes[1].plot(r.t, r.y[:, r.y.shape[1] // 2], label=label)
+        for i in range(r.u.shape[1]):
+            axes[2].plot(r.t, r.u[:, i], ls="-" if i == 0 else "--", label=f"{label}: u{i + 1}")
+    axes[0].set_ylabel("‖y(t)‖₂ (7 probes)")
+    axes[1].set_ylabel("y at the middle probe")
+    axes[2].set_ylabel("controls u(t)")
+    axes[2].set_xlabel("t")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    fig.suptitle(title)
+    return fig
+
+
+def _snapshot_axes(ax, model, values, vmax, label):
+    mesh = model.fe.mesh
+    tri = matplotlib.tri.Triangulation(mesh.p[0], mesh.p[1], mesh.t.T)
+    im = ax.tripcolor(tri, values, shading="gouraud", cmap=FIG13_CMAP, vmin=-vmax, vmax=vmax)
+    L = model.geometry.length
+    for k in range(1, 5):
+        ax.axvline(k * L / 5, color="k", lw=0.4, alpha=0.6)
+        ax.axhline(k / 5, color="k", lw=0.4, alpha=0.6)
+    ax.plot(model.probes[:, 0], model.probes[:, 1], "k.", ms=3)
+    ax.set_aspect("equal")
+    ax.set_xlim(0, L)
+    ax.set_ylim(0, 1)
+    ax.set_title(label, fontsize=9)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    return im
+
+
+def plot_snapshots(model, results: dict, time: float, vmax: float | None = None):
+    """Vertical velocity at ``time`` for each run, stacked (Figure 13 layout and colours)."""
+    fields = {k: r.snapshots[time] for k, r in results.items() if time in r.snapshots}
+    if vmax is None:
+        vmax = max(np.abs(v).max() for v in fields.values())
+    fig, axes = plt.subplots(len(fields), 1, figsize=(9, 2.1 * len(fields)), squeeze=False)
+    for ax, (label, vals) in zip(axes[:, 0], fields.items(), strict=True):
+        im = _snapshot_axes(ax, model, vals, vmax, f"{label}, t = {time:g}")
+    fig.colorbar(im, ax=axes[:, 0].tolist(), shrink=0.8, label="vertical velocity")
+    return fig
+
+
+def animate(model, result, path: str | Path, vmax: float | None = None, fps: int = 8) -> Path:
+    """GIF of the vertical velocity over the stored snapshot times of one run."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    times = sorted(result.snapshots)
+    if vmax is None:
+        vmax = max(np.abs(result.snapshots[t]).max() for t in times)
+    fig, ax = plt.subplots(figsize=(9, 2.2))
+
+    def frame(i):
+        ax.clear()
+        _snapshot_axes(ax, model, result.snapshots[times[i]], vmax, f"t = {times[i]:.1f}")
+
+    anim = FuncAnimation(fig, frame, frames=len(times))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path

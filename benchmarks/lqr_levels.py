@@ -1,0 +1,101 @@
+"""Time the LQR solvers over refinement levels and Reynolds numbers.
+
+Each (level, Re, method) runs in a fresh subprocess so that peak memory is its own.
+Results go to ``out/benchmarks/lqr_levels.json`` and a Markdown table beside it, with the
+paper's Table 2 times (Newton–ADI in MATLAB, 12 cores) for comparison.
+
+    python benchmarks/lqr_levels.py --levels 1 2 3 --re 100 300 500 --methods newton-adi radi
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+PAPER_TABLE2 = {  # seconds, lambda = 1, tol_Newton = 1e-8 (K change), tol_ADI = 1e-7
+    1: {100: 2.2e2, 200: 5.0e2, 300: 4.2e2, 400: 6.4e2, 500: 9.5e2},
+    2: {100: 4.4e2, 200: 1.5e3, 300: 1.6e3, 400: 1.7e3, 500: 2.5e3},
+    3: {100: 1.3e3, 200: 4.6e3, 300: 7.3e3, 400: 9.1e3, 500: 1.2e4},
+    4: {100: 2.6e3, 200: 1.1e4, 300: 1.7e4, 400: 2.4e4, 500: 3.2e4},
+    5: {100: 1.0e4, 200: 2.6e4, 300: 4.7e4, 400: 5.9e4, 500: 7.1e4},
+    6: {100: 2.5e4, 200: 4.6e4, 300: 7.0e4, 400: 1.1e5, 500: 1.5e5},
+}
+
+
+def run_single(level: int, Re: float, method: str, lam: float, tol: float, backend: str) -> dict:
+    from descriptorlqr import von_karman
+
+    t0 = time.perf_counter()
+    model = von_karman(level=level, Re=Re, backend=backend)
+    t_model = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = model.sys.lqr(lam=lam, method=method, tol=tol, on_failure="warn")
+    t_lqr = time.perf_counter() - t0
+    h = res.history
+    return {
+        "level": level, "Re": Re, "method": method, "lam": lam, "tol": tol, "backend": model.sys.saddle.backend,
+        "n_v": model.sys.n_v, "n_p": model.sys.n_p, "model_seconds": t_model, "lqr_seconds": t_lqr,
+        "phases": h.timings, "newton_steps": len(h.steps), "adi_steps": [s["adi_steps"] for s in h.steps],
+        "residuals": h.residuals, "final_residual": h.final_residual, "converged": h.converged,
+        "K0": h.K0_source, "factorizations": h.solver["factorizations"], "solver": h.solver,
+        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        "closed_loop_max_real": float(res.E.real.max()),
+    }
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| level | n_v | Re | method | total LQR [s] | paper [s] | paper / ours | Newton | ADI steps | "
+             "residual | factorizations | peak RSS [GiB] |", "|" + "---|" * 12]
+    for r in rows:
+        paper = PAPER_TABLE2.get(r["level"], {}).get(int(r["Re"]))
+        ratio = f"{paper / r['lqr_seconds']:.0f}x" if paper else "-"
+        lines.append(f"| {r['level']} | {r['n_v']} | {r['Re']:g} | {r['method']} | {r['lqr_seconds']:.1f} | "
+                     f"{paper if paper else '-'} | {ratio} | {r['newton_steps']} | {sum(r['adi_steps'])} | "
+                     f"{r['final_residual']:.1e} | {r['factorizations']} | {r['peak_rss_bytes'] / 2**30:.2f} |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--re", type=float, nargs="+", default=[100, 300, 500])
+    ap.add_argument("--methods", nargs="+", default=["newton-adi", "radi"])
+    ap.add_argument("--lam", type=float, default=1.0)
+    ap.add_argument("--tol", type=float, default=1e-10)
+    ap.add_argument("--backend", default="auto")
+    ap.add_argument("--out", default="out/benchmarks/lqr_levels")
+    ap.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.single:
+        print(json.dumps(run_single(args.levels[0], args.re[0], args.methods[0], args.lam, args.tol, args.backend)))
+        return 0
+    rows = []
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for level in args.levels:
+        for Re in args.re:
+            for method in args.methods:
+                cmd = [sys.executable, __file__, "--single", "--levels", str(level), "--re", str(Re),
+                       "--methods", method, "--lam", str(args.lam), "--tol", str(args.tol), "--backend", args.backend]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    print(f"level {level} Re {Re:g} {method}: FAILED\n{proc.stderr[-2000:]}", flush=True)
+                    continue
+                row = json.loads(proc.stdout.strip().splitlines()[-1])
+                rows.append(row)
+                print(f"level {level} Re {Re:g} {method}: {row['lqr_seconds']:.1f} s, residual "
+                      f"{row['final_residual']:.1e}, {row['newton_steps']} Newton / {sum(row['adi_steps'])} ADI, "
+                      f"peak {row['peak_rss_bytes'] / 2**30:.2f} GiB", flush=True)
+                out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+                out.with_suffix(".md").write_text(markdown(rows) + "\n")
+    print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,253 @@
+"""Nonlinear closed-loop Navier–Stokes simulation with boundary feedback (section 4.5).
+
+The perturbation ``z = v − w`` of the steady flow obeys, on the model's Taylor–Hood mesh,
+
+    M z' = A z + D p − N(z),   Dᵀ z = 0,   z = Σ uᵢ qᵢ on Γ_feed,i (zero on the other Dirichlet parts),
+
+with ``A = −(S/Re + K(w) + R(w))`` and ``N(z) = ∫ (z·∇)z · φ`` — exactly the Navier–Stokes
+equations (4.1) rewritten around ``w``.  Time stepping is BDF2 with the linear part implicit
+and ``N`` extrapolated (``2zⁿ − zⁿ⁻¹``), so one constant saddle-point matrix is factorised once.
+``N`` is explicit, so ``dt`` is bounded by a convective CFL condition on the perturbation:
+``dt = 0.01`` is stable on levels 0-1 with fully developed shedding, ``dt = 0.02`` is not.
+The feedback ``u = −K z_free`` (``z_free`` the free velocity DOFs, i.e. ``u = −K (v − w)``,
+exact for Riccati feedbacks since ``K Πᵀ = K``, see :mod:`descriptorlqr.flows.model`) is
+applied implicitly: the response of a step to unit boundary data is precomputed, so each
+step costs one solve and a 2x2 system.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..linalg.backends import factorize
+
+__all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator"]
+
+log = logging.getLogger(__name__)
+
+
+class SimulationError(RuntimeError):
+    """The simulated state became non-finite (blow-up)."""
+
+
+class ConvectionEvaluator:
+    """Fast ``∫ (z·∇)z · φ_i`` for all test functions: basis values cached at quadrature points."""
+
+    def __init__(self, basis):
+        self.dofs = basis.element_dofs  # (nloc, nel)
+        self.N = basis.N
+        self.phi = np.array([np.asarray(b[0]) for b in basis.basis])  # (nloc, 2, nel, nq)
+        self.dphi = np.array([b[0].grad for b in basis.basis])  # (nloc, 2, 2, nel, nq)
+        self.dx = basis.dx  # (nel, nq)
+
+    def __call__(self, z: np.ndarray) -> np.ndarray:
+        ze = z[self.dofs]  # (nloc, nel)
+        zq = np.einsum("je,jceq->ceq", ze, self.phi)
+        gz = np.einsum("je,jcdeq->cdeq", ze, self.dphi)
+        conv = np.einsum("cdeq,deq->ceq", gz, zq)
+        local = np.einsum("ceq,jceq,eq->je", conv, self.phi, self.dx)
+        return np.bincount(self.dofs.ravel(), weights=local.ravel(), minlength=self.N)
+
+
+def initial_perturbation(model, amplitude: float = 1e-3, center=(1.5, 0.5), radius: float = 0.1) -> np.ndarray:
+    """Divergence-free perturbation at the free DOFs: a projected Gaussian bump of vertical velocity.
+
+    ``Πᵀ`` of ``amplitude · exp(−|x − center|² / radius²) e_y``; reproducible (no randomness).
+    """
+    locs = model.fe.velocity.doflocs[:, model.free]
+    ycomp = np.isin(model.free, model.fe.components[1])
+    bump = amplitude * np.exp(-((locs[0] - center[0]) ** 2 + (locs[1] - center[1]) ** 2) / radius**2)
+    return model.sys.project_velocity(np.where(ycomp, bump, 0.0))
+
+
+@dataclass
+class SimulationResult:
+    """Recorded closed-loop trajectory.
+
+    Attributes
+    ----------
+    t : ndarray
+        Output times.
+    y : ndarray, (nt, n_a)
+        Output ``C (v − w)`` (vertical velocity perturbation at the probes).
+    u : ndarray, (nt, n_r)
+        Controls.
+    energy : ndarray
+        ``½ (v − w)ᵀ M (v − w)`` on the free DOFs.
+    snapshots : dict
+        Time → vertical velocity of ``v`` at the mesh vertices.
+    meta : dict
+        Step size, Reynolds number, wall time, perturbation, feedback norm, ...
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    energy: np.ndarray
+    snapshots: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    def save(self, path: str | Path) -> Path:
+        """Write a compressed ``.npz``."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        snaps = {f"snap_{k:.6g}": v for k, v in self.snapshots.items()}
+        np.savez_compressed(path, t=self.t, y=self.y, u=self.u, energy=self.energy,
+                            meta=json.dumps(self.meta), **snaps)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> SimulationResult:
+        with np.load(path) as f:
+            snaps = {float(k[5:]): f[k] for k in f.files if k.startswith("snap_")}
+            return cls(f["t"], f["y"], f["u"], f["energy"], snaps, json.loads(str(f["meta"])))
+
+    def decay(self) -> dict:
+        """Final / peak ratios of ``‖y‖`` and of ``‖v − w‖_M``."""
+        ny = np.linalg.norm(self.y, axis=1)
+        ne = np.sqrt(2 * self.energy)
+        return {"y_final_over_peak": float(ny[-1] / max(ny.max(), 1e-300)),
+                "state_final_over_peak": float(ne[-1] / max(ne.max(), 1e-300))}
+
+
+def _progress_bar(i, n, t0, stream):
+    frac = i / n
+    tty = stream.isatty()
+    if not tty and round(100 * frac) % 10 != 0:
+        return
+    el = time.perf_counter() - t0
+    eta = el / frac - el if frac > 0 else float("nan")
+    bar = "#" * int(30 * frac)
+    stream.write(f"{chr(13) if tty else ''}  [{bar:<30}] {100 * frac:5.1f}%  {el:6.1f} s elapsed, "
+                 f"ETA {eta:6.1f} s{'' if tty else chr(10)}")
+    stream.flush()
+
+
+def simulate(model, K: np.ndarray | None = None, *, T: float = 40.0, dt: float = 0.02, z0: np.ndarray | None = None,
+             record_every: int = 5, snapshot_times=(), checkpoint: str | Path | None = None,
+             checkpoint_every: int = 500, progress: bool = False, backend: str = "auto") -> SimulationResult:
+    """Simulate the nonlinear flow from ``v(0) = w + z0`` with the feedback ``u = −K (v − w)``.
+
+    Parameters
+    ----------
+    model : VonKarmanModel
+    K : ndarray, (n_r, n_v), optional
+        Feedback on the free velocity DOFs; ``None`` runs the uncontrolled flow.
+    T, dt : float
+        End time and step size.
+    z0 : ndarray, optional
+        Initial perturbation at the free DOFs (default :func:`initial_perturbation`).
+    record_every : int
+        Record outputs every that many steps.
+    snapshot_times : iterable of float
+        Times at which the vertical velocity field is stored.
+    checkpoint : path, optional
+        ``.npz`` file for resumable checkpoints; an existing compatible checkpoint is resumed.
+    checkpoint_every : int
+        Steps between checkpoints.
+    progress : bool
+        Print a progress bar to stderr.
+
+    Raises
+    ------
+    SimulationError
+        If the state becomes non-finite; the message gives the time.
+    """
+    if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
+        raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
+    fe, free = model.fe, model.free
+    npr = fe.pressure.N
+    n = free.size
+    if K is not None:
+        K = np.asarray(K, dtype=float)
+        if K.shape != (model.sys.ninputs, n):
+            raise ValueError(f"K must have shape {(model.sys.ninputs, n)}, got {K.shape}")
+    Kc, Rc = fe.convection_matrices(model.w_full)
+    A_all = (-(fe.S / model.Re + Kc + Rc)).tocsr()
+    M_all = fe.M.tocsr()
+    D = fe.D.tocsr()
+    conv = ConvectionEvaluator(fe.velocity)
+    feed = model.feed  # (nv_all, n_r)
+    Mff, Aff, Df = M_all[free][:, free], A_all[free][:, free], D[free]
+
+    def stepper(c):
+        """Factorisation of ``[[cM − A, −D], [−Dᵀ, 0]]`` and its response to unit boundary data."""
+        fac = factorize(sp.bmat([[c * Mff - Aff, -Df], [-Df.T, None]], format="csr"), backend)
+        rhs = np.vstack([-(c * M_all[free] @ feed) + A_all[free] @ feed, D.T @ feed])
+        return fac, fac.solve(rhs)[:n]
+
+    bdf2_fac, bdf2_Phi = stepper(1.5 / dt)
+    start_fac, start_Phi = stepper(1.0 / dt)
+
+    z0 = initial_perturbation(model) if z0 is None else np.asarray(z0, dtype=float)
+    nsteps = int(round(T / dt))
+    state = {"step": 0, "z": z0.copy(), "z_old": z0.copy(), "u": np.zeros(feed.shape[1]),
+             "u_old": np.zeros(feed.shape[1]), "rec": []}
+    if checkpoint is not None and Path(checkpoint).exists():
+        with np.load(checkpoint) as ck:
+            if int(ck["n"]) == n and float(ck["dt"]) == dt:
+                state = {"step": int(ck["step"]), "z": ck["z"], "z_old": ck["z_old"], "u": ck["u"],
+                         "u_old": ck["u_old"], "rec": list(ck["rec"])}
+                log.info("resuming from checkpoint %s at step %d", checkpoint, state["step"])
+    snaps = {}
+    snapshot_times = sorted(float(s) for s in snapshot_times)
+    ycomp = fe.velocity.nodal_dofs[1]
+    C = model.sys.C
+    Mf = M_all[free][:, free]
+
+    def record(step, z, u):
+        state["rec"].append(np.concatenate([[step * dt], C @ z, u, [0.5 * z @ (Mf @ z)]]))
+
+    if state["step"] == 0:
+        record(0, state["z"], state["u"])
+    t0 = time.perf_counter()
+    z, z_old, u, u_old = state["z"], state["z_old"], state["u"], state["u_old"]
+    for step in range(state["step"] + 1, nsteps + 1):
+        zf_full_n = model.full_velocity(z, u)
+        if step == 1:  # BDF1 start (its own factorisation, once)
+            fac, Phi1, zstar, hist_term = start_fac, start_Phi, zf_full_n, M_all[free] @ zf_full_n / dt
+        else:
+            zf_full_o = model.full_velocity(z_old, u_old)
+            fac, Phi1 = bdf2_fac, bdf2_Phi
+            zstar = 2.0 * zf_full_n - zf_full_o
+            hist_term = M_all[free] @ (2.0 * zf_full_n - 0.5 * zf_full_o) / dt
+        rhs = np.concatenate([hist_term - conv(zstar)[free], np.zeros(npr)])
+        a = fac.solve(rhs)[:n]
+        if K is not None:
+            unew = -np.linalg.solve(np.eye(K.shape[0]) + K @ Phi1, K @ a)
+        else:
+            unew = np.zeros(feed.shape[1])
+        znew = a + Phi1 @ unew
+        if not np.all(np.isfinite(znew)):
+            raise SimulationError(f"the state became non-finite at t = {step * dt:.4g} (step {step}); "
+                                  "reduce dt or the feedback gain")
+        z_old, z, u_old, u = z, znew, u, unew
+        if step % record_every == 0 or step == nsteps:
+            record(step, z, u)
+        tnow = step * dt
+        for ts in snapshot_times:
+            if abs(tnow - ts) <= 0.5 * dt + 1e-12 and ts not in snaps:
+                vfull = model.w_full + model.full_velocity(z, u)
+                snaps[ts] = vfull[ycomp]
+        if progress and (step % max(1, nsteps // 100) == 0 or step == nsteps):
+            _progress_bar(step - state["step"], nsteps - state["step"], t0, sys.stderr)
+        if checkpoint is not None and step % checkpoint_every == 0:
+            Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
+            np.savez(checkpoint, n=n, dt=dt, step=step, z=z, z_old=z_old, u=u, u_old=u_old,
+                     rec=np.array(state["rec"]))
+    if progress:
+        sys.stderr.write("\n")
+    rec = np.array(state["rec"])
+    na, nr = C.shape[0], feed.shape[1]
+    meta = {"Re": model.Re, "level": model.level, "dt": dt, "T": T, "wall_seconds": time.perf_counter() - t0,
+            "K_norm": float(np.linalg.norm(K)) if K is not None else 0.0, "perturbation": "projected Gaussian bump",
+            "z0_norm": float(np.sqrt(z0 @ (Mf @ z0)))}
+    return SimulationResult(rec[:, 0], rec[:, 1:1 + na], rec[:, 1 + na:1 + na + nr], rec[:, -1], snaps, meta)

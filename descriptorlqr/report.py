@@ -1,0 +1,143 @@
+"""``descriptorlqr demo``: model, spectrum, K0, K, three closed-loop runs and a Markdown report."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_demo"]
+
+
+def _fmt(z: complex) -> str:
+    return f"{z.real:+.4f} {z.imag:+.4f}j"
+
+
+def run_demo(args) -> int:
+    """Run the main job (see ``descriptorlqr demo --help``) and write ``<out>/report.md``."""
+    from .closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
+    from .flows.model import von_karman
+    from .io import save_feedback
+    from .plotting import animate, plot_newton, plot_outputs, plot_snapshots, plot_spectrum, save
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    times = {}
+    t0 = time.perf_counter()
+    model = von_karman(level=args.level, Re=args.re, backend=args.backend)
+    times["model"] = time.perf_counter() - t0
+    s = model.sizes()
+    print(f"{model.summary()}  [{times['model']:.1f} s]", flush=True)
+
+    t0 = time.perf_counter()
+    lam_ol = model.sys.eigs(k=args.k, sigma=0.5 + 3j)
+    lam_ol = np.concatenate([lam_ol, lam_ol.conj()[lam_ol.imag != 0]])
+    unstable = lam_ol[lam_ol.real > 0]
+    times["spectrum"] = time.perf_counter() - t0
+    print("unstable finite eigenvalues: " + (", ".join(_fmt(z) for z in unstable if z.imag >= 0) or "none"), flush=True)
+
+    t0 = time.perf_counter()
+    bern = model.sys.bernoulli()
+    K0 = bern.K0
+    times["K0"] = time.perf_counter() - t0
+    print(f"K0 from the Bernoulli equation: ‖K0‖ = {np.linalg.norm(K0):.4g}  [{times['K0']:.1f} s]", flush=True)
+
+    print(f"Newton–ADI, λ = {args.lam:g}:", flush=True)
+    t0 = time.perf_counter()
+    res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, verbose=True)
+    times["K"] = time.perf_counter() - t0
+    hist = res.history
+    lam_k0 = model.sys.eigs(k=args.k, sigma=0.5 + 3j, K=K0)
+    lam_k = res.E
+    save(plot_spectrum({"open loop": lam_ol, "K0": np.concatenate([lam_k0, lam_k0.conj()]), "K": lam_k},
+                       title=f"Finite eigenvalues, level {args.level}, Re={args.re:g}"), out / "spectrum.png")
+    save(plot_newton({f"Re={args.re:g}, λ={args.lam:g}": hist},
+                     title=f"Newton–ADI, level {args.level}, Re={args.re:g}, λ={args.lam:g}"), out / "newton.png")
+    save_feedback(res.K, out / "K.mtx")
+    save_feedback(K0, out / "K0.mtx")
+
+    snap_times = [25.0] + ([float(t) for t in np.arange(0.0, args.T + 1e-9, 0.5)] if not args.no_gif else [])
+    t0 = time.perf_counter()
+    runs = run_closed_loop_experiment(model, {"no feedback": None, "K0": K0, "K": res.K}, T=args.T, dt=args.dt,
+                                      amplitude=args.amplitude, snapshot_times=snap_times, progress=True,
+                                      out_dir=out)
+    times["simulations"] = time.perf_counter() - t0
+    save(plot_outputs(runs, title=f"Nonlinear closed loop, level {args.level}, Re={args.re:g}, λ={args.lam:g}"),
+         out / "outputs.png")
+    save(plot_snapshots(model, runs, 25.0), out / "snapshots_t25.png")
+    if not args.no_gif:
+        animate(model, runs["K"], out / "controlled.gif")
+        animate(model, runs["no feedback"], out / "uncontrolled.gif")
+
+    omega = shedding_frequency(runs["no feedback"])
+    im_unstable = float(np.max(np.abs(unstable.imag))) if unstable.size else float("nan")
+    numbers = {
+        "level": args.level, "Re": args.re, "lam": args.lam, "n_v": s["n_v"], "n_p": s["n_p"],
+        "paper_n_v": s["paper_n_v"], "paper_n_p": s["paper_n_p"],
+        "unstable_eigenvalues": [[z.real, z.imag] for z in unstable],
+        "newton_steps": len(hist.steps), "adi_steps": [st["adi_steps"] for st in hist.steps],
+        "final_residual": hist.final_residual, "K_norm": float(np.linalg.norm(res.K)),
+        "K0_norm": float(np.linalg.norm(K0)), "closed_loop_max_real_K": float(res.E.real.max()),
+        "shedding_omega": omega, "unstable_imag": im_unstable,
+        "runs": {k: {**r.decay(), "decay_rate": decay_rate(r), "u_max": float(np.abs(r.u).max()),
+                     "y_peak": float(np.linalg.norm(r.y, axis=1).max())} for k, r in runs.items()},
+        "seconds": times, "solver": hist.solver,
+    }
+    (out / "numbers.json").write_text(json.dumps(numbers, indent=2))
+    (out / "report.md").write_text(_report(numbers, args, hist))
+    print(f"shedding angular frequency {omega:.3f} vs Im λ = {im_unstable:.3f} "
+          f"({100 * abs(omega - im_unstable) / im_unstable:.1f} % apart)")
+    for k, r in numbers["runs"].items():
+        print(f"  {k:12s}: final/peak ‖y‖ = {r['y_final_over_peak']:.2e}, final/peak ‖v−w‖ = "
+              f"{r['state_final_over_peak']:.2e}, decay rate {r['decay_rate']:.3f}")
+    print(f"wrote {out / 'report.md'} (figures and data beside it)")
+    return 0
+
+
+def _report(n: dict, args, hist) -> str:
+    runs = n["runs"]
+    rows = "\n".join(
+        f"| {k} | {r['y_peak']:.3e} | {r['y_final_over_peak']:.2e} | {r['state_final_over_peak']:.2e} | "
+        f"{r['decay_rate']:.3f} | {r['u_max']:.3e} |" for k, r in runs.items())
+    unstable = ", ".join(f"{a:+.4f} {b:+.4f}j" for a, b in n["unstable_eigenvalues"]) or "none"
+    secs = ", ".join(f"{k} {v:.1f} s" for k, v in n["seconds"].items())
+    return f"""# descriptorlqr demo: level {n['level']}, Re = {n['Re']:g}, λ = {n['lam']:g}
+
+| quantity | value |
+|---|---|
+| free velocity / pressure unknowns | {n['n_v']} / {n['n_p']} (paper Table 1: {n['paper_n_v']} / {n['paper_n_p']}) |
+| unstable finite eigenvalues | {unstable} |
+| Newton steps (Newton–ADI) | {n['newton_steps']} |
+| ADI steps per Newton step | {n['adi_steps']} |
+| final relative Riccati residual | {n['final_residual']:.2e} |
+| ‖K0‖_F, ‖K‖_F | {n['K0_norm']:.4g}, {n['K_norm']:.4g} |
+| max Re of computed closed-loop eigenvalues (K) | {n['closed_loop_max_real_K']:.4f} |
+| shedding angular frequency (uncontrolled run) vs Im λ | {n['shedding_omega']:.3f} vs {n['unstable_imag']:.3f} |
+| times | {secs} |
+
+## Newton–ADI convergence
+
+```
+{hist.table()}
+```
+
+![Newton convergence](newton.png)
+
+![spectrum](spectrum.png)
+
+## Nonlinear closed loop (T = {args.T:g}, dt = {args.dt:g}, initial perturbation amplitude {args.amplitude:g})
+
+| run | peak ‖y‖ | final/peak ‖y‖ | final/peak ‖v − w‖ | decay rate of ‖y‖ | max \\|u\\| |
+|---|---|---|---|---|---|
+{rows}
+
+![outputs and controls](outputs.png)
+
+Vertical velocity at t = 25 (red: downward, yellow: zero, white: upward; Figure 13 convention):
+
+![snapshots](snapshots_t25.png)
+
+Animations: `controlled.gif`, `uncontrolled.gif`.
+"""
