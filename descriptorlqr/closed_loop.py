@@ -23,7 +23,8 @@ def shedding_frequency(result: SimulationResult, probe: int = 3, window: float =
     k = int(np.argmax(spec[1:]) + 1)
     if 1 <= k < len(spec) - 1:
         a, b, c = np.log(spec[k - 1:k + 2] + 1e-300)
-        k = k + 0.5 * (a - c) / (a - 2 * b + c)
+        if a - 2 * b + c != 0:
+            k = k + 0.5 * (a - c) / (a - 2 * b + c)
     return float(2 * np.pi * k / (n * dt))
 
 

@@ -73,7 +73,7 @@ def plot_outputs(results: dict, title: str = "Closed-loop outputs and controls")
         ny = np.linalg.norm(r.y, axis=1)
         axes[0].semilogy(r.t, np.maximum(ny, 1e-16), label=label)
         axes[1].plot(r.t, r.y[:, r.y.shape[1] // 2], label=label)
-        for i in range(r.u.shape[1]):
+        for i in range(r.u.shape[1] if np.any(r.u) else 0):
             axes[2].plot(r.t, r.u[:, i], ls="-" if i == 0 else "--", label=f"{label}: u{i + 1}")
     axes[0].set_ylabel("‖y(t)‖₂ (7 probes)")
     axes[1].set_ylabel("y at the middle probe")

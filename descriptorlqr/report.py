@@ -58,7 +58,9 @@ def run_demo(args) -> int:
     save_feedback(res.K, out / "K.mtx")
     save_feedback(K0, out / "K0.mtx")
 
-    snap_times = [25.0] + ([float(t) for t in np.arange(0.0, args.T + 1e-9, 0.5)] if not args.no_gif else [])
+    gif_times = [float(t) for t in np.arange(0.0, min(args.T, 30.0) + 1e-9, 0.25)] if not args.no_gif else []
+    t_snap = min(25.0, args.T)  # Figure 13 shows t = 25
+    snap_times = sorted({t_snap, *gif_times})
     t0 = time.perf_counter()
     runs = run_closed_loop_experiment(model, {"no feedback": None, "K0": K0, "K": res.K}, T=args.T, dt=args.dt,
                                       amplitude=args.amplitude, snapshot_times=snap_times, progress=True,
@@ -66,10 +68,9 @@ def run_demo(args) -> int:
     times["simulations"] = time.perf_counter() - t0
     save(plot_outputs(runs, title=f"Nonlinear closed loop, level {args.level}, Re={args.re:g}, λ={args.lam:g}"),
          out / "outputs.png")
-    save(plot_snapshots(model, runs, 25.0), out / "snapshots_t25.png")
+    save(plot_snapshots(model, runs, t_snap), out / "snapshots_t25.png")
     if not args.no_gif:
         animate(model, runs["K"], out / "controlled.gif")
-        animate(model, runs["no feedback"], out / "uncontrolled.gif")
 
     omega = shedding_frequency(runs["no feedback"])
     im_unstable = float(np.max(np.abs(unstable.imag))) if unstable.size else float("nan")
@@ -135,9 +136,9 @@ def _report(n: dict, args, hist) -> str:
 
 ![outputs and controls](outputs.png)
 
-Vertical velocity at t = 25 (red: downward, yellow: zero, white: upward; Figure 13 convention):
+Vertical velocity at t = {min(25.0, args.T):g} (red: downward, yellow: zero, white: upward; Figure 13 convention):
 
 ![snapshots](snapshots_t25.png)
 
-Animations: `controlled.gif`, `uncontrolled.gif`.
+Animation of the controlled run: `controlled.gif`.
 """

@@ -110,3 +110,20 @@ def test_bad_arguments(model_factory):
         simulate(m, None, T=1.0, dt=0.0)
     with pytest.raises(ValueError, match="K must have shape"):
         simulate(m, np.zeros((3, 3)), T=1.0, dt=0.1)
+
+
+def test_demo_pipeline_on_level0(tmp_path):
+    """The demo (report, figures, GIF) end to end on the coarse mesh."""
+    from descriptorlqr.cli import main
+
+    rc = main(["demo", "--level", "0", "--re", "500", "--T", "20", "--out", str(tmp_path)])
+    assert rc == 0
+    report = (tmp_path / "report.md").read_text()
+    assert "final relative Riccati residual" in report
+    for name in ("outputs.png", "snapshots_t25.png", "newton.png", "spectrum.png", "controlled.gif", "K.mtx"):
+        assert (tmp_path / name).exists(), name
+    import json
+
+    numbers = json.loads((tmp_path / "numbers.json").read_text())
+    assert numbers["final_residual"] < 1e-10
+    assert numbers["runs"]["K"]["y_final_over_peak"] < 1e-2

@@ -1,0 +1,45 @@
+"""Every example script runs on the coarsest setting (level 0, few parameters)."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_eigenvalues_over_re(tmp_path):
+    data = _load("eigenvalues_over_re").main(["--level", "0", "--re", "200", "300", "--k", "6", "--out", str(tmp_path)])
+    assert not data["200"]["unstable"] and len(data["300"]["unstable"]) == 2
+    assert (tmp_path / "figure2.png").exists()
+
+
+def test_newton_over_re_and_lambda(tmp_path):
+    data = _load("newton_over_re_and_lambda").main(
+        ["--level", "0", "--re", "100", "--lams", "0.1", "10", "--out", str(tmp_path)])
+    assert data["over_re"]["100"]["kchange"][-1] < 1e-8
+    assert (tmp_path / "figure6.png").exists() and (tmp_path / "figure7.png").exists()
+
+
+@pytest.mark.slow
+def test_newton_over_levels(tmp_path):
+    data = _load("newton_over_levels").main(["--levels", "0", "1", "--out", str(tmp_path)])
+    assert all(d["residuals"][-1] < 1e-10 for d in data.values())
+
+
+def test_timings_table(tmp_path):
+    data = _load("timings_table").main(["--levels", "0", "--re", "100", "--method", "radi", "--out", str(tmp_path)])
+    assert data["0,100"]["residual"] < 1e-10
+    assert "Re 100" in (tmp_path / "table2.md").read_text()
+
+
+def test_control_cost(tmp_path):
+    data = _load("control_cost").main(["--level", "0", "--re", "100", "--lams", "0.1", "10", "--out", str(tmp_path)])
+    assert data["100,10"] > data["100,0.1"] > 0  # more output weight, more control
