@@ -16,11 +16,14 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .errors import ControlArgument, ConvergenceError
+from .linalg.backends import openblas_single_thread
 
-__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "DEFAULT_SHIFTS"]
+__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "DEFAULT_SHIFTS", "CHECK_SHIFTS"]
 
 #: Shifts at which the unstable finite eigenvalues of the flow problems are looked for.
 DEFAULT_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
+#: Shifts of the closed-loop check after a Riccati solve (cheaper: the closed loop is far from iR).
+CHECK_SHIFTS = (0.0, 0.5 + 4j)
 
 
 def _operator(sys, sigma: complex, K, transpose: bool):
@@ -78,7 +81,8 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     v0 = sys.saddle.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(op.dtype)
     ncv = min(n_fin - 1, max(2 * k + 1, 20))
     try:
-        mu, V = spla.eigs(op, k=k, which="LM", v0=v0, ncv=ncv, tol=tol)
+        with openblas_single_thread():
+            mu, V = spla.eigs(op, k=k, which="LM", v0=v0, ncv=ncv, tol=tol)
     except spla.ArpackNoConvergence as exc:
         raise ConvergenceError(
             f"ARPACK did not converge for {k} eigenvalues near sigma={sigma}: {len(exc.eigenvalues)} converged",

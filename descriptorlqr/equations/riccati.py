@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ControlArgument, ControlDimension, ConvergenceError, StabilityError
+from ..linalg.backends import openblas_single_thread, resolve_backend
 from ..linalg.lowrank import LowRankFactor, factored_norm
-from ..spectrum import DEFAULT_SHIFTS, eigs_near
+from ..spectrum import CHECK_SHIFTS, DEFAULT_SHIFTS, eigs_near
 from .bernoulli import bernoulli
 from .lyapunov import lradi
 from .shifts import penzl_shifts, projection_shifts
@@ -131,9 +132,9 @@ def _initial_feedback(sys, K0, eig_shifts, verbose, hist):
     return K, bern
 
 
-def _finish(sys, K, S, hist, tol, on_failure, eig_shifts, what):
+def _finish(sys, K, S, hist, tol, on_failure, what):
     t0 = time.perf_counter()
-    E = eigs_near(sys, eig_shifts, K=K)
+    E = eigs_near(sys, CHECK_SHIFTS, k=10, K=K, tol=1e-8)
     hist.timings["closed_loop"] = time.perf_counter() - t0
     hist.solver = sys.saddle.stats.as_dict()
     result = LQRResult(K, S, E, hist)
@@ -200,7 +201,7 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
     hist.converged = bool(residuals[-1] <= tol)
     _progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {Zall.shape[1]}, "
               f"{hist.timings['radi']:.2f} s", verbose)
-    return _finish(sys, K, LowRankFactor(Zall), hist, tol, on_failure, eig_shifts, "RADI")
+    return _finish(sys, K, LowRankFactor(Zall), hist, tol, on_failure, "RADI")
 
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
@@ -287,7 +288,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             last = projection_shifts(sys, adi.Z[:, -min(adi.Z.shape[1], 4 * W.shape[1]):], K=K)
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
-    return _finish(sys, K, LowRankFactor(Z), hist, tol, on_failure, eig_shifts, "Newton-ADI")
+    return _finish(sys, K, LowRankFactor(Z), hist, tol, on_failure, "Newton-ADI")
 
 
 def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "newton-adi", tol: float = 1e-10,
@@ -328,16 +329,16 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "n
     The returned tuple also has ``.history`` (:class:`NewtonHistory`).
     """
     if backend is not None:
-        from ..linalg.backends import resolve_backend
 
         sys.saddle.backend = resolve_backend(backend, sys.n_v + sys.n_p)
         sys.saddle.clear()
-    if method == "radi":
-        return radi_lqr(sys, lam, K0=K0, tol=tol, maxiter=kwargs.pop("maxiter_radi", 3000), shifts=shifts,
-                        verbose=verbose, **kwargs)
-    if method != "newton-adi":
+    if method not in ("newton-adi", "radi"):
         raise ControlArgument(f"method must be 'newton-adi' or 'radi', got {method!r}")
-    return newton_adi(sys, lam, K0=K0, tol=tol, maxiter=maxiter, shifts=shifts, verbose=verbose, **kwargs)
+    with openblas_single_thread():
+        if method == "radi":
+            return radi_lqr(sys, lam, K0=K0, tol=tol, maxiter=kwargs.pop("maxiter_radi", 3000), shifts=shifts,
+                            verbose=verbose, **kwargs)
+        return newton_adi(sys, lam, K0=K0, tol=tol, maxiter=maxiter, shifts=shifts, verbose=verbose, **kwargs)
 
 
 def care(sys, lam: float = 1.0, **kwargs):

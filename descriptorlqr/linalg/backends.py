@@ -12,16 +12,37 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import os
 import platform
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from ..errors import SolverError
 
-__all__ = ["available_backends", "factorize", "resolve_backend"]
+# MKL (GNU OpenMP layer) spins its threads after each PARDISO call and then competes with
+# OpenBLAS (ARPACK, numpy) for the two cores: measured 16-24 ms instead of 1-3 ms per level-1
+# solve interleaved with BLAS work.  A passive wait policy removes that; it must be set before
+# libgomp is loaded, i.e. before pypardiso is imported (done lazily below).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+_THREADS = ThreadpoolController()  # created once: per-call threadpool_limits() rescans the libraries
+
+
+def _single_blas_thread():
+    return _THREADS.limit(limits=1, user_api="blas")
+
+
+def openblas_single_thread():
+    """Context pinning OpenBLAS (numpy/ARPACK) to one thread while MKL keeps its threads.
+
+    Tall-skinny BLAS work between sparse solves gains nothing from threads, and OpenBLAS
+    threads spinning between calls slowed interleaved PARDISO solves 3-5x on 2 cores.
+    """
+    return _THREADS.limit(limits={"openblas": 1})
+
+__all__ = ["available_backends", "factorize", "resolve_backend", "openblas_single_thread"]
 
 
 @functools.cache
@@ -48,10 +69,10 @@ def available_backends() -> list[str]:
     return names
 
 
-#: Saddle-point systems smaller than this use SuperLU under ``backend='auto'``: measured on
-#: level 1 (5.4k unknowns), SuperLU's single-right-hand-side solves were 2x faster than
-#: PARDISO's; PARDISO's factorisation wins on the large levels.
-AUTO_PARDISO_MIN_SIZE = 30_000
+#: Saddle-point systems smaller than this use SuperLU under ``backend='auto'``.  Measured
+#: (9 right-hand sides, complex shift): level 0 (1.2k unknowns) a tie; level 1 (5.4k)
+#: PARDISO 5.1 ms vs SuperLU 8.1 ms; level 2 (13.9k) 15 ms vs 37 ms per block solve.
+AUTO_PARDISO_MIN_SIZE = 2_000
 
 
 def resolve_backend(backend: str, size: int | None = None) -> str:
@@ -72,7 +93,7 @@ class SuperLUFactor:
     """SuperLU factorisation (COLAMD, one BLAS thread)."""
 
     def __init__(self, matrix: sp.spmatrix):
-        with threadpool_limits(1):
+        with _single_blas_thread():
             try:
                 self._lu = spla.splu(sp.csc_matrix(matrix), permc_spec="COLAMD")
             except RuntimeError as exc:
@@ -84,7 +105,7 @@ class SuperLUFactor:
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
             return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
-        with threadpool_limits(1):
+        with _single_blas_thread():
             return self._lu.solve(np.asarray(rhs, dtype=np.result_type(self.dtype, rhs.dtype)))
 
 
@@ -108,7 +129,7 @@ class PardisoFactor:
         self._iparm = np.zeros(64, dtype=np.int32)
         self._iparm[0] = 1  # use the values below
         self._iparm[1] = 2  # METIS nested dissection
-        self._iparm[7] = 4  # up to 4 iterative refinement steps
+        self._iparm[7] = 0  # iterative refinement only where pivots were perturbed (default 2 steps)
         self._iparm[9] = 13  # pivot perturbation 1e-13
         self._iparm[10] = 1  # scaling
         self._iparm[12] = 1  # weighted matching
@@ -117,7 +138,7 @@ class PardisoFactor:
         self._freed = False
 
     def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
-        with threadpool_limits(limits={"openblas": 1}):
+        with _THREADS.limit(limits={"openblas": 1}):
             return self._call_unlimited(phase, rhs)
 
     def _call_unlimited(self, phase: int, rhs: np.ndarray) -> np.ndarray:
