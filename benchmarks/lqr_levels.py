@@ -27,18 +27,21 @@ PAPER_TABLE2 = {  # seconds, lambda = 1, tol_Newton = 1e-8 (K change), tol_ADI =
 }
 
 
-def run_single(level: int, Re: float, method: str, lam: float, tol: float, backend: str) -> dict:
+def run_single(level: int, Re: float, method: str, lam: float, tol: float, backend: str,
+               kchange_tol: float | None = None) -> dict:
     from descriptorlqr import von_karman
 
     t0 = time.perf_counter()
     model = von_karman(level=level, Re=Re, backend=backend)
     t_model = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = model.sys.lqr(lam=lam, method=method, tol=tol, on_failure="warn")
+    extra = {"kchange_tol": kchange_tol, "adi_kchange_tol": 1e-7} if kchange_tol and method == "newton-adi" else {}
+    res = model.sys.lqr(lam=lam, method=method, tol=tol, on_failure="warn", **extra)
     t_lqr = time.perf_counter() - t0
     h = res.history
     return {
-        "level": level, "Re": Re, "method": method, "lam": lam, "tol": tol, "backend": model.sys.saddle.backend,
+        "level": level, "Re": Re, "method": method, "lam": lam, "tol": tol, "kchange_tol": kchange_tol,
+        "backend": model.sys.saddle.backend,
         "n_v": model.sys.n_v, "n_p": model.sys.n_p, "model_seconds": t_model, "lqr_seconds": t_lqr,
         "phases": h.timings, "newton_steps": len(h.steps), "adi_steps": [s["adi_steps"] for s in h.steps],
         "residuals": h.residuals, "final_residual": h.final_residual, "converged": h.converged,
@@ -46,6 +49,21 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "closed_loop_max_real": float(res.E.real.max()),
     }
+
+
+def ratio_table(rows: list[dict]) -> str:
+    """Times of every method relative to newton-adi on the same (level, Re)."""
+    base = {(r["level"], r["Re"]): r["lqr_seconds"] for r in rows if r["method"] == "newton-adi"}
+    methods = sorted({r["method"] for r in rows})
+    lines = ["| level | Re | " + " | ".join(f"{m} / newton-adi" for m in methods) + " |",
+             "|" + "---|" * (2 + len(methods))]
+    for key in sorted(base):
+        cells = []
+        for m in methods:
+            t = [r["lqr_seconds"] for r in rows if (r["level"], r["Re"]) == key and r["method"] == m]
+            cells.append(f"{t[0] / base[key]:.2f}" if t else "-")
+        lines.append(f"| {key[0]} | {key[1]:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def markdown(rows: list[dict]) -> str:
@@ -57,7 +75,7 @@ def markdown(rows: list[dict]) -> str:
         lines.append(f"| {r['level']} | {r['n_v']} | {r['Re']:g} | {r['method']} | {r['lqr_seconds']:.1f} | "
                      f"{paper if paper else '-'} | {ratio} | {r['newton_steps']} | {sum(r['adi_steps'])} | "
                      f"{r['final_residual']:.1e} | {r['factorizations']} | {r['peak_rss_bytes'] / 2**30:.2f} |")
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n\nTime ratios on the same runs (same machine, same command):\n\n" + ratio_table(rows)
 
 
 def main() -> int:
@@ -69,10 +87,19 @@ def main() -> int:
     ap.add_argument("--tol", type=float, default=1e-10)
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--out", default="out/benchmarks/lqr_levels")
+    ap.add_argument("--kchange-tol", type=float, default=None,
+                    help="stop Newton on the relative K change instead (the paper's 1e-8)")
+    ap.add_argument("--tables-only", action="store_true", help="rebuild the Markdown tables from the JSON")
     ap.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.tables_only:
+        rows = json.loads(Path(args.out).with_suffix(".json").read_text())
+        Path(args.out).with_suffix(".md").write_text(markdown(rows) + "\n")
+        print(markdown(rows))
+        return 0
     if args.single:
-        print(json.dumps(run_single(args.levels[0], args.re[0], args.methods[0], args.lam, args.tol, args.backend)))
+        print(json.dumps(run_single(args.levels[0], args.re[0], args.methods[0], args.lam, args.tol, args.backend,
+                                    args.kchange_tol)))
         return 0
     rows = []
     out = Path(args.out)
@@ -82,6 +109,8 @@ def main() -> int:
             for method in args.methods:
                 cmd = [sys.executable, __file__, "--single", "--levels", str(level), "--re", str(Re),
                        "--methods", method, "--lam", str(args.lam), "--tol", str(args.tol), "--backend", args.backend]
+                if args.kchange_tol:
+                    cmd += ["--kchange-tol", str(args.kchange_tol)]
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 if proc.returncode != 0:
                     print(f"level {level} Re {Re:g} {method}: FAILED\n{proc.stderr[-2000:]}", flush=True)

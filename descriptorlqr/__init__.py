@@ -9,6 +9,7 @@ Public API (python-control style)::
 
 from .equations.bernoulli import bernoulli, stabilize
 from .equations.dense import lqr_dense, verify
+from .equations.filter import lqe
 from .equations.lyapunov import lyap
 from .equations.riccati import care, lqr
 from .errors import ControlArgument, ControlDimension, ConvergenceError, SolverError, StabilityError
@@ -22,6 +23,7 @@ __version__ = "0.1.0"
 __all__ = [
     "bernoulli",
     "care",
+    "lqe",
     "lqr",
     "lqr_dense",
     "lyap",

@@ -201,6 +201,12 @@ class DescriptorSystem:
 
         return lqr(self, lam=lam, **kwargs)
 
+    def lqe(self, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
+        """Observer (Kalman) gain; see :func:`descriptorlqr.lqe`."""
+        from .equations.filter import lqe
+
+        return lqe(self, Bw, qw, rv, **kwargs)
+
     def care(self, lam: float = 1.0, **kwargs):
         """Solve the projected GARE; see :func:`descriptorlqr.care`."""
         from .equations.riccati import care

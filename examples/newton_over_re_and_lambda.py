@@ -1,7 +1,7 @@
 """Figures 6 and 7: Newton convergence and ADI steps over Re (λ = 1) and over λ (Re = 100).
 
-Tolerances as in the paper: Newton stops on the relative change of K (1e-8); the ADI
-tolerance is on the Lyapunov residual (1e-7 here, relative to ‖λCᵀC‖).
+Tolerances as in the paper: Newton stops on the relative change of K (1e-8) and each ADI
+run on the relative change of K (1e-7, line 9 of Algorithm 2) or on its residual.
 
     python examples/newton_over_re_and_lambda.py --level 1
 """
@@ -17,8 +17,8 @@ from descriptorlqr.plotting import plot_newton, save
 
 
 def _run(sys, lam, args):
-    res = sys.lqr(lam=lam, tol=1e-14, kchange_tol=args.kchange_tol, adi_tol=args.adi_tol, maxiter=40,
-                  on_failure="warn")
+    res = sys.lqr(lam=lam, tol=1e-14, kchange_tol=args.kchange_tol, adi_tol=1e-12, adi_kchange_tol=args.adi_tol,
+                  maxiter=40, on_failure="warn")
     h = res.history
     return h, {"residuals": h.residuals, "kchange": [s["kchange"] for s in h.steps],
                "adi_steps": [s["adi_steps"] for s in h.steps], "K0": h.K0_source}

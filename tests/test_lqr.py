@@ -207,3 +207,28 @@ def test_radi_rejects_user_K0(model_factory):
     sys = model_factory(300.0).sys
     with pytest.raises(dl.ControlArgument, match="radi"):
         sys.lqr(lam=1.0, method="radi", K0=np.zeros((2, sys.n_v)))
+
+
+def test_paper_stopping_rules(model_factory):
+    """Algorithm 2 as printed: ADI and Newton both stop on the relative change of K."""
+    sys = model_factory(100.0).sys
+    res = sys.lqr(lam=1.0, tol=1e-14, kchange_tol=1e-8, adi_tol=1e-14, adi_kchange_tol=1e-7, maxiter=40)
+    steps = res.history.steps
+    assert steps[-1]["kchange"] < 1e-8
+    assert all(s["adi_steps"] < 600 for s in steps)
+    Kd, _, _ = lqr_dense(sys, 1.0)
+    err = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)
+    print(f"paper rules: {len(steps)} Newton steps, ADI {[s['adi_steps'] for s in steps]}, "
+          f"residual {res.history.final_residual:.1e}, |K-Kd|/|Kd| {err:.1e}")
+    assert err < 1e-5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
+def test_radi_matches_newton_on_level1(Re):
+    sys = dl.von_karman(level=1, Re=Re).sys
+    Kn = sys.lqr(lam=1.0).K
+    Kr = sys.lqr(lam=1.0, method="radi").K
+    err = np.linalg.norm(Kr - Kn) / np.linalg.norm(Kn)
+    print(f"level 1 Re {Re:g}: |K_radi - K_newton| / |K_newton| = {err:.2e}")
+    assert err <= 1e-7

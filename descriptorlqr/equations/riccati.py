@@ -206,7 +206,8 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
                kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str | None = None,
-               adi_maxiter: int = 600, shifts="penzl", num_shifts: int = 20, verbose: bool = False,
+               adi_maxiter: int = 600, adi_kchange_tol: float | None = None, shifts="penzl",
+               num_shifts: int = 20, verbose: bool = False,
                on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS) -> LQRResult:
     """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2).
 
@@ -232,6 +233,11 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         ``K0`` and ``K0 = 0`` have relative residual 1), and falls back to ``tol / 10`` if
         the residual grows.  Measured on level 1, Re = 500: adaptive 16 Newton steps / 2400 ADI
         steps vs fixed 8 / 2744 and no faster without a line search, hence not the default.
+    adi_maxiter : int
+        ADI steps per Newton step at most.
+    adi_kchange_tol : float, optional
+        Also stop each ADI run when the relative change of the accumulated K is below this
+        (the paper's ``tol_ADI``, line 9 of Algorithm 2).
     shifts : {'penzl', 'projection'} or array_like
         ADI shifts: Penzl's heuristic once for the initial closed loop, projection shifts
         renewed each Newton step, or given values (used cyclically).
@@ -260,7 +266,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
         adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
-                    renew_shifts=mode == "projection")
+                    ktol=adi_kchange_tol, renew_shifts=mode == "projection")
         Knew = adi.K
         dK = Knew - K
         U = np.hstack([adi.W, dK.T])
