@@ -7,6 +7,7 @@ Public API (python-control style)::
     K, S, E = model.sys.lqr(lam=2)
 """
 
+from .compensator import LQGCompensator, ReducedCompensator, lqg, reduce_lqg
 from .equations.bernoulli import bernoulli, stabilize
 from .equations.dense import lqr_dense, verify
 from .equations.filter import lqe
@@ -23,6 +24,10 @@ __version__ = "0.1.0"
 __all__ = [
     "bernoulli",
     "care",
+    "LQGCompensator",
+    "ReducedCompensator",
+    "lqg",
+    "reduce_lqg",
     "lqe",
     "lqr",
     "lqr_dense",

@@ -72,6 +72,7 @@ def run_demo(args) -> int:
     if not args.no_gif:
         animate(model, runs["K"], out / "controlled.gif")
 
+    lqg_numbers = _output_feedback(model, res, args, out, runs) if args.output_feedback else None
     omega = shedding_frequency(runs["no feedback"])
     im_unstable = float(np.max(np.abs(unstable.imag))) if unstable.size else float("nan")
     numbers = {
@@ -84,10 +85,10 @@ def run_demo(args) -> int:
         "shedding_omega": omega, "unstable_imag": im_unstable,
         "runs": {k: {**r.decay(), "decay_rate": decay_rate(r), "u_max": float(np.abs(r.u).max()),
                      "y_peak": float(np.linalg.norm(r.y, axis=1).max())} for k, r in runs.items()},
-        "seconds": times, "solver": hist.solver,
+        "seconds": times, "solver": hist.solver, "output_feedback": lqg_numbers,
     }
     (out / "numbers.json").write_text(json.dumps(numbers, indent=2))
-    (out / "report.md").write_text(_report(numbers, args, hist))
+    (out / "report.md").write_text(_report(numbers, args, hist) + (_lqg_report(lqg_numbers) if lqg_numbers else ""))
     print(f"shedding angular frequency {omega:.3f} vs Im λ = {im_unstable:.3f} "
           f"({100 * abs(omega - im_unstable) / im_unstable:.1f} % apart)")
     for k, r in numbers["runs"].items():
@@ -95,6 +96,48 @@ def run_demo(args) -> int:
               f"{r['state_final_over_peak']:.2e}, decay rate {r['decay_rate']:.3f}")
     print(f"wrote {out / 'report.md'} (figures and data beside it)")
     return 0
+
+
+def _output_feedback(model, res, args, out, runs) -> dict:
+    """LQG runs (full order and reduced) next to the state feedback; figure ``output_feedback.png``."""
+    from .compensator import LQGCompensator, reduce_lqg
+    from .equations.filter import lqe
+    from .flows.simulate import initial_perturbation, simulate
+    from .plotting import plot_outputs, save
+
+    t0 = time.perf_counter()
+    rL = lqe(model.sys, rv=1e-2, method="radi")
+    t_lqe = time.perf_counter() - t0
+    # the regulator's factor: RADI gives X in one factor (the Newton factor has the same span)
+    rK = model.sys.lqr(lam=args.lam, method="radi")
+    full = LQGCompensator(model.sys, res.K, rL.K, feedthrough=model.feedthrough, noise=args.noise)
+    reduced = reduce_lqg(model.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, args.order, feedthrough=model.feedthrough,
+                         noise=args.noise)
+    z0 = initial_perturbation(model, amplitude=args.amplitude)
+    print(f"  LQG: observer gain in {t_lqe:.1f} s; full order {full.order}, reduced order {reduced.order}", flush=True)
+    lqg_runs = {"state feedback K": runs["K"]}
+    for label, comp in ((f"LQG full order ({full.order})", full), (f"LQG reduced (order {reduced.order})", reduced)):
+        print(f"  simulating '{label}'", flush=True)
+        lqg_runs[label] = simulate(model, comp, T=args.T, dt=args.dt, z0=z0, progress=True)
+    save(plot_outputs(lqg_runs, title=f"State feedback vs LQG from the probes (noise {args.noise:g})"),
+         out / "output_feedback.png")
+    return {"observer_seconds": t_lqe, "full_order": full.order, "reduced_order": reduced.order,
+            "lqg_characteristic_values": reduced.hsv[: max(args.order, 10)].tolist(),
+            "runs": {k: r.decay() for k, r in lqg_runs.items()}, "noise": args.noise}
+
+
+def _lqg_report(n: dict) -> str:
+    rows = "\n".join(f"| {k} | {v['y_final_over_peak']:.2e} | {v['state_final_over_peak']:.2e} |"
+                     for k, v in n["runs"].items())
+    return f"""
+## Output feedback (LQG from the 7 probes, measurement noise {n['noise']:g})
+
+| run | final/peak ‖y‖ | final/peak ‖v − w‖ |
+|---|---|---|
+{rows}
+
+![output feedback](output_feedback.png)
+"""
 
 
 def _report(n: dict, args, hist) -> str:

@@ -207,6 +207,12 @@ class DescriptorSystem:
 
         return lqe(self, Bw, qw, rv, **kwargs)
 
+    def lqg(self, lam: float = 1.0, **kwargs):
+        """LQG compensator (K and L); see :func:`descriptorlqr.compensator.lqg`."""
+        from .compensator import lqg
+
+        return lqg(self, lam=lam, **kwargs)
+
     def care(self, lam: float = 1.0, **kwargs):
         """Solve the projected GARE; see :func:`descriptorlqr.care`."""
         from .equations.riccati import care

@@ -131,7 +131,7 @@ def _progress_bar(i, n, t0, stream):
     stream.flush()
 
 
-def simulate(model, K: np.ndarray | None = None, *, T: float = 40.0, dt: float = 0.02, z0: np.ndarray | None = None,
+def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.02, z0: np.ndarray | None = None,
              record_every: int = 5, snapshot_times=(), checkpoint: str | Path | None = None,
              checkpoint_every: int = 500, progress: bool = False, backend: str = "auto") -> SimulationResult:
     """Simulate the nonlinear flow from ``v(0) = w + z0`` with the feedback ``u = −K (v − w)``.
@@ -139,8 +139,12 @@ def simulate(model, K: np.ndarray | None = None, *, T: float = 40.0, dt: float =
     Parameters
     ----------
     model : VonKarmanModel
-    K : ndarray, (n_r, n_v), optional
-        Feedback on the free velocity DOFs; ``None`` runs the uncontrolled flow.
+    K : ndarray (n_r, n_v) or compensator, optional
+        State feedback on the free velocity DOFs (applied implicitly), or an output-feedback
+        controller with ``reset()`` and ``step(y, u, dt) -> u`` (e.g.
+        :class:`~descriptorlqr.compensator.LQGCompensator`), which sees only the measured
+        ``y = C (v − w)`` and sets the control of the next step; ``None`` runs the
+        uncontrolled flow.
     T, dt : float
         End time and step size.
     z0 : ndarray, optional
@@ -166,6 +170,10 @@ def simulate(model, K: np.ndarray | None = None, *, T: float = 40.0, dt: float =
     fe, free = model.fe, model.free
     npr = fe.pressure.N
     n = free.size
+    controller = K if hasattr(K, "step") else None
+    if controller is not None:
+        controller.reset()
+        K = None
     if K is not None:
         K = np.asarray(K, dtype=float)
         if K.shape != (model.sys.ninputs, n):
@@ -223,6 +231,8 @@ def simulate(model, K: np.ndarray | None = None, *, T: float = 40.0, dt: float =
         a = fac.solve(rhs)[:n]
         if K is not None:
             unew = -np.linalg.solve(np.eye(K.shape[0]) + K @ Phi1, K @ a)
+        elif controller is not None:
+            unew = controller.step(C @ z, u, dt)  # measured output of the current state
         else:
             unew = np.zeros(feed.shape[1])
         znew = a + Phi1 @ unew
@@ -249,5 +259,6 @@ def simulate(model, K: np.ndarray | None = None, *, T: float = 40.0, dt: float =
     na, nr = C.shape[0], feed.shape[1]
     meta = {"Re": model.Re, "level": model.level, "dt": dt, "T": T, "wall_seconds": time.perf_counter() - t0,
             "K_norm": float(np.linalg.norm(K)) if K is not None else 0.0, "perturbation": "projected Gaussian bump",
+            "controller": "state feedback" if K is not None else ("output feedback" if controller else "none"),
             "z0_norm": float(np.sqrt(z0 @ (Mf @ z0)))}
     return SimulationResult(rec[:, 0], rec[:, 1:1 + na], rec[:, 1 + na:1 + na + nr], rec[:, -1], snaps, meta)

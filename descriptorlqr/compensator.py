@@ -1,0 +1,174 @@
+"""LQG output feedback: a Kalman observer driven by the probe outputs, feeding ``u = −K x̂``.
+
+The full-order compensator is itself an index-2 descriptor system on the saddle-point layer,
+
+    M x̂' = (A − BK − LC) x̂ + G p + L y,   Gᵀ x̂ = 0,   u = −K x̂,
+
+stepped by implicit Euler: one factorisation of ``[[A − M/dt, G], [Gᵀ, 0]]`` and a
+Sherman–Morrison–Woodbury update of rank ``n_r + n_a`` for ``BK + LC``.  The measured output
+of the flow includes the feedthrough of the boundary control (``y = C x + D u``, see
+:mod:`descriptorlqr.flows.model`); the compensator removes ``D u`` since it knows ``u``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ControlDimension
+
+__all__ = ["LQGCompensator", "ReducedCompensator", "lqg", "reduce_lqg"]
+
+
+class LQGCompensator:
+    """Observer-based output feedback for a :class:`~descriptorlqr.DescriptorSystem`.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    K : ndarray, (n_r, n_v)
+        State feedback.
+    L : ndarray, (n_v, n_a)
+        Observer gain.
+    feedthrough : ndarray, (n_a, n_r), optional
+        ``D`` in ``y = C x + D u`` (``model.feedthrough`` for the flow models).
+    noise : float
+        Standard deviation of additive measurement noise in :meth:`step` (0: none).
+    seed : int
+        Seed of the measurement noise.
+    """
+
+    def __init__(self, sys, K: np.ndarray, L: np.ndarray, feedthrough: np.ndarray | None = None,
+                 noise: float = 0.0, seed: int = 0):
+        self.sys = sys
+        self.K = np.asarray(K, dtype=float)
+        self.L = np.asarray(L, dtype=float)
+        if self.K.shape != (sys.ninputs, sys.n_v):
+            raise ControlDimension(f"K must have shape {(sys.ninputs, sys.n_v)}, got {self.K.shape}")
+        if self.L.shape != (sys.n_v, sys.noutputs):
+            raise ControlDimension(f"L must have shape {(sys.n_v, sys.noutputs)}, got {self.L.shape}")
+        self.D = np.zeros((sys.noutputs, sys.ninputs)) if feedthrough is None else np.asarray(feedthrough)
+        self.noise = float(noise)
+        self.seed = seed
+        self.reset()
+
+    @property
+    def order(self) -> int:
+        """State dimension of the compensator (``n_v − n_p`` on ``ker Gᵀ``)."""
+        return self.sys.nstates
+
+    def reset(self) -> None:
+        """Zero observer state and restart the noise sequence."""
+        self.xhat = np.zeros(self.sys.n_v)
+        self.rng = np.random.default_rng(self.seed)
+
+    def control(self) -> np.ndarray:
+        """Current control ``u = −K x̂``."""
+        return -self.K @ self.xhat
+
+    def step(self, y: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """Advance the observer by ``dt`` with the measured ``y`` (noise added here) and applied ``u``.
+
+        Returns the next control ``u = −K x̂``.
+        """
+        y = np.asarray(y, dtype=float)
+        if self.noise:
+            y = y + self.noise * self.rng.standard_normal(y.shape)
+        y_model = y - self.D @ u
+        sys = self.sys
+        # (M/dt − A + BK + LC) x⁺ = M x/dt + L y   <=>   (A − M/dt − [B L][K; C]) x⁺ = −(M x/dt + L y)
+        rhs = -(sys.M @ self.xhat / dt + self.L @ y_model)
+        Bs = np.hstack([sys.B, self.L])
+        Ks = np.vstack([self.K, sys.C])
+        self.xhat = sys.saddle.solve(-1.0 / dt, rhs, transpose=False, K=Ks, B=Bs)
+        return self.control()
+
+
+def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, feedthrough=None,
+        noise: float = 0.0, seed: int = 0, method: str = "radi", **kwargs) -> LQGCompensator:
+    """LQG compensator: ``K`` from :func:`~descriptorlqr.lqr`, ``L`` from :func:`~descriptorlqr.lqe`.
+
+    Parameters
+    ----------
+    lam : float
+        Output weight of the regulator.
+    qw, rv, Bw
+        Noise model of the filter (see :func:`~descriptorlqr.lqe`).
+    feedthrough, noise, seed
+        See :class:`LQGCompensator`.
+    method : str
+        Riccati solver for both equations.
+    """
+    from .equations.filter import lqe
+    from .equations.riccati import lqr
+
+    K = lqr(sys, lam=lam, method=method, **kwargs).K
+    L = lqe(sys, Bw=Bw, qw=qw, rv=rv, method=method, **kwargs).K
+    return LQGCompensator(sys, K, L, feedthrough=feedthrough, noise=noise, seed=seed)
+
+
+class ReducedCompensator:
+    """Dense reduced-order compensator ``ξ' = Ar ξ + Br (y − D u)``, ``u = Cr ξ``.
+
+    Built by :func:`reduce_lqg`; stepped by implicit Euler with one dense LU per step size.
+    """
+
+    def __init__(self, Ar, Br, Cr, feedthrough=None, hsv=None, noise: float = 0.0, seed: int = 0):
+        self.Ar, self.Br, self.Cr = np.asarray(Ar), np.asarray(Br), np.asarray(Cr)
+        self.D = np.zeros((self.Br.shape[1], self.Cr.shape[0])) if feedthrough is None else np.asarray(feedthrough)
+        self.hsv = hsv
+        self.noise = float(noise)
+        self.seed = seed
+        self._lu = {}
+        self.reset()
+
+    @property
+    def order(self) -> int:
+        return self.Ar.shape[0]
+
+    def reset(self) -> None:
+        self.xi = np.zeros(self.order)
+        self.rng = np.random.default_rng(self.seed)
+
+    def control(self) -> np.ndarray:
+        return self.Cr @ self.xi
+
+    def step(self, y: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        import scipy.linalg as sla
+
+        y = np.asarray(y, dtype=float)
+        if self.noise:
+            y = y + self.noise * self.rng.standard_normal(y.shape)
+        if dt not in self._lu:
+            self._lu[dt] = sla.lu_factor(np.eye(self.order) / dt - self.Ar)
+        self.xi = sla.lu_solve(self._lu[dt], self.xi / dt + self.Br @ (y - self.D @ u))
+        return self.control()
+
+    def statespace(self):
+        """The compensator as a ``control.StateSpace`` (input ``y − D u``, output ``u``)."""
+        import control
+
+        return control.StateSpace(self.Ar, self.Br, self.Cr, np.zeros((self.Cr.shape[0], self.Br.shape[1])))
+
+
+def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthrough=None, noise: float = 0.0,
+               seed: int = 0) -> ReducedCompensator:
+    """LQG balanced truncation (Jonckheere–Silverman) by the square-root method on low-rank factors.
+
+    With ``X ≈ ZX ZXᵀ`` (regulator) and ``P ≈ ZP ZPᵀ`` (filter), the SVD
+    ``ZXᵀ M ZP = U Σ Vᵀ`` gives the LQG characteristic values ``Σ`` and the projections
+    ``V_r = ZP V₁ Σ₁^{-1/2}``, ``W_r = ZX U₁ Σ₁^{-1/2}`` (``W_rᵀ M V_r = I``; both in ``ker Gᵀ``,
+    so the pressure drops out); the reduced compensator is ``(W_rᵀ (A − BK − LC) V_r, W_rᵀ L,
+    −K V_r)``.  Valid for unstable plants.
+    """
+    from .linalg.lowrank import compress_columns
+
+    ZX, ZP = compress_columns(ZX), compress_columns(ZP)
+    Um, s, Vh = np.linalg.svd(ZX.T @ (sys.M @ ZP), full_matrices=False)
+    if not 1 <= order <= s.size:
+        raise ValueError(f"order must be in [1, {s.size}], got {order}")
+    sr = s[:order] ** -0.5
+    Vr = ZP @ (Vh[:order].T * sr)
+    Wr = ZX @ (Um[:, :order] * sr)
+    AVr = sys.A @ Vr - sys.B @ (K @ Vr) - L @ (sys.C @ Vr)
+    return ReducedCompensator(Wr.T @ AVr, Wr.T @ L, -K @ Vr, feedthrough=feedthrough, hsv=s, noise=noise,
+                              seed=seed)
