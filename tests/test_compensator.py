@@ -68,3 +68,18 @@ def test_compensator_shape_errors(design):
     m, rK, rL = design
     with pytest.raises(ControlDimension, match="L must have shape"):
         LQGCompensator(m.sys, rK.K, rL.K[:, :3])
+
+
+@pytest.mark.slow
+def test_level1_re300_lqg_from_outputs_only():
+    from descriptorlqr import von_karman
+
+    m = von_karman(level=1, Re=300.0)
+    rK = m.sys.lqr(lam=2.0, method="radi")
+    rL = lqe(m.sys, rv=1e-2, method="radi")
+    z0 = initial_perturbation(m, 1e-2)
+    for comp in (LQGCompensator(m.sys, rK.K, rL.K, feedthrough=m.feedthrough),
+                 reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 50, feedthrough=m.feedthrough)):
+        d = simulate(m, comp, T=60.0, dt=0.01, z0=z0).decay()
+        print(f"level 1 Re 300, compensator order {comp.order}: final/peak y {d['y_final_over_peak']:.2e}")
+        assert d["y_final_over_peak"] < 1e-2
