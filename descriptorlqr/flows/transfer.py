@@ -1,0 +1,61 @@
+"""Coarse-to-fine transfer of feedbacks between refinement levels.
+
+A feedback acts on velocities as a functional, ``u_i = K_i z = ∫ k_i · z dx``, with the gain
+function ``k_i`` (FE coefficients ``M⁻¹ K_iᵀ``).  The gain functions are interpolated from the
+coarse to the fine mesh (P2 interpolation at the fine DOF locations; fine nodes just outside the
+coarse polygonal boundary take the nearest coarse nodal value) and turned back into a
+functional with the fine mass matrix, then projected (only ``K Πᵀ`` acts on ``ker Gᵀ``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+__all__ = ["transfer_feedback", "gain_functions"]
+
+
+def gain_functions(model, K: np.ndarray) -> np.ndarray:
+    """Gain functions ``k_i`` on all velocity DOFs (zero on Dirichlet DOFs), shape ``(n_all, n_r)``."""
+    Mf = model.sys.M.tocsc()
+    k_free = spla.splu(Mf).solve(np.ascontiguousarray(K.T))
+    out = np.zeros((model.fe.velocity.N, K.shape[0]))
+    out[model.free] = k_free
+    return out
+
+
+def _interpolate(coarse, values: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Evaluate coarse vector P2 fields (columns of ``values``) at ``points`` (2, n): (2, n, k)."""
+    import matplotlib.tri as mtri
+
+    mesh = coarse.fe.mesh
+    finder = mtri.Triangulation(mesh.p[0], mesh.p[1], mesh.t.T).get_trifinder()
+    inside = finder(points[0], points[1]) >= 0
+    out = np.zeros((2, points.shape[1], values.shape[1]))
+    if inside.any():
+        P = coarse.fe.velocity.probes(points[:, inside]).tocsr()  # rows: component-major
+        ev = P @ values
+        m = int(inside.sum())
+        out[0, inside], out[1, inside] = ev[:m], ev[m:]
+    if (~inside).any():
+        locs = coarse.fe.velocity.doflocs
+        comps = coarse.fe.components
+        for c in range(2):
+            idx = comps[c]
+            for j in np.flatnonzero(~inside):
+                near = idx[np.argmin(np.hypot(locs[0, idx] - points[0, j], locs[1, idx] - points[1, j]))]
+                out[c, j] = values[near]
+    return out
+
+
+def transfer_feedback(K_coarse: np.ndarray, coarse, fine) -> np.ndarray:
+    """Feedback for ``fine`` (``n_r x n_v``) from one computed on ``coarse`` (same geometry)."""
+    if K_coarse.shape != (coarse.sys.ninputs, coarse.sys.n_v):
+        raise ValueError(f"K_coarse must have shape {(coarse.sys.ninputs, coarse.sys.n_v)}, got {K_coarse.shape}")
+    k = gain_functions(coarse, K_coarse)
+    locs = fine.fe.velocity.doflocs[:, fine.free]
+    vals = _interpolate(coarse, k, locs)
+    ycomp = np.isin(fine.free, fine.fe.components[1])
+    k_fine = np.where(ycomp[:, None], vals[1], vals[0])
+    K_fine = (fine.sys.M @ k_fine).T
+    return fine.sys.project_dual(K_fine.T).T
