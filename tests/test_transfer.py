@@ -34,7 +34,8 @@ def test_coarse_feedback_stabilises_and_warm_starts_fine_level(pair):
     Kc = coarse.sys.lqr(lam=2.0, method="radi").K
     Kf0 = transfer_feedback(Kc, coarse, fine)
     E = eigs_near(fine.sys, K=Kf0)
-    print(f"fine n_v {fine.sys.n_v} vs coarse {coarse.sys.n_v}; closed loop with the coarse K: max Re {E.real.max():.4f}")
+    print(f"fine n_v {fine.sys.n_v} vs coarse {coarse.sys.n_v}; "
+          f"closed loop with the coarse K: max Re {E.real.max():.4f}")
     assert E.real.max() < 0
     warm = fine.sys.lqr(lam=2.0, K0=Kf0)
     cold = fine.sys.lqr(lam=2.0)
