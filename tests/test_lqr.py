@@ -232,3 +232,17 @@ def test_radi_matches_newton_on_level1(Re):
     err = np.linalg.norm(Kr - Kn) / np.linalg.norm(Kn)
     print(f"level 1 Re {Re:g}: |K_radi - K_newton| / |K_newton| = {err:.2e}")
     assert err <= 1e-7
+
+
+def test_newton_checkpoint_resumes(model_factory, tmp_path):
+    sys = model_factory(300.0).sys
+    ck = tmp_path / "newton.npz"
+    with pytest.raises(dl.ConvergenceError):
+        sys.lqr(lam=1.0, maxiter=3, checkpoint=ck)  # "killed" after three Newton steps
+    res = sys.lqr(lam=1.0, checkpoint=ck)
+    full = sys.lqr(lam=1.0)
+    assert res.history.K0_source == "checkpoint"
+    assert len(res.history.steps) == len(full.history.steps)
+    assert np.linalg.norm(res.K - full.K) / np.linalg.norm(full.K) < 1e-8
+    with pytest.raises(dl.ControlArgument, match="does not fit"):
+        sys.lqr(lam=2.0, checkpoint=ck)

@@ -208,7 +208,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
                kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str | None = None,
                adi_maxiter: int = 600, adi_kchange_tol: float | None = None, shifts="penzl",
                num_shifts: int = 20, verbose: bool = False,
-               on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS) -> LQRResult:
+               on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS, checkpoint=None) -> LQRResult:
     """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2).
 
     Parameters
@@ -243,12 +243,23 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         renewed each Newton step, or given values (used cyclically).
     on_failure : {'raise', 'warn'}
         Non-convergence raises :class:`ConvergenceError` (with history and last ``K``) or warns.
+    checkpoint : path, optional
+        ``.npz`` written after every Newton step (``K``, shifts, history).  If it exists and
+        fits ``sys`` and ``lam``, the run continues from it (``K0_source = 'checkpoint'``), so a
+        killed long run resumes where it stopped; the shifts are reused.
     """
     K0 = _check_inputs(sys, lam, K0)
+    resumed = _load_checkpoint(checkpoint, sys, lam)
+    if resumed is not None:
+        K0, shifts = resumed["K"], resumed["shifts"]
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
     hist = NewtonHistory()
     K, _ = _initial_feedback(sys, K0, eig_shifts, verbose, hist)
+    if resumed is not None:
+        hist.K0_source = "checkpoint"
+        hist.steps = resumed["steps"]
+        _progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
 
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
     normC = factored_norm(Cp, np.ones(Cp.shape[1]), sys.saddle.solve_plain_mass)
@@ -262,7 +273,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
 
     t0 = time.perf_counter()
     Z = np.zeros((sys.n_v, 0))
-    for m in range(1, maxiter + 1):
+    for m in range(len(hist.steps) + 1, maxiter + 1):
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
         adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
@@ -281,6 +292,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         hist.steps.append(step)
         _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
                   f"ADI steps {adi.steps:4d}  rank {Z.shape[1]:5d}  {step['seconds']:.2f} s", verbose)
+        if checkpoint is not None:
+            _save_checkpoint(checkpoint, K, p, lam, hist)
         if not np.isfinite(res):
             break
         if res < tol or (kchange_tol is not None and kchange < kchange_tol):
@@ -295,6 +308,31 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
     return _finish(sys, K, LowRankFactor(Z), hist, tol, on_failure, "Newton-ADI")
+
+
+def _save_checkpoint(path, K, shifts, lam, hist) -> None:
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, K=K, shifts=shifts, lam=lam, steps=json.dumps(hist.steps))
+    tmp.replace(path)
+
+
+def _load_checkpoint(path, sys, lam):
+    import json
+    from pathlib import Path
+
+    if path is None or not Path(path).exists():
+        return None
+    with np.load(path) as f:
+        K = f["K"]
+        if K.shape != (sys.ninputs, sys.n_v) or float(f["lam"]) != float(lam):
+            raise ControlArgument(f"checkpoint {path} does not fit this system / lam (K shape {K.shape}, "
+                                  f"lam {float(f['lam'])})")
+        return {"K": K, "shifts": f["shifts"], "steps": json.loads(str(f["steps"]))}
 
 
 def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "newton-adi", tol: float = 1e-10,
