@@ -123,19 +123,22 @@ def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIF
     that column ``i`` of both belongs to ``lam[i]``.
     """
     k = min(k, sys.nstates - 3)
-    lams, Hs = [], []
+    lams, Hs, dists = [], [], []
     for s in shifts:
         lam, V = finite_eigs(sys, k=k, sigma=s, K=K, vectors=True, tol=tol)
-        lams.append(lam)
-        Hs.append(V)
-        if complex(s).imag != 0:
-            lams.append(lam.conj())
-            Hs.append(V.conj())
+        for li, vi in ((lam, V), (lam.conj(), V.conj())) if complex(s).imag != 0 else ((lam, V),):
+            lams.append(li)
+            Hs.append(vi)
+            dists.append(np.abs(li - (s if li is lam else np.conj(s))))
     lam = np.concatenate(lams)
     H = np.concatenate(Hs, axis=1)
+    dist = np.concatenate(dists)
     sel = lam.real > 0
-    lam, H = lam[sel], H[:, sel]
-    lam, H = _unique(lam, H)
+    lam, H, dist = lam[sel], H[:, sel], dist[sel]
+    # the same eigenvalue seen from several shifts agrees only to ~1e-6 from the far ones:
+    # keep the copy from the nearest shift (the most accurate one)
+    order = np.argsort(dist)
+    lam, H = _unique(lam[order], H[:, order], rtol=1e-4)
     W = np.zeros_like(H, dtype=complex)
     for i, li in enumerate(lam):
         if i > 0 and abs(li - np.conj(lam[i - 1])) <= 1e-8 * abs(li):

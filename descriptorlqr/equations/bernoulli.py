@@ -113,6 +113,9 @@ def bernoulli(sys, *, shifts=(0.5, 0.5 + 3j, 0.5 + 6j), k: int = 12) -> Bernoull
         z = np.zeros((0, 0))
         return BernoulliResult(lam, H, W, z, z, np.zeros((0, n_r)), z, np.zeros((n_r, n_v)))
     Mt = W.conj().T @ (sys.M @ H)
+    if np.linalg.cond(Mt) > 1e10:
+        raise ConvergenceError("the unstable eigenvectors are nearly dependent "
+                               f"(cond(Wᴴ M H) = {np.linalg.cond(Mt):.1e}); eigenvalues found: {np.round(lam, 6)}")
     At = W.conj().T @ (sys.A @ H)
     Bt = W.conj().T @ sys.B
     if np.linalg.matrix_rank(Bt) == 0:
