@@ -62,8 +62,9 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
 
     Returns
     -------
-    K, Z, Yinv_chol, residuals, steps
-        ``X = Z L Lᵀ Zᵀ`` with ``L = Yinv_chol``; residual history relative to ``norm0``.
+    K, Z, R, residuals, steps
+        Feedback, real factor with ``X = Z Zᵀ``, residual factor, residual history relative to
+        ``norm0``, number of steps.
     """
     from .shifts import normalize_shifts
 
@@ -75,7 +76,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     MinvR = mass_solve(R)  # updated by the recurrence, no further solves with M
     norm0 = factored_norm(R, ones, MinvU=MinvR) if norm0 is None else norm0
     K = np.array(K0, dtype=float)
-    blocks, Yblocks, residuals = [], [], []
+    blocks, Lfac, residuals = [], [], []
     i = steps = 0
     while steps < maxiter:
         if i >= shifts.size:
@@ -96,7 +97,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
             blocks.append(V)
-            Yblocks.append(Yt)
+            Lfac.append(_inv_chol_t(Yt))
             steps += 1
             i += 1
         else:
@@ -115,7 +116,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
             blocks.append(VV)
-            Yblocks.append(Yt)
+            Lfac.append(_inv_chol_t(Yt))
             steps += 2
             i += 2
         res = factored_norm(R, ones, MinvU=MinvR) / norm0
@@ -124,9 +125,15 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             progress(steps, res)
         if not np.isfinite(res) or res <= tol:
             break
-    Z = np.hstack(blocks)
-    Y = sla.block_diag(*Yblocks)
-    L = sla.cholesky(0.5 * (Y + Y.T), lower=True)
-    # X = Z Y⁻¹ Zᵀ = (Z L⁻ᵀ)(Z L⁻ᵀ)ᵀ
-    Zc = sla.solve_triangular(L, Z.T, lower=True).T
+    # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], transformed block by block
+    # (in place of the raw blocks, so that no second copy of the whole factor is made)
+    for j, Li in enumerate(Lfac):
+        blocks[j] = blocks[j] @ Li
+    Zc = np.hstack(blocks)
     return K, Zc, R, residuals, steps
+
+
+def _inv_chol_t(Y: np.ndarray) -> np.ndarray:
+    """``L⁻ᵀ`` for the Cholesky factor ``Y = L Lᵀ`` of a small symmetric positive definite block."""
+    L = sla.cholesky(0.5 * (Y + Y.T), lower=True)
+    return sla.solve_triangular(L, np.eye(Y.shape[0]), lower=True).T

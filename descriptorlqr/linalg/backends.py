@@ -134,7 +134,8 @@ class PardisoFactor:
         self._iparm[10] = 1  # scaling
         self._iparm[12] = 1  # weighted matching
         self._call(12, np.zeros((self._n, 1), dtype=self.dtype))
-        self.nbytes = int(max(self._iparm[15], self._iparm[16]) * 1024) + self._data.nbytes
+        # iparm(16): permanent memory of the factorisation, iparm(17): factor storage (KB)
+        self.nbytes = int((self._iparm[15] + self._iparm[16]) * 1024) + self._data.nbytes
         self._freed = False
 
     def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:

@@ -28,14 +28,18 @@ __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
 
 
 def default_memory_budget() -> int:
-    """Default factor-cache budget: 40 % of the machine's available memory, at most 12 GiB."""
+    """Default factor-cache budget: 25 % of the machine's available memory, at most 6 GiB.
+
+    The rest is left for the low-rank factors (level 4 at Re 500: ~2 GiB) and for the
+    factorisations themselves while they are computed.
+    """
     try:
         with open("/proc/meminfo") as fh:
             info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh}
         avail = info.get("MemAvailable", 8 * 2**30)
     except OSError:
         avail = 8 * 2**30
-    return int(min(0.4 * avail, 12 * 2**30))
+    return int(min(0.25 * avail, 6 * 2**30))
 
 
 @dataclass
