@@ -108,10 +108,9 @@ def _output_feedback(model, res, args, out, runs) -> dict:
     t0 = time.perf_counter()
     rL = lqe(model.sys, rv=1e-2, method="radi")
     t_lqe = time.perf_counter() - t0
-    # the regulator's factor: RADI gives X in one factor (the Newton factor has the same span)
-    rK = model.sys.lqr(lam=args.lam, method="radi")
+    # the Newton–ADI factor of the last step is the factor of X itself (Kleinman form)
     full = LQGCompensator(model.sys, res.K, rL.K, feedthrough=model.feedthrough, noise=args.noise)
-    reduced = reduce_lqg(model.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, args.order, feedthrough=model.feedthrough,
+    reduced = reduce_lqg(model.sys, res.K, rL.K, res.S.Z, rL.S.Z, args.order, feedthrough=model.feedthrough,
                          noise=args.noise)
     z0 = initial_perturbation(model, amplitude=args.amplitude)
     print(f"  LQG: observer gain in {t_lqe:.1f} s; full order {full.order}, reduced order {reduced.order}", flush=True)

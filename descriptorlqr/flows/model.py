@@ -69,6 +69,9 @@ class VonKarmanModel:
         ``D = C (I − Πᵀ) V``: the output of the non-solenoidal part of the lifting.
     probes : ndarray, (n_a, 2)
         Observation points.
+    A_free_rows : scipy.sparse.csr_matrix
+        ``−(S/Re + K + R)`` restricted to the free rows, all columns (couples the Dirichlet data
+        of the feedback boundaries; ``sys.A`` is its free-column part).
     timings : dict
         Seconds spent per build phase.
     """
@@ -85,6 +88,7 @@ class VonKarmanModel:
     lifting: np.ndarray
     feedthrough: np.ndarray
     probes: np.ndarray
+    A_free_rows: sp.csr_matrix
     timings: dict = field(default_factory=dict)
 
     @property
@@ -202,7 +206,8 @@ def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memo
     timings["linearisation"] = time.perf_counter() - t0
     model = VonKarmanModel(sys=sys, level=level, Re=float(Re), geometry=geom, fe=fe, free=free,
                            dirichlet=dirichlet, steady=steady, feed=feed, lifting=lifting,
-                           feedthrough=feedthrough, probes=probes, timings=timings)
+                           feedthrough=feedthrough, probes=probes, A_free_rows=A_all[free].tocsr(),
+                           timings=timings)
     log.info(model.summary())
     return model
 

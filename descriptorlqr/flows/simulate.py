@@ -178,18 +178,17 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.02, z0: np.ndarray
         K = np.asarray(K, dtype=float)
         if K.shape != (model.sys.ninputs, n):
             raise ValueError(f"K must have shape {(model.sys.ninputs, n)}, got {K.shape}")
-    Kc, Rc = fe.convection_matrices(model.w_full)
-    A_all = (-(fe.S / model.Re + Kc + Rc)).tocsr()
+    A_rows = model.A_free_rows  # assembled once by the model
     M_all = fe.M.tocsr()
     D = fe.D.tocsr()
     conv = ConvectionEvaluator(fe.velocity)
     feed = model.feed  # (nv_all, n_r)
-    Mff, Aff, Df = M_all[free][:, free], A_all[free][:, free], D[free]
+    Mff, Aff, Df = M_all[free][:, free], model.sys.A, D[free]
 
     def stepper(c):
         """Factorisation of ``[[cM − A, −D], [−Dᵀ, 0]]`` and its response to unit boundary data."""
         fac = factorize(sp.bmat([[c * Mff - Aff, -Df], [-Df.T, None]], format="csr"), backend)
-        rhs = np.vstack([-(c * M_all[free] @ feed) + A_all[free] @ feed, D.T @ feed])
+        rhs = np.vstack([-(c * M_all[free] @ feed) + A_rows @ feed, D.T @ feed])
         return fac, fac.solve(rhs)[:n]
 
     bdf2_fac, bdf2_Phi = stepper(1.5 / dt)
