@@ -109,8 +109,21 @@ class SuperLUFactor:
             return self._lu.solve(np.asarray(rhs, dtype=np.result_type(self.dtype, rhs.dtype)))
 
 
+#: Relative residual (per right-hand side) that PARDISO solves are refined to.
+REFINE_TOL = 1e-12
+#: Refinement steps at most; each costs one more forward/backward substitution.
+REFINE_MAXITER = 3
+
+
 class PardisoFactor:
-    """MKL PARDISO factorisation of a real (mtype 11) or complex (mtype 13) unsymmetric matrix."""
+    """MKL PARDISO factorisation of a real (mtype 11) or complex (mtype 13) unsymmetric matrix.
+
+    Solves are checked and refined here: on the saddle-point matrices of level 4 at small
+    shifts the plain PARDISO solution had relative residual 1e-6 (no perturbed pivots reported,
+    PARDISO's own refinement with ``iparm(8) = 1`` left it unchanged), which made RADI diverge
+    after its residual reached 1e-6.  One step of refinement in double precision restores
+    1e-13; it is done only for columns that need it (``refinements`` counts the steps).
+    """
 
     def __init__(self, matrix: sp.spmatrix):
         fn, pt_type = _pardiso_function()
@@ -134,8 +147,10 @@ class PardisoFactor:
         self._iparm[10] = 1  # scaling
         self._iparm[12] = 1  # weighted matching
         self._call(12, np.zeros((self._n, 1), dtype=self.dtype))
+        self._matrix = sp.csr_matrix((self._data, a.indices, a.indptr), shape=a.shape)
+        self.refinements = 0
         # iparm(16): permanent memory of the factorisation, iparm(17): factor storage (KB)
-        self.nbytes = int((self._iparm[15] + self._iparm[16]) * 1024) + self._data.nbytes
+        self.nbytes = int((self._iparm[15] + self._iparm[16]) * 1024) + self._data.nbytes + self._matrix.indices.nbytes
         self._freed = False
 
     def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
@@ -174,7 +189,16 @@ class PardisoFactor:
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
             return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
         vec = rhs.ndim == 1
-        x = self._call(33, rhs.reshape(self._n, -1))
+        b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
+        x = self._call(33, b)
+        bnorm = np.linalg.norm(b, axis=0)
+        for _ in range(REFINE_MAXITER):
+            r = b - self._matrix @ x
+            bad = np.linalg.norm(r, axis=0) > REFINE_TOL * bnorm
+            if not bad.any():
+                break
+            x[:, bad] += self._call(33, r[:, bad])
+            self.refinements += 1
         return np.ascontiguousarray(x[:, 0] if vec else x)
 
     def __del__(self):
