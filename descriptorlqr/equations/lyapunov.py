@@ -25,6 +25,9 @@ __all__ = ["ADIResult", "lradi", "lyap"]
 
 log = logging.getLogger(__name__)
 
+#: An ADI run whose residual exceeds this multiple of its initial value is reported as diverged.
+DIVERGENCE_FACTOR = 1e4
+
 
 @dataclass
 class ADIResult:
@@ -43,6 +46,9 @@ class ADIResult:
     steps : int
         Number of ADI steps (a complex pair counts two).
     converged : bool
+    diverged : bool
+        The residual grew beyond ``DIVERGENCE_FACTOR`` times its initial value (or overflowed):
+        ``𝒜`` is not stable, e.g. ``A − BK`` for a non-stabilising ``K``.
     shifts_used : list of complex
     seconds : float
     """
@@ -56,6 +62,7 @@ class ADIResult:
     shifts_used: list = field(default_factory=list)
     seconds: float = 0.0
     kchange: list = field(default_factory=list)
+    diverged: bool = False
 
 
 def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None, transpose: bool = True,
@@ -97,9 +104,9 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     Wj = np.array(W, dtype=float)
     MinvW = mass_solve(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
     ones = np.ones(Wj.shape[1])
-    if norm0 is None:
-        norm0 = factored_norm(Wj, ones, MinvU=MinvW)
-    norm0 = max(norm0, 1e-300)
+    r_initial = factored_norm(Wj, ones, MinvU=MinvW)
+    norm0 = max(r_initial if norm0 is None else norm0, 1e-300)
+    r_initial /= norm0
     blocks = []
     Kacc = None if accumulate is None else np.zeros((accumulate.shape[1], sys.n_v))
     res = ADIResult(Z=np.zeros((sys.n_v, 0)), W=Wj)
@@ -142,7 +149,8 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             res.kchange.append(float(rel_k))
         r = factored_norm(Wj, ones, MinvU=MinvW) / norm0
         res.residuals.append(float(r))
-        if not np.isfinite(r):
+        if not np.isfinite(r) or r > DIVERGENCE_FACTOR * r_initial:
+            res.diverged = True
             break
         if r <= tol or (ktol is not None and Kacc is not None and res.kchange[-1] <= ktol):
             converged = True

@@ -10,12 +10,17 @@ arithmetic (one complex solve per pair).
 
 from __future__ import annotations
 
+import logging
+from collections import deque
+
 import numpy as np
 import scipy.linalg as sla
 
 from ..linalg.lowrank import factored_norm
 
 __all__ = ["radi", "hamiltonian_shifts"]
+
+log = logging.getLogger(__name__)
 
 
 def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: int = 8) -> np.ndarray:
@@ -42,7 +47,8 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 
 
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
-         norm0: float | None = None, renew: str | None = None, progress=None):
+         norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
+         stall_steps: int | None = None):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -59,12 +65,19 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         Replace the shifts after each pass by projected-Hamiltonian shifts.
     progress : callable, optional
         Called as ``progress(step, relres)`` after each step.
+    keep_factor : bool
+        Keep the factor blocks (``Z``); without them only ``K`` and ``R`` are formed, which
+        saves ``n_v × rank`` doubles (the largest array of a large-level run).
+    stall_steps : int, optional
+        Stop when the residual has not improved on its best value for this many steps
+        (default ``max(60, 3 · len(shifts))``): in floating point the residual recurrence can
+        stagnate and then grow when the solves are not accurate enough.
 
     Returns
     -------
     K, Z, R, residuals, steps
-        Feedback, real factor with ``X = Z Zᵀ``, residual factor, residual history relative to
-        ``norm0``, number of steps.
+        Feedback, real factor with ``X = Z Zᵀ`` (``None`` without ``keep_factor``), residual
+        factor, residual history relative to ``norm0``, number of steps.
     """
     from .shifts import normalize_shifts
 
@@ -77,11 +90,14 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     norm0 = factored_norm(R, ones, MinvU=MinvR) if norm0 is None else norm0
     K = np.array(K0, dtype=float)
     blocks, Lfac, residuals = [], [], []
+    recent = deque(maxlen=2)  # the last two blocks, for the Hamiltonian shifts
+    stall_steps = max(60, 3 * shifts.size) if stall_steps is None else stall_steps
+    best, best_step = np.inf, 0
     i = steps = 0
     while steps < maxiter:
         if i >= shifts.size:
-            if renew == "hamiltonian" and blocks:
-                new = hamiltonian_shifts(sys, np.hstack(blocks[-2:]), K, R)
+            if renew == "hamiltonian" and recent:
+                new = hamiltonian_shifts(sys, np.hstack(recent), K, R)
                 shifts = new if new.size else shifts
             i = 0
         s = shifts[i]
@@ -96,8 +112,10 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s) * EVY
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
-            blocks.append(V)
-            Lfac.append(_inv_chol_t(Yt))
+            if keep_factor:
+                blocks.append(V)
+                Lfac.append(_inv_chol_t(Yt))
+            recent.append(V)
             steps += 1
             i += 1
         else:
@@ -115,8 +133,10 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
-            blocks.append(VV)
-            Lfac.append(_inv_chol_t(Yt))
+            if keep_factor:
+                blocks.append(VV)
+                Lfac.append(_inv_chol_t(Yt))
+            recent.append(VV)
             steps += 2
             i += 2
         res = factored_norm(R, ones, MinvU=MinvR) / norm0
@@ -125,6 +145,14 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             progress(steps, res)
         if not np.isfinite(res) or res <= tol:
             break
+        if res < best:
+            best, best_step = res, steps
+        elif steps - best_step >= stall_steps:
+            log.warning("RADI stagnated: residual %.2e has not improved on %.2e (step %d) for %d steps",
+                        res, best, best_step, steps - best_step)
+            break
+    if not keep_factor:
+        return K, None, R, residuals, steps
     # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], transformed block by block
     # (in place of the raw blocks, so that no second copy of the whole factor is made)
     for j, Li in enumerate(Lfac):

@@ -25,6 +25,8 @@ from ..linalg.backends import openblas_single_thread, resolve_backend
 from ..linalg.lowrank import LowRankFactor, factored_norm
 from ..spectrum import CHECK_SHIFTS, DEFAULT_SHIFTS, eigs_near
 from .bernoulli import bernoulli
+from .line_search import SymmetricFactor
+from .line_search import line_search as line_search_step
 from .lyapunov import lradi
 from .shifts import penzl_shifts, projection_shifts
 
@@ -166,12 +168,15 @@ def _shift_setup(sys, K, shifts, num_shifts, hist):
 
 def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10, maxiter: int = 3000,
              shifts="penzl", num_shifts: int = 20, verbose: bool = False, on_failure: str = "raise",
-             eig_shifts=DEFAULT_SHIFTS) -> LQRResult:
+             eig_shifts=DEFAULT_SHIFTS, factor: bool = True) -> LQRResult:
     """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); same interface as :func:`newton_adi`.
 
     ``shifts='penzl'`` cycles Penzl shifts (cached factorisations); ``'hamiltonian'`` renews
     them from the projected Hamiltonian after each pass.  A user ``K0`` is not supported
     (RADI needs ``R(X0) = λCᵀC``, which holds for ``K0 = 0`` and the Bernoulli feedback).
+    ``factor=False`` keeps only ``K`` (``S`` is ``None``): the factor is the largest array of
+    a large-level run.  A run whose residual stagnates stops early and is reported as not
+    converged (see ``stall_steps`` in :func:`~descriptorlqr.equations.radi.radi`).
     """
     from .radi import radi
 
@@ -183,33 +188,50 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
     p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
     t0 = time.perf_counter()
-    last = [0]
+    last = [0, 1.0, 0.0]  # step, residual and time of the last report
 
     def report(step, res):
         if verbose and step - last[0] >= 50:
-            last[0] = step
-            _progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {time.perf_counter() - t0:.2f} s", True)
+            now = time.perf_counter() - t0
+            rate = np.log(res / last[1]) / (step - last[0])  # log residual per step, < 0 when converging
+            eta = f", ~{np.log(tol / res) / rate * (now - last[2]) / (step - last[0]):.0f} s to go" if rate < 0 else ""
+            last[:] = [step, res, now]
+            _progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {now:.2f} s{eta}", True)
 
-    K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter,
+    K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter, keep_factor=factor,
                                      renew="hamiltonian" if mode == "hamiltonian" else None, progress=report)
     hist.timings["radi"] = time.perf_counter() - t0
-    Z0 = bern.factor() if bern is not None else np.zeros((sys.n_v, 0))
-    Zall = np.hstack([Z0, Z])
+    S = None
+    rank = 0
+    if factor:
+        Z0 = bern.factor() if bern is not None else np.zeros((sys.n_v, 0))
+        S = LowRankFactor(np.hstack([Z0, Z]))
+        rank = S.rank
     hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
-                       "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= tol, "rank": Zall.shape[1],
+                       "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= tol, "rank": rank,
                        "seconds": hist.timings["radi"], "shifts": len(p), "radi_residuals": residuals})
     hist.converged = bool(residuals[-1] <= tol)
-    _progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {Zall.shape[1]}, "
+    _progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
               f"{hist.timings['radi']:.2f} s", verbose)
-    return _finish(sys, K, LowRankFactor(Zall), hist, tol, on_failure, "RADI")
+    return _finish(sys, K, S, hist, tol, on_failure, "RADI")
+
+
+#: Inexact Newton forcing rules: ADI tolerance ``η_m ‖R(X_m)‖`` for Newton step ``m`` (1-based).
+FORCING = {
+    "linear": lambda m, res: 0.1,
+    "superlinear": lambda m, res: min(0.1, 1.0 / (m**3 + 1)),
+    "quadratic": lambda m, res: min(0.1, res),
+}
+#: Sufficient-decrease constant of the line search: ``‖R_new‖ ≤ (1 − α ξ) ‖R_old‖``.
+ARMIJO = 1e-4
 
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
                kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str | None = None,
-               adi_maxiter: int = 600, adi_kchange_tol: float | None = None, shifts="penzl",
-               num_shifts: int = 20, verbose: bool = False,
+               line_search: bool | None = None, adi_maxiter: int = 600, adi_kchange_tol: float | None = None,
+               shifts="penzl", num_shifts: int = 20, verbose: bool = False,
                on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS, checkpoint=None) -> LQRResult:
-    """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2).
+    """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2), exact or inexact.
 
     Parameters
     ----------
@@ -225,14 +247,22 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         Alternatively stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's rule).
     maxiter : int
         Newton steps at most.
-    adi_tol : float or 'adaptive', optional
+    adi_tol : float or {'linear', 'superlinear', 'quadratic'}, optional
         ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂``.  A number
-        fixes it for every step (the default ``None`` means ``tol / 10``, which keeps the inner
-        error from limiting the outer one); ``'adaptive'`` ties it to the current Riccati residual,
-        ``max(tol/10, 0.1·res_{m−1})`` (inexact Newton with linear forcing; both the Bernoulli
-        ``K0`` and ``K0 = 0`` have relative residual 1), and falls back to ``tol / 10`` if
-        the residual grows.  Measured on level 1, Re = 500: adaptive 16 Newton steps / 2400 ADI
-        steps vs fixed 8 / 2744 and no faster without a line search, hence not the default.
+        fixes it for every step (the default ``None`` means ``tol / 10``, exact Newton: the inner
+        error never limits the outer one).  A forcing rule gives *inexact* Newton (Benner,
+        Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its ADI at ``η_m ‖R(X_m)‖``
+        (never below ``tol / 10``) with ``η_m = 0.1``, ``min(0.1, 1/(m³+1))`` or ``min(0.1, ‖R(X_m)‖)``
+        (see :data:`FORCING`; with ``η_1 = 1/2`` the first step did not stabilise on level 0).
+        A step that fails the sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` is recomputed
+        with the exact tolerance; if that fails too (or its ADI diverges because an earlier
+        inexact step did not stabilise), the run returns to the last iterate reached by an exact
+        full step (or ``K0``) and takes an exact full step, which stabilises (Kleinman).
+    line_search : bool, optional
+        Exact line search on the Newton step (:func:`~descriptorlqr.equations.line_search.line_search`,
+        minimising ``‖R‖_F`` over ``ξ ∈ (0, 2]``).  Default: on for the forcing rules, off for a
+        fixed ``adi_tol``.  It needs the residual of the initial iterate, known for ``K0 = 0``
+        and the Bernoulli ``K0`` (``R(X0) = λCᵀC``); for a user ``K0`` the first step is full.
     adi_maxiter : int
         ADI steps per Newton step at most.
     adi_kchange_tol : float, optional
@@ -247,6 +277,12 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         ``.npz`` written after every Newton step (``K``, shifts, history).  If it exists and
         fits ``sys`` and ``lam``, the run continues from it (``K0_source = 'checkpoint'``), so a
         killed long run resumes where it stopped; the shifts are reused.
+
+    Notes
+    -----
+    The returned factor ``S`` is the last ADI solution ``X̃``; when the last step length ``ξ``
+    (recorded per step as ``step_length``) is not 1, ``K`` is the line-searched
+    ``K_m + ξ (K̃ − K_m)`` and differs from ``Bᵀ X̃ M`` by ``(1 − ξ) ‖ΔK‖``.
     """
     K0 = _check_inputs(sys, lam, K0)
     resumed = _load_checkpoint(checkpoint, sys, lam)
@@ -254,6 +290,16 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         K0, shifts = resumed["K"], resumed["shifts"]
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
+    forcing = None
+    if isinstance(adi_tol, str):
+        if adi_tol not in FORCING:
+            raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {sorted(FORCING)}, got {adi_tol!r}")
+        forcing = FORCING[adi_tol]
+    elif adi_tol is None:
+        adi_tol = tol / 10
+    elif not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
+        raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {sorted(FORCING)}, got {adi_tol!r}")
+    line_search = forcing is not None if line_search is None else bool(line_search)
     hist = NewtonHistory()
     K, _ = _initial_feedback(sys, K0, eig_shifts, verbose, hist)
     if resumed is not None:
@@ -261,37 +307,70 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         hist.steps = resumed["steps"]
         _progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
 
+    mass_solve = sys.saddle.solve_plain_mass
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
-    normC = factored_norm(Cp, np.ones(Cp.shape[1]), sys.saddle.solve_plain_mass)
+    residual = None  # factored R(X_m), when known
+    if hist.K0_source in ("zero", "bernoulli"):
+        residual = SymmetricFactor(Cp, np.ones(Cp.shape[1]), mass_solve(Cp))
+    normC = factored_norm(Cp, np.ones(Cp.shape[1]), mass_solve)
+    res = hist.steps[-1]["residual"] if hist.steps else 1.0
     p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
-    adaptive = isinstance(adi_tol, str) and adi_tol == "adaptive"
-    adi_tol = tol / 10 if adi_tol is None else adi_tol
-    if not adaptive and not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
-        raise ControlArgument(f"adi_tol must be 'adaptive' or a number in (0, 1), got {adi_tol!r}")
-    step_tol = 0.1 if adaptive else adi_tol
-    prev_res = 1.0
 
     t0 = time.perf_counter()
     Z = np.zeros((sys.n_v, 0))
+    exact_tol = adi_tol if forcing is None else tol / 10
+    # Exact full (classical Kleinman) steps from a stabilising K stabilise again; inexact or
+    # line-searched ones need not.  Keep the last iterate reached by such a safe step.
+    safe_state, at_safe = (K, residual, res), True
+    exact_next = False  # after a backtrack: one exact, full step
     for m in range(len(hist.steps) + 1, maxiter + 1):
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
-        adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
-                    ktol=adi_kchange_tol, renew_shifts=mode == "projection")
-        Knew = adi.K
-        dK = Knew - K
-        U = np.hstack([adi.W, dK.T])
-        signs = np.concatenate([np.ones(adi.W.shape[1]), -np.ones(dK.shape[0])])
-        res = factored_norm(U, signs, sys.saddle.solve_plain_mass) / normC
-        kchange = float(np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
-        K, Z = Knew, adi.Z
+        step_tol = exact_tol if exact_next or forcing is None else max(tol / 10, forcing(m, res) * res)
+        for _attempt in range(2):
+            adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
+                        ktol=adi_kchange_tol, renew_shifts=mode == "projection")
+            ok = not adi.diverged
+            if ok:
+                xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol,
+                                                             line_search and not exact_next)
+                ok = residual is None or new_res <= (1.0 - ARMIJO * xi) * res
+            if ok or step_tol <= exact_tol:
+                break
+            _progress(f"Newton {m:2d}: inexact step (ADI tol {step_tol:.1e}) did not decrease the residual "
+                      f"{res:.3e}; recomputing with ADI tol {exact_tol:.1e}", verbose)
+            step_tol = exact_tol
+        if not ok and not at_safe:
+            # an inexact or line-searched step since the last safe iterate may not have stabilised A − BK
+            _progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
+                      "for an exact full Newton step", verbose)
+            (K, residual, res), at_safe, exact_next = safe_state, True, True
+            continue
+        if adi.diverged:
+            hist.steps.append({"residual": float("inf"), "kchange": float("nan"), "adi_steps": adi.steps,
+                               "adi_residual": adi.residuals[-1], "adi_converged": False, "adi_tol": step_tol,
+                               "step_length": float("nan"), "fallback": False, "rank": 0,
+                               "seconds": time.perf_counter() - ts, "shifts": len(p), "diverged": True})
+            _progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", verbose)
+            break
+        # (an exact full step from a safe iterate is accepted without decrease: classical Kleinman)
+        fallback = exact_next or (forcing is not None and step_tol <= exact_tol)
+        exact_next = False
+        Knew = K + xi * dK
+        kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
+        K, Z, residual, res = Knew, adi.Z, candidate, new_res
+        at_safe = xi == 1.0 and step_tol <= exact_tol
+        if at_safe:
+            safe_state = (K, residual, res)
         step = {"residual": res, "kchange": kchange, "adi_steps": adi.steps,
                 "adi_residual": adi.residuals[-1] if adi.residuals else float("nan"),
-                "adi_converged": adi.converged, "adi_tol": step_tol, "rank": Z.shape[1],
+                "adi_converged": adi.converged, "adi_tol": step_tol, "step_length": xi,
+                "fallback": fallback, "rank": Z.shape[1],
                 "seconds": time.perf_counter() - ts, "shifts": len(p)}
         hist.steps.append(step)
         _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
-                  f"ADI steps {adi.steps:4d}  rank {Z.shape[1]:5d}  {step['seconds']:.2f} s", verbose)
+                  f"ADI steps {adi.steps:4d}  step {xi:.3f}  rank {Z.shape[1]:5d}  {step['seconds']:.2f} s"
+                  f"  (elapsed {time.perf_counter() - t0:.1f} s)", verbose)
         if checkpoint is not None:
             _save_checkpoint(checkpoint, K, p, lam, hist)
         if not np.isfinite(res):
@@ -299,15 +378,28 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         if res < tol or (kchange_tol is not None and kchange < kchange_tol):
             hist.converged = True
             break
-        if adaptive:
-            step_tol = tol / 10 if res > prev_res else max(tol / 10, 0.1 * res)
-        prev_res = res
         if mode == "projection":
             # start the next Newton step from the shifts of this step's last pass
             last = projection_shifts(sys, adi.Z[:, -min(adi.Z.shape[1], 4 * W.shape[1]):], K=K)
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
     return _finish(sys, K, LowRankFactor(Z), hist, tol, on_failure, "Newton-ADI")
+
+
+def _newton_update(sys, adi, K, residual, normC, tol, search):
+    """Step length, factored new residual and its relative norm for the ADI solution ``adi``."""
+    mass_solve = sys.saddle.solve_plain_mass
+    dK = adi.K - K
+    lyap_res = SymmetricFactor(adi.W, np.ones(adi.W.shape[1]), mass_solve(adi.W))
+    dK_sq = SymmetricFactor(dK.T, np.ones(dK.shape[0]), mass_solve(dK.T))
+    candidate = SymmetricFactor.combine([(1.0, lyap_res), (-1.0, dK_sq)]).compressed()
+    new_res = candidate.norm() / normC
+    if search and residual is not None and new_res >= tol:
+        xi, _, _ = line_search_step(residual, lyap_res, dK_sq)
+        if xi != 1.0:
+            candidate = SymmetricFactor.combine([(1.0 - xi, residual), (xi, lyap_res), (-xi**2, dK_sq)]).compressed()
+            return xi, candidate, candidate.norm() / normC, dK
+    return 1.0, candidate, new_res, dK
 
 
 def _save_checkpoint(path, K, shifts, lam, hist) -> None:
