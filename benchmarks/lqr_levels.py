@@ -27,6 +27,14 @@ PAPER_TABLE2 = {  # seconds, lambda = 1, tol_Newton = 1e-8 (K change), tol_ADI =
 }
 
 
+#: Benchmark name -> (``lqr`` method, keyword arguments).
+METHODS = {
+    "newton-adi": ("newton-adi", {"adi_tol": "exact"}),
+    "inexact-newton": ("newton-adi", {"adi_tol": "quadratic"}),
+    "radi": ("radi", {}),
+}
+
+
 def run_single(level: int, Re: float, method: str, lam: float, tol: float, backend: str,
                kchange_tol: float | None = None) -> dict:
     from descriptorlqr import von_karman
@@ -35,12 +43,15 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
     model = von_karman(level=level, Re=Re, backend=backend)
     t_model = time.perf_counter() - t0
     t0 = time.perf_counter()
-    extra = {"kchange_tol": kchange_tol, "adi_kchange_tol": 1e-7} if kchange_tol and method == "newton-adi" else {}
-    res = model.sys.lqr(lam=lam, method=method, tol=tol, on_failure="warn", **extra)
+    name, extra = METHODS[method]
+    if kchange_tol and name == "newton-adi":  # the paper's criteria: K change 1e-8, ADI K change 1e-7
+        extra = {**extra, "kchange_tol": kchange_tol, "adi_kchange_tol": 1e-7}
+    res = model.sys.lqr(lam=lam, method=name, tol=tol, on_failure="warn", **extra)
     t_lqr = time.perf_counter() - t0
     h = res.history
     return {
         "level": level, "Re": Re, "method": method, "lam": lam, "tol": tol, "kchange_tol": kchange_tol,
+        "criterion": "kchange" if kchange_tol and name == "newton-adi" else "residual",
         "backend": model.sys.saddle.backend,
         "n_v": model.sys.n_v, "n_p": model.sys.n_p, "model_seconds": t_model, "lqr_seconds": t_lqr,
         "phases": h.timings, "newton_steps": len(h.steps), "adi_steps": [s["adi_steps"] for s in h.steps],

@@ -51,7 +51,7 @@ def test_line_search_polynomial_is_the_residual_along_the_step(model_factory, rn
 @pytest.mark.parametrize("forcing", ["linear", "superlinear", "quadratic"])
 def test_inexact_newton_matches_exact_and_dense(model_factory, Re, forcing):
     sys = model_factory(Re).sys
-    exact = sys.lqr(lam=1.0, adi_tol=None)
+    exact = sys.lqr(lam=1.0, adi_tol="exact")
     res = sys.lqr(lam=1.0, adi_tol=forcing)
     Kd = lqr_dense(sys, 1.0)[0]
     err_exact = np.linalg.norm(res.K - exact.K) / np.linalg.norm(exact.K)

@@ -63,11 +63,12 @@ class ADIResult:
     seconds: float = 0.0
     kchange: list = field(default_factory=list)
     diverged: bool = False
+    recent: np.ndarray | None = None
 
 
 def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None, transpose: bool = True,
           tol: float = 1e-12, norm0: float | None = None, maxiter: int = 500, accumulate: np.ndarray | None = None,
-          ktol: float | None = None, renew_shifts: bool = False) -> ADIResult:
+          ktol: float | None = None, renew_shifts: bool = False, keep_factor: bool = True) -> ADIResult:
     """Run G-LRCF-ADI with cyclic ``shifts``.
 
     Parameters
@@ -91,6 +92,9 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     renew_shifts : bool
         Projection shifts: after each pass through ``shifts``, replace them by the Ritz values
         of the pencil on the span of the factor columns of that pass (self-generating shifts).
+    keep_factor : bool
+        Keep ``Z`` (else ``result.Z`` is ``None``; ``result.recent`` always holds the last
+        four blocks).  Newton–Kleinman needs only the accumulated ``K``.
     """
     t0 = time.perf_counter()
     from .shifts import normalize_shifts
@@ -121,6 +125,8 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             new = projection_shifts(sys, np.hstack(blocks[cycle_start:]), K=K, transpose=transpose)
             if new.size:
                 shifts = new
+            if not keep_factor:
+                blocks.clear()
             i, cycle_start = 0, len(blocks)
         p = shifts[i % shifts.size]
         V = sys.saddle.solve(p, Wj, transpose=transpose, K=K, B=Bsmw)
@@ -141,6 +147,8 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             steps += 2
             i += 2  # the conjugate shift is adjacent and needs no solve of its own
         blocks.append(blk)
+        if not keep_factor and not renew_shifts and len(blocks) > 4:
+            del blocks[0]
         res.shifts_used.append(complex(p))
         if Kacc is not None:
             dK = (accumulate.T @ blk) @ (sys.M @ blk).T
@@ -155,7 +163,8 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         if r <= tol or (ktol is not None and Kacc is not None and res.kchange[-1] <= ktol):
             converged = True
             break
-    res.Z = np.hstack(blocks) if blocks else res.Z
+    res.recent = np.hstack(blocks[-4:])[:, -4 * W.shape[1]:] if blocks else res.Z
+    res.Z = (np.hstack(blocks) if blocks else res.Z) if keep_factor else None
     res.W = Wj
     res.K = Kacc
     res.steps = steps

@@ -11,6 +11,7 @@ arithmetic (one complex solve per pair).
 from __future__ import annotations
 
 import logging
+import time
 from collections import deque
 
 import numpy as np
@@ -48,7 +49,8 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
-         stall_steps: int | None = None):
+         stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
+         checkpoint_seconds: float = 60.0):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -72,6 +74,12 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         Stop when the residual has not improved on its best value for this many steps
         (default ``max(60, 3 · len(shifts))``): in floating point the residual recurrence can
         stagnate and then grow when the solves are not accurate enough.
+    state : dict, optional
+        Resume from a state written by ``on_checkpoint`` (``Cp`` and ``K0`` are then ignored);
+        only without ``keep_factor``.
+    on_checkpoint : callable, optional
+        Called as ``on_checkpoint(state)`` at most every ``checkpoint_seconds`` with the
+        iteration state (``K``, ``R``, ``MinvR``, shifts and counters, all arrays).
 
     Returns
     -------
@@ -81,19 +89,25 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     """
     from .shifts import normalize_shifts
 
+    if state is not None and keep_factor:
+        raise ValueError("a RADI state holds K and the residual factor only: resume with keep_factor=False")
     shifts = normalize_shifts(np.asarray(shifts, dtype=complex))
     mass_solve = sys.saddle.solve_plain_mass
-    R = np.array(Cp, dtype=float)
-    w = R.shape[1]
-    ones = np.ones(w)
-    MinvR = mass_solve(R)  # updated by the recurrence, no further solves with M
-    norm0 = factored_norm(R, ones, MinvU=MinvR) if norm0 is None else norm0
-    K = np.array(K0, dtype=float)
-    blocks, Lfac, residuals = [], [], []
+    blocks, Lfac = [], []
     recent = deque(maxlen=2)  # the last two blocks, for the Hamiltonian shifts
     stall_steps = max(60, 3 * shifts.size) if stall_steps is None else stall_steps
-    best, best_step = np.inf, 0
-    i = steps = 0
+    if state is None:
+        R = np.array(Cp, dtype=float)
+        MinvR = mass_solve(R)  # updated by the recurrence, no further solves with M
+        norm0 = factored_norm(R, np.ones(R.shape[1]), MinvU=MinvR) if norm0 is None else norm0
+        K = np.array(K0, dtype=float)
+        residuals, best, best_step, i, steps = [], np.inf, 0, 0, 0
+    else:
+        R, MinvR, K, shifts = state["R"], state["MinvR"], state["K"], state["shifts"]
+        norm0, best, best_step = float(state["norm0"]), float(state["best"]), int(state["best_step"])
+        residuals, i, steps = list(state["residuals"]), int(state["i"]), int(state["steps"])
+    w = R.shape[1]
+    last_save = time.perf_counter()
     while steps < maxiter:
         if i >= shifts.size:
             if renew == "hamiltonian" and recent:
@@ -139,12 +153,17 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             recent.append(VV)
             steps += 2
             i += 2
-        res = factored_norm(R, ones, MinvU=MinvR) / norm0
+        res = factored_norm(R, np.ones(w), MinvU=MinvR) / norm0
         residuals.append(res)
         if progress is not None:
             progress(steps, res)
         if not np.isfinite(res) or res <= tol:
             break
+        if on_checkpoint is not None and time.perf_counter() - last_save >= checkpoint_seconds:
+            on_checkpoint({"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": min(best, res),
+                           "best_step": steps if res < best else best_step, "residuals": np.array(residuals),
+                           "i": i, "steps": steps})
+            last_save = time.perf_counter()
         if res < best:
             best, best_step = res, steps
         elif steps - best_step >= stall_steps:

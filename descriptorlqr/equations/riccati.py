@@ -13,6 +13,7 @@ so its norm costs one small eigenvalue problem per step.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 import warnings
@@ -55,6 +56,8 @@ class NewtonHistory:
     solver : dict
         Factor-cache statistics of the saddle-point layer.
     converged : bool
+    shift_memory : dict
+        Bytes of one real factorisation, the cache budget and the number of shifts chosen to fit it.
     """
 
     steps: list = field(default_factory=list)
@@ -64,6 +67,7 @@ class NewtonHistory:
     timings: dict = field(default_factory=dict)
     solver: dict = field(default_factory=dict)
     converged: bool = False
+    shift_memory: dict = field(default_factory=dict)
 
     @property
     def residuals(self) -> list[float]:
@@ -156,7 +160,7 @@ def _shift_setup(sys, K, shifts, num_shifts, hist):
     if isinstance(shifts, str):
         if shifts not in ("penzl", "projection", "hamiltonian"):
             raise ControlArgument(f"shifts must be 'penzl', 'projection', 'hamiltonian' or an array, got {shifts!r}")
-        p = penzl_shifts(sys, K=K, num=num_shifts)
+        p = penzl_shifts(sys, K=K, num=_shifts_that_fit(sys, num_shifts, hist))
         mode = shifts
     else:
         p = np.asarray(shifts, dtype=complex)
@@ -166,9 +170,27 @@ def _shift_setup(sys, K, shifts, num_shifts, hist):
     return p, mode
 
 
+def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
+    """``num_shifts``, reduced so that the factorisations of all shifts fit the cache budget.
+
+    A cyclic shift sequence longer than the cache would miss on every solve (LRU evicts exactly
+    the factor needed next).  One real factorisation (at ``q = 0``, which the Ritz values
+    need anyway) measures the unit; a complex pair takes two shifts and about twice the memory, so
+    ``num`` shifts need about ``num`` units.
+    """
+    unit = sys.saddle.factor("T", 0.0).nbytes
+    fit = int(0.9 * sys.saddle.memory_budget // max(unit, 1))
+    num = max(2, min(num_shifts, fit))
+    hist.shift_memory = {"factor_bytes": unit, "budget_bytes": sys.saddle.memory_budget, "num_shifts": num}
+    if num < num_shifts:
+        log.warning("using %d instead of %d shifts: %d factorisations of %.2f GiB fit the %.1f GiB cache budget",
+                    num, num_shifts, fit, unit / 2**30, sys.saddle.memory_budget / 2**30)
+    return num
+
+
 def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10, maxiter: int = 3000,
              shifts="penzl", num_shifts: int = 20, verbose: bool = False, on_failure: str = "raise",
-             eig_shifts=DEFAULT_SHIFTS, factor: bool = True) -> LQRResult:
+             eig_shifts=DEFAULT_SHIFTS, factor: bool = True, checkpoint=None) -> LQRResult:
     """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); same interface as :func:`newton_adi`.
 
     ``shifts='penzl'`` cycles Penzl shifts (cached factorisations); ``'hamiltonian'`` renews
@@ -177,16 +199,33 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
     ``factor=False`` keeps only ``K`` (``S`` is ``None``): the factor is the largest array of
     a large-level run.  A run whose residual stagnates stops early and is reported as not
     converged (see ``stall_steps`` in :func:`~descriptorlqr.equations.radi.radi`).
+    ``checkpoint`` (a path, with ``factor=False``) saves ``K``, the residual factor and the
+    history every minute; an existing checkpoint for this system and ``lam`` is resumed,
+    skipping the initial feedback and the shifts (``K0_source = 'checkpoint'``).
     """
     from .radi import radi
 
     if K0 is not None:
         raise ControlArgument("method='radi' computes K0 itself (zero or Bernoulli); pass K0 to 'newton-adi'")
     _check_inputs(sys, lam, None)
+    if checkpoint is not None and factor:
+        raise ControlArgument("a RADI checkpoint keeps K and the residual factor only: pass factor=False with it")
     hist = NewtonHistory()
-    K, bern = _initial_feedback(sys, None, eig_shifts, verbose, hist)
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
-    p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
+    state = _load_checkpoint(checkpoint, sys, lam, "radi")
+    bern = None
+    if state is None:
+        K, bern = _initial_feedback(sys, None, eig_shifts, verbose, hist)
+        p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
+    else:
+        K, p, mode = state["K"], state["shifts"], str(state["mode"])
+        hist.K0_source, hist.shifts = "checkpoint", p
+        _progress(f"resuming RADI from {checkpoint} after {int(state['steps'])} steps "
+                  f"(rel. residual {state['residuals'][-1]:.3e})", verbose)
+
+    def save(st):
+        _save_checkpoint(checkpoint, "radi", lam, mode=mode, **st)
+
     t0 = time.perf_counter()
     last = [0, 1.0, 0.0]  # step, residual and time of the last report
 
@@ -199,7 +238,8 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
             _progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {now:.2f} s{eta}", True)
 
     K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter, keep_factor=factor,
-                                     renew="hamiltonian" if mode == "hamiltonian" else None, progress=report)
+                                     renew="hamiltonian" if mode == "hamiltonian" else None, progress=report,
+                                     state=state, on_checkpoint=save if checkpoint is not None else None)
     hist.timings["radi"] = time.perf_counter() - t0
     S = None
     rank = 0
@@ -227,10 +267,11 @@ ARMIJO = 1e-4
 
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
-               kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str | None = None,
+               kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str = "quadratic",
                line_search: bool | None = None, adi_maxiter: int = 600, adi_kchange_tol: float | None = None,
                shifts="penzl", num_shifts: int = 20, verbose: bool = False,
-               on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS, checkpoint=None) -> LQRResult:
+               on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS, checkpoint=None,
+               factor: bool = True) -> LQRResult:
     """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2), exact or inexact.
 
     Parameters
@@ -247,10 +288,10 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         Alternatively stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's rule).
     maxiter : int
         Newton steps at most.
-    adi_tol : float or {'linear', 'superlinear', 'quadratic'}, optional
+    adi_tol : float or {'quadratic', 'superlinear', 'linear', 'exact'}
         ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂``.  A number
-        fixes it for every step (the default ``None`` means ``tol / 10``, exact Newton: the inner
-        error never limits the outer one).  A forcing rule gives *inexact* Newton (Benner,
+        fixes it for every step; ``'exact'`` means ``tol / 10``, exact Newton (the paper's
+        Algorithm 2): the inner error never limits the outer one.  A forcing rule gives *inexact* Newton (Benner,
         Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its ADI at ``η_m ‖R(X_m)‖``
         (never below ``tol / 10``) with ``η_m = 0.1``, ``min(0.1, 1/(m³+1))`` or ``min(0.1, ‖R(X_m)‖)``
         (see :data:`FORCING`; with ``η_1 = 1/2`` the first step did not stabilise on level 0).
@@ -258,6 +299,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         with the exact tolerance; if that fails too (or its ADI diverges because an earlier
         inexact step did not stabilise), the run returns to the last iterate reached by an exact
         full step (or ``K0``) and takes an exact full step, which stabilises (Kleinman).
+        The default ``'quadratic'`` is the fastest measured (level 1, Re = 500, λ = 1, to 1e-10:
+        Newton phase 8.5 s / 1050 ADI steps against 21.0 s / 2744 for ``'exact'``).
     line_search : bool, optional
         Exact line search on the Newton step (:func:`~descriptorlqr.equations.line_search.line_search`,
         minimising ``‖R‖_F`` over ``ξ ∈ (0, 2]``).  Default: on for the forcing rules, off for a
@@ -277,6 +320,9 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         ``.npz`` written after every Newton step (``K``, shifts, history).  If it exists and
         fits ``sys`` and ``lam``, the run continues from it (``K0_source = 'checkpoint'``), so a
         killed long run resumes where it stopped; the shifts are reused.
+    factor : bool
+        Return the factor ``S`` of the last Newton iterate (else ``S`` is ``None`` and only the
+        ``K`` accumulated during ADI is kept, saving ``n_v × rank`` doubles).
 
     Notes
     -----
@@ -285,26 +331,27 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     ``K_m + ξ (K̃ − K_m)`` and differs from ``Bᵀ X̃ M`` by ``(1 − ξ) ‖ΔK‖``.
     """
     K0 = _check_inputs(sys, lam, K0)
-    resumed = _load_checkpoint(checkpoint, sys, lam)
+    resumed = _load_checkpoint(checkpoint, sys, lam, "newton")
     if resumed is not None:
         K0, shifts = resumed["K"], resumed["shifts"]
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
     forcing = None
-    if isinstance(adi_tol, str):
-        if adi_tol not in FORCING:
-            raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {sorted(FORCING)}, got {adi_tol!r}")
-        forcing = FORCING[adi_tol]
-    elif adi_tol is None:
+    choices = ["exact", *FORCING]
+    if isinstance(adi_tol, str) and adi_tol == "exact":
         adi_tol = tol / 10
+    elif isinstance(adi_tol, str):
+        if adi_tol not in FORCING:
+            raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
+        forcing = FORCING[adi_tol]
     elif not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
-        raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {sorted(FORCING)}, got {adi_tol!r}")
+        raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
     line_search = forcing is not None if line_search is None else bool(line_search)
     hist = NewtonHistory()
     K, _ = _initial_feedback(sys, K0, eig_shifts, verbose, hist)
     if resumed is not None:
         hist.K0_source = "checkpoint"
-        hist.steps = resumed["steps"]
+        hist.steps = json.loads(str(resumed["steps"]))
         _progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
 
     mass_solve = sys.saddle.solve_plain_mass
@@ -329,7 +376,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         step_tol = exact_tol if exact_next or forcing is None else max(tol / 10, forcing(m, res) * res)
         for _attempt in range(2):
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
-                        ktol=adi_kchange_tol, renew_shifts=mode == "projection")
+                        ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor)
             ok = not adi.diverged
             if ok:
                 xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol,
@@ -359,20 +406,21 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         Knew = K + xi * dK
         kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
         K, Z, residual, res = Knew, adi.Z, candidate, new_res
+        rank = adi.steps * W.shape[1]
         at_safe = xi == 1.0 and step_tol <= exact_tol
         if at_safe:
             safe_state = (K, residual, res)
         step = {"residual": res, "kchange": kchange, "adi_steps": adi.steps,
                 "adi_residual": adi.residuals[-1] if adi.residuals else float("nan"),
                 "adi_converged": adi.converged, "adi_tol": step_tol, "step_length": xi,
-                "fallback": fallback, "rank": Z.shape[1],
+                "fallback": fallback, "rank": rank,
                 "seconds": time.perf_counter() - ts, "shifts": len(p)}
         hist.steps.append(step)
         _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
-                  f"ADI steps {adi.steps:4d}  step {xi:.3f}  rank {Z.shape[1]:5d}  {step['seconds']:.2f} s"
+                  f"ADI steps {adi.steps:4d}  step {xi:.3f}  rank {rank:5d}  {step['seconds']:.2f} s"
                   f"  (elapsed {time.perf_counter() - t0:.1f} s)", verbose)
         if checkpoint is not None:
-            _save_checkpoint(checkpoint, K, p, lam, hist)
+            _save_checkpoint(checkpoint, "newton", lam, K=K, shifts=p, steps=json.dumps(hist.steps))
         if not np.isfinite(res):
             break
         if res < tol or (kchange_tol is not None and kchange < kchange_tol):
@@ -380,10 +428,11 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             break
         if mode == "projection":
             # start the next Newton step from the shifts of this step's last pass
-            last = projection_shifts(sys, adi.Z[:, -min(adi.Z.shape[1], 4 * W.shape[1]):], K=K)
+            last = projection_shifts(sys, adi.recent, K=K)
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
-    return _finish(sys, K, LowRankFactor(Z), hist, tol, on_failure, "Newton-ADI")
+    return _finish(sys, K, LowRankFactor(Z) if factor and Z is not None else None, hist, tol, on_failure,
+                   "Newton-ADI")
 
 
 def _newton_update(sys, adi, K, residual, normC, tol, search):
@@ -402,29 +451,32 @@ def _newton_update(sys, adi, K, residual, normC, tol, search):
     return 1.0, candidate, new_res, dK
 
 
-def _save_checkpoint(path, K, shifts, lam, hist) -> None:
-    import json
+def _save_checkpoint(path, kind: str, lam: float, **arrays) -> None:
+    """Write ``arrays`` atomically (a killed run never leaves a half-written checkpoint)."""
     from pathlib import Path
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, K=K, shifts=shifts, lam=lam, steps=json.dumps(hist.steps))
+    np.savez(tmp, kind=kind, lam=lam, **arrays)
     tmp.replace(path)
 
 
-def _load_checkpoint(path, sys, lam):
-    import json
+def _load_checkpoint(path, sys, lam, kind: str):
+    """The arrays of a checkpoint of this ``kind`` written for ``sys`` and ``lam``, or ``None``."""
     from pathlib import Path
 
     if path is None or not Path(path).exists():
         return None
     with np.load(path) as f:
-        K = f["K"]
-        if K.shape != (sys.ninputs, sys.n_v) or float(f["lam"]) != float(lam):
-            raise ControlArgument(f"checkpoint {path} does not fit this system / lam (K shape {K.shape}, "
-                                  f"lam {float(f['lam'])})")
-        return {"K": K, "shifts": f["shifts"], "steps": json.loads(str(f["steps"]))}
+        data = {k: f[k] for k in f.files}
+    K = data.get("K")
+    if str(data.get("kind")) != kind or K is None or K.shape != (sys.ninputs, sys.n_v) \
+            or float(data["lam"]) != float(lam):
+        raise ControlArgument(f"checkpoint {path} does not fit this system / lam / method (kind "
+                              f"{str(data.get('kind'))!r}, K shape {None if K is None else K.shape}, "
+                              f"lam {data.get('lam')}); expected a {kind!r} checkpoint")
+    return data
 
 
 def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "newton-adi", tol: float = 1e-10,
