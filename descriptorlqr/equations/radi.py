@@ -72,8 +72,9 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         saves ``n_v × rank`` doubles (the largest array of a large-level run).
     stall_steps : int, optional
         Stop when the residual has not improved on its best value for this many steps
-        (default ``max(60, 3 · len(shifts))``): in floating point the residual recurrence can
-        stagnate and then grow when the solves are not accurate enough.
+        (default ``max(200, 10 · len(shifts))``; early on the residual is not monotone, on level
+        2 it stayed above its step-13 value for 60 steps): with inaccurate solves the residual
+        recurrence stagnates and then grows (seen on level 4 before the solves were refined).
     state : dict, optional
         Resume from a state written by ``on_checkpoint`` (``Cp`` and ``K0`` are then ignored);
         only without ``keep_factor``.
@@ -95,7 +96,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     mass_solve = sys.saddle.solve_plain_mass
     blocks, Lfac = [], []
     recent = deque(maxlen=2)  # the last two blocks, for the Hamiltonian shifts
-    stall_steps = max(60, 3 * shifts.size) if stall_steps is None else stall_steps
+    stall_steps = max(200, 10 * shifts.size) if stall_steps is None else stall_steps
     if state is None:
         R = np.array(Cp, dtype=float)
         MinvR = mass_solve(R)  # updated by the recurrence, no further solves with M

@@ -145,7 +145,8 @@ def _finish(sys, K, S, hist, tol, on_failure, what):
     hist.solver = sys.saddle.stats.as_dict()
     result = LQRResult(K, S, E, hist)
     if not hist.converged:
-        msg = (f"{what} did not converge in {len(hist.steps)} steps: last relative residual "
+        count = hist.steps[-1]["adi_steps"] if what == "RADI" and hist.steps else len(hist.steps)
+        msg = (f"{what} did not converge in {count} steps: last relative residual "
                f"{hist.final_residual:.3e} (tol {tol:.1e})")
         if on_failure == "raise":
             raise ConvergenceError(msg, history=hist, result=result)
