@@ -1,10 +1,13 @@
-"""Time the LQR solvers over refinement levels and Reynolds numbers.
+"""Time the LQR solvers over refinement levels and Reynolds numbers (the Table 2 grid).
 
-Each (level, Re, method) runs in a fresh subprocess so that peak memory is its own.
+Each (level, Re, criterion, method) runs in a fresh subprocess so that peak memory is its own.
+Two stopping criteria: ``residual`` (relative Riccati residual 1e-10, all methods) and
+``kchange`` (the paper's: relative K change 1e-8 with ADI K change 1e-7, the Newton methods).
 Results go to ``out/benchmarks/lqr_levels.json`` and a Markdown table beside it, with the
-paper's Table 2 times (Newton–ADI in MATLAB, 12 cores) for comparison.
+paper's Table 2 times (Newton–ADI in MATLAB, 12 cores), the time ratios of the methods on the
+same runs, and every K's distance to the exact Newton–ADI K at residual 1e-10.
 
-    python benchmarks/lqr_levels.py --levels 1 2 3 --re 100 300 500 --methods newton-adi radi
+    python benchmarks/lqr_levels.py --levels 1 2 --re 100 300 500
 """
 
 from __future__ import annotations
@@ -16,6 +19,10 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
+
+K_DIR = Path("out/benchmarks/K")
 
 PAPER_TABLE2 = {  # seconds, lambda = 1, tol_Newton = 1e-8 (K change), tol_ADI = 1e-7
     1: {100: 2.2e2, 200: 5.0e2, 300: 4.2e2, 400: 6.4e2, 500: 9.5e2},
@@ -49,9 +56,13 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
     res = model.sys.lqr(lam=lam, method=name, tol=tol, on_failure="warn", **extra)
     t_lqr = time.perf_counter() - t0
     h = res.history
+    criterion = "kchange" if kchange_tol and name == "newton-adi" else "residual"
+    kfile = K_DIR / f"l{level}_re{Re:g}_{method}_{criterion}.npy"
+    kfile.parent.mkdir(parents=True, exist_ok=True)
+    np.save(kfile, res.K)
     return {
         "level": level, "Re": Re, "method": method, "lam": lam, "tol": tol, "kchange_tol": kchange_tol,
-        "criterion": "kchange" if kchange_tol and name == "newton-adi" else "residual",
+        "criterion": criterion, "K_file": str(kfile),
         "backend": model.sys.saddle.backend,
         "n_v": model.sys.n_v, "n_p": model.sys.n_p, "model_seconds": t_model, "lqr_seconds": t_lqr,
         "phases": h.timings, "newton_steps": len(h.steps), "adi_steps": [s["adi_steps"] for s in h.steps],
@@ -62,44 +73,58 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
     }
 
 
+def _reference_K(rows: list[dict], level: int, Re: float):
+    key = (level, Re, "newton-adi", "residual")
+    ref = [r for r in rows if (r["level"], r["Re"], r["method"], r["criterion"]) == key]
+    return np.load(ref[0]["K_file"]) if ref and Path(ref[0]["K_file"]).exists() else None
+
+
 def ratio_table(rows: list[dict]) -> str:
-    """Times of every method relative to newton-adi on the same (level, Re)."""
-    base = {(r["level"], r["Re"]): r["lqr_seconds"] for r in rows if r["method"] == "newton-adi"}
+    """Times of every method relative to exact newton-adi on the same (level, Re, criterion)."""
+    base = {(r["level"], r["Re"], r["criterion"]): r["lqr_seconds"] for r in rows if r["method"] == "newton-adi"}
     methods = sorted({r["method"] for r in rows})
-    lines = ["| level | Re | " + " | ".join(f"{m} / newton-adi" for m in methods) + " |",
-             "|" + "---|" * (2 + len(methods))]
+    lines = ["| level | Re | criterion | " + " | ".join(f"{m} / newton-adi" for m in methods) + " |",
+             "|" + "---|" * (3 + len(methods))]
     for key in sorted(base):
         cells = []
         for m in methods:
-            t = [r["lqr_seconds"] for r in rows if (r["level"], r["Re"]) == key and r["method"] == m]
+            t = [r["lqr_seconds"] for r in rows if (r["level"], r["Re"], r["criterion"]) == key and r["method"] == m]
             cells.append(f"{t[0] / base[key]:.2f}" if t else "-")
-        lines.append(f"| {key[0]} | {key[1]:g} | " + " | ".join(cells) + " |")
+        lines.append(f"| {key[0]} | {key[1]:g} | {key[2]} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| level | n_v | Re | method | total LQR [s] | paper [s] | paper / ours | Newton | ADI steps | "
-             "residual | factorizations | peak RSS [GiB] |", "|" + "---|" * 12]
+    lines = ["| level | n_v | Re | criterion | method | total LQR [s] | paper [s] | paper / ours | Newton | "
+             "ADI steps | residual | K vs exact | factorizations | peak RSS [GiB] |", "|" + "---|" * 14]
     for r in rows:
         paper = PAPER_TABLE2.get(r["level"], {}).get(int(r["Re"]))
         ratio = f"{paper / r['lqr_seconds']:.0f}x" if paper else "-"
-        lines.append(f"| {r['level']} | {r['n_v']} | {r['Re']:g} | {r['method']} | {r['lqr_seconds']:.1f} | "
-                     f"{paper if paper else '-'} | {ratio} | {r['newton_steps']} | {sum(r['adi_steps'])} | "
-                     f"{r['final_residual']:.1e} | {r['factorizations']} | {r['peak_rss_bytes'] / 2**30:.2f} |")
-    return "\n".join(lines) + "\n\nTime ratios on the same runs (same machine, same command):\n\n" + ratio_table(rows)
+        Kref = _reference_K(rows, r["level"], r["Re"])
+        if Kref is not None and Path(r["K_file"]).exists():
+            dist = f"{np.linalg.norm(np.load(r['K_file']) - Kref) / np.linalg.norm(Kref):.1e}"
+        else:
+            dist = "-"
+        lines.append(f"| {r['level']} | {r['n_v']} | {r['Re']:g} | {r['criterion']} | {r['method']} | "
+                     f"{r['lqr_seconds']:.1f} | {paper if paper else '-'} | {ratio} | {r['newton_steps']} | "
+                     f"{sum(r['adi_steps'])} | {r['final_residual']:.1e} | {dist} | {r['factorizations']} | "
+                     f"{r['peak_rss_bytes'] / 2**30:.2f} |")
+    return ("\n".join(lines) + "\n\nTime ratios on the same runs (same machine, same command):\n\n" + ratio_table(rows)
+            + "\n\nResidual histories (relative residual per Newton step) are in the JSON beside this file.")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--re", type=float, nargs="+", default=[100, 300, 500])
-    ap.add_argument("--methods", nargs="+", default=["newton-adi", "radi"])
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--criteria", nargs="+", default=["residual", "kchange"], choices=["residual", "kchange"])
     ap.add_argument("--lam", type=float, default=1.0)
     ap.add_argument("--tol", type=float, default=1e-10)
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--out", default="out/benchmarks/lqr_levels")
-    ap.add_argument("--kchange-tol", type=float, default=None,
-                    help="stop Newton on the relative K change instead (the paper's 1e-8)")
+    ap.add_argument("--kchange-tol", type=float, default=1e-8,
+                    help="relative K change of the kchange criterion (the paper's 1e-8)")
     ap.add_argument("--tables-only", action="store_true", help="rebuild the Markdown tables from the JSON")
     ap.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -109,26 +134,28 @@ def main() -> int:
         print(markdown(rows))
         return 0
     if args.single:
+        kchange = args.kchange_tol if args.criteria == ["kchange"] else None
         print(json.dumps(run_single(args.levels[0], args.re[0], args.methods[0], args.lam, args.tol, args.backend,
-                                    args.kchange_tol)))
+                                    kchange)))
         return 0
     rows = []
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for level in args.levels:
         for Re in args.re:
-            for method in args.methods:
+            for criterion, method in [(c, m) for c in args.criteria for m in args.methods]:
+                if criterion == "kchange" and METHODS[method][0] != "newton-adi":
+                    continue  # RADI has no Newton steps: residual criterion only
                 cmd = [sys.executable, __file__, "--single", "--levels", str(level), "--re", str(Re),
-                       "--methods", method, "--lam", str(args.lam), "--tol", str(args.tol), "--backend", args.backend]
-                if args.kchange_tol:
-                    cmd += ["--kchange-tol", str(args.kchange_tol)]
+                       "--methods", method, "--lam", str(args.lam), "--tol", str(args.tol), "--backend", args.backend,
+                       "--criteria", criterion, "--kchange-tol", str(args.kchange_tol)]
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 if proc.returncode != 0:
-                    print(f"level {level} Re {Re:g} {method}: FAILED\n{proc.stderr[-2000:]}", flush=True)
+                    print(f"level {level} Re {Re:g} {method} ({criterion}): FAILED\n{proc.stderr[-2000:]}", flush=True)
                     continue
                 row = json.loads(proc.stdout.strip().splitlines()[-1])
                 rows.append(row)
-                print(f"level {level} Re {Re:g} {method}: {row['lqr_seconds']:.1f} s, residual "
+                print(f"level {level} Re {Re:g} {method} ({criterion}): {row['lqr_seconds']:.1f} s, residual "
                       f"{row['final_residual']:.1e}, {row['newton_steps']} Newton / {sum(row['adi_steps'])} ADI, "
                       f"peak {row['peak_rss_bytes'] / 2**30:.2f} GiB", flush=True)
                 out.with_suffix(".json").write_text(json.dumps(rows, indent=2))

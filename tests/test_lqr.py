@@ -225,13 +225,46 @@ def test_paper_stopping_rules(model_factory):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
-def test_radi_matches_newton_on_level1(Re):
+def test_radi_and_inexact_newton_match_exact_newton_on_level1(Re):
     sys = dl.von_karman(level=1, Re=Re).sys
-    Kn = sys.lqr(lam=1.0).K
-    Kr = sys.lqr(lam=1.0, method="radi").K
-    err = np.linalg.norm(Kr - Kn) / np.linalg.norm(Kn)
-    print(f"level 1 Re {Re:g}: |K_radi - K_newton| / |K_newton| = {err:.2e}")
-    assert err <= 1e-7
+    Kn = sys.lqr(lam=1.0, adi_tol="exact").K
+    for kwargs in ({"method": "radi"}, {"adi_tol": "quadratic"}):
+        K = sys.lqr(lam=1.0, **kwargs).K
+        err = np.linalg.norm(K - Kn) / np.linalg.norm(Kn)
+        print(f"level 1 Re {Re:g} {kwargs}: |K - K_exact| / |K_exact| = {err:.2e}")
+        assert err <= 1e-7
+
+
+def test_radi_checkpoint_resumes_a_stopped_run(model_factory, tmp_path):
+    sys = model_factory(500.0).sys
+    ck = tmp_path / "radi.npz"
+    full = sys.lqr(lam=1.0, method="radi", factor=False)
+    assert full.S is None and full.history.converged
+    with pytest.warns(RuntimeWarning, match="RADI did not converge in 40 steps"):
+        sys.lqr(lam=1.0, method="radi", factor=False, checkpoint=ck, maxiter_radi=40, on_failure="warn")
+    assert ck.exists()
+    resumed = sys.lqr(lam=1.0, method="radi", factor=False, checkpoint=ck)
+    h = resumed.history
+    assert h.K0_source == "checkpoint" and h.converged
+    assert h.steps[0]["adi_steps"] == full.history.steps[0]["adi_steps"]
+    assert np.linalg.norm(resumed.K - full.K) <= 1e-10 * np.linalg.norm(full.K)
+    with pytest.raises(dl.ControlArgument, match="factor=False"):
+        sys.lqr(lam=1.0, method="radi", checkpoint=tmp_path / "other.npz")
+    with pytest.raises(dl.ControlArgument, match="'newton'"):
+        sys.lqr(lam=1.0, checkpoint=ck)  # a RADI checkpoint is not a Newton one
+
+
+def test_shift_count_fits_the_factor_cache():
+    sys = dl.von_karman(level=0, Re=500.0).sys
+    unit = sys.saddle.factor("T", 0.0).nbytes  # one real factorisation
+    sys.saddle.memory_budget = int(6.5 * unit / 0.9)
+    res = sys.lqr(lam=1.0, method="radi")
+    mem = res.history.shift_memory
+    print(mem, res.history.solver)
+    assert mem["num_shifts"] == 6 and len(res.history.shifts) <= 7
+    # every shift factorised once: no cyclic eviction
+    assert res.history.solver["factorizations"] <= len(res.history.shifts) + 10
+    assert res.history.converged
 
 
 def test_newton_checkpoint_resumes(model_factory, tmp_path):

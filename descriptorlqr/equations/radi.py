@@ -79,8 +79,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         Resume from a state written by ``on_checkpoint`` (``Cp`` and ``K0`` are then ignored);
         only without ``keep_factor``.
     on_checkpoint : callable, optional
-        Called as ``on_checkpoint(state)`` at most every ``checkpoint_seconds`` with the
-        iteration state (``K``, ``R``, ``MinvR``, shifts and counters, all arrays).
+        Called as ``on_checkpoint(state)`` at most every ``checkpoint_seconds`` and when the
+        run stops unconverged, with the iteration state (``K``, ``R``, ``MinvR``, shifts, counters).
 
     Returns
     -------
@@ -171,6 +171,9 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             log.warning("RADI stagnated: residual %.2e has not improved on %.2e (step %d) for %d steps",
                         res, best, best_step, steps - best_step)
             break
+    if on_checkpoint is not None and not residuals[-1] <= tol:  # stopped unconverged: resumable
+        on_checkpoint({"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": best,
+                       "best_step": best_step, "residuals": np.array(residuals), "i": i, "steps": steps})
     if not keep_factor:
         return K, None, R, residuals, steps
     # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], transformed block by block

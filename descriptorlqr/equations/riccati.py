@@ -419,7 +419,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         hist.steps.append(step)
         _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
                   f"ADI steps {adi.steps:4d}  step {xi:.3f}  rank {rank:5d}  {step['seconds']:.2f} s"
-                  f"  (elapsed {time.perf_counter() - t0:.1f} s)", verbose)
+                  f"  (elapsed {time.perf_counter() - t0:.1f} s{_remaining(hist.residuals, tol, step['seconds'])})",
+                  verbose)
         if checkpoint is not None:
             _save_checkpoint(checkpoint, "newton", lam, K=K, shifts=p, steps=json.dumps(hist.steps))
         if not np.isfinite(res):
@@ -434,6 +435,20 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     hist.timings["newton"] = time.perf_counter() - t0
     return _finish(sys, K, LowRankFactor(Z) if factor and Z is not None else None, hist, tol, on_failure,
                    "Newton-ADI")
+
+
+def _remaining(residuals: list[float], tol: float, seconds: float) -> str:
+    """Rough estimate of the Newton steps still needed, from the observed order of convergence."""
+    if len(residuals) < 2 or not 0 < residuals[-1] < min(1.0, residuals[-2]) or residuals[-1] <= tol:
+        return ""
+    r0, r1 = np.log(residuals[-2]), np.log(residuals[-1])
+    order = r1 / r0 if r0 < 0 else 1.0
+    if order > 1.1:  # superlinear: r_{m+1} ≈ r_m^order
+        steps = np.log(np.log(tol) / r1) / np.log(order)
+    else:  # linear: r_{m+1} ≈ (r_m / r_{m-1}) r_m
+        steps = np.log(tol / residuals[-1]) / (r1 - r0)
+    steps = max(1, int(np.ceil(steps)))
+    return f", ~{steps} more step{'s' * (steps > 1)}, ~{steps * seconds:.0f} s at this step's cost"
 
 
 def _newton_update(sys, adi, K, residual, normC, tol, search):
