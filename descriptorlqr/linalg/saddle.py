@@ -167,33 +167,40 @@ class SaddlePointSolver:
         The result lies in ``ker Gᵀ``.
         """
         form = "T" if transpose else "N"
-        x = self._raw_solve(form, q, rhs)
         if K is None:
-            return x
+            return self._raw_solve(form, q, rhs)
         if B is None:
             raise ValueError("B is required together with K")
         # transposed: F - U Vᵀ with U = Kᵀ, V = B; non-transposed: U = B, V = Kᵀ.
         U, V = (K.T, B) if transpose else (B, K.T)
-        Fu, small = self._smw_data(form, q, U, V)
-        vec = x.ndim == 1
-        x2 = x.reshape(self.n_v, -1)
+        vec = np.ndim(rhs) == 1
+        rhs2 = np.asarray(rhs).reshape(self.n_v, -1)
+        key = self._smw_key(form, q, U, V)
+        if key in self._smw:
+            x2 = self._raw_solve(form, q, rhs2)
+        else:  # a new feedback (every RADI step): one block solve for the right-hand side and U
+            both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]))
+            x2 = both[:, : rhs2.shape[1]]
+            self._store_smw(key, U, V, both[:, rhs2.shape[1]:])
+        Fu, small = self._smw[key]
         x2 = x2 + Fu @ np.linalg.solve(small, V.T @ x2)
         return x2[:, 0] if vec else x2
 
-    def _smw_data(self, form, q, U, V):
+    @staticmethod
+    def _smw_key(form, q, U, V):
         q = complex(q)
         q = q.real if q.imag == 0 else q
         token = hashlib.sha1(np.ascontiguousarray(U).tobytes() + np.ascontiguousarray(V).tobytes()).hexdigest()
-        key = (form, q, token)
-        if key not in self._smw:
-            Fu = self._raw_solve(form, q, U)
-            small = np.eye(U.shape[1]) - V.T @ Fu
-            if np.linalg.cond(small) > 1e14:
-                raise SolverError(f"Sherman-Morrison-Woodbury capacitance matrix is singular at q={q}")
-            # keep only entries for the current feedback (one K at a time per shift)
-            self._smw = {k: v for k, v in self._smw.items() if k[:2] != (form, q)}
-            self._smw[key] = (Fu, small)
-        return self._smw[key]
+        return (form, q, token)
+
+    def _store_smw(self, key, U, V, Fu) -> None:
+        form, q, _ = key
+        small = np.eye(U.shape[1]) - V.T @ Fu
+        if np.linalg.cond(small) > 1e14:
+            raise SolverError(f"Sherman-Morrison-Woodbury capacitance matrix is singular at q={q}")
+        # keep only entries for the current feedback (one K at a time per shift)
+        self._smw = {k: v for k, v in self._smw.items() if k[:2] != (form, q)}
+        self._smw[key] = (Fu, small)
 
     def solve_plain_mass(self, rhs: np.ndarray) -> np.ndarray:
         """``M⁻¹ rhs`` (no constraint); used for norms in the projected coordinates."""
