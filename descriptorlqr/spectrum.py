@@ -18,12 +18,25 @@ import scipy.sparse.linalg as spla
 from .errors import ControlArgument, ConvergenceError
 from .linalg.backends import openblas_single_thread
 
-__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "DEFAULT_SHIFTS", "CHECK_SHIFTS"]
+__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "DEFAULT_SHIFTS", "CHECK_SHIFTS"]
 
 #: Shifts at which the unstable finite eigenvalues of the flow problems are looked for.
 DEFAULT_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
-#: Shifts of the closed-loop check after a Riccati solve (cheaper: the closed loop is far from iR).
+#: Shifts of the closed-loop check after a Riccati solve when no ADI shifts are at hand.
 CHECK_SHIFTS = (0.0, 0.5 + 4j)
+
+
+def check_shifts(adi_shifts) -> tuple:
+    """Closed-loop check shifts ``σ = −p`` from the real and the complex ADI shift ``p`` nearest 0.
+
+    The transposed solves at ``q = −σ = p`` are the factorisations the iteration cached, and
+    the mirrored small Penzl shifts lie next to the imaginary axis, where a closed-loop
+    eigenvalue would first cross.  Falls back to :data:`CHECK_SHIFTS`.
+    """
+    p = np.asarray(adi_shifts, dtype=complex)
+    real, cplx = p[p.imag == 0], p[p.imag > 0]
+    picks = [c[np.argmin(np.abs(c))] for c in (real, cplx) if c.size]
+    return tuple(-complex(x) for x in picks) if picks else CHECK_SHIFTS
 
 
 def _operator(sys, sigma: complex, K, transpose: bool):
@@ -99,12 +112,16 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
 
 
 def eigs_near(sys, shifts=DEFAULT_SHIFTS, k: int = 12, *, K: np.ndarray | None = None,
-              tol: float = 1e-10) -> np.ndarray:
-    """Finite eigenvalues nearest each shift (conjugates added), without duplicates."""
+              tol: float = 1e-10, transpose: bool = False) -> np.ndarray:
+    """Finite eigenvalues nearest each shift (conjugates added), without duplicates.
+
+    ``transpose=True`` works on the transposed pencil (same eigenvalues), whose shifted
+    factorisations are the ones the Riccati iterations cache.
+    """
     k = min(k, sys.nstates - 3)
     lams = []
     for s in shifts:
-        lam = finite_eigs(sys, k=k, sigma=s, K=K, tol=tol)
+        lam = finite_eigs(sys, k=k, sigma=s, K=K, tol=tol, transpose=transpose)
         lams.append(lam)
         if complex(s).imag != 0:
             lams.append(lam.conj())

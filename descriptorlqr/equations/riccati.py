@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import ControlArgument, ControlDimension, ConvergenceError, StabilityError
 from ..linalg.backends import openblas_single_thread, resolve_backend
 from ..linalg.lowrank import LowRankFactor, factored_norm
-from ..spectrum import CHECK_SHIFTS, DEFAULT_SHIFTS, eigs_near
+from ..spectrum import DEFAULT_SHIFTS, check_shifts, eigs_near
 from .bernoulli import bernoulli
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
@@ -140,7 +140,7 @@ def _initial_feedback(sys, K0, eig_shifts, verbose, hist):
 
 def _finish(sys, K, S, hist, tol, on_failure, what):
     t0 = time.perf_counter()
-    E = eigs_near(sys, CHECK_SHIFTS, k=10, K=K, tol=1e-8)
+    E = eigs_near(sys, check_shifts(hist.shifts), k=10, K=K, tol=1e-8, transpose=True)
     hist.timings["closed_loop"] = time.perf_counter() - t0
     hist.solver = sys.saddle.stats.as_dict()
     result = LQRResult(K, S, E, hist)
