@@ -115,8 +115,8 @@ def markdown(rows: list[dict]) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3])
-    ap.add_argument("--re", type=float, nargs="+", default=[100, 300, 500])
+    ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4])
+    ap.add_argument("--re", type=float, nargs="+", default=[100, 200, 300, 400, 500])
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
     ap.add_argument("--criteria", nargs="+", default=["residual", "kchange"], choices=["residual", "kchange"])
     ap.add_argument("--lam", type=float, default=1.0)
