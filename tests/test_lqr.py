@@ -115,6 +115,39 @@ def test_backends_agree(model_factory, q, transpose, rng):
     assert sp.issparse(sys.A)
 
 
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
+def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng, monkeypatch):
+    from descriptorlqr.linalg import backends
+
+    sys = model_factory(500.0).sys
+    sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="pardiso")
+    F = sad._matrix(("T", -0.25))
+    rhs = np.zeros((F.shape[0], 4))
+    rhs[: sys.n_v] = rng.standard_normal((sys.n_v, 4))
+    fac = sad.factor("T", -0.25)
+    x = fac.solve(rhs)
+    rel = np.linalg.norm(F @ x - rhs, axis=0) / np.linalg.norm(rhs, axis=0)
+    assert rel.max() <= backends.REFINE_TOL
+    # a stricter tolerance than double precision can give forces the refinement steps, which stop
+    monkeypatch.setattr(backends, "REFINE_TOL", 1e-30)
+    before = fac.refinements
+    fac.solve(rhs)
+    assert fac.refinements - before == backends.REFINE_MAXITER
+
+
+@pytest.mark.slow
+def test_radi_converges_on_level4():
+    """Regression: unrefined PARDISO solves (residual 1e-6) made RADI diverge here after 1e-6."""
+    sys = dl.von_karman(level=4, Re=500.0).sys
+    res = sys.lqr(lam=1.0, method="radi", factor=False)
+    h = res.history
+    print(f"level 4 RADI: {h.steps[0]['adi_steps']} steps, residual {h.final_residual:.2e}, {h.timings}, "
+          f"{h.shift_memory}, {h.solver}")
+    assert h.converged and h.final_residual <= 1e-10
+    assert np.all(res.E.real < 0)
+    assert h.solver["factorizations"] <= h.shift_memory["num_shifts"] + 10
+
+
 def test_factor_cache_reuses_and_respects_budget(model_factory, rng):
     sys = model_factory(100.0).sys
     sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu")
