@@ -52,7 +52,9 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
     t0 = time.perf_counter()
     name, extra = METHODS[method]
     if kchange_tol and name == "newton-adi":  # the paper's criteria: K change 1e-8, ADI K change 1e-7
-        extra = {**extra, "kchange_tol": kchange_tol, "adi_kchange_tol": 1e-7}
+        extra = {**extra, "kchange_tol": kchange_tol}
+        if extra["adi_tol"] == "exact":  # inexact Newton keeps its forcing rule for the ADI
+            extra["adi_kchange_tol"] = 1e-7
     res = model.sys.lqr(lam=lam, method=name, tol=tol, on_failure="warn", **extra)
     t_lqr = time.perf_counter() - t0
     h = res.history

@@ -39,8 +39,9 @@ def cmd_lqr(args) -> int:
 
     model = _model(args)
     t0 = time.perf_counter()
+    extra = {"adi_tol": args.adi_tol} if args.method == "newton-adi" else {}
     res = model.sys.lqr(lam=args.lam, method=args.method, tol=args.tol, shifts=args.shifts, verbose=True,
-                        on_failure="warn")
+                        on_failure="warn", **extra)
     hist = res.history
     print(hist.table())
     print(f"K0: {hist.K0_source}; final relative residual {hist.final_residual:.3e}; "
@@ -120,6 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lam", type=float, default=1.0, help="output weight lambda (default 1)")
     p.add_argument("--method", default="newton-adi", choices=["newton-adi", "radi"], help="algorithm")
     p.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual tolerance (default 1e-10)")
+    p.add_argument("--adi-tol", default="quadratic", choices=["quadratic", "superlinear", "linear", "exact"],
+                   help="Newton-ADI: inexact forcing rule with line search, or exact ADI (default quadratic)")
     p.add_argument("--shifts", default="penzl", choices=["penzl", "projection", "hamiltonian"],
                    help="ADI shift strategy (default penzl)")
     p.add_argument("-o", "--output", default="out/K.mtx", help="Matrix Market file for K (default out/K.mtx)")
