@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 
 #: An ADI run whose residual exceeds this multiple of its initial value is reported as diverged.
 DIVERGENCE_FACTOR = 1e4
+#: An ADI run whose residual has not halved for this many steps is reported as stalled.
+STALL_STEPS = 150
 
 
 @dataclass
@@ -49,6 +51,9 @@ class ADIResult:
     diverged : bool
         The residual grew beyond ``DIVERGENCE_FACTOR`` times its initial value (or overflowed):
         ``𝒜`` is not stable, e.g. ``A − BK`` for a non-stabilising ``K``.
+    stalled : bool
+        The residual did not halve in ``STALL_STEPS`` steps (on level 6, after an inexact
+        Newton step, ADI ran its 600 steps without reaching 1e-3).
     shifts_used : list of complex
     seconds : float
     """
@@ -63,6 +68,7 @@ class ADIResult:
     seconds: float = 0.0
     kchange: list = field(default_factory=list)
     diverged: bool = False
+    stalled: bool = False
     recent: np.ndarray | None = None
 
 
@@ -111,6 +117,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     r_initial = factored_norm(Wj, ones, MinvU=MinvW)
     norm0 = max(r_initial if norm0 is None else norm0, 1e-300)
     r_initial /= norm0
+    ref, ref_step = r_initial, 0  # the residual must halve every STALL_STEPS steps
     blocks = []
     Kacc = None if accumulate is None else np.zeros((accumulate.shape[1], sys.n_v))
     res = ADIResult(Z=np.zeros((sys.n_v, 0)), W=Wj)
@@ -162,6 +169,11 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             break
         if r <= tol or (ktol is not None and Kacc is not None and res.kchange[-1] <= ktol):
             converged = True
+            break
+        if r <= 0.5 * ref:
+            ref, ref_step = r, steps
+        elif steps - ref_step >= STALL_STEPS:
+            res.stalled = True
             break
     res.recent = np.hstack(blocks[-4:])[:, -4 * W.shape[1]:] if blocks else res.Z
     res.Z = (np.hstack(blocks) if blocks else res.Z) if keep_factor else None

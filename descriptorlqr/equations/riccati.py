@@ -265,6 +265,8 @@ FORCING = {
 }
 #: Sufficient-decrease constant of the line search: ``‖R_new‖ ≤ (1 − α ξ) ‖R_old‖``.
 ARMIJO = 1e-4
+#: Shorter line-search steps count as failed (on level 6 a stalled ADI gave ξ ≈ 0).
+MIN_STEP = 1e-3
 
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
@@ -296,8 +298,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its ADI at ``η_m ‖R(X_m)‖``
         (never below ``tol / 10``) with ``η_m = 0.1``, ``min(0.1, 1/(m³+1))`` or ``min(0.1, ‖R(X_m)‖)``
         (see :data:`FORCING`; with ``η_1 = 1/2`` the first step did not stabilise on level 0).
-        A step that fails the sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` is recomputed
-        with the exact tolerance; if that fails too (or its ADI diverges because an earlier
+        A step that fails the sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has
+        ``ξ < 10⁻³``, or whose ADI stalls) is recomputed with the exact tolerance; if that fails too (or its ADI diverges because an earlier
         inexact step did not stabilise), the run returns to the last iterate reached by an exact
         full step (or ``K0``) and takes an exact full step, which stabilises (Kleinman).
         The default ``'quadratic'`` is the fastest measured (level 1, Re = 500, λ = 1, to 1e-10:
@@ -378,15 +380,18 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         for _attempt in range(2):
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
                         ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor)
-            ok = not adi.diverged
-            if ok:
+            ok = False
+            if not adi.diverged:
                 xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol,
                                                              line_search and not exact_next)
-                ok = residual is None or new_res <= (1.0 - ARMIJO * xi) * res
+                ok = not adi.stalled and xi >= MIN_STEP and (
+                    residual is None or new_res <= (1.0 - ARMIJO * xi) * res)
             if ok or step_tol <= exact_tol:
                 break
-            _progress(f"Newton {m:2d}: inexact step (ADI tol {step_tol:.1e}) did not decrease the residual "
-                      f"{res:.3e}; recomputing with ADI tol {exact_tol:.1e}", verbose)
+            why = "its ADI stalled" if adi.stalled else "it did not decrease the residual"
+            _progress(f"Newton {m:2d}: inexact step (ADI tol {step_tol:.1e}) failed ({why}, "
+                      f"{'diverged' if adi.diverged else f'step length {xi:.2e}'}); recomputing with ADI tol "
+                      f"{exact_tol:.1e}", verbose)
             step_tol = exact_tol
         if not ok and not at_safe:
             # an inexact or line-searched step since the last safe iterate may not have stabilised A − BK
