@@ -294,15 +294,17 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     adi_tol : float or {'quadratic', 'superlinear', 'linear', 'exact'}
         ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂``.  A number
         fixes it for every step; ``'exact'`` means ``tol / 10``, exact Newton (the paper's
-        Algorithm 2): the inner error never limits the outer one.  A forcing rule gives *inexact* Newton (Benner,
-        Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its ADI at ``η_m ‖R(X_m)‖``
-        (never below ``tol / 10``) with ``η_m = 0.1``, ``min(0.1, 1/(m³+1))`` or ``min(0.1, ‖R(X_m)‖)``
-        (see :data:`FORCING`; with ``η_1 = 1/2`` the first step did not stabilise on level 0).
-        A step that fails the sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has
-        ``ξ < 10⁻³``, or whose ADI stalls) is recomputed with the exact tolerance; if that fails too (or its ADI diverges because an earlier
-        inexact step did not stabilise), the run returns to the last iterate reached by an exact
-        full step (or ``K0``) and takes an exact full step, which stabilises (Kleinman).
-        The default ``'quadratic'`` is the fastest measured (level 1, Re = 500, λ = 1, to 1e-10:
+        Algorithm 2): the inner error never limits the outer one.  A forcing rule gives
+        *inexact* Newton (Benner, Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its
+        ADI at ``η_m ‖R(X_m)‖`` (never below ``tol / 10``) with ``η_m = 0.1``,
+        ``min(0.1, 1/(m³+1))`` or ``min(0.1, ‖R(X_m)‖)`` (see :data:`FORCING`; with
+        ``η_1 = 1/2`` the first step did not stabilise on level 0).  A step that fails the
+        sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has ``ξ < 10⁻³``, or whose ADI
+        stalls) is recomputed with the exact tolerance; if that fails too (or its ADI diverges
+        because an earlier inexact step did not stabilise), the run returns to the last iterate
+        reached by an exact full step (or ``K0``) and takes an exact full step, which
+        stabilises (Kleinman).  The default ``'quadratic'`` is the fastest measured (level 1,
+        Re = 500, λ = 1, to 1e-10:
         Newton phase 8.5 s / 1050 ADI steps against 21.0 s / 2744 for ``'exact'``).
     line_search : bool, optional
         Exact line search on the Newton step (:func:`~descriptorlqr.equations.line_search.line_search`,
@@ -320,8 +322,9 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     on_failure : {'raise', 'warn'}
         Non-convergence raises :class:`ConvergenceError` (with history and last ``K``) or warns.
     checkpoint : path, optional
-        ``.npz`` written after every Newton step (``K``, shifts, history).  If it exists and
-        fits ``sys`` and ``lam``, the run continues from it (``K0_source = 'checkpoint'``), so a
+        ``.npz`` written after every Newton step (``K``, the factored residual, the last safe
+        iterate, shifts, history).  If it exists and fits ``sys`` and ``lam``, the run continues
+        from it (``K0_source = 'checkpoint'``; the safe iterate is checked to stabilise), so a
         killed long run resumes where it stopped; the shifts are reused.
     factor : bool
         Return the factor ``S`` of the last Newton iterate (else ``S`` is ``None`` and only the
@@ -335,8 +338,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     """
     K0 = _check_inputs(sys, lam, K0)
     resumed = _load_checkpoint(checkpoint, sys, lam, "newton")
-    if resumed is not None:
-        K0, shifts = resumed["K"], resumed["shifts"]
+    if resumed is not None:  # K0 is checked to stabilise: the last safe iterate of the stopped run
+        K0, shifts = resumed["K_safe"], resumed["shifts"]
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
     forcing = None
@@ -372,6 +375,11 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     # Exact full (classical Kleinman) steps from a stabilising K stabilise again; inexact or
     # line-searched ones need not.  Keep the last iterate reached by such a safe step.
     safe_state, at_safe = (K, residual, res), True
+    if resumed is not None:
+        safe_state = (K, None, float(resumed["res_safe"]))
+        K = resumed["K"]
+        residual = SymmetricFactor(resumed["R_U"], resumed["R_d"], resumed["R_MinvU"])
+        at_safe = bool(np.array_equal(K, safe_state[0]))
     exact_next = False  # after a backtrack: one exact, full step
     for m in range(len(hist.steps) + 1, maxiter + 1):
         ts = time.perf_counter()
@@ -427,7 +435,9 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
                   f"  (elapsed {time.perf_counter() - t0:.1f} s{_remaining(hist.residuals, tol, step['seconds'])})",
                   verbose)
         if checkpoint is not None:
-            _save_checkpoint(checkpoint, "newton", lam, K=K, shifts=p, steps=json.dumps(hist.steps))
+            _save_checkpoint(checkpoint, "newton", lam, K=K, shifts=p, steps=json.dumps(hist.steps),
+                             K_safe=safe_state[0], res_safe=safe_state[2], R_U=residual.U, R_d=residual.d,
+                             R_MinvU=residual.MinvU)
         if not np.isfinite(res):
             break
         if res < tol or (kchange_tol is not None and kchange < kchange_tol):
