@@ -302,8 +302,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has ``ξ < 10⁻³``, or whose ADI
         stalls) is recomputed with the exact tolerance; if that fails too (or its ADI diverges
         because an earlier inexact step did not stabilise), the run returns to the last iterate
-        reached by an exact full step (or ``K0``) and takes an exact full step, which
-        stabilises (Kleinman).  The default ``'quadratic'`` is the fastest measured (level 1,
+        reached by an exact full step (or ``K0``) and continues with exact full steps, which
+        stabilise (Kleinman).  The default ``'quadratic'`` is the fastest measured (level 1,
         Re = 500, λ = 1, to 1e-10:
         Newton phase 8.5 s / 1050 ADI steps against 21.0 s / 2744 for ``'exact'``).
     line_search : bool, optional
@@ -375,23 +375,22 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     # Exact full (classical Kleinman) steps from a stabilising K stabilise again; inexact or
     # line-searched ones need not.  Keep the last iterate reached by such a safe step.
     safe_state, at_safe = (K, residual, res), True
+    backtracked = False
     if resumed is not None:
         safe_state = (K, None, float(resumed["res_safe"]))
         K = resumed["K"]
         residual = SymmetricFactor(resumed["R_U"], resumed["R_d"], resumed["R_MinvU"])
         at_safe = bool(np.array_equal(K, safe_state[0]))
-    exact_next = False  # after a backtrack: one exact, full step
     for m in range(len(hist.steps) + 1, maxiter + 1):
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
-        step_tol = exact_tol if exact_next or forcing is None else max(tol / 10, forcing(m, res) * res)
+        step_tol = exact_tol if forcing is None else max(tol / 10, forcing(m, res) * res)
         for _attempt in range(2):
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
                         ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor)
             ok = False
             if not adi.diverged:
-                xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol,
-                                                             line_search and not exact_next)
+                xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol, line_search)
                 ok = not adi.stalled and xi >= MIN_STEP and (
                     residual is None or new_res <= (1.0 - ARMIJO * xi) * res)
             if ok or step_tol <= exact_tol:
@@ -405,7 +404,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             # an inexact or line-searched step since the last safe iterate may not have stabilised A − BK
             _progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
                       "for an exact full Newton step", verbose)
-            (K, residual, res), at_safe, exact_next = safe_state, True, True
+            (K, residual, res), at_safe, backtracked = safe_state, True, True
+            forcing, line_search = None, False  # exact full steps from here on (no second cycle)
             continue
         if adi.diverged:
             hist.steps.append({"residual": float("inf"), "kchange": float("nan"), "adi_steps": adi.steps,
@@ -415,8 +415,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             _progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", verbose)
             break
         # (an exact full step from a safe iterate is accepted without decrease: classical Kleinman)
-        fallback = exact_next or (forcing is not None and step_tol <= exact_tol)
-        exact_next = False
+        fallback = backtracked or (forcing is not None and step_tol <= exact_tol)
         Knew = K + xi * dK
         kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
         K, Z, residual, res = Knew, adi.Z, candidate, new_res
