@@ -51,13 +51,16 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--level", type=int, default=6)
     ap.add_argument("--re", type=float, default=500.0)
-    ap.add_argument("--method", choices=["radi", "inexact-newton", "newton-adi"], default="radi")
+    ap.add_argument("--method", choices=["radi", "inexact-newton", "newton-adi"], default="radi",
+                    help="a method of benchmarks/lqr_levels.py")
     ap.add_argument("--lam", type=float, default=1.0)
     ap.add_argument("--tol", type=float, default=1e-10)
     ap.add_argument("--memory-budget-gib", type=float, default=None, help="factor-cache budget (default: automatic)")
     ap.add_argument("--out", default="out/benchmarks")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+    from lqr_levels import METHODS  # the same method names and options as the grid benchmark
 
     from descriptorlqr import von_karman
 
@@ -73,8 +76,8 @@ def main() -> int:
     print(f"level {args.level}: n_v {sys.n_v}, n_p {sys.n_p}, model {t_model:.0f} s "
           f"({ {k: round(v, 1) for k, v in model.timings.items()} }), peak {model_mem.peak / 2**30:.2f} GiB, "
           f"cache budget {sys.saddle.memory_budget / 2**30:.1f} GiB", flush=True)
-    kwargs = {"radi": {"method": "radi"}, "inexact-newton": {"adi_tol": "quadratic"},
-              "newton-adi": {"adi_tol": "exact"}}[args.method]
+    method, options = METHODS[args.method]
+    kwargs = {"method": method, **options}
     with PeakMemory() as lqr_mem:
         t0 = time.perf_counter()
         res = sys.lqr(lam=args.lam, tol=args.tol, verbose=True, factor=False, on_failure="warn",

@@ -160,20 +160,17 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             progress(steps, res)
         if not np.isfinite(res) or res <= tol:
             break
-        if on_checkpoint is not None and time.perf_counter() - last_save >= checkpoint_seconds:
-            on_checkpoint({"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": min(best, res),
-                           "best_step": steps if res < best else best_step, "residuals": np.array(residuals),
-                           "i": i, "steps": steps})
-            last_save = time.perf_counter()
         if res < best:
             best, best_step = res, steps
-        elif steps - best_step >= stall_steps:
+        if on_checkpoint is not None and time.perf_counter() - last_save >= checkpoint_seconds:
+            on_checkpoint(_state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps))
+            last_save = time.perf_counter()
+        if steps - best_step >= stall_steps:
             log.warning("RADI stagnated: residual %.2e has not improved on %.2e (step %d) for %d steps",
                         res, best, best_step, steps - best_step)
             break
     if on_checkpoint is not None and not residuals[-1] <= tol:  # stopped unconverged: resumable
-        on_checkpoint({"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": best,
-                       "best_step": best_step, "residuals": np.array(residuals), "i": i, "steps": steps})
+        on_checkpoint(_state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps))
     if not keep_factor:
         return K, None, R, residuals, steps
     # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], transformed block by block
@@ -182,6 +179,12 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         blocks[j] = blocks[j] @ Li
     Zc = np.hstack(blocks)
     return K, Zc, R, residuals, steps
+
+
+def _state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps) -> dict:
+    """The arrays that let :func:`radi` continue exactly where it stopped."""
+    return {"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": best,
+            "best_step": best_step, "residuals": np.array(residuals), "i": i, "steps": steps}
 
 
 def _inv_chol_t(Y: np.ndarray) -> np.ndarray:
