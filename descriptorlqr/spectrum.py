@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .errors import ControlArgument, ConvergenceError
-from .linalg.backends import openblas_single_thread
+from .linalg.backends import REFINE_TOL, openblas_single_thread
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "DEFAULT_SHIFTS", "CHECK_SHIFTS"]
 
@@ -39,15 +39,17 @@ def check_shifts(adi_shifts) -> tuple:
     return tuple(-complex(x) for x in picks) if picks else CHECK_SHIFTS
 
 
-def _operator(sys, sigma: complex, K, transpose: bool):
+def _operator(sys, sigma: complex, K, transpose: bool, tol: float):
     q = -complex(sigma)
     q = q.real if q.imag == 0 else q
     dtype = np.complex128 if isinstance(q, complex) else np.float64
     n = sys.n_v
+    refine_tol = max(REFINE_TOL, 1e-2 * tol)  # solves two digits below the ARPACK tolerance
 
     def matvec(x):
         x = np.asarray(x).reshape(n)
-        return sys.saddle.solve(q, sys.M @ x, transpose=transpose, K=K, B=sys.B if K is not None else None)
+        return sys.saddle.solve(q, sys.M @ x, transpose=transpose, K=K, B=sys.B if K is not None else None,
+                                refine_tol=refine_tol)
 
     return spla.LinearOperator((n, n), matvec=matvec, dtype=dtype)
 
@@ -89,7 +91,7 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
         K = np.asarray(K, dtype=float)
         if K.shape != (sys.ninputs, sys.n_v):
             raise ControlArgument(f"K must have shape {(sys.ninputs, sys.n_v)}, got {K.shape}")
-    op = _operator(sys, sigma, K, transpose)
+    op = _operator(sys, sigma, K, transpose, tol)
     rng = np.random.default_rng(seed)
     v0 = sys.saddle.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(op.dtype)
     ncv = min(n_fin - 1, max(2 * k + 1, 20))
@@ -131,13 +133,17 @@ def eigs_near(sys, shifts=DEFAULT_SHIFTS, k: int = 12, *, K: np.ndarray | None =
 
 
 def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIFTS,
-                        k: int = 12, tol: float = 1e-12):
+                        k: int = 12, tol: float = 1e-8):
     """All finite eigenvalues with positive real part that the shifts reach, with eigenvectors.
 
-    Each shift looks at its ``k`` nearest finite eigenvalues; for complex shifts the complex
-    conjugate eigenpairs are added.  Returns ``(lam, H, W)`` with right eigenvectors ``H`` and
-    left eigenvectors ``W`` (velocity parts, ``Wᴴ A = λ Wᴴ M`` on ``ker Gᵀ``), matched so
-    that column ``i`` of both belongs to ``lam[i]``.
+    Each shift looks at its ``k`` nearest finite eigenvalues (ARPACK tolerance ``tol``); for
+    complex shifts the complex conjugate eigenpairs are added.  Each unstable eigenpair is then
+    polished by inverse iteration at the eigenvalue (one factorisation per side), which gives
+    eigenvectors to working accuracy for a fraction of the ARPACK solves a tight ``tol`` costs
+    (level 4: ARPACK at 1e-12 needed 1600 refined solves).  Returns ``(lam, H, W)`` with right
+    eigenvectors ``H`` and left eigenvectors ``W`` (velocity parts, ``Wᴴ A = λ Wᴴ M`` on
+    ``ker Gᵀ``), matched so that column ``i`` of both belongs to ``lam[i]``; ``lam`` is the
+    two-sided Rayleigh quotient.
     """
     k = min(k, sys.nstates - 3)
     lams, Hs, dists = [], [], []
@@ -156,13 +162,38 @@ def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIF
     # keep the copy from the nearest shift (the most accurate one)
     order = np.argsort(dist)
     lam, H = _unique(lam[order], H[:, order], rtol=1e-4)
-    W = np.zeros_like(H, dtype=complex)
+    lam, H = lam.astype(complex), H.astype(complex)
+    W = np.zeros_like(H)
     for i, li in enumerate(lam):
-        if i > 0 and abs(li - np.conj(lam[i - 1])) <= 1e-8 * abs(li):
-            W[:, i] = W[:, i - 1].conj()  # left eigenvector of the conjugate eigenvalue
+        if i > 0 and abs(li - np.conj(lam[i - 1])) <= 1e-6 * abs(li):  # the conjugate eigenpair
+            lam[i], H[:, i], W[:, i] = np.conj(lam[i - 1]), H[:, i - 1].conj(), W[:, i - 1].conj()
             continue
+        H[:, i] = _inverse_iteration(sys, li, H[:, i], K, transpose=False)
         W[:, i] = _left_eigenvector(sys, li, H[:, i], K)
-    return lam, H.astype(complex), W
+        lam[i] = _rayleigh_quotient(sys, H[:, i], W[:, i], K)
+    return lam, H, W
+
+
+def _inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, steps: int = 2) -> np.ndarray:
+    """``steps`` of inverse iteration at (almost exactly) ``lam`` from ``x`` (unit norm result).
+
+    The ARPACK eigenvalue is accurate to about its tolerance, so each step gains as many digits.
+    """
+    q = -(lam + 1e-10 * (1 + abs(lam)))
+    B = sys.B if K is not None else None
+    y = x / np.linalg.norm(x)
+    for _ in range(steps):
+        y = sys.saddle.solve(q, sys.M @ y, transpose=transpose, K=K, B=B)
+        y /= np.linalg.norm(y)
+    return y
+
+
+def _rayleigh_quotient(sys, right: np.ndarray, left: np.ndarray, K) -> complex:
+    """Two-sided Rayleigh quotient ``ωᴴ (A − BK) h / ωᴴ M h`` (both vectors in ``ker Gᵀ``)."""
+    Ah = sys.A @ right
+    if K is not None:
+        Ah = Ah - sys.B @ (K @ right)
+    return complex(left.conj() @ Ah / (left.conj() @ (sys.M @ right)))
 
 
 def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 3) -> np.ndarray:
@@ -171,12 +202,7 @@ def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 3) -
     One factorisation at (almost exactly) the known eigenvalue; the iteration converges in a
     step or two.  ``ω`` is scaled so that ``ωᴴ M right = 1``.
     """
-    q = -(lam + 1e-10 * (1 + abs(lam)))
-    B = sys.B if K is not None else None
-    y = sys.saddle.solve_mass(sys.M @ right.conj())
-    for _ in range(steps):
-        y = sys.saddle.solve(q, sys.M @ y, transpose=True, K=K, B=B)
-        y /= np.linalg.norm(y)
+    y = _inverse_iteration(sys, lam, sys.saddle.solve_mass(sys.M @ right.conj()), K, transpose=True, steps=steps)
     omega = y.conj()
     scale = omega.conj() @ (sys.M @ right)
     if abs(scale) < 1e-12 * np.linalg.norm(omega) * np.linalg.norm(sys.M @ right):

@@ -10,7 +10,7 @@ from descriptorlqr.equations.lyapunov import lyap
 from descriptorlqr.equations.shifts import penzl_shifts
 from descriptorlqr.linalg.backends import available_backends
 from descriptorlqr.linalg.saddle import SaddlePointSolver
-from descriptorlqr.spectrum import eigs_near
+from descriptorlqr.spectrum import eigs_near, unstable_eigenpairs
 
 
 @pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
@@ -133,6 +133,39 @@ def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng
     before = fac.refinements
     fac.solve(rhs)
     assert fac.refinements - before == backends.REFINE_MAXITER
+    # a per-call tolerance (the eigenvalue searches) overrides the default
+    before = fac.refinements
+    x = fac.solve(rhs, refine_tol=1e-9)
+    assert fac.refinements - before < backends.REFINE_MAXITER
+    assert (np.linalg.norm(F @ x - rhs, axis=0) / np.linalg.norm(rhs, axis=0)).max() <= 1e-9
+
+
+def test_openblas_single_thread_limits_every_openblas():
+    """Regression: ``limits={"openblas": 1}`` matched no library, so BLAS threads kept spinning
+    between PARDISO solves (ARPACK steps took 5 ms instead of 0.3 ms on level 1)."""
+    from descriptorlqr.linalg.backends import _THREADS, openblas_single_thread
+
+    libs = [d for d in _THREADS.info() if d["internal_api"] == "openblas"]
+    assert libs
+    with openblas_single_thread():
+        assert all(d["num_threads"] == 1 for d in _THREADS.info() if d["internal_api"] == "openblas")
+
+
+@pytest.mark.parametrize("Re", [300.0, 500.0])
+def test_unstable_eigenpairs_are_polished_to_working_accuracy(model_factory, Re):
+    """ARPACK runs at tolerance 1e-8; inverse iteration at the eigenvalue gives 1e-12 and better."""
+    sys = model_factory(Re).sys
+    lam, H, W = unstable_eigenpairs(sys)
+    assert lam.size == 2 and np.allclose(lam[0], np.conj(lam[1]))
+    for i, li in enumerate(lam):
+        h, w = H[:, i], W[:, i]
+        right = sys.saddle.solve_mass(sys.A @ h - li * (sys.M @ h))  # Leray part of the residual
+        left = sys.saddle.solve_mass(sys.A.T @ w - np.conj(li) * (sys.M @ w))
+        print(f"{li:.8f}: right {np.linalg.norm(right) / np.linalg.norm(h):.1e}, "
+              f"left {np.linalg.norm(left) / np.linalg.norm(w):.1e}")
+        assert np.linalg.norm(right) <= 1e-12 * np.linalg.norm(h)
+        assert np.linalg.norm(left) <= 1e-12 * np.linalg.norm(w)
+        assert abs(w.conj() @ (sys.M @ h) - 1) <= 1e-12
 
 
 @pytest.mark.slow

@@ -28,6 +28,9 @@ from ..errors import SolverError
 # libgomp is loaded, i.e. before pypardiso is imported (done lazily below).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 _THREADS = ThreadpoolController()  # created once: per-call threadpool_limits() rescans the libraries
+# NB: ``limit(limits={"openblas": 1})`` matches no library (the keys are user APIs or
+# prefixes, and the prefix is "libscipy_openblas"): select by internal API instead.
+_OPENBLAS = _THREADS.select(internal_api="openblas")
 
 
 def _single_blas_thread():
@@ -40,7 +43,7 @@ def openblas_single_thread():
     Tall-skinny BLAS work between sparse solves gains nothing from threads, and OpenBLAS
     threads spinning between calls slowed interleaved PARDISO solves 3-5x on 2 cores.
     """
-    return _THREADS.limit(limits={"openblas": 1})
+    return _OPENBLAS.limit(limits=1)
 
 __all__ = ["available_backends", "factorize", "resolve_backend", "openblas_single_thread"]
 
@@ -101,7 +104,9 @@ class SuperLUFactor:
         self.dtype = self._lu.L.dtype
         self.nbytes = int((self._lu.L.nnz + self._lu.U.nnz) * self.dtype.itemsize * 1.5)
 
-    def solve(self, rhs: np.ndarray) -> np.ndarray:
+    def solve(self, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
+        """Solve with the factors (``refine_tol`` is accepted for symmetry with PARDISO: SuperLU
+        solves of these matrices are accurate to 1e-14 without refinement)."""
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
             return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
@@ -154,7 +159,7 @@ class PardisoFactor:
         self._freed = False
 
     def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
-        with _THREADS.limit(limits={"openblas": 1}):
+        with _OPENBLAS.limit(limits=1):
             return self._call_unlimited(phase, rhs)
 
     def _call_unlimited(self, phase: int, rhs: np.ndarray) -> np.ndarray:
@@ -184,17 +189,19 @@ class PardisoFactor:
             raise SolverError(f"PARDISO phase {phase} failed with error code {err.value}")
         return x
 
-    def solve(self, rhs: np.ndarray) -> np.ndarray:
+    def solve(self, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
+        """Solve and refine each column to relative residual ``refine_tol`` (default :data:`REFINE_TOL`)."""
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
-            return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
+            return self.solve(rhs.real, refine_tol) + 1j * self.solve(rhs.imag, refine_tol)
+        tol = REFINE_TOL if refine_tol is None else refine_tol
         vec = rhs.ndim == 1
         b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
         x = self._call(33, b)
         bnorm = np.linalg.norm(b, axis=0)
         for _ in range(REFINE_MAXITER):
             r = b - self._matrix @ x
-            bad = np.linalg.norm(r, axis=0) > REFINE_TOL * bnorm
+            bad = np.linalg.norm(r, axis=0) > tol * bnorm
             if not bad.any():
                 break
             x[:, bad] += self._call(33, r[:, bad])

@@ -143,7 +143,7 @@ class SaddlePointSolver:
         self._smw.clear()
 
     # -- solves ---------------------------------------------------------------------------
-    def _raw_solve(self, form: str, q: complex, rhs: np.ndarray) -> np.ndarray:
+    def _raw_solve(self, form: str, q: complex, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
         fac = self.factor(form, q)
         rhs = np.asarray(rhs)
         vec = rhs.ndim == 1
@@ -152,34 +152,37 @@ class SaddlePointSolver:
         full = np.zeros((n, rhs2.shape[1]), dtype=np.result_type(rhs2.dtype, fac.dtype))
         full[: self.n_v] = rhs2
         t0 = time.perf_counter()
-        sol = fac.solve(full)
+        sol = fac.solve(full, refine_tol)
         self.stats.solve_seconds += time.perf_counter() - t0
         self.stats.solves += rhs2.shape[1]
         x = sol[: self.n_v]
         return x[:, 0] if vec else x
 
     def solve(self, q: complex, rhs: np.ndarray, *, transpose: bool = True,
-              K: np.ndarray | None = None, B: np.ndarray | None = None) -> np.ndarray:
+              K: np.ndarray | None = None, B: np.ndarray | None = None,
+              refine_tol: float | None = None) -> np.ndarray:
         """Velocity part ``x`` of the shifted saddle-point solve with optional feedback.
 
         ``transpose=True`` solves ``[[Aᵀ − KᵀBᵀ + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``;
         ``transpose=False`` solves ``[[A − BK + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``.
-        The result lies in ``ker Gᵀ``.
+        The result lies in ``ker Gᵀ``.  ``refine_tol`` is the relative residual each sparse
+        solve is refined to (default :data:`~descriptorlqr.linalg.backends.REFINE_TOL`); the
+        eigenvalue searches ask for less than the Riccati iterations.
         """
         form = "T" if transpose else "N"
         if K is None:
-            return self._raw_solve(form, q, rhs)
+            return self._raw_solve(form, q, rhs, refine_tol)
         if B is None:
             raise ValueError("B is required together with K")
         # transposed: F - U Vᵀ with U = Kᵀ, V = B; non-transposed: U = B, V = Kᵀ.
         U, V = (K.T, B) if transpose else (B, K.T)
         vec = np.ndim(rhs) == 1
         rhs2 = np.asarray(rhs).reshape(self.n_v, -1)
-        key = self._smw_key(form, q, U, V)
+        key = self._smw_key(form, q, U, V, refine_tol)
         if key in self._smw:
-            x2 = self._raw_solve(form, q, rhs2)
+            x2 = self._raw_solve(form, q, rhs2, refine_tol)
         else:  # a new feedback (every RADI step): one block solve for the right-hand side and U
-            both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]))
+            both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]), refine_tol)
             x2 = both[:, : rhs2.shape[1]]
             self._store_smw(key, U, V, both[:, rhs2.shape[1]:])
         Fu, small = self._smw[key]
@@ -187,14 +190,14 @@ class SaddlePointSolver:
         return x2[:, 0] if vec else x2
 
     @staticmethod
-    def _smw_key(form, q, U, V):
+    def _smw_key(form, q, U, V, refine_tol):
         q = complex(q)
         q = q.real if q.imag == 0 else q
         token = hashlib.sha1(np.ascontiguousarray(U).tobytes() + np.ascontiguousarray(V).tobytes()).hexdigest()
-        return (form, q, token)
+        return (form, q, token, refine_tol)  # an SMW factor from looser solves is not reused by stricter ones
 
     def _store_smw(self, key, U, V, Fu) -> None:
-        form, q, _ = key
+        form, q = key[:2]
         small = np.eye(U.shape[1]) - V.T @ Fu
         if np.linalg.cond(small) > 1e14:
             raise SolverError(f"Sherman-Morrison-Woodbury capacitance matrix is singular at q={q}")
