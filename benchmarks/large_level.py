@@ -2,9 +2,13 @@
 
     python benchmarks/large_level.py --level 6 --re 500 --method radi --memory-budget-gib 9
 
+    python benchmarks/large_level.py --level 6 --method inexact-newton --warm-start-level 4
+
 The model (mesh, steady state, linearisation) is built first and timed separately; the LQR
 run keeps only ``K`` (``factor=False``) and writes a checkpoint, so a killed run resumes
-with the same command.  Results: ``out/benchmarks/large_level<L>_re<Re>_<method>.json``.
+with the same command.  ``--warm-start-level`` first solves a coarser level with RADI and
+starts the Newton method from that feedback, transferred to the fine mesh (the coarse model and
+solve are timed apart).  Results: ``out/benchmarks/large_level<L>_re<Re>_<method>[_warm<l>].json``.
 """
 
 from __future__ import annotations
@@ -56,6 +60,9 @@ def main() -> int:
     ap.add_argument("--lam", type=float, default=1.0)
     ap.add_argument("--tol", type=float, default=1e-10)
     ap.add_argument("--memory-budget-gib", type=float, default=None, help="factor-cache budget (default: automatic)")
+    ap.add_argument("--warm-start-level", type=int, default=None,
+                    help="Newton methods: K0 is the RADI feedback of this coarser level, transferred "
+                         "to the mesh of --level (descriptorlqr.flows.transfer)")
     ap.add_argument("--out", default="out/benchmarks")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
@@ -64,10 +71,26 @@ def main() -> int:
 
     from descriptorlqr import von_karman
 
+    method, options = METHODS[args.method]
+    if args.warm_start_level is not None and (method == "radi" or args.warm_start_level >= args.level):
+        ap.error("--warm-start-level needs a Newton method (RADI computes its own K0) and a coarser level")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"large_level{args.level}_re{args.re:g}_{args.method}"
+    warm_tag = "" if args.warm_start_level is None else f"_warm{args.warm_start_level}"
+    stem = out / f"large_level{args.level}_re{args.re:g}_{args.method}{warm_tag}"
     budget = None if args.memory_budget_gib is None else int(args.memory_budget_gib * 2**30)
+    warm = None
+    if args.warm_start_level is not None:
+        t0 = time.perf_counter()
+        coarse = von_karman(level=args.warm_start_level, Re=args.re)
+        t_coarse_model = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        coarse_res = coarse.sys.lqr(lam=args.lam, tol=args.tol, method="radi", factor=False)
+        warm = {"level": args.warm_start_level, "n_v": coarse.sys.n_v, "model_seconds": t_coarse_model,
+                "lqr_seconds": time.perf_counter() - t0, "residual": coarse_res.history.final_residual}
+        coarse.sys.saddle.clear()
+        print(f"warm start: level {warm['level']} (n_v {warm['n_v']}) model {t_coarse_model:.0f} s, "
+              f"RADI {warm['lqr_seconds']:.0f} s, residual {warm['residual']:.1e}", flush=True)
     with PeakMemory() as model_mem:
         t0 = time.perf_counter()
         model = von_karman(level=args.level, Re=args.re, memory_budget=budget)
@@ -76,8 +99,14 @@ def main() -> int:
     print(f"level {args.level}: n_v {sys.n_v}, n_p {sys.n_p}, model {t_model:.0f} s "
           f"({ {k: round(v, 1) for k, v in model.timings.items()} }), peak {model_mem.peak / 2**30:.2f} GiB, "
           f"cache budget {sys.saddle.memory_budget / 2**30:.1f} GiB", flush=True)
-    method, options = METHODS[args.method]
     kwargs = {"method": method, **options}
+    if warm is not None:
+        from descriptorlqr.flows.transfer import transfer_feedback
+
+        t0 = time.perf_counter()
+        kwargs["K0"] = transfer_feedback(coarse_res.K, coarse, model)
+        warm["transfer_seconds"] = time.perf_counter() - t0
+        del coarse, coarse_res
     with PeakMemory() as lqr_mem:
         t0 = time.perf_counter()
         res = sys.lqr(lam=args.lam, tol=args.tol, verbose=True, factor=False, on_failure="warn",
@@ -91,7 +120,7 @@ def main() -> int:
         "steps": [{k: v for k, v in s.items() if k != "radi_residuals"} for s in h.steps],
         "radi_residuals": h.steps[-1].get("radi_residuals"), "shift_memory": h.shift_memory,
         "solver": h.solver, "model_peak_rss_bytes": model_mem.peak, "lqr_peak_rss_bytes": lqr_mem.peak,
-        "closed_loop_max_real": float(res.E.real.max()),
+        "closed_loop_max_real": float(res.E.real.max()), "warm_start": warm,
     }
     stem.with_suffix(".json").write_text(json.dumps(row, indent=2, default=float))
     print(f"LQR {t_lqr:.0f} s ({ {k: round(v, 1) for k, v in h.timings.items()} }), residual "

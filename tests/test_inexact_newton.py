@@ -87,3 +87,17 @@ def test_bad_adi_tol_is_named(model_factory):
         sys.lqr(lam=1.0, adi_tol="fast")
     with pytest.raises(dl.ControlArgument, match="adi_tol"):
         sys.lqr(lam=1.0, adi_tol=2.0)
+
+
+def test_user_K0_first_step_is_exact_then_inexact(model_factory):
+    """A user K0 has no known residual: its first step is an exact full Kleinman step (an
+    inexact one at forcing 0.1 would discard a good K0, e.g. a coarse-level feedback)."""
+    sys = model_factory(500.0).sys
+    tol = 1e-10
+    res = sys.lqr(lam=1.0, K0=sys.stabilize(), tol=tol, adi_tol="quadratic")  # K0 passed as a user K0
+    steps = res.history.steps
+    assert res.history.K0_source == "user" and res.history.converged
+    assert steps[0]["adi_tol"] == pytest.approx(tol / 10) and steps[0]["step_length"] == 1.0
+    assert any(s["adi_tol"] > tol / 10 for s in steps[1:])  # the forcing rule takes over
+    Kd, _, _ = lqr_dense(sys, 1.0)
+    assert np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) <= 1e-7

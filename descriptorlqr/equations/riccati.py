@@ -129,7 +129,7 @@ def _initial_feedback(sys, K0, eig_shifts, verbose, hist):
     else:
         K = sys.project_dual(K0.T).T  # only the Leray part of K0 acts on ker Gᵀ
         hist.K0_source = "user"
-        unstable = eigs_near(sys, eig_shifts, K=K)
+        unstable = eigs_near(sys, eig_shifts, K=K, tol=1e-8)  # the signs of the real parts are what counts
         unstable = unstable[unstable.real > 0]
         if unstable.size:
             raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues {np.round(unstable, 6)} "
@@ -310,7 +310,9 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         Exact line search on the Newton step (:func:`~descriptorlqr.equations.line_search.line_search`,
         minimising ``‖R‖_F`` over ``ξ ∈ (0, 2]``).  Default: on for the forcing rules, off for a
         fixed ``adi_tol``.  It needs the residual of the initial iterate, known for ``K0 = 0``
-        and the Bernoulli ``K0`` (``R(X0) = λCᵀC``); for a user ``K0`` the first step is full.
+        and the Bernoulli ``K0`` (``R(X0) = λCᵀC``).  For a user ``K0`` (say, a coarse-level
+        feedback) the first step is an exact full Kleinman step: its residual is unknown, and an
+        inexact first step (forcing ``0.1``) would throw away most of a good ``K0``.
     adi_maxiter : int
         ADI steps per Newton step at most.
     adi_kchange_tol : float, optional
@@ -384,7 +386,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     for m in range(len(hist.steps) + 1, maxiter + 1):
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
-        step_tol = exact_tol if forcing is None else max(tol / 10, forcing(m, res) * res)
+        step_tol = exact_tol if forcing is None or residual is None else max(tol / 10, forcing(m, res) * res)
         for _attempt in range(2):
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
                         ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor)

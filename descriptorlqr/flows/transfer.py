@@ -10,6 +10,7 @@ functional with the fine mass matrix, then projected (only ``K Πᵀ`` acts on `
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 __all__ = ["transfer_feedback", "gain_functions"]
@@ -25,27 +26,42 @@ def gain_functions(model, K: np.ndarray) -> np.ndarray:
 
 
 def _interpolate(coarse, values: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Evaluate coarse vector P2 fields (columns of ``values``) at ``points`` (2, n): (2, n, k)."""
-    import matplotlib.tri as mtri
+    """Evaluate coarse vector P2 fields (columns of ``values``) at ``points`` (2, n): (2, n, k).
 
-    mesh = coarse.fe.mesh
-    finder = mtri.Triangulation(mesh.p[0], mesh.p[1], mesh.t.T).get_trifinder()
-    inside = finder(points[0], points[1]) >= 0
+    Points are located with matplotlib's trifinder (a search structure, ``O(n log n)``); the
+    basis is then evaluated cell by cell as in ``skfem``'s ``probes``, whose own element finder
+    compares every point with every candidate cell (71 GiB for a level-4 to level-6 transfer).
+    """
+    import matplotlib.tri as mtri
+    from scipy.spatial import cKDTree
+
+    mesh, basis = coarse.fe.mesh, coarse.fe.velocity
+    cells = mtri.Triangulation(mesh.p[0], mesh.p[1], mesh.t.T).get_trifinder()(points[0], points[1])
+    inside = cells >= 0
     out = np.zeros((2, points.shape[1], values.shape[1]))
     if inside.any():
-        P = coarse.fe.velocity.probes(points[:, inside]).tocsr()  # rows: component-major
+        P = _probes(basis, points[:, inside], cells[inside])
         ev = P @ values
         m = int(inside.sum())
         out[0, inside], out[1, inside] = ev[:m], ev[m:]
-    if (~inside).any():
-        locs = coarse.fe.velocity.doflocs
-        comps = coarse.fe.components
-        for c in range(2):
-            idx = comps[c]
-            for j in np.flatnonzero(~inside):
-                near = idx[np.argmin(np.hypot(locs[0, idx] - points[0, j], locs[1, idx] - points[1, j]))]
-                out[c, j] = values[near]
+    if (~inside).any():  # fine nodes just outside the polygonal coarse boundary: nearest nodal value
+        locs = basis.doflocs
+        for c, idx in enumerate(coarse.fe.components[:2]):
+            near = idx[cKDTree(locs[:, idx].T).query(points[:, ~inside].T)[1]]
+            out[c, ~inside] = values[near]
     return out
+
+
+def _probes(basis, points: np.ndarray, cells: np.ndarray) -> sp.coo_matrix:
+    """Point-evaluation matrix of ``basis`` at ``points`` lying in the given ``cells``; rows are
+    component-major (``2 n`` rows for a 2D vector basis)."""
+    local = basis.mapping.invF(points[:, :, np.newaxis], tind=cells)
+    phis = np.array([basis.elem.gbasis(basis.mapping, local, j, tind=cells)[0]
+                     for j in range(basis.Nbfun)]).flatten()
+    comp = 2  # a 2D vector field
+    rows = np.tile(np.arange(comp * points.shape[1], dtype=np.int64), basis.Nbfun)
+    cols = basis.element_dofs[:, np.tile(cells, comp)].flatten()
+    return sp.coo_matrix((phis, (rows, cols)), shape=(comp * points.shape[1], basis.N))
 
 
 def transfer_feedback(K_coarse: np.ndarray, coarse, fine) -> np.ndarray:
