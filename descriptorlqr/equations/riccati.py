@@ -271,7 +271,7 @@ MIN_STEP = 1e-3
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
                kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str = "quadratic",
-               line_search: bool | None = None, adi_maxiter: int = 600, adi_kchange_tol: float | None = None,
+               line_search: bool | None = None, adi_maxiter: int = 2000, adi_kchange_tol: float | None = None,
                shifts="penzl", num_shifts: int = 20, verbose: bool = False,
                on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS, checkpoint=None,
                factor: bool = True) -> LQRResult:
@@ -314,7 +314,9 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         feedback) the first step is an exact full Kleinman step: its residual is unknown, and an
         inexact first step (forcing ``0.1``) would throw away most of a good ``K0``.
     adi_maxiter : int
-        ADI steps per Newton step at most.
+        ADI steps per Newton step at most.  The stall guard (ADI residual not halved in 150
+        steps) ends a hopeless ADI earlier; with few shifts the ADI needs many steps (level 6,
+        7 shifts: 600 steps reached 5e-9, and the Newton residual stayed at that level).
     adi_kchange_tol : float, optional
         Also stop each ADI run when the relative change of the accumulated K is below this
         (the paper's ``tol_ADI``, line 9 of Algorithm 2).
@@ -431,8 +433,9 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
                 "fallback": fallback, "rank": rank,
                 "seconds": time.perf_counter() - ts, "shifts": len(p)}
         hist.steps.append(step)
+        cap = "" if adi.converged else " (ADI not converged)"
         _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
-                  f"ADI steps {adi.steps:4d}  step {xi:.3f}  rank {rank:5d}  {step['seconds']:.2f} s"
+                  f"ADI steps {adi.steps:4d}{cap}  step {xi:.3f}  rank {rank:5d}  {step['seconds']:.2f} s"
                   f"  (elapsed {time.perf_counter() - t0:.1f} s{_remaining(hist.residuals, tol, step['seconds'])})",
                   verbose)
         if checkpoint is not None:
