@@ -298,14 +298,15 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         *inexact* Newton (Benner, Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its
         ADI at ``η_m ‖R(X_m)‖`` (never below ``tol / 10``) with ``η_m = 0.1``,
         ``min(0.1, 1/(m³+1))`` or ``min(0.1, ‖R(X_m)‖)`` (see :data:`FORCING`; with
-        ``η_1 = 1/2`` the first step did not stabilise on level 0).  A step that fails the
-        sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has ``ξ < 10⁻³``, or whose ADI
-        stalls) is recomputed with the exact tolerance; if that fails too (or its ADI diverges
-        because an earlier inexact step did not stabilise), the run returns to the last iterate
-        reached by an exact full step (or ``K0``) and continues with exact full steps, which
-        stabilise (Kleinman).  The default ``'quadratic'`` is the fastest measured (level 1,
-        Re = 500, λ = 1, to 1e-10:
-        Newton phase 8.5 s / 1050 ADI steps against 21.0 s / 2744 for ``'exact'``).
+        ``η_1 = 1/2`` the first step did not stabilise on level 0; with ``η_1 = 0.1`` it did not
+        on levels 4 and 6 either, where the run falls back as follows).  A step that fails the
+        sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has ``ξ < 10⁻³``) is recomputed
+        with the exact tolerance; if that fails too, or if the ADI stalls or diverges after an
+        inexact step (which suggests that ``K`` no longer stabilises), the run returns to the
+        last iterate reached by an exact full step (or ``K0``) and continues with exact,
+        line-searched steps; a second such return drops the line search (classical Kleinman
+        steps, which stabilise).  The default ``'quadratic'`` is the fastest measured on levels
+        1-2 (see the guide); on the large levels RADI or a coarse-level ``K0`` is faster.
     line_search : bool, optional
         Exact line search on the Newton step (:func:`~descriptorlqr.equations.line_search.line_search`,
         minimising ``‖R‖_F`` over ``ξ ∈ (0, 2]``).  Default: on for the forcing rules, off for a
@@ -388,7 +389,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     for m in range(len(hist.steps) + 1, maxiter + 1):
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
-        step_tol = exact_tol if forcing is None or residual is None else max(tol / 10, forcing(m, res) * res)
+        unknown = residual is None  # a user K0: exact first step
+        step_tol = exact_tol if forcing is None or unknown else max(tol / 10, forcing(m, res) * res)
         for _attempt in range(2):
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
                         ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor)
@@ -397,8 +399,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
                 xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol, line_search)
                 ok = not adi.stalled and xi >= MIN_STEP and (
                     residual is None or new_res <= (1.0 - ARMIJO * xi) * res)
-            if ok or step_tol <= exact_tol:
-                break
+            if ok or step_tol <= exact_tol or (not at_safe and (adi.stalled or adi.diverged)):
+                break  # (an ADI that fails after an inexact step suggests K no longer stabilises)
             why = "its ADI stalled" if adi.stalled else "it did not decrease the residual"
             _progress(f"Newton {m:2d}: inexact step (ADI tol {step_tol:.1e}) failed ({why}, "
                       f"{'diverged' if adi.diverged else f'step length {xi:.2e}'}); recomputing with ADI tol "
@@ -408,8 +410,10 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             # an inexact or line-searched step since the last safe iterate may not have stabilised A − BK
             _progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
                       "for an exact full Newton step", verbose)
-            (K, residual, res), at_safe, backtracked = safe_state, True, True
-            forcing, line_search = None, False  # exact full steps from here on (no second cycle)
+            # exact steps from here on, still line-searched (Benner, Byers 1998); a second
+            # backtrack drops the line search too: classical Kleinman steps, which stabilise
+            line_search = line_search and forcing is not None
+            (K, residual, res), at_safe, backtracked, forcing = safe_state, True, True, None
             continue
         if adi.diverged:
             hist.steps.append({"residual": float("inf"), "kchange": float("nan"), "adi_steps": adi.steps,
@@ -419,7 +423,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             _progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", verbose)
             break
         # (an exact full step from a safe iterate is accepted without decrease: classical Kleinman)
-        fallback = backtracked or (forcing is not None and step_tol <= exact_tol)
+        fallback = backtracked or (forcing is not None and not unknown and step_tol <= exact_tol)
         Knew = K + xi * dK
         kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
         K, Z, residual, res = Knew, adi.Z, candidate, new_res
