@@ -409,7 +409,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         if not ok and not at_safe:
             # an inexact or line-searched step since the last safe iterate may not have stabilised A − BK
             _progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
-                      "for an exact full Newton step", verbose)
+                      "for exact Newton steps (on large levels method='radi' avoids this)", verbose)
             # exact steps from here on, still line-searched (Benner, Byers 1998); a second
             # backtrack drops the line search too: classical Kleinman steps, which stabilise
             line_search = line_search and forcing is not None
