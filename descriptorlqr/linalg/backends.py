@@ -33,10 +33,6 @@ _THREADS = ThreadpoolController()  # created once: per-call threadpool_limits() 
 _OPENBLAS = _THREADS.select(internal_api="openblas")
 
 
-def _single_blas_thread():
-    return _THREADS.limit(limits=1, user_api="blas")
-
-
 def openblas_single_thread():
     """Context pinning OpenBLAS (numpy/ARPACK) to one thread while MKL keeps its threads.
 
@@ -96,7 +92,7 @@ class SuperLUFactor:
     """SuperLU factorisation (COLAMD, one BLAS thread)."""
 
     def __init__(self, matrix: sp.spmatrix):
-        with _single_blas_thread():
+        with openblas_single_thread():
             try:
                 self._lu = spla.splu(sp.csc_matrix(matrix), permc_spec="COLAMD")
             except RuntimeError as exc:
@@ -110,7 +106,7 @@ class SuperLUFactor:
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
             return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
-        with _single_blas_thread():
+        with openblas_single_thread():
             return self._lu.solve(np.asarray(rhs, dtype=np.result_type(self.dtype, rhs.dtype)))
 
 
