@@ -155,7 +155,7 @@ class PardisoFactor:
         self._freed = False
 
     def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
-        with _OPENBLAS.limit(limits=1):
+        with openblas_single_thread():
             return self._call_unlimited(phase, rhs)
 
     def _call_unlimited(self, phase: int, rhs: np.ndarray) -> np.ndarray:
