@@ -13,7 +13,9 @@ same runs, and every K's distance to the exact Newton–ADI K at residual 1e-10.
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -40,6 +42,13 @@ METHODS = {
     "inexact-newton": ("newton-adi", {"adi_tol": "quadratic"}),
     "radi": ("radi", {}),
 }
+
+
+def _provenance() -> dict:
+    """Commit, date and core count of this run (timings are only comparable on the same machine)."""
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).parent).stdout.strip() or "unknown"
+    return {"commit": commit, "date": datetime.date.today().isoformat(), "cores": os.cpu_count()}
 
 
 def run_single(level: int, Re: float, method: str, lam: float, tol: float, backend: str,
@@ -72,6 +81,7 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
         "K0": h.K0_source, "factorizations": h.solver["factorizations"], "solver": h.solver,
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "closed_loop_max_real": float(res.E.real.max()),
+        **_provenance(),
     }
 
 
