@@ -1,5 +1,7 @@
 """Large-scale LQR against dense python-control on the projected level-0 model."""
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -116,7 +118,7 @@ def test_backends_agree(model_factory, q, transpose, rng):
 
 
 @pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
-def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng, monkeypatch):
+def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng, monkeypatch, caplog):
     from descriptorlqr.linalg import backends
 
     sys = model_factory(500.0).sys
@@ -133,6 +135,12 @@ def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng
     before = fac.refinements
     fac.solve(rhs)
     assert fac.refinements - before == backends.REFINE_MAXITER
+    assert fac.last_unrefined == 4 and 0 < fac.last_residual < 1e-12
+    # ... and such columns are counted and logged by the saddle layer, never silently accepted
+    with caplog.at_level(logging.WARNING, logger="descriptorlqr.linalg.saddle"):
+        sad.solve(-0.25, rhs[: sys.n_v])
+    assert sad.stats.as_dict()["unrefined_columns"] == 4
+    assert "after refinement" in caplog.text
     # a per-call tolerance (the eigenvalue searches) overrides the default
     before = fac.refinements
     x = fac.solve(rhs, refine_tol=1e-9)

@@ -99,6 +99,7 @@ class SuperLUFactor:
                 raise SolverError(f"SuperLU could not factorise the matrix: {exc}") from None
         self.dtype = self._lu.L.dtype
         self.nbytes = int((self._lu.L.nnz + self._lu.U.nnz) * self.dtype.itemsize * 1.5)
+        self.last_unrefined, self.last_residual = 0, 0.0  # no refinement: same interface as PARDISO
 
     def solve(self, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
         """Solve with the factors (``refine_tol`` is accepted for symmetry with PARDISO: SuperLU
@@ -124,6 +125,9 @@ class PardisoFactor:
     PARDISO's own refinement with ``iparm(8) = 1`` left it unchanged), which made RADI diverge
     after its residual reached 1e-6.  One step of refinement in double precision restores
     1e-13; it is done only for columns that need it (``refinements`` counts the steps).
+    Columns still above the tolerance after :data:`REFINE_MAXITER` steps are reported in
+    ``last_unrefined`` / ``last_residual`` (never silently accepted: the saddle layer counts
+    and logs them).
     """
 
     def __init__(self, matrix: sp.spmatrix):
@@ -150,6 +154,7 @@ class PardisoFactor:
         self._call(12, np.zeros((self._n, 1), dtype=self.dtype))
         self._matrix = sp.csr_matrix((self._data, a.indices, a.indptr), shape=a.shape)
         self.refinements = 0
+        self.last_unrefined, self.last_residual = 0, 0.0  # of the last solve, read by the saddle layer
         # iparm(16): permanent memory of the factorisation, iparm(17): factor storage (KB)
         self.nbytes = int((self._iparm[15] + self._iparm[16]) * 1024) + self._data.nbytes + self._matrix.indices.nbytes
         self._freed = False
@@ -189,19 +194,26 @@ class PardisoFactor:
         """Solve and refine each column to relative residual ``refine_tol`` (default :data:`REFINE_TOL`)."""
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
-            return self.solve(rhs.real, refine_tol) + 1j * self.solve(rhs.imag, refine_tol)
+            xr = self.solve(rhs.real, refine_tol)
+            unrefined, worst = self.last_unrefined, self.last_residual
+            xi = self.solve(rhs.imag, refine_tol)
+            self.last_unrefined, self.last_residual = self.last_unrefined + unrefined, max(worst, self.last_residual)
+            return xr + 1j * xi
         tol = REFINE_TOL if refine_tol is None else refine_tol
         vec = rhs.ndim == 1
         b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
         x = self._call(33, b)
-        bnorm = np.linalg.norm(b, axis=0)
-        for _ in range(REFINE_MAXITER):
+        bnorm = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
+        for step in range(REFINE_MAXITER + 1):
             r = b - self._matrix @ x
-            bad = np.linalg.norm(r, axis=0) > tol * bnorm
-            if not bad.any():
+            rel = np.linalg.norm(r, axis=0) / bnorm
+            bad = rel > tol
+            if not bad.any() or step == REFINE_MAXITER:
                 break
             x[:, bad] += self._call(33, r[:, bad])
             self.refinements += 1
+        self.last_unrefined = int(bad.sum())
+        self.last_residual = float(rel.max())
         return np.ascontiguousarray(x[:, 0] if vec else x)
 
     def __del__(self):

@@ -14,6 +14,7 @@ of the paper), so no factorisation ever depends on ``K``.  Factorisations are ca
 from __future__ import annotations
 
 import hashlib
+import logging
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -25,6 +26,8 @@ from ..errors import SolverError
 from .backends import factorize, resolve_backend
 
 __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
+
+log = logging.getLogger(__name__)
 
 
 def default_memory_budget() -> int:
@@ -53,6 +56,8 @@ class CacheStats:
     solve_seconds: float = 0.0
     solves: int = 0
     peak_bytes: int = 0
+    unrefined_columns: int = 0
+    worst_unrefined_residual: float = 0.0
     shifts: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
@@ -65,6 +70,8 @@ class CacheStats:
             "solve_seconds": self.solve_seconds,
             "solved_columns": self.solves,
             "peak_cache_bytes": self.peak_bytes,
+            "unrefined_columns": self.unrefined_columns,
+            "worst_unrefined_residual": self.worst_unrefined_residual,
         }
 
 
@@ -155,8 +162,19 @@ class SaddlePointSolver:
         sol = fac.solve(full, refine_tol)
         self.stats.solve_seconds += time.perf_counter() - t0
         self.stats.solves += rhs2.shape[1]
+        if fac.last_unrefined:
+            self._report_unrefined(form, q, fac)
         x = sol[: self.n_v]
         return x[:, 0] if vec else x
+
+    def _report_unrefined(self, form: str, q: complex, fac) -> None:
+        """Count solves that refinement did not bring to its tolerance; warn at the first and at 10x worse ones."""
+        first = self.stats.unrefined_columns == 0 or fac.last_residual > 10 * self.stats.worst_unrefined_residual
+        self.stats.unrefined_columns += fac.last_unrefined
+        self.stats.worst_unrefined_residual = max(self.stats.worst_unrefined_residual, fac.last_residual)
+        if first:
+            log.warning("saddle-point solve (%s, q=%s): %d column(s) at relative residual %.1e after refinement",
+                        form, q, fac.last_unrefined, fac.last_residual)
 
     def solve(self, q: complex, rhs: np.ndarray, *, transpose: bool = True,
               K: np.ndarray | None = None, B: np.ndarray | None = None,
