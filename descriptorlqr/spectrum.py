@@ -174,16 +174,31 @@ def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIF
     return lam, H, W
 
 
-def _inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, steps: int = 2) -> np.ndarray:
-    """``steps`` of inverse iteration at (almost exactly) ``lam`` from ``x`` (unit norm result).
+#: Relative distance of the inverse-iteration shift from the eigenvalue: each step gains
+#: ``log10(gap / distance)`` digits, about 3-4 here.  Regression: at 1e-10 the shifted matrix was
+#: so close to singular that one Bernoulli run in five (level 3, Re 500, same input) had PARDISO
+#: solves at relative residual 82 after refinement and a complex, wrong ``K0``; at 1e-6 the
+#: refinement still stalled at 3e-8 now and then.  At 1e-4 (level 3, three runs) every solve
+#: refined and the eigenvector residuals were 3.1e-13…3.3e-13.
+INVERSE_ITERATION_OFFSET = 1e-4
+#: Refinement tolerance (relative to the right-hand side) of the inverse-iteration solves.  Their
+#: solutions are ~1/offset times larger than the right-hand side, and an error along the
+#: eigenvector does not matter; at 1e-10 the refinement at this shift sometimes stopped at 1.5e-10.
+INVERSE_ITERATION_REFINE_TOL = 1e-8
 
-    The ARPACK eigenvalue is accurate to about its tolerance, so each step gains as many digits.
+
+def _inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, steps: int = 3) -> np.ndarray:
+    """``steps`` of inverse iteration next to ``lam`` from ``x`` (unit norm result).
+
+    The shift is ``lam`` moved by :data:`INVERSE_ITERATION_OFFSET` (relative); the ARPACK
+    eigenvalue is much closer to the true one than that.  Three steps from the ARPACK vector
+    (accurate to ~1e-8) reach working accuracy.
     """
-    q = -(lam + 1e-10 * (1 + abs(lam)))
+    q = -(lam + INVERSE_ITERATION_OFFSET * (1 + abs(lam)))
     B = sys.B if K is not None else None
     y = x / np.linalg.norm(x)
     for _ in range(steps):
-        y = sys.saddle.solve(q, sys.M @ y, transpose=transpose, K=K, B=B)
+        y = sys.saddle.solve(q, sys.M @ y, transpose=transpose, K=K, B=B, refine_tol=INVERSE_ITERATION_REFINE_TOL)
         y /= np.linalg.norm(y)
     return y
 
@@ -196,11 +211,12 @@ def _rayleigh_quotient(sys, right: np.ndarray, left: np.ndarray, K) -> complex:
     return complex(left.conj() @ Ah / (left.conj() @ (sys.M @ right)))
 
 
-def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 3) -> np.ndarray:
+def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 5) -> np.ndarray:
     """Left eigenvector ``ω`` (``ωᴴ A = λ ωᴴ M`` on ``ker Gᵀ``) by inverse iteration on the transposed pencil.
 
-    One factorisation at (almost exactly) the known eigenvalue; the iteration converges in a
-    step or two.  ``ω`` is scaled so that ``ωᴴ M right = 1``.
+    One factorisation next to the known eigenvalue; five steps from the projected conjugate of
+    the right eigenvector (not close to ``ω`` for the non-normal flow operator).  ``ω`` is scaled
+    so that ``ωᴴ M right = 1``.
     """
     y = _inverse_iteration(sys, lam, sys.saddle.solve_mass(sys.M @ right.conj()), K, transpose=True, steps=steps)
     omega = y.conj()
