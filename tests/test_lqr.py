@@ -136,11 +136,13 @@ def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng
     fac.solve(rhs)
     assert fac.refinements - before == backends.REFINE_MAXITER
     assert fac.last_unrefined == 4 and 0 < fac.last_residual < 1e-12
-    # ... and such columns are counted and logged by the saddle layer, never silently accepted
+    # ... and the saddle layer never accepts them silently: it refactorises that shift with SuperLU
     with caplog.at_level(logging.WARNING, logger="descriptorlqr.linalg.saddle"):
-        sad.solve(-0.25, rhs[: sys.n_v])
-    assert sad.stats.as_dict()["unrefined_columns"] == 4
-    assert "after refinement" in caplog.text
+        x = sad.solve(-0.25, rhs[: sys.n_v])
+    assert sad.stats.as_dict()["superlu_fallbacks"] == 1 and "refactorising this shift with SuperLU" in caplog.text
+    assert type(sad.factor("T", -0.25)).__name__ == "SuperLUFactor"
+    ref = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu").solve(-0.25, rhs[: sys.n_v])
+    assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
     # a per-call tolerance (the eigenvalue searches) overrides the default
     before = fac.refinements
     x = fac.solve(rhs, refine_tol=1e-9)

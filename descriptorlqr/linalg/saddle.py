@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
-from .backends import factorize, resolve_backend
+from .backends import PardisoFactor, SuperLUFactor, factorize, resolve_backend
 
 __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
 
@@ -57,6 +57,7 @@ class CacheStats:
     solves: int = 0
     peak_bytes: int = 0
     unrefined_columns: int = 0
+    superlu_fallbacks: int = 0
     worst_unrefined_residual: float = 0.0
     shifts: list = field(default_factory=list)
 
@@ -71,6 +72,7 @@ class CacheStats:
             "solved_columns": self.solves,
             "peak_cache_bytes": self.peak_bytes,
             "unrefined_columns": self.unrefined_columns,
+            "superlu_fallbacks": self.superlu_fallbacks,
             "worst_unrefined_residual": self.worst_unrefined_residual,
         }
 
@@ -160,12 +162,36 @@ class SaddlePointSolver:
         full[: self.n_v] = rhs2
         t0 = time.perf_counter()
         sol = fac.solve(full, refine_tol)
+        if fac.last_unrefined and isinstance(fac, PardisoFactor):
+            fac = self._accurate_refactor(form, q, fac)
+            sol = fac.solve(full, refine_tol)
         self.stats.solve_seconds += time.perf_counter() - t0
         self.stats.solves += rhs2.shape[1]
         if fac.last_unrefined:
             self._report_unrefined(form, q, fac)
         x = sol[: self.n_v]
         return x[:, 0] if vec else x
+
+    def _accurate_refactor(self, form: str, q: complex, fac):
+        """Replace a PARDISO factorisation that refinement cannot make accurate by SuperLU.
+
+        Level 4, Re 500, ``q = −1.68 + 3.67i``: PARDISO's solves had relative residual 1e-1
+        (no perturbed pivots, the same in every run) and each refinement step gained only a
+        factor 4; SuperLU (6.7 s instead of 1.1 s, 2.7x the memory) solves to 1e-14.
+        """
+        q = complex(q)
+        key = (form, q.real if q.imag == 0 else q) if form in ("T", "N") else (form, 0.0)
+        log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
+                    "refinement; refactorising this shift with SuperLU", form, q, fac.last_residual)
+        t0 = time.perf_counter()
+        new = SuperLUFactor(self._matrix(key))
+        self.stats.factor_seconds += time.perf_counter() - t0
+        self.stats.superlu_fallbacks += 1
+        self._cache[key] = new
+        self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}  # built on the old factors
+        self._evict()
+        self.stats.peak_bytes = max(self.stats.peak_bytes, self.cached_bytes)
+        return new
 
     def _report_unrefined(self, form: str, q: complex, fac) -> None:
         """Count solves that refinement did not bring to its tolerance; warn at the first and at 10x worse ones."""
