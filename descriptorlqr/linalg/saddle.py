@@ -188,6 +188,7 @@ class SaddlePointSolver:
         self.stats.factor_seconds += time.perf_counter() - t0
         self.stats.superlu_fallbacks += 1
         self._cache[key] = new
+        self._cache.move_to_end(key)  # just used: not the first to be evicted
         self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}  # built on the old factors
         self._evict()
         self.stats.peak_bytes = max(self.stats.peak_bytes, self.cached_bytes)
