@@ -114,11 +114,17 @@ class SaddlePointSolver:
             block = base + q * self.M if q != 0 else base.astype(np.result_type(base.dtype, type(q)))
         return sp.bmat([[block, self.G], [self.G.T, self._zero]], format="csr")
 
-    def factor(self, form: str, q: complex = 0.0):
-        """Return the (cached) factorisation for ``form`` in ``{'T', 'N', 'mass'}`` and shift ``q``."""
+    @staticmethod
+    def _cache_key(form: str, q: complex) -> tuple:
+        """``(form, q)`` with a real ``q`` stored as a float, and ``q = 0`` for the mass forms."""
         q = complex(q)
         q = q.real if q.imag == 0 else q
-        key = (form, q if form in ("T", "N") else 0.0)
+        return (form, q if form in ("T", "N") else 0.0)
+
+    def factor(self, form: str, q: complex = 0.0):
+        """Return the (cached) factorisation for ``form`` in ``{'T', 'N', 'mass'}`` and shift ``q``."""
+        key = self._cache_key(form, q)
+        q = key[1]
         if key in self._cache:
             self.stats.hits += 1
             self._cache.move_to_end(key)
@@ -179,8 +185,7 @@ class SaddlePointSolver:
         (no perturbed pivots, the same in every run) and each refinement step gained only a
         factor 4; SuperLU (6.7 s instead of 1.1 s, 2.7x the memory) solves to 1e-14.
         """
-        q = complex(q)
-        key = (form, q.real if q.imag == 0 else q) if form in ("T", "N") else (form, 0.0)
+        key = self._cache_key(form, q)
         log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
                     "refinement; refactorising this shift with SuperLU", form, q, fac.last_residual)
         t0 = time.perf_counter()
