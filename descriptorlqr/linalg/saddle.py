@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
-from .backends import PardisoFactor, SuperLUFactor, factorize, resolve_backend
+from .backends import PardisoFactor, factorize, resolve_backend
 
 __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
 
@@ -189,7 +189,7 @@ class SaddlePointSolver:
         log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
                     "refinement; refactorising this shift with SuperLU", form, q, fac.last_residual)
         t0 = time.perf_counter()
-        new = SuperLUFactor(self._matrix(key))
+        new = factorize(self._matrix(key), "superlu")
         self.stats.factor_seconds += time.perf_counter() - t0
         self.stats.superlu_fallbacks += 1
         self._cache[key] = new
