@@ -10,6 +10,7 @@ from descriptorlqr.equations.bernoulli import bernoulli_sign
 from descriptorlqr.equations.dense import lqr_dense, lyap_dense, verify
 from descriptorlqr.equations.lyapunov import lyap
 from descriptorlqr.equations.shifts import penzl_shifts
+from descriptorlqr.errors import SolverError
 from descriptorlqr.linalg.backends import available_backends
 from descriptorlqr.linalg.saddle import SaddlePointSolver
 from descriptorlqr.spectrum import eigs_near, unstable_eigenpairs
@@ -136,18 +137,57 @@ def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng
     fac.solve(rhs)
     assert fac.refinements - before == backends.REFINE_MAXITER
     assert fac.last_unrefined == 4 and 0 < fac.last_residual < 1e-12
-    # ... and the saddle layer never accepts them silently: it refactorises that shift with SuperLU
-    with caplog.at_level(logging.WARNING, logger="descriptorlqr.linalg.saddle"):
-        x = sad.solve(-0.25, rhs[: sys.n_v])
-    assert sad.stats.as_dict()["superlu_fallbacks"] == 1 and "refactorising this shift with SuperLU" in caplog.text
-    assert type(sad.factor("T", -0.25)).__name__ == "SuperLUFactor"
-    ref = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu").solve(-0.25, rhs[: sys.n_v])
-    assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
     # a per-call tolerance (the eigenvalue searches) overrides the default
     before = fac.refinements
     x = fac.solve(rhs, refine_tol=1e-9)
     assert fac.refinements - before < backends.REFINE_MAXITER
     assert (np.linalg.norm(F @ x - rhs, axis=0) / np.linalg.norm(rhs, axis=0)).max() <= 1e-9
+    # ... and the saddle layer never accepts unrefined solves silently: it refactorises that shift,
+    # first with a PARDISO analysis of its own, then with SuperLU
+    assert fac.shared
+    with caplog.at_level(logging.WARNING, logger="descriptorlqr.linalg.saddle"):
+        x = sad.solve(-0.25, rhs[: sys.n_v])
+    stats = sad.stats.as_dict()
+    assert stats["own_analysis_refactorizations"] == 1 and stats["superlu_fallbacks"] == 1
+    assert "its own PARDISO analysis" in caplog.text and "refactorising this shift with SuperLU" in caplog.text
+    assert type(sad.factor("T", -0.25)).__name__ == "SuperLUFactor"
+    ref = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu").solve(-0.25, rhs[: sys.n_v])
+    assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
+    with pytest.raises(SolverError, match="released"):  # the replaced factorisation is freed
+        fac.solve(rhs)
+
+
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
+def test_pardiso_shifts_share_one_analysis(model_factory, rng):
+    """All shifts of one form and data type are factorised on one PARDISO analysis."""
+    from descriptorlqr.linalg.backends import PardisoFactor
+
+    sys = model_factory(500.0).sys
+    sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="pardiso")
+    ref = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu")
+    rhs = rng.standard_normal((sys.n_v, 3))
+    shifts = (0.0, -0.25, -30.0, -0.5 + 2j, -3.0 + 10j, -0.05 + 0.3j)
+    for q in shifts:
+        x = sad.solve(q, rhs)
+        assert np.linalg.norm(x - ref.solve(q, rhs)) <= 1e-12 * np.linalg.norm(x), q
+    stats = sad.stats.as_dict()
+    assert stats["factorizations"] == len(shifts) and stats["pardiso_analyses"] == 2  # real and complex
+    assert all(f.shared for f in sad._cache.values())
+    # a shared factorisation holds less than one with its own analysis (which counts the analysis)
+    own = PardisoFactor.of(sad._matrix(("T", -0.25)))
+    assert sad.factor("T", -0.25).nbytes < own.nbytes
+    assert sad.cached_bytes == sum(f.nbytes for f in sad._cache.values()) + sum(
+        a.nbytes for pool in sad._analyses.values() for a in pool)
+    # evicting frees the slots; the last factorisation of an analysis frees the analysis too
+    (real,), (cplx,) = sad._analyses[("T", "f")], sad._analyses[("T", "c")]
+    assert real.live == 3 and cplx.live == 3
+    sad.memory_budget = 0
+    x = sad.solve(-1.0, rhs)  # a miss: the eviction pass leaves only this factorisation
+    assert len(sad._cache) == 1 and real.live == 1 and cplx.live == 0 and cplx.nbytes == 0
+    assert np.linalg.norm(x - ref.solve(-1.0, rhs)) <= 1e-12 * np.linalg.norm(x)
+    x = sad.solve(-1.0 + 1j, rhs)  # a new analysis on the freed handle
+    assert np.linalg.norm(x - ref.solve(-1.0 + 1j, rhs)) <= 1e-12 * np.linalg.norm(x)
+    assert sad.stats.analyses == 3
 
 
 def test_openblas_single_thread_limits_every_openblas():

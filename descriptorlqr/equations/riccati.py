@@ -177,10 +177,12 @@ def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
     A cyclic shift sequence longer than the cache would miss on every solve (LRU evicts exactly
     the factor needed next).  One real factorisation (at ``q = 0``, which the Ritz values
     need anyway) measures the unit; a complex pair takes two shifts and about twice the memory, so
-    ``num`` shifts need about ``num`` units.
+    ``num`` shifts need about ``num`` units.  The shared PARDISO analyses of the real and the
+    complex shifts (about the same size) are held besides.
     """
     unit = sys.saddle.factor("T", 0.0).nbytes
-    fit = int(0.9 * sys.saddle.memory_budget // max(unit, 1))
+    reserved = 2 * sys.saddle.analysis_bytes("T")
+    fit = int((0.9 * sys.saddle.memory_budget - reserved) // max(unit, 1))
     num = max(2, min(num_shifts, fit))
     hist.shift_memory = {"factor_bytes": unit, "budget_bytes": sys.saddle.memory_budget, "num_shifts": num}
     if num < num_shifts:

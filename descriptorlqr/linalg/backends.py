@@ -1,7 +1,8 @@
 """Sparse direct solver backends: MKL PARDISO (real and complex) and SciPy SuperLU.
 
-:func:`factorize` returns an object with ``solve(rhs)`` and ``nbytes`` (memory held by the
-factors).  PARDISO is reached through the MKL runtime that ``pypardiso`` loads; pypardiso
+:func:`factorize` returns an object with ``solve(rhs)``, ``release()`` and ``nbytes`` (memory
+held by the factors); :class:`PardisoAnalysis` factorises many matrices of one sparsity pattern
+on one PARDISO analysis.  PARDISO is reached through the MKL runtime that ``pypardiso`` loads; pypardiso
 itself only handles real matrices, so the calls (real unsymmetric ``mtype=11`` and complex
 unsymmetric ``mtype=13``) are made here directly.  SuperLU always runs with COLAMD ordering
 inside ``threadpool_limits(1)`` (threaded BLAS made complex SuperLU factorisations 10-20x
@@ -41,7 +42,7 @@ def openblas_single_thread():
     """
     return _OPENBLAS.limit(limits=1)
 
-__all__ = ["available_backends", "factorize", "resolve_backend", "openblas_single_thread"]
+__all__ = ["available_backends", "factorize", "resolve_backend", "openblas_single_thread", "PardisoAnalysis"]
 
 
 @functools.cache
@@ -110,6 +111,10 @@ class SuperLUFactor:
         with openblas_single_thread():
             return self._lu.solve(np.asarray(rhs, dtype=np.result_type(self.dtype, rhs.dtype)))
 
+    def release(self) -> None:
+        """Drop the factors (same interface as :meth:`PardisoFactor.release`)."""
+        self._lu = None
+
 
 #: Relative residual (per right-hand side) that PARDISO solves are refined to.
 REFINE_TOL = 1e-12
@@ -117,33 +122,43 @@ REFINE_TOL = 1e-12
 REFINE_MAXITER = 3
 
 
-class PardisoFactor:
-    """MKL PARDISO factorisation of a real (mtype 11) or complex (mtype 13) unsymmetric matrix.
+#: Factorisations one shared PARDISO analysis holds at most (its ``maxfct``); more make a new analysis.
+MAX_FACTORS_PER_ANALYSIS = 64
 
-    Solves are checked and refined here: on the saddle-point matrices of level 4 at small
-    shifts the plain PARDISO solution had relative residual 1e-6 (no perturbed pivots reported,
-    PARDISO's own refinement with ``iparm(8) = 1`` left it unchanged), which made RADI diverge
-    after its residual reached 1e-6.  One step of refinement in double precision restores
-    1e-13; it is done only for columns that need it (``refinements`` counts the steps).
-    Columns still above the tolerance after :data:`REFINE_MAXITER` steps are reported in
-    ``last_unrefined`` / ``last_residual`` (never silently accepted: the saddle layer counts
-    and logs them).
+
+class PardisoAnalysis:
+    """One PARDISO analysis (matching, scaling, METIS ordering, symbolic factorisation) shared by
+    the numerical factorisations of all matrices with one sparsity pattern and data type.
+
+    The shifted saddle-point matrices of one form differ only in their values, so the analysis,
+    which is most of a factorisation's cost, is done once (at the first matrix's values) and each
+    further shift costs the numerical phase only: level 1, 88-113 ms of analysis against 13-32 ms
+    per factorisation; level 4, 1.0 s against 0.3 s (real) and 0.6-2.3 s (complex).  The matching
+    from one shift served every other shift tried (real ``q`` from −0.001 to −30, complex from
+    −0.05+0.3i to −20+50i, levels 1 and 4): no perturbed pivot, refined residuals 1e-16…1e-13.
+    A factorisation that refinement cannot make accurate is replaced by one with its own analysis
+    (see :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
+
+    Parameters
+    ----------
+    pattern : scipy.sparse.csr_matrix
+        Square matrix with sorted indices and no duplicates; only its structure is used.
+    dtype : numpy dtype
+        ``float64`` (``mtype`` 11) or ``complex128`` (``mtype`` 13).
+    max_factors : int
+        Slots for simultaneous factorisations (PARDISO's ``maxfct``).
     """
 
-    def __init__(self, matrix: sp.spmatrix):
+    def __init__(self, pattern: sp.csr_matrix, dtype, max_factors: int = MAX_FACTORS_PER_ANALYSIS):
         fn, pt_type = _pardiso_function()
-        self._fn = fn
-        a = sp.csr_matrix(matrix)
-        a.sum_duplicates()
-        a.sort_indices()
-        self.dtype = np.dtype(np.complex128 if np.iscomplexobj(a.data) else np.float64)
+        self._fn, self._pt_ctype = fn, pt_type[0]
+        self.dtype = np.dtype(dtype)
         self._mtype = 13 if self.dtype.kind == "c" else 11
-        self._data = np.ascontiguousarray(a.data, dtype=self.dtype)
-        self._ia = (a.indptr + 1).astype(np.int32)
-        self._ja = (a.indices + 1).astype(np.int32)
-        self._n = a.shape[0]
+        self.indptr, self.indices, self.shape = pattern.indptr, pattern.indices, pattern.shape
+        self._ia = (pattern.indptr + 1).astype(np.int32)
+        self._ja = (pattern.indices + 1).astype(np.int32)
+        self._n = pattern.shape[0]
         self._pt = np.zeros(64, dtype=pt_type[1])
-        self._pt_ctype = pt_type[0]
         self._iparm = np.zeros(64, dtype=np.int32)
         self._iparm[0] = 1  # use the values below
         self._iparm[1] = 2  # METIS nested dissection
@@ -151,44 +166,134 @@ class PardisoFactor:
         self._iparm[9] = 13  # pivot perturbation 1e-13
         self._iparm[10] = 1  # scaling
         self._iparm[12] = 1  # weighted matching
-        self._call(12, np.zeros((self._n, 1), dtype=self.dtype))
-        self._matrix = sp.csr_matrix((self._data, a.indices, a.indptr), shape=a.shape)
-        self.refinements = 0
-        self.last_unrefined, self.last_residual = 0, 0.0  # of the last solve, read by the saddle layer
-        # iparm(16): permanent memory of the factorisation, iparm(17): factor storage (KB)
-        self.nbytes = int((self._iparm[15] + self._iparm[16]) * 1024) + self._data.nbytes + self._matrix.indices.nbytes
-        self._freed = False
+        self.max_factors = int(max_factors)
+        self._free = list(range(self.max_factors, 0, -1))  # PARDISO's matrix numbers, 1-based
+        self._analysed = False
+        #: Bytes of the analysis itself (PARDISO's permanent memory), shared by its factorisations.
+        self.nbytes = 0
 
-    def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
+    @property
+    def analysed(self) -> bool:
+        """The analysis has been done (at the first factorisation since the last full release)."""
+        return self._analysed
+
+    @property
+    def full(self) -> bool:
+        """No slot left for another factorisation."""
+        return not self._free
+
+    @property
+    def live(self) -> int:
+        """Factorisations currently held."""
+        return self.max_factors - len(self._free)
+
+    def call(self, phase: int, mnum: int, data: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """One PARDISO call for matrix ``mnum`` with values ``data`` (OpenBLAS kept to one thread)."""
         with openblas_single_thread():
-            return self._call_unlimited(phase, rhs)
-
-    def _call_unlimited(self, phase: int, rhs: np.ndarray) -> np.ndarray:
-        b = np.asfortranarray(rhs, dtype=self.dtype)
-        x = np.zeros_like(b)
-        err = ctypes.c_int32(0)
-        i32 = ctypes.POINTER(ctypes.c_int32)
-        self._fn(
-            self._pt.ctypes.data_as(ctypes.POINTER(self._pt_ctype)),
-            ctypes.byref(ctypes.c_int32(1)),
-            ctypes.byref(ctypes.c_int32(1)),
-            ctypes.byref(ctypes.c_int32(self._mtype)),
-            ctypes.byref(ctypes.c_int32(phase)),
-            ctypes.byref(ctypes.c_int32(self._n)),
-            self._data.ctypes.data_as(ctypes.c_void_p),
-            self._ia.ctypes.data_as(i32),
-            self._ja.ctypes.data_as(i32),
-            np.zeros(1, dtype=np.int32).ctypes.data_as(i32),
-            ctypes.byref(ctypes.c_int32(b.shape[1])),
-            self._iparm.ctypes.data_as(i32),
-            ctypes.byref(ctypes.c_int32(0)),
-            b.ctypes.data_as(ctypes.c_void_p),
-            x.ctypes.data_as(ctypes.c_void_p),
-            ctypes.byref(err),
-        )
+            b = np.asfortranarray(rhs, dtype=self.dtype)
+            x = np.zeros_like(b)
+            err = ctypes.c_int32(0)
+            i32 = ctypes.POINTER(ctypes.c_int32)
+            self._fn(
+                self._pt.ctypes.data_as(ctypes.POINTER(self._pt_ctype)),
+                ctypes.byref(ctypes.c_int32(self.max_factors)),
+                ctypes.byref(ctypes.c_int32(mnum)),
+                ctypes.byref(ctypes.c_int32(self._mtype)),
+                ctypes.byref(ctypes.c_int32(phase)),
+                ctypes.byref(ctypes.c_int32(self._n)),
+                data.ctypes.data_as(ctypes.c_void_p),
+                self._ia.ctypes.data_as(i32),
+                self._ja.ctypes.data_as(i32),
+                np.zeros(1, dtype=np.int32).ctypes.data_as(i32),
+                ctypes.byref(ctypes.c_int32(b.shape[1])),
+                self._iparm.ctypes.data_as(i32),
+                ctypes.byref(ctypes.c_int32(0)),
+                b.ctypes.data_as(ctypes.c_void_p),
+                x.ctypes.data_as(ctypes.c_void_p),
+                ctypes.byref(err),
+            )
         if err.value != 0:
             raise SolverError(f"PARDISO phase {phase} failed with error code {err.value}")
         return x
+
+    def factorize(self, matrix: sp.csr_matrix) -> PardisoFactor:
+        """Numerical factorisation of ``matrix`` (this analysis's pattern) in a free slot."""
+        if matrix.shape != self.shape or matrix.nnz != self.indices.size or not (
+                np.array_equal(matrix.indptr, self.indptr) and np.array_equal(matrix.indices, self.indices)):
+            raise ValueError("matrix does not have the sparsity pattern of this PARDISO analysis")
+        if self.full:
+            raise SolverError(f"all {self.max_factors} factorisation slots of this PARDISO analysis are in use")
+        data = np.ascontiguousarray(matrix.data, dtype=self.dtype)
+        mnum = self._free.pop()
+        empty = np.zeros((self._n, 1), dtype=self.dtype)
+        try:
+            if not self._analysed:
+                self._iparm[17] = -1  # report the nonzeros of the factors in iparm(18)
+                self.call(11, mnum, data, empty)
+                self._analysed = True
+                self.nbytes = int(self._iparm[15]) * 1024  # iparm(16): permanent memory of the analysis
+                self._factor_nnz = int(self._iparm[17])  # the same for every factorisation (static pivoting)
+            self.call(22, mnum, data, empty)
+        except SolverError:
+            self._free.append(mnum)
+            raise
+        return PardisoFactor(self, mnum, data, self._factor_nnz * self.dtype.itemsize)
+
+    def release(self, mnum: int) -> None:
+        """Free the factors of matrix ``mnum``; the last one frees the analysis too."""
+        if mnum in self._free:
+            return
+        empty = np.zeros((self._n, 1), dtype=self.dtype)
+        self._free.append(mnum)
+        try:
+            if self.live == 0:
+                self.call(-1, 1, np.zeros(1, dtype=self.dtype), empty)
+                self._analysed, self.nbytes = False, 0
+            else:
+                self.call(0, mnum, np.zeros(1, dtype=self.dtype), empty)
+        except Exception:  # noqa: BLE001 - releasing memory at interpreter exit may fail
+            pass
+
+
+class PardisoFactor:
+    """MKL PARDISO factorisation of a real (mtype 11) or complex (mtype 13) unsymmetric matrix.
+
+    :meth:`PardisoFactor.of` analyses and factorises one matrix; :meth:`PardisoAnalysis.factorize`
+    makes factorisations that share one analysis (``shared`` is then true).  Solves are checked
+    and refined here: on the saddle-point matrices of level 4 at small shifts the plain PARDISO
+    solution had relative residual 1e-6 (no perturbed pivots reported, PARDISO's own refinement
+    with ``iparm(8) = 1`` left it unchanged), which made RADI diverge after its residual reached
+    1e-6.  One step of refinement in double precision restores 1e-13; it is done only for columns
+    that need it (``refinements`` counts the steps).  Columns still above the tolerance after
+    :data:`REFINE_MAXITER` steps are reported in ``last_unrefined`` / ``last_residual`` (never
+    silently accepted: the saddle layer counts and logs them).
+    """
+
+    def __init__(self, analysis: PardisoAnalysis, mnum: int, data: np.ndarray, factor_bytes: int):
+        self._analysis, self._mnum = analysis, mnum
+        self.dtype = analysis.dtype
+        self._n = analysis.shape[0]
+        self._data = data
+        self._matrix = sp.csr_matrix((data, analysis.indices, analysis.indptr), shape=analysis.shape)
+        self.refinements = 0
+        self.last_unrefined, self.last_residual = 0, 0.0  # of the last solve, read by the saddle layer
+        #: Bytes of the factors and of the values kept for the residuals; a factorisation with its
+        #: own analysis counts that too, a shared one leaves it to the analysis.
+        self.nbytes = factor_bytes + data.nbytes + (analysis.nbytes if analysis.max_factors == 1 else 0)
+        self.shared = analysis.max_factors > 1
+        self._released = False
+
+    @classmethod
+    def of(cls, matrix: sp.spmatrix) -> PardisoFactor:
+        """Analyse and factorise one matrix (an analysis of its own)."""
+        a = sp.csr_matrix(matrix, copy=True)
+        a.sum_duplicates()
+        a.sort_indices()
+        dtype = np.complex128 if np.iscomplexobj(a.data) else np.float64
+        return PardisoAnalysis(a, dtype, max_factors=1).factorize(a)
+
+    def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
+        return self._analysis.call(phase, self._mnum, self._data, rhs)
 
     def solve(self, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
         """Solve and refine each column to relative residual ``refine_tol`` (default :data:`REFINE_TOL`)."""
@@ -199,6 +304,8 @@ class PardisoFactor:
             xi = self.solve(rhs.imag, refine_tol)
             self.last_unrefined, self.last_residual = self.last_unrefined + unrefined, max(worst, self.last_residual)
             return xr + 1j * xi
+        if self._released:
+            raise SolverError("this PARDISO factorisation has been released")
         tol = REFINE_TOL if refine_tol is None else refine_tol
         vec = rhs.ndim == 1
         b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
@@ -216,19 +323,20 @@ class PardisoFactor:
         self.last_residual = float(rel.max())
         return np.ascontiguousarray(x[:, 0] if vec else x)
 
-    def __del__(self):
-        if getattr(self, "_freed", True):
+    def release(self) -> None:
+        """Free the factors now (also done when the object is garbage-collected)."""
+        if getattr(self, "_released", True):
             return
-        self._freed = True
-        try:
-            self._call(-1, np.zeros((self._n, 1), dtype=self.dtype))
-        except Exception:  # noqa: BLE001 - releasing memory at interpreter exit may fail
-            pass
+        self._released = True
+        self._analysis.release(self._mnum)
+
+    def __del__(self):
+        self.release()
 
 
 def factorize(matrix: sp.spmatrix, backend: str = "auto") -> SuperLUFactor | PardisoFactor:
     """Factorise a square sparse matrix with the chosen backend."""
     name = resolve_backend(backend, matrix.shape[0])
     if name == "pardiso":
-        return PardisoFactor(matrix)
+        return PardisoFactor.of(matrix)
     return SuperLUFactor(matrix)

@@ -8,7 +8,10 @@ For a shift ``q`` (real or complex) the *transposed* saddle matrix is
 ``[[A + q M, G], [Gᵀ, 0]]`` (the dual equation and the spectrum).  A feedback ``K`` enters as
 ``Aᵀ − Kᵀ Bᵀ`` (resp. ``A − B K``) through the Sherman–Morrison–Woodbury formula (section 3.1
 of the paper), so no factorisation ever depends on ``K``.  Factorisations are cached per
-(form, shift) under a memory budget and evicted least-recently-used first.
+(form, shift) under a memory budget and evicted least-recently-used first.  With PARDISO all
+shifts of one form share one analysis (ordering, matching, symbolic factorisation): the matrices
+are assembled on one fixed sparsity pattern, and a new shift costs only its numerical
+factorisation.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
-from .backends import PardisoFactor, factorize, resolve_backend
+from .backends import PardisoAnalysis, PardisoFactor, factorize, resolve_backend
 
 __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
 
@@ -56,7 +59,9 @@ class CacheStats:
     solve_seconds: float = 0.0
     solves: int = 0
     peak_bytes: int = 0
+    analyses: int = 0
     unrefined_columns: int = 0
+    own_analysis_refactorizations: int = 0
     superlu_fallbacks: int = 0
     worst_unrefined_residual: float = 0.0
     shifts: list = field(default_factory=list)
@@ -71,10 +76,47 @@ class CacheStats:
             "solve_seconds": self.solve_seconds,
             "solved_columns": self.solves,
             "peak_cache_bytes": self.peak_bytes,
+            "pardiso_analyses": self.analyses,
             "unrefined_columns": self.unrefined_columns,
+            "own_analysis_refactorizations": self.own_analysis_refactorizations,
             "superlu_fallbacks": self.superlu_fallbacks,
             "worst_unrefined_residual": self.worst_unrefined_residual,
         }
+
+
+class ShiftedSaddle:
+    """The saddle matrices ``[[base + q M, G], [Gᵀ, 0]]`` of one form, for any ``q``, on one sparsity pattern.
+
+    The pattern is the union of the blocks' patterns.  SciPy's sums drop entries that cancel, so
+    ``base + q M`` could change its pattern with ``q``; a fixed pattern lets all shifts share one
+    PARDISO analysis.
+
+    Parameters
+    ----------
+    base, M, G : scipy.sparse matrices
+        ``Aᵀ`` or ``A`` (``n_v x n_v``), the mass matrix and the gradient (``n_v x n_p``).
+    """
+
+    def __init__(self, base, M, G):
+        n_v, n_p = G.shape
+        blocks = [(sp.coo_matrix(base), 0, 0), (sp.coo_matrix(M), 0, 0), (sp.coo_matrix(G), 0, n_v),
+                  (sp.coo_matrix(G.T), n_v, 0)]
+        n = n_v + n_p
+        rows = np.concatenate([b.row.astype(np.int64) + r0 for b, r0, _ in blocks])
+        cols = np.concatenate([b.col.astype(np.int64) + c0 for b, _, c0 in blocks])
+        keys = np.unique(rows * n + cols)  # sorted: the CSR order of the union pattern
+        indptr = np.searchsorted(keys // n, np.arange(n + 1)).astype(np.int32)
+        self.pattern = sp.csr_matrix((np.ones(keys.size), (keys % n).astype(np.int32), indptr), shape=(n, n))
+        # values on the pattern (duplicate entries of a block add up): q-independent part and M
+        parts = [np.bincount(np.searchsorted(keys, (b.row.astype(np.int64) + r0) * n + b.col + c0),
+                             weights=b.data, minlength=keys.size) for b, r0, c0 in blocks]
+        self._fixed = parts[0] + parts[2] + parts[3]
+        self._mass = parts[1]
+
+    def matrix(self, q: complex) -> sp.csr_matrix:
+        """The saddle matrix at shift ``q`` (real for real ``q``)."""
+        data = self._fixed + q * self._mass
+        return sp.csr_matrix((data, self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
 
 
 class SaddlePointSolver:
@@ -98,6 +140,8 @@ class SaddlePointSolver:
         self.backend = resolve_backend(backend, self.n_v + self.n_p)
         self.memory_budget = int(memory_budget if memory_budget is not None else default_memory_budget())
         self._cache: OrderedDict = OrderedDict()
+        self._shifted = {"T": ShiftedSaddle(self.A.T, self.M, self.G), "N": ShiftedSaddle(self.A, self.M, self.G)}
+        self._analyses: dict = {}  # (form, dtype kind) -> shared PARDISO analyses
         self._smw: dict = {}
         self.stats = CacheStats()
         self._zero = sp.csr_matrix((self.n_p, self.n_p))
@@ -108,11 +152,8 @@ class SaddlePointSolver:
         if form == "plain_mass":
             return self.M
         if form == "mass":
-            block = self.M
-        else:
-            base = self.A.T if form == "T" else self.A
-            block = base + q * self.M if q != 0 else base.astype(np.result_type(base.dtype, type(q)))
-        return sp.bmat([[block, self.G], [self.G.T, self._zero]], format="csr")
+            return sp.bmat([[self.M, self.G], [self.G.T, self._zero]], format="csr")
+        return self._shifted[form].matrix(q)
 
     @staticmethod
     def _cache_key(form: str, q: complex) -> tuple:
@@ -132,7 +173,10 @@ class SaddlePointSolver:
         self.stats.misses += 1
         t0 = time.perf_counter()
         try:
-            fac = factorize(self._matrix(key), self.backend)
+            if self.backend == "pardiso" and form in ("T", "N"):
+                fac = self._shared_factorize(form, self._matrix(key))
+            else:
+                fac = factorize(self._matrix(key), self.backend)
         except SolverError as exc:
             raise SolverError(f"saddle-point matrix ({form}, q={q}) could not be factorised: {exc}") from None
         self.stats.factor_seconds += time.perf_counter() - t0
@@ -141,19 +185,39 @@ class SaddlePointSolver:
         self.stats.peak_bytes = max(self.stats.peak_bytes, self.cached_bytes)
         return fac
 
+    def _shared_factorize(self, form: str, matrix: sp.csr_matrix) -> PardisoFactor:
+        """Factorise on the shared analysis of ``form`` and the matrix's data type (made on first use)."""
+        pool = self._analyses.setdefault((form, matrix.dtype.kind), [])
+        analysis = next((a for a in pool if not a.full), None)
+        if analysis is None:
+            analysis = PardisoAnalysis(self._shifted[form].pattern, matrix.dtype)
+            pool.append(analysis)
+        fresh = not analysis.analysed
+        fac = analysis.factorize(matrix)
+        self.stats.analyses += fresh
+        return fac
+
+    def analysis_bytes(self, form: str) -> int:
+        """Bytes of the largest shared PARDISO analysis of ``form`` (0 without one)."""
+        return max((a.nbytes for (f, _), pool in self._analyses.items() if f == form for a in pool), default=0)
+
     @property
     def cached_bytes(self) -> int:
-        """Bytes held by the cached factorisations."""
-        return sum(f.nbytes for f in self._cache.values())
+        """Bytes held by the cached factorisations and their shared analyses."""
+        shared = sum(a.nbytes for pool in self._analyses.values() for a in pool)
+        return sum(f.nbytes for f in self._cache.values()) + shared
 
     def _evict(self) -> None:
         while len(self._cache) > 1 and self.cached_bytes > self.memory_budget:
-            key, _ = self._cache.popitem(last=False)
+            key, fac = self._cache.popitem(last=False)
+            fac.release()
             self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}
             self.stats.evictions += 1
 
     def clear(self) -> None:
         """Drop all cached factorisations."""
+        for fac in self._cache.values():
+            fac.release()
         self._cache.clear()
         self._smw.clear()
 
@@ -168,7 +232,7 @@ class SaddlePointSolver:
         full[: self.n_v] = rhs2
         t0 = time.perf_counter()
         sol = fac.solve(full, refine_tol)
-        if fac.last_unrefined and isinstance(fac, PardisoFactor):
+        while fac.last_unrefined and isinstance(fac, PardisoFactor):
             fac = self._accurate_refactor(form, q, fac)
             sol = fac.solve(full, refine_tol)
         self.stats.solve_seconds += time.perf_counter() - t0
@@ -179,19 +243,29 @@ class SaddlePointSolver:
         return x[:, 0] if vec else x
 
     def _accurate_refactor(self, form: str, q: complex, fac):
-        """Replace a PARDISO factorisation that refinement cannot make accurate by SuperLU.
+        """Replace a PARDISO factorisation that refinement cannot make accurate.
 
-        Level 4, Re 500, ``q = −1.68 + 3.67i``: PARDISO's solves had relative residual 1e-1
-        (no perturbed pivots, the same in every run) and each refinement step gained only a
-        factor 4; SuperLU (6.7 s instead of 1.1 s, 2.7x the memory) solves to 1e-14.
+        A factorisation on the shared analysis is redone with an analysis of its own; one with
+        its own analysis is redone by SuperLU.  Level 4, Re 500, ``q = −1.68 + 3.67i`` (before
+        the analyses were shared): PARDISO's solves had relative residual 1e-1 (no perturbed
+        pivots, the same in every run) and each refinement step gained only a factor 4; SuperLU
+        (6.7 s instead of 1.1 s, 2.7x the memory) solves to 1e-14.
         """
         key = self._cache_key(form, q)
-        log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
-                    "refinement; refactorising this shift with SuperLU", form, q, fac.last_residual)
         t0 = time.perf_counter()
-        new = factorize(self._matrix(key), "superlu")
+        if fac.shared:
+            log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
+                        "refinement; refactorising this shift with its own PARDISO analysis",
+                        form, q, fac.last_residual)
+            new = factorize(self._matrix(key), "pardiso")
+            self.stats.own_analysis_refactorizations += 1
+        else:
+            log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
+                        "refinement; refactorising this shift with SuperLU", form, q, fac.last_residual)
+            new = factorize(self._matrix(key), "superlu")
+            self.stats.superlu_fallbacks += 1
         self.stats.factor_seconds += time.perf_counter() - t0
-        self.stats.superlu_fallbacks += 1
+        fac.release()
         self._cache[key] = new
         self._cache.move_to_end(key)  # just used: not the first to be evicted
         self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}  # built on the old factors
