@@ -252,6 +252,7 @@ class SaddlePointSolver:
         (6.7 s instead of 1.1 s, 2.7x the memory) solves to 1e-14.
         """
         key = self._cache_key(form, q)
+        q = key[1]
         t0 = time.perf_counter()
         if fac.shared:
             log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
