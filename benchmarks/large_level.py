@@ -67,7 +67,7 @@ def main() -> int:
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
-    from lqr_levels import METHODS  # the same method names and options as the grid benchmark
+    from lqr_levels import METHODS, provenance  # the same method names and options as the grid benchmark
 
     from descriptorlqr import von_karman
 
@@ -120,7 +120,7 @@ def main() -> int:
         "steps": [{k: v for k, v in s.items() if k != "radi_residuals"} for s in h.steps],
         "radi_residuals": h.steps[-1].get("radi_residuals"), "shift_memory": h.shift_memory,
         "solver": h.solver, "model_peak_rss_bytes": model_mem.peak, "lqr_peak_rss_bytes": lqr_mem.peak,
-        "closed_loop_max_real": float(res.E.real.max()), "warm_start": warm,
+        "closed_loop_max_real": float(res.E.real.max()), "warm_start": warm, **provenance(),
     }
     stem.with_suffix(".json").write_text(json.dumps(row, indent=2, default=float))
     print(f"LQR {t_lqr:.0f} s ({ {k: round(v, 1) for k, v in h.timings.items()} }), residual "

@@ -44,7 +44,7 @@ METHODS = {
 }
 
 
-def _provenance() -> dict:
+def provenance() -> dict:
     """Commit, date and core count of this run (timings are only comparable on the same machine)."""
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=Path(__file__).parent).stdout.strip() or "unknown"
@@ -81,7 +81,7 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
         "K0": h.K0_source, "factorizations": h.solver["factorizations"], "solver": h.solver,
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "closed_loop_max_real": float(res.E.real.max()),
-        **_provenance(),
+        **provenance(),
     }
 
 

@@ -106,7 +106,8 @@ class ShiftedSaddle:
         cols = np.concatenate([b.col.astype(np.int64) + c0 for b, _, c0 in blocks])
         keys = np.unique(rows * n + cols)  # sorted: the CSR order of the union pattern
         indptr = np.searchsorted(keys // n, np.arange(n + 1)).astype(np.int32)
-        self.pattern = sp.csr_matrix((np.ones(keys.size), (keys % n).astype(np.int32), indptr), shape=(n, n))
+        self.pattern = sp.csr_matrix((np.ones(keys.size, dtype=np.int8), (keys % n).astype(np.int32), indptr),
+                                     shape=(n, n))
         # values on the pattern (duplicate entries of a block add up): q-independent part and M
         parts = [np.bincount(np.searchsorted(keys, (b.row.astype(np.int64) + r0) * n + b.col + c0),
                              weights=b.data, minlength=keys.size) for b, r0, c0 in blocks]
@@ -140,7 +141,7 @@ class SaddlePointSolver:
         self.backend = resolve_backend(backend, self.n_v + self.n_p)
         self.memory_budget = int(memory_budget if memory_budget is not None else default_memory_budget())
         self._cache: OrderedDict = OrderedDict()
-        self._shifted = {"T": ShiftedSaddle(self.A.T, self.M, self.G), "N": ShiftedSaddle(self.A, self.M, self.G)}
+        self._shifted: dict = {}  # form -> ShiftedSaddle, made on first use
         self._analyses: dict = {}  # (form, dtype kind) -> shared PARDISO analyses
         self._smw: dict = {}
         self.stats = CacheStats()
@@ -153,7 +154,12 @@ class SaddlePointSolver:
             return self.M
         if form == "mass":
             return sp.bmat([[self.M, self.G], [self.G.T, self._zero]], format="csr")
-        return self._shifted[form].matrix(q)
+        return self._shifted_saddle(form).matrix(q)
+
+    def _shifted_saddle(self, form: str) -> ShiftedSaddle:
+        if form not in self._shifted:
+            self._shifted[form] = ShiftedSaddle(self.A.T if form == "T" else self.A, self.M, self.G)
+        return self._shifted[form]
 
     @staticmethod
     def _cache_key(form: str, q: complex) -> tuple:
@@ -190,7 +196,7 @@ class SaddlePointSolver:
         pool = self._analyses.setdefault((form, matrix.dtype.kind), [])
         analysis = next((a for a in pool if not a.full), None)
         if analysis is None:
-            analysis = PardisoAnalysis(self._shifted[form].pattern, matrix.dtype)
+            analysis = PardisoAnalysis(self._shifted_saddle(form).pattern, matrix.dtype)
             pool.append(analysis)
         fresh = not analysis.analysed
         fac = analysis.factorize(matrix)
