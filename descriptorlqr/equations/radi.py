@@ -50,7 +50,7 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
          stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
-         checkpoint_seconds: float = 60.0):
+         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -81,11 +81,14 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     on_checkpoint : callable, optional
         Called as ``on_checkpoint(state)`` at most every ``checkpoint_seconds`` and when the
         run stops unconverged, with the iteration state (``K``, ``R``, ``MinvR``, shifts, counters).
+    factor_head : ndarray, (n_v, k), optional
+        Columns the returned factor starts with (the Bernoulli factor ``Z0`` with
+        ``X0 = Z0 Z0ᵀ``), written into the one array the factor is assembled in.
 
     Returns
     -------
     K, Z, R, residuals, steps
-        Feedback, real factor with ``X = Z Zᵀ`` (``None`` without ``keep_factor``), residual
+        Feedback, real factor with ``X = Z Zᵀ`` (after ``factor_head``; ``None`` without ``keep_factor``), residual
         factor, residual history relative to ``norm0``, number of steps.
     """
     from .shifts import normalize_shifts
@@ -173,11 +176,17 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         on_checkpoint(_state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps))
     if not keep_factor:
         return K, None, R, residuals, steps
-    # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], transformed block by block
-    # (in place of the raw blocks, so that no second copy of the whole factor is made)
+    # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], written block by block into
+    # one array (each raw block is dropped once written: no third copy of the factor is made;
+    # on level 1 two hstack copies of the 83 MB factor had taken 0.5-2.7 s of page faults)
+    head = np.zeros((R.shape[0], 0)) if factor_head is None else np.asarray(factor_head, dtype=float)
+    Zc = np.empty((head.shape[0], head.shape[1] + sum(b.shape[1] for b in blocks)))
+    Zc[:, : head.shape[1]] = head
+    col = head.shape[1]
     for j, Li in enumerate(Lfac):
-        blocks[j] = blocks[j] @ Li
-    Zc = np.hstack(blocks)
+        np.matmul(blocks[j], Li, out=Zc[:, col : col + Li.shape[1]])
+        col += Li.shape[1]
+        blocks[j] = None
     return K, Zc, R, residuals, steps
 
 

@@ -240,15 +240,15 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
             last[:] = [step, res, now]
             _progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {now:.2f} s{eta}", True)
 
-    K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter, keep_factor=factor,
+    head = bern.factor() if factor and bern is not None else None  # the Bernoulli part of the factor
+    K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter, keep_factor=factor, factor_head=head,
                                      renew="hamiltonian" if mode == "hamiltonian" else None, progress=report,
                                      state=state, on_checkpoint=save if checkpoint is not None else None)
     hist.timings["radi"] = time.perf_counter() - t0
     S = None
     rank = 0
     if factor:
-        Z0 = bern.factor() if bern is not None else np.zeros((sys.n_v, 0))
-        S = LowRankFactor(np.hstack([Z0, Z]))
+        S = LowRankFactor(Z)
         rank = S.rank
     hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
                        "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= tol, "rank": rank,
