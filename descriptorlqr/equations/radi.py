@@ -177,8 +177,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     if not keep_factor:
         return K, None, R, residuals, steps
     # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], written block by block into
-    # one array (each raw block is dropped once written: no third copy of the factor is made;
-    # on level 1 two hstack copies of the 83 MB factor had taken 0.5-2.7 s of page faults)
+    # one array behind the head, each raw block dropped once written (on level 1 two hstack
+    # copies of the 83 MB factor, here and for the head, had taken 0.5-2.7 s of page faults)
     head = np.zeros((R.shape[0], 0)) if factor_head is None else np.asarray(factor_head, dtype=float)
     Zc = np.empty((head.shape[0], head.shape[1] + sum(b.shape[1] for b in blocks)))
     Zc[:, : head.shape[1]] = head
