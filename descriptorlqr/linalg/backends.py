@@ -105,6 +105,8 @@ class SuperLUFactor:
     def solve(self, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
         """Solve with the factors (``refine_tol`` is accepted for symmetry with PARDISO: SuperLU
         solves of these matrices are accurate to 1e-14 without refinement)."""
+        if self._lu is None:
+            raise SolverError("this SuperLU factorisation has been released")
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
             return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
@@ -134,10 +136,13 @@ class PardisoAnalysis:
     which is most of a factorisation's cost, is done once (at the first matrix's values) and each
     further shift costs the numerical phase only: level 1, 88-113 ms of analysis against 13-32 ms
     per factorisation; level 4, 1.0 s against 0.3 s (real) and 0.6-2.3 s (complex).  The matching
-    from one shift served every other shift tried (real ``q`` from −0.001 to −30, complex from
-    −0.05+0.3i to −20+50i, levels 1 and 4): no perturbed pivot, refined residuals 1e-16…1e-13.
-    A factorisation that refinement cannot make accurate is replaced by one with its own analysis
-    (see :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
+    from one shift served the other shifts tried (real ``q`` from −0.001 to −30, complex from
+    −0.05+0.3i to −20+50i, levels 1 and 4): no perturbed pivot, refined residuals 1e-16…1e-13,
+    though the raw solves are less accurate than with an analysis of their own (1e-12…1e-11
+    instead of 1e-15…1e-13), so most solves take one refinement step.  Large real shifts failed
+    (level 4, ``q = −2596…−22714``: refinement stalled at 1e-12…1e-8); a factorisation that
+    refinement cannot make accurate is replaced by one with its own analysis (see
+    :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
 
     Parameters
     ----------
