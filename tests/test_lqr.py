@@ -12,6 +12,7 @@ from descriptorlqr.equations.lyapunov import lyap
 from descriptorlqr.equations.shifts import penzl_shifts
 from descriptorlqr.errors import SolverError
 from descriptorlqr.linalg.backends import available_backends
+from descriptorlqr.linalg.lowrank import LowRankFactor
 from descriptorlqr.linalg.saddle import SaddlePointSolver
 from descriptorlqr.spectrum import eigs_near, unstable_eigenpairs
 
@@ -243,6 +244,11 @@ def test_factor_cache_reuses_and_respects_budget(model_factory, rng):
     for q in (-1.0, -2.0, -3.0):
         small.solve(q, x)
     assert small.stats.evictions == 2 and len(small._cache) == 1
+    before = sad.cached_bytes
+    sad.release("T", -1.0)  # freed at once, not counted as an eviction; a later solve refactorises
+    assert sad.cached_bytes < before and sad.stats.evictions == 0
+    sad.solve(-1.0, x)
+    assert sad.stats.misses == 3
 
 
 def test_shifts_are_stable_and_paired(model_factory):
@@ -303,6 +309,19 @@ def test_care_and_lowrank_factor(model_factory):
     np.testing.assert_allclose(S @ v, S.Z @ (S.Z.T @ v))
     Kx = sys.B.T @ (S @ (sys.M @ np.eye(sys.n_v)[:, :3]))
     np.testing.assert_allclose(Kx, K[:, :3], rtol=1e-8, atol=1e-12)
+
+
+def test_lowrank_factor_from_blocks_assembles_once(rng):
+    blocks = [rng.standard_normal((50, 3)), rng.standard_normal((50, 4))]
+    S = LowRankFactor(blocks)
+    assert S.rank == 7 and S.shape == (50, 50) and "rank=7" in repr(S)  # known without assembling
+    Z = S.Z
+    np.testing.assert_array_equal(Z, np.hstack(blocks))
+    assert S.Z is Z  # assembled once
+    v = rng.standard_normal(50)
+    np.testing.assert_allclose(S @ v, Z @ (Z.T @ v))
+    with pytest.raises(ValueError, match="Z"):
+        LowRankFactor([])
 
 
 @pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])

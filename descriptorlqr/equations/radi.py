@@ -17,11 +17,18 @@ from collections import deque
 import numpy as np
 import scipy.linalg as sla
 
+from ..linalg.backends import REFINE_TOL
 from ..linalg.lowrank import factored_norm
 
-__all__ = ["radi", "hamiltonian_shifts"]
+__all__ = ["radi", "hamiltonian_shifts", "SOLVE_TOL_FACTOR"]
 
 log = logging.getLogger(__name__)
+
+#: Solves are refined to this fraction of the residual tolerance: one digit of headroom.
+#: Level 1, Re 500 (tol 1e-10): refined to 1e-11 instead of 1e-12 the RADI phase took 1.8 s
+#: instead of 2.3 s (one refinement step fewer on most shared-analysis solves) with the same 311
+#: steps, and K moved 2.0e-12 from the exact-Newton K (1.5e-12 at 1e-12).
+SOLVE_TOL_FACTOR = 0.1
 
 
 def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: int = 8) -> np.ndarray:
@@ -50,7 +57,7 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
          stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
-         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None):
+         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, solve_tol: float | None = None):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -83,21 +90,28 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         run stops unconverged, with the iteration state (``K``, ``R``, ``MinvR``, shifts, counters).
     factor_head : ndarray, (n_v, k), optional
         Columns the returned factor starts with (the Bernoulli factor ``Z0`` with
-        ``X0 = Z0 Z0ᵀ``), written into the one array the factor is assembled in.
+        ``X0 = Z0 Z0ᵀ``).
+    solve_tol : float, optional
+        Relative residual each saddle-point solve is refined to (default
+        :data:`SOLVE_TOL_FACTOR` ``* tol``, at least
+        :data:`~descriptorlqr.linalg.backends.REFINE_TOL`).
 
     Returns
     -------
     K, Z, R, residuals, steps
-        Feedback, real factor with ``X = Z Zᵀ`` (after ``factor_head``; ``None`` without ``keep_factor``), residual
-        factor, residual history relative to ``norm0``, number of steps.
+        Feedback, the real factor's column blocks with ``X = Z Zᵀ`` for ``Z = hstack(blocks)``
+        (``factor_head`` first; ``None`` without ``keep_factor``), residual factor, residual
+        history relative to ``norm0``, number of steps.
     """
     from .shifts import normalize_shifts
 
     if state is not None and keep_factor:
         raise ValueError("a RADI state holds K and the residual factor only: resume with keep_factor=False")
     shifts = normalize_shifts(np.asarray(shifts, dtype=complex))
+    initial = set(shifts.tolist())  # kept cached: the closed-loop check solves with the smallest of them
+    solve_tol = max(REFINE_TOL, SOLVE_TOL_FACTOR * tol) if solve_tol is None else solve_tol
     mass_solve = sys.saddle.solve_plain_mass
-    blocks, Lfac = [], []
+    blocks = []  # the factor's column blocks V_j L_j⁻ᵀ (X = Σ V_j Y_j⁻¹ V_jᵀ, Y_j = L_j L_jᵀ)
     recent = deque(maxlen=2)  # the last two blocks, for the Hamiltonian shifts
     stall_steps = max(200, 10 * shifts.size) if stall_steps is None else stall_steps
     if state is None:
@@ -116,10 +130,13 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         if i >= shifts.size:
             if renew == "hamiltonian" and recent:
                 new = hamiltonian_shifts(sys, np.hstack(recent), K, R)
-                shifts = new if new.size else shifts
+                if new.size:
+                    for old in set(shifts.tolist()) - set(new.tolist()) - initial:  # used once: free them
+                        sys.saddle.release("T", old)
+                    shifts = new
             i = 0
         s = shifts[i]
-        V = sys.saddle.solve(s, R, transpose=True, K=K, B=sys.B) * np.sqrt(-2.0 * s.real)
+        V = sys.saddle.solve(s, R, transpose=True, K=K, B=sys.B, refine_tol=solve_tol) * np.sqrt(-2.0 * s.real)
         if s.imag == 0:
             s = s.real
             V = V.real
@@ -131,8 +148,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
             if keep_factor:
-                blocks.append(V)
-                Lfac.append(_inv_chol_t(Yt))
+                blocks.append(V @ _inv_chol_t(Yt))
             recent.append(V)
             steps += 1
             i += 1
@@ -152,8 +168,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
             if keep_factor:
-                blocks.append(VV)
-                Lfac.append(_inv_chol_t(Yt))
+                blocks.append(VV @ _inv_chol_t(Yt))
             recent.append(VV)
             steps += 2
             i += 2
@@ -176,18 +191,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         on_checkpoint(_state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps))
     if not keep_factor:
         return K, None, R, residuals, steps
-    # X = Z Y⁻¹ Zᵀ with Y block diagonal: the factor is [V_j L_j⁻ᵀ], written block by block into
-    # one array behind the head, each raw block dropped once written (on level 1 two hstack
-    # copies of the 83 MB factor, here and for the head, had taken 0.5-2.7 s of page faults)
-    head = np.zeros((R.shape[0], 0)) if factor_head is None else np.asarray(factor_head, dtype=float)
-    Zc = np.empty((head.shape[0], head.shape[1] + sum(b.shape[1] for b in blocks)))
-    Zc[:, : head.shape[1]] = head
-    col = head.shape[1]
-    for j, Li in enumerate(Lfac):
-        np.matmul(blocks[j], Li, out=Zc[:, col : col + Li.shape[1]])
-        col += Li.shape[1]
-        blocks[j] = None
-    return K, Zc, R, residuals, steps
+    head = [] if factor_head is None else [np.asarray(factor_head, dtype=float)]
+    return K, head + blocks, R, residuals, steps
 
 
 def _state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps) -> dict:

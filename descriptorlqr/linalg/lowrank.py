@@ -17,22 +17,41 @@ __all__ = ["LowRankFactor", "compress_columns", "factored_norm"]
 class LowRankFactor:
     """``X ≈ Z Zᵀ`` with a real tall ``Z`` (never formed as a dense ``n x n`` array).
 
-    Attributes
+    Parameters
     ----------
-    Z : ndarray, (n, r)
+    Z : ndarray, (n, r), or sequence of ndarrays (n, r_j)
+        The factor, or its column blocks (as an iteration produces them): they are
+        concatenated on the first access of :attr:`Z`, so a caller that needs only ``K``
+        never pays for a second copy of the factor (on level 1, first-touch page faults of
+        the 83 MB copy took about a second on the 2-core benchmark machine).
     """
 
-    def __init__(self, Z: np.ndarray):
-        self.Z = np.asarray(Z)
+    def __init__(self, Z):
+        if isinstance(Z, np.ndarray):
+            self._Z, self._blocks = Z, None
+        else:
+            self._blocks = [np.asarray(b) for b in Z]
+            if not self._blocks:
+                raise ValueError("Z: give an array or at least one column block")
+            self._Z = None
+
+    @property
+    def Z(self) -> np.ndarray:
+        """The factor as one ``(n, r)`` array (assembled from the blocks on first access)."""
+        if self._Z is None:
+            self._Z = np.hstack(self._blocks)
+            self._blocks = None
+        return self._Z
 
     @property
     def rank(self) -> int:
         """Number of columns of ``Z``."""
-        return self.Z.shape[1]
+        return self._Z.shape[1] if self._Z is not None else sum(b.shape[1] for b in self._blocks)
 
     @property
     def shape(self) -> tuple[int, int]:
-        return (self.Z.shape[0], self.Z.shape[0])
+        n = (self._Z if self._Z is not None else self._blocks[0]).shape[0]
+        return (n, n)
 
     def __matmul__(self, other):
         return self.Z @ (self.Z.T @ other)
@@ -45,7 +64,7 @@ class LowRankFactor:
         return LowRankFactor(compress_columns(self.Z, rtol))
 
     def __repr__(self) -> str:
-        return f"LowRankFactor(n={self.Z.shape[0]}, rank={self.rank})"
+        return f"LowRankFactor(n={self.shape[0]}, rank={self.rank})"
 
 
 def compress_columns(Z: np.ndarray, rtol: float = 1e-14) -> np.ndarray:

@@ -220,6 +220,18 @@ class SaddlePointSolver:
             self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}
             self.stats.evictions += 1
 
+    def release(self, form: str, q: complex) -> None:
+        """Free the cached factorisation of ``form`` at shift ``q`` now (no-op if none is cached).
+
+        For shifts that will not be used again (renewed RADI shifts): their memory is reused by
+        the next factorisation instead of being taken fresh from the system.
+        """
+        key = self._cache_key(form, q)
+        fac = self._cache.pop(key, None)
+        if fac is not None:
+            fac.release()
+            self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}
+
     def clear(self) -> None:
         """Drop all cached factorisations."""
         for fac in self._cache.values():
