@@ -24,6 +24,11 @@ __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "D
 DEFAULT_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
 #: Shifts of the closed-loop check after a Riccati solve when no ADI shifts are at hand.
 CHECK_SHIFTS = (0.0, 0.5 + 4j)
+#: ARPACK's Krylov dimension per wanted eigenvalue.  The 12 eigenvalues at each search shift
+#: (tolerance 1e-8) took 481-661 solves on level 1 and 525-656 on level 2 (Re 100-500) with
+#: ``ncv = 2k + 1``, 309-425 and 346-534 with ``ncv = 5k``, finding the same unstable pairs;
+#: a solve costs far more than ARPACK's dense work on ``n x ncv`` (level 6: 290 MB of vectors).
+NCV_PER_EIGENVALUE = 5
 
 
 def check_shifts(adi_shifts) -> tuple:
@@ -94,7 +99,7 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     op = _operator(sys, sigma, K, transpose, tol)
     rng = np.random.default_rng(seed)
     v0 = sys.saddle.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(op.dtype)
-    ncv = min(n_fin - 1, max(2 * k + 1, 20))
+    ncv = min(n_fin - 1, max(NCV_PER_EIGENVALUE * k, 20))
     try:
         with openblas_single_thread():
             mu, V = spla.eigs(op, k=k, which="LM", v0=v0, ncv=ncv, tol=tol)
