@@ -4,6 +4,8 @@ import logging
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 import descriptorlqr as dl
 from descriptorlqr.equations.bernoulli import bernoulli_sign
@@ -156,6 +158,25 @@ def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng
     assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
     with pytest.raises(SolverError, match="released"):  # the replaced factorisation is freed
         fac.solve(rhs)
+
+
+@pytest.mark.parametrize("backend", available_backends())
+def test_both_forms_solve_with_one_factorisation(model_factory, rng, backend):
+    """``[[A + qM − BK, G], [Gᵀ, 0]]`` is solved with the transposed factorisation of ``[[Aᵀ + qM, G], [Gᵀ, 0]]``."""
+    sys = model_factory(300.0).sys
+    sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend=backend)
+    K = rng.standard_normal((sys.ninputs, sys.n_v))
+    rhs = rng.standard_normal((sys.n_v, 3))
+    for q in (-0.7, -0.5 - 3j):
+        for KK in (None, K):
+            x = sad.solve(q, rhs, transpose=False, K=KK, B=None if KK is None else sys.B)
+            F = sp.bmat([[sys.A + q * sys.M - (0 if KK is None else sp.csr_matrix(sys.B @ KK)), sys.G],
+                         [sys.G.T, None]]).tocsc()
+            full = np.vstack([rhs, np.zeros((sys.n_p, 3))])
+            exact = spla.spsolve(F, full)[: sys.n_v]
+            assert np.linalg.norm(x - exact) <= 1e-11 * np.linalg.norm(exact)
+        sad.solve(q, rhs, transpose=True)  # the transposed form hits the same factorisation
+    assert sad.stats.misses == 2 and set(sad._cache) == {("T", -0.7), ("T", -0.5 - 3j)}
 
 
 @pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")

@@ -102,16 +102,18 @@ class SuperLUFactor:
         self.nbytes = int((self._lu.L.nnz + self._lu.U.nnz) * self.dtype.itemsize * 1.5)
         self.last_unrefined, self.last_residual = 0, 0.0  # no refinement: same interface as PARDISO
 
-    def solve(self, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
-        """Solve with the factors (``refine_tol`` is accepted for symmetry with PARDISO: SuperLU
-        solves of these matrices are accurate to 1e-14 without refinement)."""
+    def solve(self, rhs: np.ndarray, refine_tol: float | None = None, transpose: bool = False) -> np.ndarray:
+        """Solve with the factors, or with their transpose (``refine_tol`` is accepted for
+        symmetry with PARDISO: SuperLU solves of these matrices are accurate to 1e-14 without
+        refinement)."""
         if self._lu is None:
             raise SolverError("this SuperLU factorisation has been released")
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
-            return self.solve(rhs.real) + 1j * self.solve(rhs.imag)
+            return self.solve(rhs.real, transpose=transpose) + 1j * self.solve(rhs.imag, transpose=transpose)
         with openblas_single_thread():
-            return self._lu.solve(np.asarray(rhs, dtype=np.result_type(self.dtype, rhs.dtype)))
+            return self._lu.solve(np.asarray(rhs, dtype=np.result_type(self.dtype, rhs.dtype)),
+                                  trans="T" if transpose else "N")
 
     def release(self) -> None:
         """Drop the factors (same interface as :meth:`PardisoFactor.release`)."""
@@ -192,8 +194,12 @@ class PardisoAnalysis:
         """Factorisations currently held."""
         return self.max_factors - len(self._free)
 
-    def call(self, phase: int, mnum: int, data: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """One PARDISO call for matrix ``mnum`` with values ``data`` (OpenBLAS kept to one thread)."""
+    def call(self, phase: int, mnum: int, data: np.ndarray, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
+        """One PARDISO call for matrix ``mnum`` with values ``data`` (OpenBLAS kept to one thread).
+
+        ``transpose`` makes a solve phase solve with the (not conjugated) transpose.
+        """
+        self._iparm[11] = 2 if transpose else 0  # iparm(12): solve with Aᵀ
         with openblas_single_thread():
             b = np.asfortranarray(rhs, dtype=self.dtype)
             x = np.zeros_like(b)
@@ -297,16 +303,17 @@ class PardisoFactor:
         dtype = np.complex128 if np.iscomplexobj(a.data) else np.float64
         return PardisoAnalysis(a, dtype, max_factors=1).factorize(a)
 
-    def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
-        return self._analysis.call(phase, self._mnum, self._data, rhs)
+    def _call(self, phase: int, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
+        return self._analysis.call(phase, self._mnum, self._data, rhs, transpose)
 
-    def solve(self, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
-        """Solve and refine each column to relative residual ``refine_tol`` (default :data:`REFINE_TOL`)."""
+    def solve(self, rhs: np.ndarray, refine_tol: float | None = None, transpose: bool = False) -> np.ndarray:
+        """Solve (with the transpose if ``transpose``) and refine each column to relative residual
+        ``refine_tol`` (default :data:`REFINE_TOL`)."""
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
-            xr = self.solve(rhs.real, refine_tol)
+            xr = self.solve(rhs.real, refine_tol, transpose)
             unrefined, worst = self.last_unrefined, self.last_residual
-            xi = self.solve(rhs.imag, refine_tol)
+            xi = self.solve(rhs.imag, refine_tol, transpose)
             self.last_unrefined, self.last_residual = self.last_unrefined + unrefined, max(worst, self.last_residual)
             return xr + 1j * xi
         if self._released:
@@ -314,15 +321,16 @@ class PardisoFactor:
         tol = REFINE_TOL if refine_tol is None else refine_tol
         vec = rhs.ndim == 1
         b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
-        x = self._call(33, b)
+        x = self._call(33, b, transpose)
         bnorm = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
+        matrix = self._matrix.T if transpose else self._matrix
         for step in range(REFINE_MAXITER + 1):
-            r = b - self._matrix @ x
+            r = b - matrix @ x
             rel = np.linalg.norm(r, axis=0) / bnorm
             bad = rel > tol
             if not bad.any() or step == REFINE_MAXITER:
                 break
-            x[:, bad] += self._call(33, r[:, bad])
+            x[:, bad] += self._call(33, r[:, bad], transpose)
             self.refinements += 1
         self.last_unrefined = int(bad.sum())
         self.last_residual = float(rel.max())

@@ -11,7 +11,10 @@ of the paper), so no factorisation ever depends on ``K``.  Factorisations are ca
 (form, shift) under a memory budget and evicted least-recently-used first.  With PARDISO all
 shifts of one form share one analysis (ordering, matching, symbolic factorisation): the matrices
 are assembled on one fixed sparsity pattern, and a new shift costs only its numerical
-factorisation.
+factorisation.  Since ``M = Mᵀ``, the non-transposed matrix is the transpose of the transposed
+one at the same shift: its solves use that factorisation (transposed solves), so the eigenvalue
+searches, the Bernoulli polish and the Riccati iterations share one analysis and every shift is
+factorised once (level 1, Re 500: 19 instead of 20 factorisations and 2 instead of 4 analyses).
 """
 
 from __future__ import annotations
@@ -146,6 +149,10 @@ class SaddlePointSolver:
         self._smw: dict = {}
         self.stats = CacheStats()
         self._zero = sp.csr_matrix((self.n_p, self.n_p))
+        # With M = Mᵀ the non-transposed matrix is the transpose of the transposed one at the same
+        # shift: its solves use that factorisation (one analysis and one factorisation per shift
+        # serve both forms).
+        self._forms_share = (self.M != self.M.T).nnz == 0
 
     # -- factorisations -------------------------------------------------------------------
     def _matrix(self, key):
@@ -213,11 +220,16 @@ class SaddlePointSolver:
         shared = sum(a.nbytes for pool in self._analyses.values() for a in pool)
         return sum(f.nbytes for f in self._cache.values()) + shared
 
+    def _drop_smw(self, key) -> None:
+        """Forget the SMW data built on the factorisation ``key`` (both forms when they share it)."""
+        forms = ("T", "N") if key[0] == "T" and self._forms_share else (key[0],)
+        self._smw = {k: v for k, v in self._smw.items() if not (k[0] in forms and k[1] == key[1])}
+
     def _evict(self) -> None:
         while len(self._cache) > 1 and self.cached_bytes > self.memory_budget:
             key, fac = self._cache.popitem(last=False)
             fac.release()
-            self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}
+            self._drop_smw(key)
             self.stats.evictions += 1
 
     def release(self, form: str, q: complex) -> None:
@@ -230,7 +242,7 @@ class SaddlePointSolver:
         fac = self._cache.pop(key, None)
         if fac is not None:
             fac.release()
-            self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}
+            self._drop_smw(key)
 
     def clear(self) -> None:
         """Drop all cached factorisations."""
@@ -241,6 +253,9 @@ class SaddlePointSolver:
 
     # -- solves ---------------------------------------------------------------------------
     def _raw_solve(self, form: str, q: complex, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
+        transposed = form == "N" and self._forms_share
+        if transposed:
+            form = "T"
         fac = self.factor(form, q)
         rhs = np.asarray(rhs)
         vec = rhs.ndim == 1
@@ -249,10 +264,10 @@ class SaddlePointSolver:
         full = np.zeros((n, rhs2.shape[1]), dtype=np.result_type(rhs2.dtype, fac.dtype))
         full[: self.n_v] = rhs2
         t0 = time.perf_counter()
-        sol = fac.solve(full, refine_tol)
+        sol = fac.solve(full, refine_tol, transposed)
         while fac.last_unrefined and isinstance(fac, PardisoFactor):
             fac = self._accurate_refactor(form, q, fac)
-            sol = fac.solve(full, refine_tol)
+            sol = fac.solve(full, refine_tol, transposed)
         self.stats.solve_seconds += time.perf_counter() - t0
         self.stats.solves += rhs2.shape[1]
         if fac.last_unrefined:
@@ -287,7 +302,7 @@ class SaddlePointSolver:
         fac.release()
         self._cache[key] = new
         self._cache.move_to_end(key)  # just used: not the first to be evicted
-        self._smw = {k: v for k, v in self._smw.items() if k[:2] != key}  # built on the old factors
+        self._drop_smw(key)  # built on the old factors
         self._evict()
         self.stats.peak_bytes = max(self.stats.peak_bytes, self.cached_bytes)
         return new
