@@ -212,6 +212,22 @@ def test_pardiso_shifts_share_one_analysis(model_factory, rng):
     assert sad.stats.analyses == 3
 
 
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
+def test_pardiso_analysis_at_the_anchor_shift_needs_no_refinement(model_factory, rng):
+    """Analysed at ``−τ(1 + i)`` (``−τ``), small and large shifts solve to 1e-12 unrefined.
+
+    Analysed at the first shift (``−0.25``, as before) ``q = −200`` solved to 2e-10 here.
+    """
+    sys = model_factory(500.0).sys
+    sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="pardiso")
+    anchor = sad.anchor_shift(np.float64)
+    assert anchor < 0 and sad.anchor_shift(np.complex128) == anchor * (1 + 1j)
+    rhs = rng.standard_normal((sys.n_v, 9))
+    for q in (-0.25, -200.0, -0.5 - 3j, -25.0 + 60j, -150.0 + 230j):
+        sad.solve(q, rhs)
+        assert sad.factor("T", q).refinements == 0, q
+
+
 def test_openblas_single_thread_limits_every_openblas():
     """Regression: ``limits={"openblas": 1}`` matched no library, so BLAS threads kept spinning
     between PARDISO solves (ARPACK steps took 5 ms instead of 0.3 ms on level 1)."""

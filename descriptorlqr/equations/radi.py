@@ -17,18 +17,11 @@ from collections import deque
 import numpy as np
 import scipy.linalg as sla
 
-from ..linalg.backends import REFINE_TOL
 from ..linalg.lowrank import factored_norm
 
-__all__ = ["radi", "hamiltonian_shifts", "SOLVE_TOL_FACTOR"]
+__all__ = ["radi", "hamiltonian_shifts"]
 
 log = logging.getLogger(__name__)
-
-#: Solves are refined to this fraction of the residual tolerance: one digit of headroom.
-#: Level 1, Re 500 (tol 1e-10): refined to 1e-11 instead of 1e-12 the RADI phase took 1.8 s
-#: instead of 2.3 s (one refinement step fewer on most shared-analysis solves) with the same 311
-#: steps, and K moved 2.0e-12 from the exact-Newton K (1.5e-12 at 1e-12).
-SOLVE_TOL_FACTOR = 0.1
 
 
 def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: int = 8) -> np.ndarray:
@@ -57,7 +50,7 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
          stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
-         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, solve_tol: float | None = None):
+         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -91,10 +84,6 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     factor_head : ndarray, (n_v, k), optional
         Columns the returned factor starts with (the Bernoulli factor ``Z0`` with
         ``X0 = Z0 Z0ᵀ``).
-    solve_tol : float, optional
-        Relative residual each saddle-point solve is refined to (default
-        :data:`SOLVE_TOL_FACTOR` ``* tol``, at least
-        :data:`~descriptorlqr.linalg.backends.REFINE_TOL`).
 
     Returns
     -------
@@ -109,7 +98,6 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         raise ValueError("a RADI state holds K and the residual factor only: resume with keep_factor=False")
     shifts = normalize_shifts(np.asarray(shifts, dtype=complex))
     initial = set(shifts.tolist())  # kept cached: the closed-loop check solves with the smallest of them
-    solve_tol = max(REFINE_TOL, SOLVE_TOL_FACTOR * tol) if solve_tol is None else solve_tol
     mass_solve = sys.saddle.solve_plain_mass
     blocks = []  # the factor's column blocks V_j L_j⁻ᵀ (X = Σ V_j Y_j⁻¹ V_jᵀ, Y_j = L_j L_jᵀ)
     recent = deque(maxlen=2)  # the last two blocks, for the Hamiltonian shifts
@@ -136,7 +124,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
                     shifts = new
             i = 0
         s = shifts[i]
-        V = sys.saddle.solve(s, R, transpose=True, K=K, B=sys.B, refine_tol=solve_tol) * np.sqrt(-2.0 * s.real)
+        V = sys.saddle.solve(s, R, transpose=True, K=K, B=sys.B) * np.sqrt(-2.0 * s.real)
         if s.imag == 0:
             s = s.real
             V = V.real

@@ -135,16 +135,15 @@ class PardisoAnalysis:
     the numerical factorisations of all matrices with one sparsity pattern and data type.
 
     The shifted saddle-point matrices of one form differ only in their values, so the analysis,
-    which is most of a factorisation's cost, is done once (at the first matrix's values) and each
-    further shift costs the numerical phase only: level 1, 88-113 ms of analysis against 13-32 ms
-    per factorisation; level 4, 1.0 s against 0.3 s (real) and 0.6-2.3 s (complex).  The matching
-    from one shift served the other shifts tried (real ``q`` from −0.001 to −30, complex from
-    −0.05+0.3i to −20+50i, levels 1 and 4): no perturbed pivot, refined residuals 1e-16…1e-13,
-    though the raw solves are less accurate than with an analysis of their own (1e-12…1e-11
-    instead of 1e-15…1e-13), so most solves take one refinement step.  Large real shifts failed
-    (level 4, ``q = −2596…−22714``: refinement stalled at 1e-12…1e-8); a factorisation that
-    refinement cannot make accurate is replaced by one with its own analysis (see
-    :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
+    which is most of a factorisation's cost, is done once and each further shift costs the
+    numerical phase only: level 1, 88-113 ms of analysis against 13-32 ms per factorisation;
+    level 4, 1.0 s against 0.3 s (real) and 0.6-2.3 s (complex).  The matching and scaling are
+    those of the matrix the analysis was made on (:meth:`analyse`), and that choice decides the
+    accuracy of every later shift: analysed at a small shift, raw solves at large shifts were
+    1e-10…1e-5 on level 1 and 1e-7…1e-2 on level 4; analysed at a shift that balances the two
+    blocks (:meth:`~descriptorlqr.linalg.saddle.SaddlePointSolver.anchor_shift`), 5e-16…2e-13 at
+    all shifts.  A factorisation that refinement cannot make accurate is still replaced by one
+    with its own analysis (see :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
 
     Parameters
     ----------
@@ -227,23 +226,36 @@ class PardisoAnalysis:
             raise SolverError(f"PARDISO phase {phase} failed with error code {err.value}")
         return x
 
-    def factorize(self, matrix: sp.csr_matrix) -> PardisoFactor:
-        """Numerical factorisation of ``matrix`` (this analysis's pattern) in a free slot."""
+    def _check_pattern(self, matrix: sp.csr_matrix) -> None:
         if matrix.shape != self.shape or matrix.nnz != self.indices.size or not (
                 np.array_equal(matrix.indptr, self.indptr) and np.array_equal(matrix.indices, self.indices)):
             raise ValueError("matrix does not have the sparsity pattern of this PARDISO analysis")
+
+    def analyse(self, matrix: sp.csr_matrix) -> None:
+        """Analyse (ordering, matching, scaling, symbolic factorisation) on the values of ``matrix``.
+
+        Every later factorisation reuses its matching and scaling, so ``matrix`` should be one
+        whose values represent all of them; without this call the first factorised matrix is used.
+        """
+        self._check_pattern(matrix)
+        data = np.ascontiguousarray(matrix.data, dtype=self.dtype)
+        self._iparm[17] = -1  # report the nonzeros of the factors in iparm(18)
+        self.call(11, 1, data, np.zeros((self._n, 1), dtype=self.dtype))
+        self._analysed = True
+        self.nbytes = int(self._iparm[15]) * 1024  # iparm(16): permanent memory of the analysis
+        self._factor_nnz = int(self._iparm[17])  # the same for every factorisation (static pivoting)
+
+    def factorize(self, matrix: sp.csr_matrix) -> PardisoFactor:
+        """Numerical factorisation of ``matrix`` (this analysis's pattern) in a free slot."""
+        self._check_pattern(matrix)
         if self.full:
             raise SolverError(f"all {self.max_factors} factorisation slots of this PARDISO analysis are in use")
+        if not self._analysed:
+            self.analyse(matrix)
         data = np.ascontiguousarray(matrix.data, dtype=self.dtype)
         mnum = self._free.pop()
         empty = np.zeros((self._n, 1), dtype=self.dtype)
         try:
-            if not self._analysed:
-                self._iparm[17] = -1  # report the nonzeros of the factors in iparm(18)
-                self.call(11, mnum, data, empty)
-                self._analysed = True
-                self.nbytes = int(self._iparm[15]) * 1024  # iparm(16): permanent memory of the analysis
-                self._factor_nnz = int(self._iparm[17])  # the same for every factorisation (static pivoting)
             self.call(22, mnum, data, empty)
         except SolverError:
             self._free.append(mnum)
