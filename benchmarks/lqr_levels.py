@@ -41,7 +41,10 @@ METHODS = {
     "newton-adi": ("newton-adi", {"adi_tol": "exact"}),
     "inexact-newton": ("newton-adi", {"adi_tol": "quadratic"}),
     "radi": ("radi", {}),
+    "radi-hamiltonian": ("radi", {"shifts": "hamiltonian"}),
 }
+#: The methods of the Table-2 grid (``radi-hamiltonian`` on request).
+DEFAULT_METHODS = ["newton-adi", "inexact-newton", "radi"]
 
 
 def provenance() -> dict:
@@ -129,7 +132,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4])
     ap.add_argument("--re", type=float, nargs="+", default=[100, 200, 300, 400, 500])
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=list(METHODS))
     ap.add_argument("--criteria", nargs="+", default=["residual", "kchange"], choices=["residual", "kchange"])
     ap.add_argument("--lam", type=float, default=1.0)
     ap.add_argument("--tol", type=float, default=1e-10)

@@ -140,7 +140,7 @@ class PardisoAnalysis:
     level 4, 1.0 s against 0.3 s (real) and 0.6-2.3 s (complex).  The matching and scaling are
     those of the matrix the analysis was made on (:meth:`analyse`), and that choice decides the
     accuracy of every later shift: analysed at a small shift, raw solves at large shifts were
-    1e-10…1e-5 on level 1 and 1e-7…1e-2 on level 4; analysed at a shift that balances the two
+    4e-10…7e-5 on level 1 and 1e-7…1e-2 on level 4; analysed at a shift that balances the two
     blocks (:meth:`~descriptorlqr.linalg.saddle.SaddlePointSolver.anchor_shift`), 5e-16…2e-13 at
     all shifts.  A factorisation that refinement cannot make accurate is still replaced by one
     with its own analysis (see :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
