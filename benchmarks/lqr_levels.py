@@ -47,11 +47,47 @@ METHODS = {
 DEFAULT_METHODS = ["newton-adi", "inexact-newton", "radi"]
 
 
+def machine_speed() -> dict:
+    """Speed of this machine right now (about 1 s): memory bandwidth, matmul rate and a sparse solve.
+
+    The benchmark VM shares its host.  In one session the same level-1 run took 2.8-3.0 s, and
+    later 3.9-5.0 s with the same solve counts, while a fixed 9-column PARDISO solve went from
+    4.1 to 10.4 ms; the memory bandwidth hardly moved (11-13 GB/s), the sparse solve
+    (``sparse_solve_ms``: SuperLU, 2D Laplacian, 22 500 unknowns, one right-hand side) shows it.
+    Rows whose ``machine`` numbers differ are not comparable.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    a, b, c = (np.full(8_000_000, 1.0) for _ in range(3))  # 64 MB each, touched before timing
+    t0 = time.perf_counter()
+    for _ in range(10):
+        np.add(a, b, out=c)
+    stream = 10 * 3 * a.nbytes / (time.perf_counter() - t0) / 1e9
+    m = np.full((1000, 1000), 0.5)
+    m @ m
+    t0 = time.perf_counter()
+    for _ in range(4):
+        m @ m
+    gflops = 4 * 2e9 / (time.perf_counter() - t0) / 1e9
+    n = 150
+    lap1 = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    lu = spla.splu(sp.csc_matrix(sp.kronsum(lap1, lap1)))
+    rhs = np.ones(n * n)
+    lu.solve(rhs)
+    t0 = time.perf_counter()
+    for _ in range(50):
+        lu.solve(rhs)
+    solve_ms = (time.perf_counter() - t0) / 50 * 1e3
+    return {"stream_GBs": round(stream, 2), "matmul_GFLOPs": round(gflops, 1), "sparse_solve_ms": round(solve_ms, 3)}
+
+
 def provenance() -> dict:
-    """Commit, date and core count of this run (timings are only comparable on the same machine)."""
+    """Commit, date, core count and :func:`machine_speed` of this run."""
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=Path(__file__).parent).stdout.strip() or "unknown"
-    return {"commit": commit, "date": datetime.date.today().isoformat(), "cores": os.cpu_count()}
+    return {"commit": commit, "date": datetime.date.today().isoformat(), "cores": os.cpu_count(),
+            "machine": machine_speed()}
 
 
 def run_single(level: int, Re: float, method: str, lam: float, tol: float, backend: str,
