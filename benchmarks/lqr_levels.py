@@ -51,10 +51,10 @@ def machine_speed() -> dict:
     """Speed of this machine right now (about 1 s): memory bandwidth, matmul rate and a sparse solve.
 
     The benchmark VM shares its host.  In one session the same level-1 run took 2.8-3.0 s, and
-    later 3.9-5.0 s with the same solve counts, while a fixed 9-column PARDISO solve went from
-    4.1 to 10.4 ms; the memory bandwidth hardly moved (11-13 GB/s), the sparse solve
-    (``sparse_solve_ms``: SuperLU, 2D Laplacian, 22 500 unknowns, one right-hand side) shows it.
-    Rows whose ``machine`` numbers differ are not comparable.
+    an hour later 3.9-5.0 s with the same solve counts, while a fixed 9-column PARDISO solve went
+    from 4.1 to 10.4 ms.  ``sparse_solve_ms`` (SuperLU, 2D Laplacian, 22 500 unknowns, one
+    right-hand side) is the number closest to the solvers' work; rows whose ``machine`` numbers
+    differ are not comparable.
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
