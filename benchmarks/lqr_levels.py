@@ -23,6 +23,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 K_DIR = Path("out/benchmarks/K")
 
@@ -56,9 +58,6 @@ def machine_speed() -> dict:
     right-hand side) is the number closest to the solvers' work; rows whose ``machine`` numbers
     differ are not comparable.
     """
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
-
     a, b, c = (np.full(8_000_000, 1.0) for _ in range(3))  # 64 MB each, touched before timing
     t0 = time.perf_counter()
     for _ in range(10):

@@ -180,7 +180,7 @@ class PardisoAnalysis:
 
     @property
     def analysed(self) -> bool:
-        """The analysis has been done (at the first factorisation since the last full release)."""
+        """The analysis has been done (by :meth:`analyse` or the first factorisation) and not released."""
         return self._analysed
 
     @property
@@ -247,11 +247,12 @@ class PardisoAnalysis:
 
     def factorize(self, matrix: sp.csr_matrix) -> PardisoFactor:
         """Numerical factorisation of ``matrix`` (this analysis's pattern) in a free slot."""
-        self._check_pattern(matrix)
         if self.full:
             raise SolverError(f"all {self.max_factors} factorisation slots of this PARDISO analysis are in use")
-        if not self._analysed:
-            self.analyse(matrix)
+        if self._analysed:
+            self._check_pattern(matrix)
+        else:
+            self.analyse(matrix)  # checks the pattern
         data = np.ascontiguousarray(matrix.data, dtype=self.dtype)
         mnum = self._free.pop()
         empty = np.zeros((self._n, 1), dtype=self.dtype)

@@ -178,7 +178,11 @@ class SaddlePointSolver:
         return (form, q if form in ("T", "N") else 0.0)
 
     def factor(self, form: str, q: complex = 0.0):
-        """Return the (cached) factorisation for ``form`` in ``{'T', 'N', 'mass'}`` and shift ``q``."""
+        """Return the (cached) factorisation for ``form`` in ``{'T', 'N', 'mass'}`` and shift ``q``.
+
+        The solves of this class never ask for ``'N'`` when ``M = Mᵀ`` (they solve transposed
+        with the ``'T'`` factorisation); an explicit ``factor('N', q)`` still makes its own.
+        """
         key = self._cache_key(form, q)
         q = key[1]
         if key in self._cache:
@@ -241,11 +245,14 @@ class SaddlePointSolver:
         forms = ("T", "N") if key[0] == "T" and self._forms_share else (key[0],)
         self._smw = {k: v for k, v in self._smw.items() if not (k[0] in forms and k[1] == key[1])}
 
+    def _discard(self, key) -> None:
+        """Free the cached factorisation ``key`` and the SMW data built on it."""
+        self._cache.pop(key).release()
+        self._drop_smw(key)
+
     def _evict(self) -> None:
         while len(self._cache) > 1 and self.cached_bytes > self.memory_budget:
-            key, fac = self._cache.popitem(last=False)
-            fac.release()
-            self._drop_smw(key)
+            self._discard(next(iter(self._cache)))  # least recently used first
             self.stats.evictions += 1
 
     def release(self, form: str, q: complex) -> None:
@@ -255,10 +262,8 @@ class SaddlePointSolver:
         the next factorisation instead of being taken fresh from the system.
         """
         key = self._cache_key(form, q)
-        fac = self._cache.pop(key, None)
-        if fac is not None:
-            fac.release()
-            self._drop_smw(key)
+        if key in self._cache:
+            self._discard(key)
 
     def clear(self) -> None:
         """Drop all cached factorisations."""
