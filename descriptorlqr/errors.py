@@ -4,11 +4,25 @@ from __future__ import annotations
 
 from control.exception import ControlArgument, ControlDimension
 
-__all__ = ["ControlArgument", "ControlDimension", "ConvergenceError", "SolverError", "StabilityError"]
+__all__ = ["ControlArgument", "ControlDimension", "ConvergenceError", "ShiftError", "SolverError", "StabilityError"]
 
 
 class SolverError(RuntimeError):
     """A sparse factorisation or solve failed (e.g. a singular saddle-point matrix)."""
+
+
+class ShiftError(SolverError):
+    """A shifted solve is inaccurate because the factorised matrix is (nearly) singular at this shift.
+
+    Attributes
+    ----------
+    shift : complex
+        The shift ``q`` of the factorised matrix ``A + qM`` (or ``Aᵀ + qM``).
+    """
+
+    def __init__(self, message: str, shift: complex):
+        super().__init__(message)
+        self.shift = shift
 
 
 class StabilityError(ControlArgument):

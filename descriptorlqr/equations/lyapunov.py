@@ -74,7 +74,7 @@ class ADIResult:
 
 def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None, transpose: bool = True,
           tol: float = 1e-12, norm0: float | None = None, maxiter: int = 500, accumulate: np.ndarray | None = None,
-          ktol: float | None = None, renew_shifts: bool = False, keep_factor: bool = True) -> ADIResult:
+          ktol: float | None = None, renew_shifts: bool = False, keep_factor: bool = True, avoid=()) -> ADIResult:
     """Run G-LRCF-ADI with cyclic ``shifts``.
 
     Parameters
@@ -101,16 +101,20 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     keep_factor : bool
         Keep ``Z`` (else ``result.Z`` is ``None``; ``result.recent`` always holds the last
         four blocks).  Newton–Kleinman needs only the accumulated ``K``.
+    avoid : array_like
+        Points where the matrix without ``K`` is singular; renewed shifts keep away from them,
+        and a shift whose feedback solve fails (:class:`~descriptorlqr.errors.ShiftError`) is
+        moved left (see :func:`~descriptorlqr.equations.radi.radi`).
     """
     t0 = time.perf_counter()
-    from .shifts import normalize_shifts
+    from .radi import solve_moving_shift
+    from .shifts import keep_away, normalize_shifts
 
     shifts = np.asarray(shifts, dtype=complex)
     if shifts.size == 0 or np.any(shifts.real >= 0):
         raise ValueError("ADI shifts must be non-empty and lie in the open left half-plane")
     shifts = normalize_shifts(shifts)
     mass_solve = sys.saddle.solve_plain_mass
-    Bsmw = sys.B if K is not None else None
     Wj = np.array(W, dtype=float)
     MinvW = mass_solve(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
     ones = np.ones(Wj.shape[1])
@@ -129,14 +133,16 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         if renew_shifts and i >= shifts.size:
             from .shifts import projection_shifts
 
-            new = projection_shifts(sys, np.hstack(blocks[cycle_start:]), K=K, transpose=transpose)
+            new = normalize_shifts(keep_away(projection_shifts(sys, np.hstack(blocks[cycle_start:]), K=K,
+                                                               transpose=transpose), avoid))
             if new.size:
                 shifts = new
             if not keep_factor:
                 blocks.clear()
             i, cycle_start = 0, len(blocks)
         p = shifts[i % shifts.size]
-        V = sys.saddle.solve(p, Wj, transpose=transpose, K=K, B=Bsmw)
+        V, shifts = solve_moving_shift(sys, shifts, i % shifts.size, Wj, transpose=transpose, K=K)
+        p = shifts[i % shifts.size]
         if p.imag == 0:
             p = p.real
             Wj = Wj - 2.0 * p * (sys.M @ V.real)

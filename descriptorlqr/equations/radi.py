@@ -17,9 +17,10 @@ from collections import deque
 import numpy as np
 import scipy.linalg as sla
 
+from ..errors import ShiftError
 from ..linalg.lowrank import factored_norm
 
-__all__ = ["radi", "hamiltonian_shifts"]
+__all__ = ["radi", "hamiltonian_shifts", "solve_moving_shift"]
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +51,7 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
          stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
-         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None):
+         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, avoid=()):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -84,6 +85,11 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     factor_head : ndarray, (n_v, k), optional
         Columns the returned factor starts with (the Bernoulli factor ``Z0`` with
         ``X0 = Z0 Z0ᵀ``).
+    avoid : array_like
+        Points where ``Aᵀ + qM`` is singular (``−λ`` for the open-loop unstable eigenvalues ``λ``):
+        renewed shifts are kept away from them (:func:`~descriptorlqr.equations.shifts.keep_away`).
+        A shift whose feedback solve fails anyway (:class:`~descriptorlqr.errors.ShiftError`) is
+        moved left and the step repeated.
 
     Returns
     -------
@@ -92,7 +98,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         (``factor_head`` first; ``None`` without ``keep_factor``), residual factor, residual
         history relative to ``norm0``, number of steps.
     """
-    from .shifts import normalize_shifts
+    from .shifts import keep_away, normalize_shifts
 
     if state is not None and keep_factor:
         raise ValueError("a RADI state holds K and the residual factor only: resume with keep_factor=False")
@@ -117,14 +123,15 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     while steps < maxiter:
         if i >= shifts.size:
             if renew == "hamiltonian" and recent:
-                new = hamiltonian_shifts(sys, np.hstack(recent), K, R)
+                new = normalize_shifts(keep_away(hamiltonian_shifts(sys, np.hstack(recent), K, R), avoid))
                 if new.size:
                     for old in set(shifts.tolist()) - set(new.tolist()) - initial:  # used once: free them
                         sys.saddle.release("T", old)
                     shifts = new
             i = 0
+        V, shifts = solve_moving_shift(sys, shifts, i, R, transpose=True, K=K)
         s = shifts[i]
-        V = sys.saddle.solve(s, R, transpose=True, K=K, B=sys.B) * np.sqrt(-2.0 * s.real)
+        V = V * np.sqrt(-2.0 * s.real)
         if s.imag == 0:
             s = s.real
             V = V.real
@@ -181,6 +188,33 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         return K, None, R, residuals, steps
     head = [] if factor_head is None else [np.asarray(factor_head, dtype=float)]
     return K, head + blocks, R, residuals, steps
+
+
+#: A shift whose feedback solve fails is moved left at most this many times before the run stops.
+MAX_SHIFT_MOVES = 8
+
+
+def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, transpose: bool, K):
+    """``(solve at shifts[i], shifts)``; a shift whose feedback solve fails is moved left and retried.
+
+    :class:`~descriptorlqr.errors.ShiftError` means that the matrix without the feedback is
+    nearly singular at the shift; the shift and its conjugate partner are moved left by
+    :data:`~descriptorlqr.equations.shifts.SHIFT_CLEARANCE` of their modulus (up to
+    :data:`MAX_SHIFT_MOVES` times) and the returned array holds the moved values.
+    """
+    from .shifts import keep_away
+
+    for _ in range(MAX_SHIFT_MOVES):
+        try:
+            return sys.saddle.solve(shifts[i], rhs, transpose=transpose, K=K, B=None if K is None else sys.B), shifts
+        except ShiftError:
+            s = shifts[i]
+            width = 2 if s.imag else 1
+            shifts = shifts.copy()
+            shifts[i:i + width] = keep_away(shifts[i:i + width], [s, np.conj(s)])
+            log.warning("the feedback solve at shift %.6g failed; shift moved to %.6g", s, shifts[i])
+    raise ShiftError(f"the feedback solves failed at {MAX_SHIFT_MOVES} shifts moved left from {shifts[i]:.6g}",
+                     shift=shifts[i])
 
 
 def _state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps) -> dict:

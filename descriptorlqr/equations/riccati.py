@@ -29,7 +29,7 @@ from .bernoulli import bernoulli
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
 from .lyapunov import lradi
-from .shifts import penzl_shifts, projection_shifts
+from .shifts import keep_away, normalize_shifts, penzl_shifts, projection_shifts
 
 __all__ = ["lqr", "care", "newton_adi", "radi_lqr", "NewtonHistory", "LQRResult"]
 
@@ -166,9 +166,16 @@ def _shift_setup(sys, K, shifts, num_shifts, hist):
     else:
         p = np.asarray(shifts, dtype=complex)
         mode = "given"
+    p = normalize_shifts(keep_away(p, _singular_shifts(hist)))
     hist.shifts = p
     hist.timings["shifts"] = time.perf_counter() - t0
     return p, mode
+
+
+def _singular_shifts(hist) -> np.ndarray:
+    """Shifts ``q`` where ``Aᵀ + qM`` is singular, as far as known: ``−λ`` for the open-loop unstable ``λ``."""
+    lam = np.asarray(hist.open_loop_unstable, dtype=complex)
+    return -np.concatenate([lam, lam.conj()])
 
 
 def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
@@ -243,6 +250,7 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
     head = bern.factor() if factor and bern is not None else None  # the Bernoulli part of the factor
     K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter, keep_factor=factor, factor_head=head,
                                      renew="hamiltonian" if mode == "hamiltonian" else None, progress=report,
+                                     avoid=_singular_shifts(hist),
                                      state=state, on_checkpoint=save if checkpoint is not None else None)
     hist.timings["radi"] = time.perf_counter() - t0
     S = None
@@ -395,7 +403,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         step_tol = exact_tol if forcing is None or unknown else max(tol / 10, forcing(m, res) * res)
         for _attempt in range(2):
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
-                        ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor)
+                        ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor,
+                        avoid=_singular_shifts(hist))
             ok = False
             if not adi.diverged:
                 xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol, line_search)
@@ -455,7 +464,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             break
         if mode == "projection":
             # start the next Newton step from the shifts of this step's last pass
-            last = projection_shifts(sys, adi.recent, K=K)
+            last = normalize_shifts(keep_away(projection_shifts(sys, adi.recent, K=K), _singular_shifts(hist)))
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
     return _finish(sys, K, LowRankFactor(Z) if factor and Z is not None else None, hist, tol, on_failure,

@@ -12,7 +12,8 @@ import logging
 
 import numpy as np
 
-__all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts"]
+__all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts", "keep_away",
+           "SHIFT_CLEARANCE"]
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +83,39 @@ def normalize_shifts(p: np.ndarray) -> np.ndarray:
         if j.size:
             used[j[0]] = True
     return np.array(out)
+
+
+#: Shifts are kept at least this far, relative to ``|z|``, from each point ``z`` where the factorised
+#: matrix without the feedback is singular.  The Bernoulli ``K0`` puts closed-loop eigenvalues at
+#: ``−conj(λ_u)``, so Penzl shifts land on ``−λ_u`` and its conjugate, where ``A + qM`` is singular
+#: (to 1e-15 on small random ODEs), and the Sherman–Morrison–Woodbury solves there are wrong.
+SHIFT_CLEARANCE = 0.05
+
+
+def keep_away(shifts, singular, clearance: float = SHIFT_CLEARANCE) -> np.ndarray:
+    """``shifts`` with each one closer than ``clearance · |z|`` to a point ``z`` of ``singular`` moved left.
+
+    Moving left (to a more negative real part) keeps a shift stable, a real shift real and a
+    conjugate pair a pair (``singular`` is closed under conjugation for real systems).
+
+    Example
+    -------
+    >>> keep_away(np.array([-0.1, -1.0]), np.array([-0.1]))
+    array([-0.105+0.j, -1.   +0.j])
+    """
+    p = np.array(shifts, dtype=complex)
+    z = np.asarray(singular, dtype=complex).ravel()
+    z = z[np.abs(z) > 0]
+    for i in range(p.size):
+        for _ in range(4 * z.size + 1):  # each move is to the left: a few passes settle it
+            gap = np.abs(p[i] - z) - clearance * np.abs(z)
+            if z.size == 0 or gap.min() >= -1e-14 * np.abs(z[np.argmin(gap)]):
+                break
+            j = int(np.argmin(gap))
+            radius = clearance * abs(z[j])
+            dy = p[i].imag - z[j].imag
+            p[i] = complex(z[j].real - np.sqrt(max(radius**2 - dy**2, 0.0)) * (1 + 1e-12), p[i].imag)
+    return p
 
 
 def select_penzl(candidates: np.ndarray, num: int) -> np.ndarray:

@@ -29,8 +29,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import SolverError
-from .backends import PardisoAnalysis, PardisoFactor, factorize, resolve_backend
+from ..errors import ShiftError, SolverError
+from .backends import REFINE_MAXITER, REFINE_TOL, PardisoAnalysis, PardisoFactor, factorize, resolve_backend
 
 __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
 
@@ -68,6 +68,8 @@ class CacheStats:
     own_analysis_refactorizations: int = 0
     superlu_fallbacks: int = 0
     worst_unrefined_residual: float = 0.0
+    smw_refinements: int = 0
+    shift_errors: int = 0
     shifts: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
@@ -85,6 +87,8 @@ class CacheStats:
             "own_analysis_refactorizations": self.own_analysis_refactorizations,
             "superlu_fallbacks": self.superlu_fallbacks,
             "worst_unrefined_residual": self.worst_unrefined_residual,
+            "smw_refinements": self.smw_refinements,
+            "shift_errors": self.shift_errors,
         }
 
 
@@ -155,6 +159,7 @@ class SaddlePointSolver:
         # serve both forms).
         self._forms_share = (self.M != self.M.T).nnz == 0
         self._tau = None  # ‖A‖₁ / ‖M‖₁, for the anchor shift of the PARDISO analyses
+        self._norms = None  # ‖A‖₁, ‖M‖₁, ‖G‖₁: the scale of the backward errors of feedback solves
 
     # -- factorisations -------------------------------------------------------------------
     def _matrix(self, key):
@@ -273,17 +278,22 @@ class SaddlePointSolver:
         self._smw.clear()
 
     # -- solves ---------------------------------------------------------------------------
-    def _raw_solve(self, form: str, q: complex, rhs: np.ndarray, refine_tol: float | None = None) -> np.ndarray:
+    def _raw_solve(self, form: str, q: complex, rhs: np.ndarray, refine_tol: float | None = None, *,
+                   full_solution: bool = False) -> np.ndarray:
+        """Solve with the cached factorisation; ``rhs`` has ``n_v`` rows (zero constraint part) or all rows.
+
+        Returns the velocity part, or with ``full_solution`` the whole solution (velocity, pressure).
+        """
         transposed = form == "N" and self._forms_share
         if transposed:
             form = "T"
         fac = self.factor(form, q)
         rhs = np.asarray(rhs)
         vec = rhs.ndim == 1
-        rhs2 = rhs.reshape(self.n_v, -1)
         n = self.n_v if form == "plain_mass" else self.n_v + self.n_p
+        rhs2 = rhs.reshape(rhs.shape[0], -1)
         full = np.zeros((n, rhs2.shape[1]), dtype=np.result_type(rhs2.dtype, fac.dtype))
-        full[: self.n_v] = rhs2
+        full[: rhs2.shape[0]] = rhs2
         t0 = time.perf_counter()
         sol = fac.solve(full, refine_tol, transposed)
         while fac.last_unrefined and isinstance(fac, PardisoFactor):
@@ -293,7 +303,7 @@ class SaddlePointSolver:
         self.stats.solves += rhs2.shape[1]
         if fac.last_unrefined:
             self._report_unrefined(form, q, fac)
-        x = sol[: self.n_v]
+        x = sol if full_solution else sol[: self.n_v]
         return x[:, 0] if vec else x
 
     def _accurate_refactor(self, form: str, q: complex, fac):
@@ -344,9 +354,16 @@ class SaddlePointSolver:
 
         ``transpose=True`` solves ``[[Aᵀ − KᵀBᵀ + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``;
         ``transpose=False`` solves ``[[A − BK + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``.
-        The result lies in ``ker Gᵀ``.  ``refine_tol`` is the relative residual each sparse
-        solve is refined to (default :data:`~descriptorlqr.linalg.backends.REFINE_TOL`); the
-        eigenvalue searches ask for less than the Riccati iterations.
+        The result lies in ``ker Gᵀ``.  ``refine_tol`` is the relative residual each solve is
+        refined to (default :data:`~descriptorlqr.linalg.backends.REFINE_TOL`); the eigenvalue
+        searches ask for less than the Riccati iterations.
+
+        With ``K`` the solve is the Sherman–Morrison–Woodbury formula on the factorisation without
+        ``K``, and its residual is computed with the closed-loop matrix itself: where the matrix
+        without ``K`` is (nearly) singular, as at ``q = −λ`` for an eigenvalue ``λ`` that ``K``
+        moves, the formula cancels and the solution is wrong while the factorisation is not.  Such
+        columns are refined with the same formula; if that does not reach ``refine_tol``,
+        :class:`~descriptorlqr.errors.ShiftError` is raised (the caller moves the shift).
         """
         form = "T" if transpose else "N"
         if K is None:
@@ -359,14 +376,62 @@ class SaddlePointSolver:
         rhs2 = np.asarray(rhs).reshape(self.n_v, -1)
         key = self._smw_key(form, q, U, V, refine_tol)
         if key in self._smw:
-            x2 = self._raw_solve(form, q, rhs2, refine_tol)
+            x = self._raw_solve(form, q, rhs2, refine_tol, full_solution=True)
         else:  # a new feedback (every RADI step): one block solve for the right-hand side and U
-            both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]), refine_tol)
-            x2 = both[:, : rhs2.shape[1]]
+            both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]), refine_tol,
+                                   full_solution=True)
+            x = both[:, : rhs2.shape[1]]
             self._store_smw(key, U, V, both[:, rhs2.shape[1]:])
+        x = self._smw_correct(key, V, x)
+        x = self._refine_smw(form, q, key, U, V, rhs2, x, refine_tol)
+        x = x[: self.n_v]
+        return x[:, 0] if vec else x
+
+    def _smw_correct(self, key, V, x: np.ndarray) -> np.ndarray:
+        """``F⁻¹ b`` (full vectors) to ``(F − U Vᵀ)⁻¹ b`` by the stored SMW factor."""
         Fu, small = self._smw[key]
-        x2 = x2 + Fu @ np.linalg.solve(small, V.T @ x2)
-        return x2[:, 0] if vec else x2
+        return x + Fu @ np.linalg.solve(small, V.T @ x[: self.n_v])
+
+    def _closed_loop_residual(self, form: str, q: complex, U, V, rhs: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``[rhs; 0] − [[A(ᵀ) + qM − U Vᵀ, G], [Gᵀ, 0]] x`` for full solutions ``x``."""
+        xv, xp = x[: self.n_v], x[self.n_v:]
+        Ax = self.A.T @ xv if form == "T" else self.A @ xv
+        top = rhs - (Ax + q * (self.M @ xv) + self.G @ xp - U @ (V.T @ xv))
+        return np.vstack([top, -(self.G.T @ xv)])
+
+    def _refine_smw(self, form, q, key, U, V, rhs, x, refine_tol):
+        """Refine SMW solutions to backward error ``refine_tol``, or raise :class:`ShiftError`.
+
+        The backward error ``‖r‖ / (‖F‖ ‖x‖ + ‖b‖)`` of each column (``F`` the closed-loop saddle
+        matrix, 1-norms of its blocks as its scale) is what a stable solve keeps at rounding level
+        whatever the conditioning of ``F``; a cancelling SMW formula does not.
+        """
+        tol = REFINE_TOL if refine_tol is None else refine_tol
+        if self._norms is None:
+            self._norms = tuple(float(spla.norm(m, 1)) if m.nnz else 0.0 for m in (self.A, self.M, self.G))
+        nA, nM, nG = self._norms
+        scale = nA + abs(q) * nM + 2 * nG + np.abs(U).sum(axis=0).max() * np.abs(V).sum(axis=1).max()
+        bnorm = np.linalg.norm(rhs, axis=0)
+
+        def backward_error(r, x):
+            return np.linalg.norm(r, axis=0) / np.maximum(scale * np.linalg.norm(x, axis=0) + bnorm,
+                                                          np.finfo(float).tiny)
+
+        for _ in range(REFINE_MAXITER):
+            r = self._closed_loop_residual(form, q, U, V, rhs, x)
+            bad = backward_error(r, x) > tol
+            if not bad.any():
+                return x
+            self.stats.smw_refinements += 1
+            dx = self._raw_solve(form, q, r[:, bad], refine_tol, full_solution=True)
+            x[:, bad] += self._smw_correct(key, V, dx)
+        eta = backward_error(self._closed_loop_residual(form, q, U, V, rhs, x), x)
+        if np.any(eta > tol):
+            self.stats.shift_errors += 1
+            raise ShiftError(f"the feedback solve at q={complex(q):.6g} stays at backward error {eta.max():.1e} "
+                             f"(tolerance {tol:.0e}) after {REFINE_MAXITER} refinement steps: the matrix without "
+                             "the feedback is nearly singular at this shift", shift=q)
+        return x
 
     @staticmethod
     def _smw_key(form, q, U, V, refine_tol):
@@ -377,9 +442,9 @@ class SaddlePointSolver:
 
     def _store_smw(self, key, U, V, Fu) -> None:
         form, q = key[:2]
-        small = np.eye(U.shape[1]) - V.T @ Fu
-        if np.linalg.cond(small) > 1e14:
-            raise SolverError(f"Sherman-Morrison-Woodbury capacitance matrix is singular at q={q}")
+        small = np.eye(U.shape[1]) - V.T @ Fu[: self.n_v]
+        if not np.all(np.isfinite(small)) or np.linalg.cond(small) > 1e14:
+            raise ShiftError(f"Sherman-Morrison-Woodbury capacitance matrix is singular at q={complex(q):.6g}", shift=q)
         # keep only entries for the current feedback (one K at a time per shift)
         self._smw = {k: v for k, v in self._smw.items() if k[:2] != (form, q)}
         self._smw[key] = (Fu, small)
