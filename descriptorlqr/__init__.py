@@ -8,12 +8,12 @@ Public API (python-control style)::
 """
 
 from .compensator import LQGCompensator, ReducedCompensator, lqg, reduce_lqg
+from .equations.api import care, lqr
 from .equations.bernoulli import bernoulli, stabilize
 from .equations.dense import lqr_dense, verify
 from .equations.filter import lqe
 from .equations.lyapunov import lyap
-from .equations.riccati import care, lqr
-from .errors import ControlArgument, ControlDimension, ConvergenceError, SolverError, StabilityError
+from .errors import ControlArgument, ControlDimension, ConvergenceError, ShiftError, SolverError, StabilityError
 from .flows.model import VonKarmanModel, von_karman
 from .io import load_feedback, load_mtx, load_npz, save_feedback, save_mtx, save_npz
 from .spectrum import finite_eigs, unstable_eigenpairs
@@ -38,6 +38,7 @@ __all__ = [
     "ControlDimension",
     "ConvergenceError",
     "DescriptorSystem",
+    "ShiftError",
     "SolverError",
     "StabilityError",
     "VonKarmanModel",

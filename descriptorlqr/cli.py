@@ -34,9 +34,22 @@ def cmd_eigs(args) -> int:
     return 0
 
 
+def _writable(path: Path) -> Path:
+    """``path`` after checking that a file can be written there (before any long computation)."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a"):
+            pass
+    except OSError as exc:
+        raise OSError(f"cannot write the output file {path}: {exc.strerror or exc}") from None
+    return path
+
+
 def cmd_lqr(args) -> int:
     from .io import save_feedback
 
+    output = _writable(args.output)
     model = _model(args)
     t0 = time.perf_counter()
     extra = {"adi_tol": args.adi_tol} if args.method == "newton-adi" else {}
@@ -44,10 +57,11 @@ def cmd_lqr(args) -> int:
                         on_failure="warn", **extra)
     hist = res.history
     print(hist.table())
-    print(f"K0: {hist.K0_source}; final relative residual {hist.final_residual:.3e}; "
-          f"max Re(closed-loop eigenvalue) {res.E.real.max():.4f}; {time.perf_counter() - t0:.2f} s")
+    print(f"method {hist.method}; K0: {hist.K0_source}; certified relative residual {hist.certified_residual:.3e}; "
+          f"max Re(closed-loop eigenvalue) {res.E.real.max():.4f} ({hist.closed_loop['method']}); "
+          f"{time.perf_counter() - t0:.2f} s")
     print("time per phase: " + ", ".join(f"{k} {v:.2f} s" for k, v in hist.timings.items()))
-    path = save_feedback(res.K, args.output)
+    path = save_feedback(res.K, output)
     print(f"wrote K ({res.K.shape[0]} x {res.K.shape[1]}) to {path}")
     return 0 if hist.converged else 1
 
@@ -60,14 +74,18 @@ def cmd_demo(args) -> int:
 
 def cmd_simulate(args) -> int:
     from .closed_loop import decay_rate, shedding_frequency
-    from .flows.simulate import initial_perturbation, simulate
+    from .flows.simulate import convective_step_limit, initial_perturbation, simulate
     from .io import load_feedback
     from .plotting import plot_outputs, save
 
-    model = _model(args)
     K = load_feedback(args.K) if args.K else None
+    model = _model(args)
     if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
         raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
+    limit = convective_step_limit(model)
+    if args.dt > limit:
+        raise ValueError(f"--dt {args.dt:g} exceeds the step that resolves the convection on this mesh, about "
+                         f"{limit:.3g} (Courant number 2): choose a smaller --dt")
     z0 = initial_perturbation(model, amplitude=args.amplitude)
     res = simulate(model, K, T=args.T, dt=args.dt, z0=z0, progress=True,
                    checkpoint=Path(args.out) / "checkpoint.npz" if args.checkpoint else None)
@@ -119,7 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("lqr", help="compute the Riccati feedback K and write it as Matrix Market")
     common(p)
     p.add_argument("--lam", type=float, default=1.0, help="output weight lambda (default 1)")
-    p.add_argument("--method", default="newton-adi", choices=["newton-adi", "radi"], help="algorithm")
+    p.add_argument("--method", default="auto", choices=["auto", "newton-adi", "radi", "dense"],
+                   help="algorithm (default auto: dense for small systems, else RADI)")
     p.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual tolerance (default 1e-10)")
     p.add_argument("--adi-tol", default="quadratic", choices=["quadratic", "superlinear", "linear", "exact"],
                    help="Newton-ADI: inexact forcing rule with line search, or exact ADI (default quadratic)")
@@ -137,15 +156,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``descriptorlqr`` console script."""
+    """Entry point of the ``descriptorlqr`` console script.
+
+    Every error of a command (a bad argument, a file that cannot be read or written, a solver
+    that fails) is one line on stderr and exit code 2; a run that finishes unconverged is exit 1.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except (ValueError, RuntimeError) as exc:
-        print(f"descriptorlqr {args.command}: error: {exc}", file=sys.stderr)
+    except (ValueError, RuntimeError, TypeError, OSError, ArithmeticError) as exc:
+        if args.verbose:
+            logging.getLogger(__name__).exception("the command failed")
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"descriptorlqr {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 

@@ -98,8 +98,8 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
     method : str
         Riccati solver for both equations.
     """
+    from .equations.api import lqr
     from .equations.filter import lqe
-    from .equations.riccati import lqr
 
     K = lqr(sys, lam=lam, method=method, **kwargs).K
     L = lqe(sys, Bw=Bw, qw=qw, rv=rv, method=method, **kwargs).K

@@ -26,7 +26,20 @@ class ShiftError(SolverError):
 
 
 class StabilityError(ControlArgument):
-    """A feedback that was required to stabilise the system does not."""
+    """A feedback that was required to stabilise the system does not, or none can (not stabilisable).
+
+    Attributes
+    ----------
+    history : object or None
+        The history of the run that produced the feedback, where there is one.
+    result : object or None
+        The result that failed the check.
+    """
+
+    def __init__(self, message: str, history=None, result=None):
+        super().__init__(message)
+        self.history = history
+        self.result = result
 
 
 class ConvergenceError(RuntimeError):

@@ -7,7 +7,9 @@ for a feedback).  ``B`` may be stored dense (``n_v x n_r``) or sparse, ``C`` as 
 
 from __future__ import annotations
 
+import io
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -38,9 +40,74 @@ def save_mtx(sys: DescriptorSystem, prefix: str | os.PathLike) -> list[Path]:
     return paths
 
 
+_MM_FORMATS = ("coordinate", "array")
+_MM_FIELDS = {"real": 1, "double": 1, "integer": 1, "pattern": 0, "complex": 2}
+_MM_SYMMETRIES = ("general", "symmetric", "skew-symmetric", "hermitian")
+
+
+def _validate_mtx(path: Path, name: str) -> None:
+    """Check a Matrix Market file completely before :func:`scipy.io.mmread` sees it.
+
+    SciPy's reader crashes the interpreter (SIGSEGV) on a file cut inside a number and reads a
+    number cut short in the middle of a file (``2.0e``) as ``2.0``: every header field, the
+    count of entries, every index and every value is checked here, with numpy's parser.
+    """
+    def bad(why: str):
+        return ControlArgument(f"{path} is not a valid Matrix Market file ({name}): {why}")
+
+    try:
+        with open(path, "rb") as fh:
+            banner = fh.readline().decode("ascii", "replace").split()
+            lines = fh.read().decode("ascii", "replace").splitlines()
+    except OSError as exc:
+        raise ControlArgument(f"{path} could not be read ({name}): {exc}") from None
+    if len(banner) != 5 or banner[0].lower() != "%%matrixmarket" or banner[1].lower() != "matrix":
+        raise bad("the first line is not a '%%MatrixMarket matrix ...' banner")
+    fmt, field, symmetry = (b.lower() for b in banner[2:])
+    if fmt not in _MM_FORMATS or field not in _MM_FIELDS or symmetry not in _MM_SYMMETRIES:
+        raise bad(f"unknown format/field/symmetry {fmt!r} {field!r} {symmetry!r}")
+    body = [(i, ln) for i, ln in enumerate(lines, 2) if ln.strip() and not ln.lstrip().startswith("%")]
+    if not body:
+        raise bad("the size line is missing")
+    size_no, size = body[0]
+    try:
+        dims = [int(t) for t in size.split()]
+    except ValueError:
+        raise bad(f"line {size_no}: the size line {size.strip()!r} is not integers") from None
+    if len(dims) != (3 if fmt == "coordinate" else 2) or min(dims) < 0:
+        raise bad(f"line {size_no}: the size line {size.strip()!r} does not fit the {fmt} format")
+    rows, cols = dims[:2]
+    entries = body[1:]
+    if fmt == "coordinate":
+        expected, width = dims[2], 2 + _MM_FIELDS[field]
+    else:
+        expected = rows * cols if symmetry == "general" else (rows * (rows + 1) // 2 if symmetry != "skew-symmetric"
+                                                             else rows * (rows - 1) // 2)
+        width = _MM_FIELDS[field]
+    if len(entries) != expected:
+        raise bad(f"{len(entries)} entries where the size line announces {expected} (a truncated file?)")
+    if not entries:
+        return
+    text = "\n".join(ln for _, ln in entries)
+    try:
+        values = np.loadtxt(io.StringIO(text), dtype=float, ndmin=2)
+    except ValueError as exc:
+        raise bad(f"an entry is not a number ({exc})") from None
+    if values.shape[1] != width:
+        raise bad(f"entries have {values.shape[1]} fields, the {fmt} {field} format has {width}")
+    if not np.all(np.isfinite(values)):
+        raise bad("an entry is not finite (NaN or inf)")
+    if fmt == "coordinate":
+        idx = values[:, :2]
+        if np.any(idx != np.round(idx)) or np.any(idx[:, 0] < 1) or np.any(idx[:, 0] > rows) \
+                or np.any(idx[:, 1] < 1) or np.any(idx[:, 1] > cols):
+            raise bad(f"a row or column index is not an integer in 1..{rows} / 1..{cols}")
+
+
 def _read(path: Path, name: str):
     if not path.exists():
         raise FileNotFoundError(f"Matrix Market file for {name} not found: {path}")
+    _validate_mtx(path, name)
     try:
         return scipy.io.mmread(str(path))
     except (ValueError, OSError) as exc:
@@ -69,13 +136,29 @@ def save_feedback(K: np.ndarray, path: str | os.PathLike) -> Path:
 
 def load_feedback(path: str | os.PathLike) -> np.ndarray:
     """Read a feedback ``K`` written by :func:`save_feedback` (or NAVIER / M-M.E.S.S.)."""
-    mat = _read(Path(path), "K")
-    return mat.toarray() if sp.issparse(mat) else np.asarray(mat)
+    path = Path(path)
+    mat = _read(path, "K")
+    K = mat.toarray() if sp.issparse(mat) else np.asarray(mat)
+    if np.iscomplexobj(K):
+        raise ControlArgument(f"{path} holds a complex matrix: a feedback K is real")
+    return K.astype(float)
 
 
 def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
-    """Store the five matrices (and extra arrays) in one compressed ``.npz``."""
+    """Store the five matrices (and extra arrays) in one compressed ``.npz``; returns the path written.
+
+    ``numpy.savez_compressed`` appends ``.npz`` to a name without it; the returned path has it.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> save_npz(random_ode(5), tempfile.mkdtemp() + "/ode").suffix
+    '.npz'
+    """
     path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_name(path.name + ".npz")
     path.parent.mkdir(parents=True, exist_ok=True)
     data = {}
     for name in ("M", "A", "G"):
@@ -92,10 +175,22 @@ def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"npz file not found: {path}")
-    with np.load(path) as f:
-        missing = [k for k in ("M_data", "A_data", "G_data", "B", "C") if k not in f]
-        if missing:
-            raise ControlArgument(f"{path} lacks the arrays {missing}")
-        mats = [sp.csr_matrix((f[f"{n}_data"], f[f"{n}_indices"], f[f"{n}_indptr"]), shape=tuple(f[f"{n}_shape"]))
-                for n in ("M", "A", "G")]
-        return DescriptorSystem(*mats, f["B"], f["C"], **kwargs)
+    keys = [f"{n}_{part}" for n in ("M", "A", "G") for part in ("data", "indices", "indptr", "shape")] + ["B", "C"]
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            missing = [k for k in keys if k not in f]
+            if missing:
+                raise ControlArgument(f"{path} lacks the arrays {missing}: not a file written by save_npz")
+            arrays = {k: f[k] for k in keys}
+    except ControlArgument:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise ControlArgument(f"{path} is not a readable .npz file (truncated or corrupt?): {exc}") from None
+    mats = []
+    for n in ("M", "A", "G"):
+        try:
+            mats.append(sp.csr_matrix((arrays[f"{n}_data"], arrays[f"{n}_indices"], arrays[f"{n}_indptr"]),
+                                      shape=tuple(int(d) for d in arrays[f"{n}_shape"])))
+        except (TypeError, ValueError) as exc:
+            raise ControlArgument(f"{path}: the arrays of {n} do not form a sparse matrix: {exc}") from None
+    return DescriptorSystem(*mats, arrays["B"], arrays["C"], **kwargs)

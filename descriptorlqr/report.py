@@ -46,7 +46,7 @@ def run_demo(args) -> int:
 
     print(f"Newton–ADI, λ = {args.lam:g}:", flush=True)
     t0 = time.perf_counter()
-    res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, verbose=True)
+    res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, method="newton-adi", verbose=True)
     times["K"] = time.perf_counter() - t0
     hist = res.history
     lam_k0 = model.sys.eigs(k=args.k, sigma=0.5 + 3j, K=K0)
@@ -80,7 +80,8 @@ def run_demo(args) -> int:
         "paper_n_v": s["paper_n_v"], "paper_n_p": s["paper_n_p"],
         "unstable_eigenvalues": [[z.real, z.imag] for z in unstable],
         "newton_steps": len(hist.steps), "adi_steps": [st["adi_steps"] for st in hist.steps],
-        "final_residual": hist.final_residual, "K_norm": float(np.linalg.norm(res.K)),
+        "final_residual": hist.final_residual, "certified_residual": hist.certified_residual,
+        "K_norm": float(np.linalg.norm(res.K)),
         "K0_norm": float(np.linalg.norm(K0)), "closed_loop_max_real_K": float(res.E.real.max()),
         "shedding_omega": omega, "unstable_imag": im_unstable,
         "runs": {k: {**r.decay(), "decay_rate": decay_rate(r), "u_max": float(np.abs(r.u).max()),
@@ -154,7 +155,8 @@ def _report(n: dict, args, hist) -> str:
 | unstable finite eigenvalues | {unstable} |
 | Newton steps (Newton–ADI) | {n['newton_steps']} |
 | ADI steps per Newton step | {n['adi_steps']} |
-| final relative Riccati residual | {n['final_residual']:.2e} |
+| final relative Riccati residual (iteration) | {n['final_residual']:.2e} |
+| certified residual (recomputed from the factor) | {n['certified_residual']:.2e} |
 | ‖K0‖_F, ‖K‖_F | {n['K0_norm']:.4g}, {n['K_norm']:.4g} |
 | max Re of computed closed-loop eigenvalues (K) | {n['closed_loop_max_real_K']:.4f} |
 | shedding angular frequency (uncontrolled run) vs Im λ | {n['shedding_omega']:.3f} vs {n['unstable_imag']:.3f} |

@@ -1,4 +1,4 @@
-"""Finite eigenvalues of the index-2 pencil near the imaginary axis.
+"""Finite eigenvalues of the index-2 pencil: searches, complete unstable sets, closed-loop spectra.
 
 The pencil ``([[A, G], [Gᵀ, 0]], [[M, 0], [0, 0]])`` has ``n_v − n_p`` finite and ``2 n_p``
 infinite eigenvalues.  Shift-and-invert with the velocity-space operator
@@ -8,29 +8,55 @@ infinite eigenvalues.  Shift-and-invert with the velocity-space operator
 maps the finite eigenvalue ``λ`` to ``1/(λ − σ)`` and the infinite ones to ``0``.  Its range
 is ``ker Gᵀ`` and it vanishes on ``range(M⁻¹G)``, so the eigenvalue ``0`` is semisimple and
 ARPACK never returns spurious eigenvalues from the infinite part.
+
+Systems with at most :data:`DENSE_EIG_MAX_STATES` states (``n_v − n_p``) are analysed densely
+on the projected model, which gives every finite eigenvalue.  Larger ones are searched: by
+shift-and-invert at the origin, at the system's own ``search_shifts`` (a flow model knows where
+its shedding modes are) and at the caller's, each search widened while the farthest eigenvalue
+it found is still unstable, and by a rightmost-eigenvalue search on the operator ``Πᵀ M⁻¹ A``
+itself, which finds unstable eigenvalues far out in the right half-plane.
 """
 
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
+
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
-from .errors import ControlArgument, ConvergenceError
-from .linalg.backends import REFINE_TOL, openblas_single_thread
+from .errors import ControlArgument, ConvergenceError, SolverError
+from .linalg.backends import REFINE_TOL, openblas_all_threads, openblas_single_thread
 
-__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "DEFAULT_SHIFTS", "CHECK_SHIFTS"]
+__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
+           "ClosedLoopSpectrum", "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
 
-#: Shifts at which the unstable finite eigenvalues of the flow problems are looked for.
-DEFAULT_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
+log = logging.getLogger(__name__)
+
+#: Systems with at most this many states are analysed densely (all finite eigenvalues of the
+#: projected model).  Measured on one core of the benchmark machine: the eigenvalues of a dense
+#: matrix of order 900 take 0.9 s, of order 1500 2.2 s, of order 2000 4.1 s (8.5 s with
+#: eigenvectors); the level-0 flow model (893 states) is the largest system analysed densely.
+DENSE_EIG_MAX_STATES = 1000
+#: Closed-loop eigenvalues returned by the large-scale solvers (the rightmost found); small
+#: systems return all of them.
+CLOSED_LOOP_COUNT = 10
 #: Shifts of the closed-loop check after a Riccati solve when no ADI shifts are at hand.
-CHECK_SHIFTS = (0.0, 0.5 + 4j)
+CHECK_SHIFTS = (0.0,)
+#: Unstable eigenvalues per shift-and-invert search to begin with (doubled while the farthest
+#: one found is still unstable).
+SEARCH_COUNT = 12
+#: Rightmost eigenvalues sought by the search on ``Πᵀ M⁻¹ A`` and its restarts at most: it is
+#: cheap (solves with the mass matrix only, about 25 per restart) and converges where the
+#: unstable eigenvalues are extreme in the spectrum (on a random ODE with eight left at Re 0.3
+#: it needed 20 restarts, not 6); on the stiff flow operators it does not converge, and it stops.
+DETECTOR_COUNT, DETECTOR_RESTARTS = 6, 20
 #: ARPACK's Krylov dimension per wanted eigenvalue.  The 12 eigenvalues at each search shift
 #: (tolerance 1e-8) took 481-661 solves on level 1 and 525-656 on level 2 (Re 100-500) with
 #: ``ncv = 2k + 1``, 309-425 and 346-534 with ``ncv = 5k``, finding the same unstable pairs;
 #: a solve costs far more than ARPACK's dense work on ``n x ncv`` (level 6: 290 MB of vectors).
 NCV_PER_EIGENVALUE = 5
-
-
 def check_shifts(adi_shifts) -> tuple:
     """Closed-loop check shifts ``σ = −p`` from the real and the complex ADI shift ``p`` nearest 0.
 
@@ -118,13 +144,20 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     return (lam, V) if vectors else lam
 
 
-def eigs_near(sys, shifts=DEFAULT_SHIFTS, k: int = 12, *, K: np.ndarray | None = None,
+def eigs_near(sys, shifts=None, k: int = 12, *, K: np.ndarray | None = None,
               tol: float = 1e-10, transpose: bool = False) -> np.ndarray:
     """Finite eigenvalues nearest each shift (conjugates added), without duplicates.
 
+    ``shifts`` defaults to the system's ``search_shifts`` (the origin if it has none).
     ``transpose=True`` works on the transposed pencil (same eigenvalues), whose shifted
     factorisations are the ones the Riccati iterations cache.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_index2
+    >>> lam = eigs_near(random_index2(60, 10, unstable=[0.5]), shifts=[0.0], k=4)
     """
+    shifts = (sys.search_shifts or (0.0,)) if shifts is None else shifts
     k = min(k, sys.nstates - 3)
     lams = []
     for s in shifts:
@@ -133,38 +166,67 @@ def eigs_near(sys, shifts=DEFAULT_SHIFTS, k: int = 12, *, K: np.ndarray | None =
         if complex(s).imag != 0:
             lams.append(lam.conj())
     lam = np.concatenate(lams)
-    lam, _ = _unique(lam, np.zeros((1, lam.size)))
+    lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)
     return lam
 
 
-def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIFTS,
-                        k: int = 12, tol: float = 1e-8):
-    """All finite eigenvalues with positive real part that the shifts reach, with eigenvectors.
+def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8):
+    """All finite eigenvalues with positive real part, with right and left eigenvectors.
 
-    Each shift looks at its ``k`` nearest finite eigenvalues (ARPACK tolerance ``tol``); for
-    complex shifts the complex conjugate eigenpairs are added.  Each unstable eigenpair is then
-    polished by inverse iteration at the eigenvalue (one factorisation per side), which gives
-    eigenvectors to working accuracy for a fraction of the ARPACK solves a tight ``tol`` costs
-    (level 4: ARPACK at 1e-12 needed 1600 refined solves).  Returns ``(lam, H, W)`` with right
-    eigenvectors ``H`` and left eigenvectors ``W`` (velocity parts, ``Wᴴ A = λ Wᴴ M`` on
-    ``ker Gᵀ``), matched so that column ``i`` of both belongs to ``lam[i]``; ``lam`` is the
-    two-sided Rayleigh quotient.
+    Small systems (at most :data:`DENSE_EIG_MAX_STATES` states) are analysed densely on the
+    projected model: the set is complete.  Larger ones are searched (see the module docstring)
+    at the origin, the system's ``search_shifts`` and ``search_shifts``; each search returns its
+    ``k`` nearest eigenvalues (ARPACK tolerance ``tol``) and is repeated with twice as many while
+    the farthest of them is unstable, and every unstable eigenpair is polished by inverse
+    iteration next to the eigenvalue (one factorisation per side), which gives eigenvectors to
+    working accuracy for a fraction of the ARPACK solves a tight ``tol`` costs (level 4: ARPACK
+    at 1e-12 needed 1600 refined solves).  Whether the set is complete is checked on the closed
+    loop by :func:`~descriptorlqr.equations.bernoulli.bernoulli`.
+
+    Returns
+    -------
+    lam : ndarray
+        Eigenvalues (two-sided Rayleigh quotients), conjugate pairs adjacent.
+    H, W : ndarray
+        Right and left eigenvectors (velocity parts, in ``ker Gᵀ``), ``Wᴴ A = Λ Wᴴ M`` on
+        ``ker Gᵀ``, scaled so that ``diag(Wᴴ M H) = 1``; column ``i`` belongs to ``lam[i]``.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> lam, H, W = unstable_eigenpairs(random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1))
+    >>> np.round(lam, 6)
+    array([0.4+0.j, 0.1+2.j, 0.1-2.j])
     """
-    k = min(k, sys.nstates - 3)
+    if sys.nstates <= DENSE_EIG_MAX_STATES:
+        return _dense_unstable(sys)
+    shifts = _search_shifts(sys, search_shifts)
     lams, Hs, dists = [], [], []
     for s in shifts:
-        lam, V = finite_eigs(sys, k=k, sigma=s, K=K, vectors=True, tol=tol)
+        lam, V = _widening_search(sys, s, k, tol)
         for li, vi in ((lam, V), (lam.conj(), V.conj())) if complex(s).imag != 0 else ((lam, V),):
             lams.append(li)
             Hs.append(vi)
             dists.append(np.abs(li - (s if li is lam else np.conj(s))))
+    far, Vfar = rightmost_search(sys)
+    lams.append(far)
+    Hs.append(Vfar)
+    dists.append(np.full(far.size, np.inf))
     lam = np.concatenate(lams)
     H = np.concatenate(Hs, axis=1)
     dist = np.concatenate(dists)
+    return polish_unstable(sys, lam, H, dist)
+
+
+def polish_unstable(sys, lam: np.ndarray, H: np.ndarray, dist: np.ndarray | None = None):
+    """The unstable ones of the eigenpairs ``(lam, H)`` without duplicates, polished, with left eigenvectors.
+
+    Where one eigenvalue was seen from several shifts the copy nearest its shift (smallest
+    ``dist``) is kept: from the far ones it agrees only to about 1e-6.
+    """
+    dist = np.zeros(lam.size) if dist is None else dist
     sel = lam.real > 0
     lam, H, dist = lam[sel], H[:, sel], dist[sel]
-    # the same eigenvalue seen from several shifts agrees only to ~1e-6 from the far ones:
-    # keep the copy from the nearest shift (the most accurate one)
     order = np.argsort(dist)
     lam, H = _unique(lam[order], H[:, order], rtol=1e-4)
     lam, H = lam.astype(complex), H.astype(complex)
@@ -173,10 +235,155 @@ def unstable_eigenpairs(sys, *, K: np.ndarray | None = None, shifts=DEFAULT_SHIF
         if i > 0 and abs(li - np.conj(lam[i - 1])) <= 1e-6 * abs(li):  # the conjugate eigenpair
             lam[i], H[:, i], W[:, i] = np.conj(lam[i - 1]), H[:, i - 1].conj(), W[:, i - 1].conj()
             continue
-        H[:, i] = _inverse_iteration(sys, li, H[:, i], K, transpose=False)
-        W[:, i] = _left_eigenvector(sys, li, H[:, i], K)
-        lam[i] = _rayleigh_quotient(sys, H[:, i], W[:, i], K)
-    return lam, H, W
+        H[:, i] = _inverse_iteration(sys, li, H[:, i], None, transpose=False)
+        W[:, i] = _left_eigenvector(sys, li, H[:, i], None)
+        lam[i] = _rayleigh_quotient(sys, H[:, i], W[:, i], None)
+    # two rough copies of one eigenvalue (further apart than the tolerance) polish to the same one
+    keep = [i for i in range(lam.size) if all(abs(lam[i] - lam[j]) > 1e-8 * max(1.0, abs(lam[i])) for j in range(i))]
+    return lam[keep], H[:, keep], W[:, keep]
+
+
+def _search_shifts(sys, extra) -> list:
+    """The origin, the system's search shifts and ``extra``, without repeats (conjugates count as one)."""
+    out = []
+    for s in (0.0, *sys.search_shifts, *np.atleast_1d(np.asarray(extra, dtype=complex))):
+        s = complex(s)
+        s = complex(s.real, abs(s.imag))
+        if all(abs(s - t) > 1e-12 * max(1.0, abs(t)) for t in out):
+            out.append(s)
+    return [s.real if s.imag == 0 else s for s in out]
+
+
+def _widening_search(sys, sigma, k: int, tol: float):
+    """The ``k`` eigenpairs nearest ``sigma``, with ``k`` doubled while the farthest one is unstable."""
+    k = min(k, sys.nstates - 3)
+    while True:
+        lam, V = _eigs_avoiding_singular(sys, k, sigma, tol)
+        if lam.size == 0 or lam[np.argmax(np.abs(lam - sigma))].real <= 0 or k >= sys.nstates - 3:
+            return lam, V
+        k = min(2 * k, sys.nstates - 3)
+        log.info("all %d eigenvalues nearest %s are unstable: searching %d", lam.size, sigma, k)
+
+
+def _eigs_avoiding_singular(sys, k, sigma, tol, *, K=None, transpose=False):
+    """:func:`finite_eigs` at ``sigma``, moved a little if the shifted matrix is singular there."""
+    for attempt in range(4):
+        try:
+            return finite_eigs(sys, k=k, sigma=sigma, K=K, vectors=True, tol=tol, transpose=transpose)
+        except SolverError:  # an eigenvalue at the shift (or, with K, one that K moves)
+            if attempt == 3:
+                raise
+            sigma = sigma + 1e-3 * (1 + abs(sigma)) * (1 + 0.5j)
+            log.info("the shifted matrix is singular: search shift moved to %s", sigma)
+
+
+def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
+    """Converged eigenpairs of largest real part of ``Πᵀ M⁻¹ (A − BK)`` that lie right of the imaginary axis.
+
+    ARPACK (largest real part) on the forward operator, one mass saddle-point solve per step,
+    :data:`DETECTOR_RESTARTS` restarts at most; the eigenpairs it has converged when it stops are
+    returned if unstable (ARPACK's residual test makes them eigenpairs, wherever they are).
+    This catches unstable eigenvalues that are extreme in the spectrum (far from the origin and
+    from every shift) and costs little where it does not converge (stiff flow operators).
+    """
+    n = sys.n_v
+    k = min(k, sys.nstates - 2)
+    if k < 1:
+        return np.zeros(0, complex), np.zeros((n, 0), complex)
+
+    def matvec(x):
+        x = np.asarray(x).reshape(n)
+        y = sys.A @ x
+        if K is not None:
+            y = y - sys.B @ (K @ x)
+        return sys.saddle.solve_mass(y)
+
+    op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
+    v0 = sys.saddle.solve_mass(sys.M @ np.random.default_rng(1).standard_normal(n))
+    ncv = min(sys.nstates - 1, max(NCV_PER_EIGENVALUE * k, 20))
+    try:
+        with openblas_single_thread():
+            lam, V = spla.eigs(op, k=k, which="LR", v0=v0, ncv=ncv, tol=1e-10, maxiter=DETECTOR_RESTARTS)
+    except spla.ArpackNoConvergence as exc:
+        lam, V = exc.eigenvalues, exc.eigenvectors
+    lam, V = np.asarray(lam), np.asarray(V)
+    # the operator is 0 on range(M⁻¹G): rounding shows those n_p eigenvalues as ±1e-14
+    scale = np.abs(lam).max(initial=0.0)
+    keep = lam.real > 1e-10 * scale
+    return lam[keep], V[:, keep]
+
+
+def _dense_unstable(sys):
+    """Unstable eigenpairs of the projected model (all of them), lifted to velocities."""
+    with openblas_all_threads():
+        p = sys.projected()
+        lam, vl, vr = sla.eig(p.A, left=True, right=True)
+    sel = lam.real > 0
+    lam, vl, vr = lam[sel], vl[:, sel], vr[:, sel]
+    order = np.lexsort((-lam.imag, -lam.real))
+    lam, vl, vr = lam[order], vl[:, order], vr[:, order]
+    H, W = p.T @ vr, p.T @ vl
+    scale = np.sum(W.conj() * (sys.M @ H), axis=0)
+    if lam.size and np.any(np.abs(scale) < 1e-12 * np.linalg.norm(W, axis=0) * np.linalg.norm(sys.M @ H, axis=0)):
+        raise ConvergenceError(f"left and right eigenvectors of the unstable eigenvalues {np.round(lam, 6)} are "
+                               "M-orthogonal: a defective eigenvalue?")
+    return lam.astype(complex), H.astype(complex), (W / np.conj(scale)).astype(complex)
+
+
+@dataclass
+class ClosedLoopSpectrum:
+    """Closed-loop eigenvalues found by :func:`closed_loop_spectrum`.
+
+    Attributes
+    ----------
+    eigenvalues : ndarray
+        Sorted by decreasing real part, without duplicates: all finite ones for small systems,
+        the :data:`CLOSED_LOOP_COUNT` rightmost found for large ones.
+    unstable : ndarray
+        Those in the closed right half-plane (empty for a stabilising feedback).
+    method : str
+        ``'dense'`` (complete) or ``'search'``.
+    """
+
+    eigenvalues: np.ndarray
+    unstable: np.ndarray
+    method: str
+
+
+def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_LOOP_COUNT,
+                         transpose: bool = True) -> ClosedLoopSpectrum:
+    """Finite eigenvalues of ``A − BK`` on ``ker Gᵀ``, for the certificate of a feedback.
+
+    Small systems: every eigenvalue of the projected ``Â − B̂K̂``.  Large ones: shift-and-invert
+    at the origin, at the system's ``search_shifts`` and at ``shifts`` (the Riccati solvers give
+    the mirrored ADI shifts nearest the axis, whose transposed factorisations they have cached),
+    and the rightmost-eigenvalue search on ``Πᵀ M⁻¹ (A − BK)``, none of which depends on
+    flow-tuned numbers.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, unstable=[0.5], seed=0)
+    >>> spec = closed_loop_spectrum(sys, sys.lqr(lam=1.0).K)
+    >>> spec.unstable.size, spec.method
+    (0, 'dense')
+    """
+    if sys.nstates <= DENSE_EIG_MAX_STATES:
+        with openblas_all_threads():
+            p = sys.projected()
+            lam = sla.eigvals(p.A - p.B @ (K @ p.T))
+        lam = lam[np.lexsort((-lam.imag, -lam.real))]
+        return ClosedLoopSpectrum(lam, lam[lam.real >= 0], "dense")
+    found = []
+    for s in _search_shifts(sys, shifts):
+        k = min(SEARCH_COUNT, sys.nstates - 3)
+        lam, _ = _eigs_avoiding_singular(sys, k, s, 1e-8, K=K, transpose=transpose)
+        found.extend([lam, lam.conj()] if complex(s).imag else [lam])
+    far, _ = rightmost_search(sys, K)
+    found.extend([far, far.conj()])
+    lam = np.concatenate(found)
+    lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)
+    return ClosedLoopSpectrum(lam[:count], lam[lam.real >= 0], "search")
 
 
 #: Relative distance of the inverse-iteration shift from the eigenvalue: each step gains

@@ -1,111 +1,205 @@
-"""``DescriptorSystem``: the index-2 system ``M z' = A z + G p + B u, 0 = Gᵀ z, y = C z``."""
+"""``DescriptorSystem``: the index-2 system ``M z' = A z + G p + B u, 0 = Gᵀ z, y = C z`` (or an ODE)."""
 
 from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import ControlArgument, ControlDimension
+from .errors import ControlArgument, ControlDimension, SolverError
 from .linalg import projection
+from .linalg.backends import spd_factorize
 from .linalg.saddle import SaddlePointSolver
 
-__all__ = ["DescriptorSystem"]
+__all__ = ["DescriptorSystem", "ProjectedModel"]
+
+
+def _real(name: str, out):
+    """``out`` (an ndarray or sparse matrix) as real: a complex one with a non-zero imaginary part is refused."""
+    if np.iscomplexobj(out):
+        imag = out.imag
+        if (imag.nnz if sp.issparse(imag) else np.count_nonzero(imag)):
+            raise ControlArgument(f"{name} has complex entries: descriptor systems here are real")
+        out = out.real
+    return out
 
 
 def _as_sparse(name: str, mat) -> sp.csr_matrix:
+    """A real CSR copy of ``mat`` (the caller's arrays are never shared or modified)."""
     if mat is None:
         raise ControlArgument(f"{name} is required")
     try:
-        out = sp.csr_matrix(mat, dtype=float)
+        mat = mat if sp.issparse(mat) else np.asarray(mat)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real sparse matrix: {exc}") from None
+    mat = _real(name, mat)
+    try:
+        out = sp.csr_matrix(mat, dtype=float, copy=True)
     except (TypeError, ValueError) as exc:
         raise ControlArgument(f"{name} could not be converted to a real sparse matrix: {exc}") from None
     if out.ndim != 2:
         raise ControlDimension(f"{name} must be two-dimensional, got shape {out.shape}")
+    out.sum_duplicates()
     if not np.all(np.isfinite(out.data)):
         raise ControlArgument(f"{name} has non-finite entries (NaN or inf)")
     return out
 
 
-def _as_dense(name: str, mat, ndim: int = 2) -> np.ndarray:
-    if sp.issparse(mat):
-        mat = mat.toarray()
+def _as_dense(name: str, mat, n: int, rows: bool) -> np.ndarray:
+    """A real 2-D copy of ``mat``; a vector is one column (``rows``) or one row, with ``n`` entries."""
+    if mat is None:
+        raise ControlArgument(f"{name} is required")
     try:
-        out = np.array(mat, dtype=float)
+        out = mat.toarray() if sp.issparse(mat) else np.asarray(mat)
     except (TypeError, ValueError) as exc:
         raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
-    if out.ndim == 1 and ndim == 2:
-        out = out[:, None] if name == "B" else out[None, :]
-    if out.ndim != ndim:
-        raise ControlDimension(f"{name} must be {ndim}-dimensional, got shape {out.shape}")
+    out = _real(name, out)
+    try:
+        out = np.array(out, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
+    if out.ndim == 1:
+        out = out[:, None] if rows else out[None, :]
+    if out.ndim != 2:
+        raise ControlDimension(f"{name} must be two-dimensional, got shape {out.shape}")
+    if (out.shape[0] if rows else out.shape[1]) != n:
+        which = "rows" if rows else "columns"
+        raise ControlDimension(f"{name} must have {n} {which} (like M), got shape {out.shape}")
+    if out.size == 0:
+        what = "input (a column)" if rows else "output (a row)"
+        raise ControlDimension(f"{name} must have at least one {what}, got shape {out.shape}")
     if not np.all(np.isfinite(out)):
         raise ControlArgument(f"{name} has non-finite entries (NaN or inf)")
     return out
 
 
+@dataclass(frozen=True)
+class ProjectedModel:
+    """Dense model on an M-orthonormal basis ``T`` of ``ker Gᵀ``: ``ẋ = Â x + B̂ u``, ``y = Ĉ x``.
+
+    ``Â = TᵀAT``, ``B̂ = TᵀB``, ``Ĉ = CT``, ``TᵀMT = I``; a velocity ``z`` in ``ker Gᵀ`` has
+    coordinates ``x = TᵀM z`` and ``z = T x``; a feedback lifts as ``K = K̂ TᵀM``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    T: np.ndarray
+
+
 class DescriptorSystem:
-    """Sparse index-2 descriptor system of linearised incompressible flow.
+    """Sparse index-2 descriptor system of linearised incompressible flow, or a plain ODE.
 
     ``M z' = A z + G p + B u``, ``0 = Gᵀ z``, ``y = C z`` with ``z`` the velocity
-    (``n_v`` unknowns) and ``p`` the pressure (``n_p`` unknowns).
+    (``n_v`` unknowns) and ``p`` the pressure (``n_p`` unknowns).  With ``n_p = 0`` (``G`` with
+    no columns) it is the ODE ``M z' = A z + B u``.
 
     Parameters
     ----------
     M : sparse or array_like, (n_v, n_v)
-        Symmetric positive definite mass matrix.
+        Symmetric positive definite mass matrix (checked by the pivots of an ``L D Lᵀ``
+        factorisation, which the solvers reuse for their solves with ``M``).
     A : sparse or array_like, (n_v, n_v)
         System matrix.
     G : sparse or array_like, (n_v, n_p)
         Discrete gradient of full column rank (``Gᵀ z = 0`` is the discrete divergence).
     B : array_like, (n_v, n_r)
-        Input matrix.
+        Input matrix, at least one column.
     C : array_like, (n_a, n_v)
-        Output matrix.
+        Output matrix, at least one row.
     backend : {'auto', 'pardiso', 'superlu'}
         Sparse direct solver of the saddle-point layer.
     memory_budget : int, optional
-        Bytes of cached factorisations (see :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
+        Positive number of bytes of cached factorisations (see
+        :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
     check_rank : bool
         Check that ``G`` has full column rank (a dense QR, done only when ``n_p <= 2000``).
+    search_shifts : sequence of complex, optional
+        Where unstable eigenvalues of this system are expected (a flow model knows its
+        shedding frequencies); the large-scale eigenvalue searches look there besides their own
+        places (see :func:`~descriptorlqr.spectrum.unstable_eigenpairs`).
+
+    All matrices are copied: the system never shares or changes the caller's arrays.
 
     Raises
     ------
     ControlDimension
-        If the shapes do not fit.
+        If the shapes do not fit, or ``B`` / ``C`` are empty.
     ControlArgument
-        If an entry is not finite, ``M`` is not symmetric or ``G`` is rank deficient.
+        If an entry is complex or not finite, ``M`` is not symmetric positive definite, ``G``
+        is rank deficient, or ``backend`` / ``memory_budget`` are invalid.
+
+    Example
+    -------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> sys = DescriptorSystem(sp.eye(3), -np.eye(3), np.zeros((3, 0)), np.ones((3, 1)), np.ones((1, 3)))
+    >>> sys.nstates, sys.ninputs, sys.noutputs
+    (3, 1, 1)
     """
 
     def __init__(self, M, A, G, B, C, *, backend: str = "auto", memory_budget: int | None = None,
-                 check_rank: bool = True):
+                 check_rank: bool = True, search_shifts=()):
         self.M = _as_sparse("M", M)
         self.A = _as_sparse("A", A)
         self.G = _as_sparse("G", G)
-        self.B = _as_dense("B", B)
-        self.C = _as_dense("C", C)
         n_v = self.M.shape[0]
-        if self.M.shape != (n_v, n_v):
-            raise ControlDimension(f"M must be square, got shape {self.M.shape}")
+        if self.M.shape != (n_v, n_v) or n_v == 0:
+            raise ControlDimension(f"M must be square and non-empty, got shape {self.M.shape}")
         if self.A.shape != (n_v, n_v):
             raise ControlDimension(f"A must have the shape of M {self.M.shape}, got {self.A.shape}")
         if self.G.shape[0] != n_v:
             raise ControlDimension(f"G must have {n_v} rows (like M), got shape {self.G.shape}")
         if self.G.shape[1] >= n_v:
             raise ControlDimension(f"G must have fewer columns than rows (n_p < n_v), got shape {self.G.shape}")
-        if self.B.shape[0] != n_v:
-            raise ControlDimension(f"B must have {n_v} rows (like M), got shape {self.B.shape}")
-        if self.C.shape[1] != n_v:
-            raise ControlDimension(f"C must have {n_v} columns (like M), got shape {self.C.shape}")
+        self._B = _as_dense("B", B, n_v, rows=True)
+        self._C = _as_dense("C", C, n_v, rows=False)
+        if memory_budget is not None and not (isinstance(memory_budget, numbers.Real) and memory_budget > 0):
+            raise ControlArgument(f"memory_budget must be a positive number of bytes, got {memory_budget!r}")
         asym = abs(self.M - self.M.T).max() if self.M.nnz else 0.0
         scale = abs(self.M).max() if self.M.nnz else 1.0
         if asym > 1e-12 * scale:
             raise ControlArgument(f"M must be symmetric: max |M - Mᵀ| = {asym:.3e} (scale {scale:.3e})")
-        if np.any(self.M.diagonal() <= 0):
-            raise ControlArgument("M must be positive definite, but it has non-positive diagonal entries")
-        if check_rank and self.n_p <= 2000:
+        try:
+            mass_factor = spd_factorize(self.M)
+        except SolverError as exc:
+            raise ControlArgument(f"M must be symmetric positive definite, but {exc}") from None
+        if check_rank and 0 < self.n_p <= 2000:
             r = np.linalg.matrix_rank(self.G.toarray())
             if r < self.n_p:
                 raise ControlArgument(f"G must have full column rank {self.n_p}, but its rank is {r}")
-        self.saddle = SaddlePointSolver(self.M, self.A, self.G, backend=backend, memory_budget=memory_budget)
+        try:
+            self.search_shifts = tuple(complex(s) for s in np.atleast_1d(search_shifts))
+        except (TypeError, ValueError):
+            raise ControlArgument(f"search_shifts must be complex numbers, got {search_shifts!r}") from None
+        try:
+            self.saddle = SaddlePointSolver(self.M, self.A, self.G, backend=backend, memory_budget=memory_budget,
+                                            mass_factor=mass_factor)
+        except ValueError as exc:
+            raise ControlArgument(f"backend: {exc}") from None
+        self._projected = None
+
+    # -- inputs and outputs ---------------------------------------------------------------
+    @property
+    def B(self) -> np.ndarray:
+        """Input matrix ``(n_v, n_r)``; assigning validates it like the constructor."""
+        return self._B
+
+    @B.setter
+    def B(self, value) -> None:
+        self._B = _as_dense("B", value, self.n_v, rows=True)
+        self._projected = None
+
+    @property
+    def C(self) -> np.ndarray:
+        """Output matrix ``(n_a, n_v)``; assigning validates it like the constructor."""
+        return self._C
+
+    @C.setter
+    def C(self, value) -> None:
+        self._C = _as_dense("C", value, self.n_v, rows=False)
+        self._projected = None
 
     # -- sizes --------------------------------------------------------------------------
     @property
@@ -166,38 +260,51 @@ class DescriptorSystem:
         return finite_eigs(self, k=k, sigma=sigma, K=K, vectors=vectors)
 
     # -- dense projected model ----------------------------------------------------------
-    def to_statespace(self, max_states: int = 3000):
-        """Dense projected model on an M-orthonormal basis ``T`` of ``ker Gᵀ``.
-
-        Returns a ``control.StateSpace`` ``(TᵀAT, TᵀB, CT, 0)``; the basis is stored as
-        ``sys.basis`` on the returned object (``z = T x̂``, ``x̂ = TᵀM z``).
+    def projected(self, max_states: int = 3000) -> ProjectedModel:
+        """Dense projected model (cached) on an M-orthonormal basis ``T`` of ``ker Gᵀ``.
 
         Raises
         ------
         ControlDimension
-            If ``n_v − n_p`` exceeds ``max_states``.
+            If ``n_v − n_p`` exceeds ``max_states`` (it costs dense ``O(n_v³)`` work).
+
+        Example
+        -------
+        >>> from descriptorlqr.synthetic import random_index2
+        >>> random_index2(30, 5).projected().A.shape
+        (25, 25)
+        """
+        if self.nstates > max_states:
+            raise ControlDimension(
+                f"the dense projected model is for small systems: n_v - n_p = {self.nstates} > "
+                f"max_states = {max_states}"
+            )
+        if self._projected is None:
+            T = projection.mass_orthonormal_nullspace(self.M, self.G)
+            self._projected = ProjectedModel(T.T @ (self.A @ T), T.T @ self.B, self.C @ T, T)
+        return self._projected
+
+    def to_statespace(self, max_states: int = 3000):
+        """Dense projected model as a ``control.StateSpace`` ``(TᵀAT, TᵀB, CT, 0)``.
+
+        The basis is stored as ``sys.basis`` on the returned object (``z = T x̂``, ``x̂ = TᵀM z``);
+        see :meth:`projected`.
         """
         import control
 
-        if self.nstates > max_states:
-            raise ControlDimension(
-                f"to_statespace is for coarse models: n_v - n_p = {self.nstates} > max_states = {max_states}"
-            )
-        T = self.nullspace_basis()
-        ss = control.StateSpace(T.T @ (self.A @ T), T.T @ self.B, self.C @ T, np.zeros((self.noutputs, self.ninputs)))
-        ss.basis = T
+        p = self.projected(max_states)
+        ss = control.StateSpace(p.A, p.B, p.C, np.zeros((self.noutputs, self.ninputs)))
+        ss.basis = p.T
         return ss
 
     def nullspace_basis(self) -> np.ndarray:
-        """Dense M-orthonormal basis of ``ker Gᵀ`` (cached; coarse models only)."""
-        if getattr(self, "_basis", None) is None:
-            self._basis = projection.mass_orthonormal_nullspace(self.M, self.G)
-        return self._basis
+        """Dense M-orthonormal basis ``T`` of ``ker Gᵀ`` (cached; small systems only)."""
+        return self.projected().T
 
     # -- control (thin wrappers) ---------------------------------------------------------
     def lqr(self, lam: float = 1.0, **kwargs):
         """Riccati feedback; see :func:`descriptorlqr.lqr`."""
-        from .equations.riccati import lqr
+        from .equations.api import lqr
 
         return lqr(self, lam=lam, **kwargs)
 
@@ -215,7 +322,7 @@ class DescriptorSystem:
 
     def care(self, lam: float = 1.0, **kwargs):
         """Solve the projected GARE; see :func:`descriptorlqr.care`."""
-        from .equations.riccati import care
+        from .equations.api import care
 
         return care(self, lam=lam, **kwargs)
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConvergenceError, StabilityError
-from ..spectrum import unstable_eigenpairs
+from ..spectrum import DENSE_EIG_MAX_STATES, unstable_eigenpairs
 
 __all__ = ["BernoulliResult", "bernoulli", "stabilize", "sign_function", "bernoulli_sign"]
 
@@ -37,8 +37,19 @@ def sign_function(Z: np.ndarray, tol: float = 1e-13, maxiter: int = 100) -> np.n
     raise ConvergenceError(f"sign function iteration did not converge in {maxiter} steps")
 
 
+#: Newton steps at most that refine the sign-function solution of the small Bernoulli equation
+#: (each a small Lyapunov solve).  RADI needs ``R(X0) = λCᵀC`` exactly: on a 74-state Oseen
+#: model with an unstable eigenvalue at 0.006 the unrefined ``X0`` left ``‖R(X0) − λCᵀC‖`` at
+#: 7e-11 of ``‖λCᵀC‖``, and RADI's certified residual there.
+BERNOULLI_REFINEMENT_STEPS = 3
+
+
 def bernoulli_sign(A: np.ndarray, B: np.ndarray, E: np.ndarray | None = None) -> np.ndarray:
-    """Stabilising solution ``X`` of ``Aᴴ X E + Eᴴ X A − Eᴴ X B Bᴴ X E = 0`` (sign function)."""
+    """Stabilising solution ``X`` of ``Aᴴ X E + Eᴴ X A − Eᴴ X B Bᴴ X E = 0`` (sign function).
+
+    The sign-function solution is refined by Newton–Kleinman steps (at most
+    :data:`BERNOULLI_REFINEMENT_STEPS`, while the residual falls).
+    """
     A = np.asarray(A, dtype=complex)
     B = np.asarray(B, dtype=complex)
     n = A.shape[0]
@@ -51,11 +62,31 @@ def bernoulli_sign(A: np.ndarray, B: np.ndarray, E: np.ndarray | None = None) ->
     lhs = np.vstack([S[:n, n:], S[n:, n:] + np.eye(n)])
     rhs = -np.vstack([S[:n, :n] + np.eye(n), S[n:, :n]])
     Y = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-    Y = 0.5 * (Y + Y.conj().T)
+    Y = _refine_bernoulli(A_, B_, 0.5 * (Y + Y.conj().T))
     if E is None:
         return Y
     Ei = np.linalg.inv(E)
     return Ei.conj().T @ Y @ Ei
+
+
+def _refine_bernoulli(A: np.ndarray, B: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Newton–Kleinman steps on ``Aᴴ Y + Y A − Y B Bᴴ Y = 0`` from ``Y`` while the residual falls."""
+    import scipy.linalg as sla
+
+    def residual(Y):
+        K = B.conj().T @ Y
+        return np.linalg.norm(A.conj().T @ Y + Y @ A - K.conj().T @ K) / max(np.linalg.norm(K) ** 2, 1e-300)
+
+    best = residual(Y)
+    for _ in range(BERNOULLI_REFINEMENT_STEPS):
+        K = B.conj().T @ Y
+        Yn = sla.solve_continuous_lyapunov((A - B @ K).conj().T, -K.conj().T @ K)
+        Yn = 0.5 * (Yn + Yn.conj().T)
+        r = residual(Yn)
+        if not r < best:
+            break
+        Y, best = Yn, r
+    return Y
 
 
 @dataclass
@@ -98,16 +129,81 @@ class BernoulliResult:
         return Wr @ (U[:, keep] * np.sqrt(d[keep]))
 
 
-def bernoulli(sys, *, shifts=(0.5, 0.5 + 3j, 0.5 + 6j), k: int = 12) -> BernoulliResult:
-    """Solve (2.14) on the unstable eigenspace of ``sys`` and build ``K0``.
+#: A mode is unreachable when ``|wᴴ B| / (‖w‖ ‖B̂‖)`` (``w`` its left eigenvector, norms in the
+#: coordinates of ``ker Gᵀ``) is below this: no feedback can move it.
+UNREACHABLE_TOL = 1e-10
+#: Rounds of search → Bernoulli → closed-loop check at most (each round adds the unstable
+#: eigenvalues that the check of the last ``K0`` found).
+MAX_ROUNDS = 6
+
+
+def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
+    """Solve (2.14) on the unstable eigenspace of ``sys`` and build ``K0``; check that it stabilises.
 
     Parameters
     ----------
     sys : DescriptorSystem
-    shifts, k
-        Where to look for unstable eigenvalues (see :func:`~descriptorlqr.spectrum.unstable_eigenpairs`).
+    search_shifts : sequence of complex
+        Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``
+        (large systems; small ones are analysed densely, see
+        :func:`~descriptorlqr.spectrum.unstable_eigenpairs`).
+    k : int
+        Eigenvalues per shift-and-invert search to begin with.
+
+    Raises
+    ------
+    StabilityError
+        If an unstable eigenvalue cannot be reached from ``B`` (the system is not stabilisable),
+        or ``K0`` leaves an unstable closed-loop eigenvalue that no search round removes.
+
+    Notes
+    -----
+    On large systems the closed loop with ``K0`` is searched for rightmost eigenvalues (see
+    :func:`~descriptorlqr.spectrum.rightmost_search`); unstable ones that the first search
+    missed are added and ``K0`` recomputed, up to :data:`MAX_ROUNDS` times.  The right
+    eigenvector of such an eigenvalue is the same for the open and the closed loop (``K0``
+    acts only on the found left eigenspace), so it is polished on the open loop.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> b = bernoulli(random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1))
+    >>> b.eigenvalues.size, b.K0.shape
+    (3, (2, 30))
     """
-    lam, H, W = unstable_eigenpairs(sys, shifts=shifts, k=k)
+    from ..spectrum import polish_unstable, rightmost_search
+
+    lam, H, W = unstable_eigenpairs(sys, search_shifts=search_shifts, k=k)
+    for _ in range(MAX_ROUNDS):
+        result = _bernoulli_feedback(sys, lam, H, W)
+        if lam.size == 0 or sys.nstates <= DENSE_EIG_MAX_STATES:  # dense: the set is complete
+            return result
+        # the searches at the shifts saw their discs; what K0 leaves unstable elsewhere is now extreme
+        missed, _ = rightmost_search(sys, result.K0)
+        if missed.size == 0:
+            return result
+        if all(np.min(np.abs(lam - z)) <= 1e-6 * abs(z) for z in missed):
+            raise StabilityError(f"K0 from the Bernoulli equation leaves the unstable closed-loop eigenvalues "
+                                 f"{np.round(missed, 6)}: the system is not stabilisable by this input")
+        log.info("the closed loop with K0 has unstable eigenvalues %s the search missed: adding them", missed)
+        Hm = np.column_stack([_right_eigenvector(sys, z) for z in missed])
+        lam, H, W = polish_unstable(sys, np.concatenate([lam, missed, missed.conj()]),
+                                    np.hstack([H, Hm, Hm.conj()]))
+    raise StabilityError(f"after {MAX_ROUNDS} rounds of search and Bernoulli feedback the closed loop still has "
+                         f"unstable eigenvalues {np.round(missed, 6)}")
+
+
+def _right_eigenvector(sys, z: complex) -> np.ndarray:
+    """Right eigenvector of the open loop at the eigenvalue ``z`` (an eigenvalue the search missed)."""
+    from ..spectrum import _inverse_iteration
+
+    rng = np.random.default_rng(0)
+    x = sys.saddle.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(complex)
+    return _inverse_iteration(sys, z, x, None, transpose=False, steps=4)
+
+
+def _bernoulli_feedback(sys, lam, H, W) -> BernoulliResult:
+    """``K0`` from the eigenpairs ``(lam, H, W)``; raises :class:`StabilityError` for an unreachable mode."""
     n_v, n_r = sys.n_v, sys.ninputs
     if lam.size == 0:
         z = np.zeros((0, 0))
@@ -118,8 +214,7 @@ def bernoulli(sys, *, shifts=(0.5, 0.5 + 3j, 0.5 + 6j), k: int = 12) -> Bernoull
                                f"(cond(Wᴴ M H) = {np.linalg.cond(Mt):.1e}); eigenvalues found: {np.round(lam, 6)}")
     At = W.conj().T @ (sys.A @ H)
     Bt = W.conj().T @ sys.B
-    if np.linalg.matrix_rank(Bt) == 0:
-        raise StabilityError("the unstable eigenvalues are not controllable from B (Wᴴ B = 0)")
+    check_reachable(sys, lam, W)
     X0 = bernoulli_sign(At, Bt, Mt)
     K0c = Bt.conj().T @ X0 @ (W.conj().T @ sys.M)
     imag = np.abs(K0c.imag).max() / max(np.abs(K0c.real).max(), 1e-300)
@@ -129,6 +224,39 @@ def bernoulli(sys, *, shifts=(0.5, 0.5 + 3j, 0.5 + 6j), k: int = 12) -> Bernoull
     return BernoulliResult(lam, H, W, Mt, At, Bt, X0, np.ascontiguousarray(K0c.real))
 
 
+def check_reachable(sys, lam: np.ndarray, W: np.ndarray) -> None:
+    """PBH test on each group of equal unstable eigenvalues ``lam``: ``rank Wᴴ B`` must be the group size.
+
+    ``W`` holds the left eigenvectors (velocity parts).  Raises
+    :class:`~descriptorlqr.errors.StabilityError` naming the first eigenvalue that fails.
+    """
+    if lam.size == 0:
+        return
+    Bt = W.conj().T @ sys.B
+    Bhat = np.sqrt(max(np.linalg.eigvalsh(sys.B.T @ sys.saddle.solve_mass(sys.B)).max(), 0.0))  # ‖TᵀB‖₂
+    wnorm = np.sqrt(np.abs(np.sum(W.conj() * (sys.M @ W), axis=0)))
+    rows = Bt / (wnorm[:, None] * max(Bhat, np.finfo(float).tiny))
+    done = np.zeros(lam.size, bool)
+    for i, z in enumerate(lam):
+        if done[i]:
+            continue
+        group = np.abs(lam - z) <= 1e-8 * max(1.0, abs(z))
+        done |= group
+        s = np.linalg.svd(rows[group], compute_uv=False)
+        if s.size < group.sum() or s.min() < UNREACHABLE_TOL:
+            raise StabilityError(f"the unstable eigenvalue {z:.6g} cannot be reached from B (|wᴴB|/(|w| |B|) = "
+                                 f"{s.min() if s.size else 0.0:.1e}): the system is not stabilisable")
+
+
 def stabilize(sys, **kwargs) -> np.ndarray:
-    """Initial stabilising feedback ``K0`` (zero if ``sys`` has no unstable finite eigenvalue)."""
+    """Initial stabilising feedback ``K0`` (zero if ``sys`` has no unstable finite eigenvalue).
+
+    Keyword arguments go to :func:`bernoulli`.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> stabilize(random_ode(30, unstable=[0.4], seed=1)).shape
+    (2, 30)
+    """
     return bernoulli(sys, **kwargs).K0

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-__all__ = ["lqr_dense", "lyap_dense", "verify", "Verification"]
+__all__ = ["lqr_dense", "lyap_dense", "verify", "Verification", "dense_riccati"]
 
 
 def _slycot_method() -> str | None:
@@ -95,3 +95,77 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
         Kd, _, _ = lqr_dense(sys, lam)
         err = float(np.linalg.norm(K - Kd) / np.linalg.norm(Kd))
     return Verification(residual, E, bool(np.all(E.real < 0)), err)
+
+
+#: Newton–Kleinman steps at most that refine the Schur-method solution of the dense CARE (each
+#: one dense Lyapunov solve): ``control.care`` alone left relative residuals of 6e-9 on a 74-state
+#: Oseen model and 3e-6 on a 60-state random ODE, two or three steps bring them to 1e-15 and 1e-8.
+DENSE_REFINEMENT_STEPS = 4
+
+
+def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str = "raise"):
+    """LQR of the projected dense model, certified like the large-scale methods.
+
+    ``control.care`` (the Schur method of slycot) gives the stabilising ``X̂`` of
+    ``ÂᵀX̂ + X̂Â − X̂B̂B̂ᵀX̂ + λĈᵀĈ = 0``, refined by Newton–Kleinman steps (at most
+    :data:`DENSE_REFINEMENT_STEPS`, while the residual falls); then ``K = B̂ᵀX̂ TᵀM`` and the
+    velocity factor ``Z = T U diag(√w)`` from ``X̂ = U diag(w) Uᵀ`` (negative rounding-level
+    eigenvalues dropped).  ``method='dense'`` of :func:`~descriptorlqr.lqr`; ``method='auto'``
+    takes it for small systems.  An unstable mode that ``B`` cannot reach raises
+    :class:`~descriptorlqr.errors.StabilityError` first (the PBH test on the dense eigenvectors).
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> res = dense_riccati(random_ode(20, unstable=[0.5], seed=0))
+    >>> res.history.method, res.history.converged
+    ('dense', True)
+    """
+    import time
+
+    import control
+    import scipy.linalg as sla
+
+    from ..errors import ConvergenceError
+    from ..spectrum import unstable_eigenpairs
+    from .bernoulli import check_reachable
+    from .certify import finish_lqr
+    from .results import LQRHistory
+
+    t0 = time.perf_counter()
+    lam_u, _, W = unstable_eigenpairs(sys)
+    check_reachable(sys, lam_u, W)
+    p = sys.projected()
+    A, B = p.A, p.B
+    Q = lam * (p.C.T @ p.C)
+    Q = 0.5 * (Q + Q.T)
+    try:
+        X, _, _ = control.care(A.copy(), B.copy(), Q, np.eye(sys.ninputs), method=_slycot_method())
+    except (ValueError, ArithmeticError, control.ControlArgument) as exc:
+        msg = " ".join(str(exc).split())
+        raise ConvergenceError(f"the dense CARE solver failed on the projected model: {msg}") from None
+
+    def residual(X):
+        R = Q + A.T @ X + X @ A - X @ B @ B.T @ X
+        return float(np.linalg.norm(R, 2) / max(np.linalg.norm(Q, 2), np.finfo(float).tiny))
+
+    X = 0.5 * (np.asarray(X) + np.asarray(X).T)
+    best = residual(X)
+    for _ in range(DENSE_REFINEMENT_STEPS):
+        Kh = B.T @ X
+        Xn = sla.solve_continuous_lyapunov((A - B @ Kh).T, -(Q + Kh.T @ Kh))
+        Xn = 0.5 * (Xn + Xn.T)
+        r = residual(Xn)
+        if not r < best:
+            break
+        X, best = Xn, r
+    w, U = np.linalg.eigh(X)
+    keep = w > 0
+    Z = p.T @ (U[:, keep] * np.sqrt(w[keep]))
+    K = (B.T @ X) @ (sys.M @ p.T).T
+    hist = LQRHistory(method="dense", K0_source="none", converged=True, open_loop_unstable=lam_u)
+    hist.timings["dense"] = time.perf_counter() - t0
+    hist.steps.append({"residual": best, "kchange": float("nan"), "adi_steps": 0, "adi_residual": float("nan"),
+                       "adi_converged": True, "rank": Z.shape[1], "seconds": hist.timings["dense"], "shifts": 0})
+    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+    return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, what="dense CARE")

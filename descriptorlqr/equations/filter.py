@@ -13,25 +13,26 @@ Newton–ADI or RADI) applies unchanged.
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
-from ..errors import ControlArgument, ControlDimension
+from ..errors import ControlArgument
 
 __all__ = ["dual_system", "lqe"]
 
 
 def dual_system(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0):
     """The dual ``DescriptorSystem`` whose LQR feedback is ``(L √rv)ᵀ``."""
-    from ..system import DescriptorSystem
+    from ..system import DescriptorSystem, _as_dense
 
     for name, val in (("qw", qw), ("rv", rv)):
-        if not np.isscalar(val) or not np.isfinite(val) or val <= 0:
+        if isinstance(val, bool) or not isinstance(val, numbers.Real) or not np.isfinite(val) or val <= 0:
             raise ControlArgument(f"{name} must be a positive finite number, got {val!r}")
-    Bw = sys.B if Bw is None else np.asarray(Bw, dtype=float)
-    if Bw.ndim != 2 or Bw.shape[0] != sys.n_v:
-        raise ControlDimension(f"Bw must have shape (n_v, k) with n_v = {sys.n_v}, got {np.shape(Bw)}")
+    Bw = sys.B if Bw is None else _as_dense("Bw", Bw, sys.n_v, rows=True)
     return DescriptorSystem(sys.M, sys.A.T, sys.G, sys.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
-                            backend=sys.saddle.backend, memory_budget=sys.saddle.memory_budget, check_rank=False)
+                            backend=sys.saddle.backend, memory_budget=sys.saddle.memory_budget, check_rank=False,
+                            search_shifts=sys.search_shifts)
 
 
 def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
@@ -58,7 +59,8 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **k
 
     The returned tuple also has ``.history`` (that of the dual Riccati solve).
     """
-    from .riccati import LQRResult, lqr
+    from .api import lqr
+    from .results import LQRResult
 
     dual = dual_system(sys, Bw, qw, rv)
     Kd, P, E = res = lqr(dual, lam=1.0, **kwargs)

@@ -13,6 +13,7 @@ Lyapunov residual ``W_j W_jᵀ`` in factored form, which stops the iteration.
 from __future__ import annotations
 
 import logging
+import numbers
 import time
 from dataclasses import dataclass, field
 
@@ -74,7 +75,8 @@ class ADIResult:
 
 def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None, transpose: bool = True,
           tol: float = 1e-12, norm0: float | None = None, maxiter: int = 500, accumulate: np.ndarray | None = None,
-          ktol: float | None = None, renew_shifts: bool = False, keep_factor: bool = True, avoid=()) -> ADIResult:
+          ktol: float | None = None, renew_shifts: bool = False, keep_factor: bool = True, avoid=(),
+          sketch=None) -> ADIResult:
     """Run G-LRCF-ADI with cyclic ``shifts``.
 
     Parameters
@@ -101,6 +103,8 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     keep_factor : bool
         Keep ``Z`` (else ``result.Z`` is ``None``; ``result.recent`` always holds the last
         four blocks).  Newton–Kleinman needs only the accumulated ``K``.
+    sketch : ResidualSketch, optional
+        Gets every block of the factor (:class:`~descriptorlqr.equations.certify.ResidualSketch`).
     avoid : array_like
         Points where the matrix without ``K`` is singular; renewed shifts keep away from them,
         and a shift whose feedback solve fails (:class:`~descriptorlqr.errors.ShiftError`) is
@@ -160,6 +164,8 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             steps += 2
             i += 2  # the conjugate shift is adjacent and needs no solve of its own
         blocks.append(blk)
+        if sketch is not None:
+            sketch.add(blk)
         if not keep_factor and not renew_shifts and len(blocks) > 4:
             del blocks[0]
         res.shifts_used.append(complex(p))
@@ -208,35 +214,50 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     shifts : array_like or None
         ADI shifts; default Penzl shifts of the operator.
     tol : float
-        Relative residual tolerance.
+        Relative residual tolerance in (0, 1), met by the certified residual.
+    maxiter : int
+        ADI steps at most.
 
     Returns
     -------
     LowRankFactor
-        ``S`` with ``S.Z`` real; ``S.adi`` holds the :class:`ADIResult`.
+        ``S`` with ``S.Z`` real; ``S.adi`` holds the :class:`ADIResult` and ``S.certificate``
+        the :class:`~descriptorlqr.equations.certify.Certificate` (residual recomputed from ``Z``).
 
     Raises
     ------
     ConvergenceError
-        If the tolerance is not met in ``maxiter`` steps (``raise_on_failure``).
+        If the ADI or its certificate misses the tolerance (``raise_on_failure``).
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, seed=0)
+    >>> S = lyap(sys, sys.C.T)
+    >>> S.certificate.residual < 1e-12
+    True
     """
+    from ..errors import ControlArgument
+    from ..system import _as_dense
+    from .api import _feedback, _positive
+    from .certify import lyapunov_residual
     from .shifts import penzl_shifts
 
-    W = np.asarray(W, dtype=float)
-    if W.ndim == 1:
-        W = W[:, None]
-    if W.shape[0] != sys.n_v:
-        from ..errors import ControlDimension
-
-        raise ControlDimension(f"W must have {sys.n_v} rows, got shape {W.shape}")
+    W = _as_dense("W", W, sys.n_v, rows=True)
+    tol = _positive("tol", tol, below_one=True)
+    K = None if K is None else _feedback(sys, K, "K")
+    if isinstance(maxiter, bool) or not isinstance(maxiter, numbers.Integral) or maxiter < 1:
+        raise ControlArgument(f"maxiter must be an integer >= 1, got {maxiter!r}")
     Wp = sys.project_dual(W)
     if shifts is None:
         shifts = penzl_shifts(sys, K=K, transpose=transpose)
     out = lradi(sys, Wp, shifts, K=K, transpose=transpose, tol=tol, maxiter=maxiter)
-    if not out.converged and raise_on_failure:
-        raise ConvergenceError(
-            f"LR-ADI did not reach tol={tol:.1e} in {out.steps} steps (last residual {out.residuals[-1]:.2e})",
-            history=out, result=LowRankFactor(out.Z))
     S = LowRankFactor(out.Z)
     S.adi = out
+    S.certificate = lyapunov_residual(sys, out.Z, W, K=K, transpose=transpose)
+    cert = S.certificate
+    if raise_on_failure and not (out.converged and cert.residual <= max(tol, cert.floor)):
+        raise ConvergenceError(
+            f"LR-ADI did not reach tol={tol:.1e} in {out.steps} steps: iteration's residual "
+            f"{out.residuals[-1]:.2e}, certified residual {cert.residual:.2e}", history=out, result=S)
     return S

@@ -51,7 +51,7 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
          stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
-         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, avoid=()):
+         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, avoid=(), sketch=None):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -85,6 +85,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     factor_head : ndarray, (n_v, k), optional
         Columns the returned factor starts with (the Bernoulli factor ``Z0`` with
         ``X0 = Z0 Z0ᵀ``).
+    sketch : ResidualSketch, optional
+        Gets every block of the factor (:class:`~descriptorlqr.equations.certify.ResidualSketch`).
     avoid : array_like
         Points where ``Aᵀ + qM`` is singular (``−λ`` for the open-loop unstable eigenvalues ``λ``):
         renewed shifts are kept away from them (:func:`~descriptorlqr.equations.shifts.keep_away`).
@@ -142,8 +144,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s) * EVY
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
-            if keep_factor:
-                blocks.append(V @ _inv_chol_t(Yt))
+            _keep(blocks if keep_factor else None, sketch, V @ _inv_chol_t(Yt))
             recent.append(V)
             steps += 1
             i += 1
@@ -162,8 +163,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
-            if keep_factor:
-                blocks.append(VV @ _inv_chol_t(Yt))
+            _keep(blocks if keep_factor else None, sketch, VV @ _inv_chol_t(Yt))
             recent.append(VV)
             steps += 2
             i += 2
@@ -199,22 +199,28 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
 
     :class:`~descriptorlqr.errors.ShiftError` means that the matrix without the feedback is
     nearly singular at the shift; the shift and its conjugate partner are moved left by
-    :data:`~descriptorlqr.equations.shifts.SHIFT_CLEARANCE` of their modulus (up to
+    :data:`~descriptorlqr.equations.shifts.SHIFT_MOVE` of their modulus (up to
     :data:`MAX_SHIFT_MOVES` times) and the returned array holds the moved values.
     """
-    from .shifts import keep_away
+    from .shifts import move_left
 
     for _ in range(MAX_SHIFT_MOVES):
         try:
             return sys.saddle.solve(shifts[i], rhs, transpose=transpose, K=K, B=None if K is None else sys.B), shifts
         except ShiftError:
             s = shifts[i]
-            width = 2 if s.imag else 1
-            shifts = shifts.copy()
-            shifts[i:i + width] = keep_away(shifts[i:i + width], [s, np.conj(s)])
-            log.warning("the feedback solve at shift %.6g failed; shift moved to %.6g", s, shifts[i])
+            shifts = move_left(shifts, i)
+            log.warning("the feedback solve at shift %s failed; shift moved to %s", f"{s:.6g}", f"{shifts[i]:.6g}")
     raise ShiftError(f"the feedback solves failed at {MAX_SHIFT_MOVES} shifts moved left from {shifts[i]:.6g}",
                      shift=shifts[i])
+
+
+def _keep(blocks, sketch, block: np.ndarray) -> None:
+    """Hand a new factor block to the block list and the sketch (either may be ``None``)."""
+    if blocks is not None:
+        blocks.append(block)
+    if sketch is not None:
+        sketch.add(block)
 
 
 def _state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps) -> dict:

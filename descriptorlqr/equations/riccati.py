@@ -1,4 +1,4 @@
-"""Newton–Kleinman–ADI for the projected GARE (Algorithm 2) and the ``lqr`` / ``care`` API.
+"""Newton–Kleinman–ADI (Algorithm 2) and RADI drivers for the projected GARE.
 
 The GARE (2.10) in the velocity coordinates reads, on ``ker Gᵀ``,
 
@@ -8,7 +8,9 @@ Each Newton step solves the Lyapunov equation (2.11) with right-hand side factor
 ``Wᵀ = [√λ Cᵀ, Kᵀ]`` by LR-ADI on the saddle-point layer and accumulates the new ``K``
 directly.  The Riccati residual of the new iterate is exactly
 ``R(X_m) = L_m − ΔKᵀΔK`` (``L_m`` the ADI residual ``W_res W_resᵀ``, ``ΔK = K_m − K_{m−1}``),
-so its norm costs one small eigenvalue problem per step.
+so its norm costs one small eigenvalue problem per step.  Both drivers end in
+:func:`~descriptorlqr.equations.certify.finish_lqr`, which recomputes the residual from the
+returned factor and checks the closed loop; :func:`descriptorlqr.lqr` is the entry point.
 """
 
 from __future__ import annotations
@@ -16,96 +18,23 @@ from __future__ import annotations
 import json
 import logging
 import time
-import warnings
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ControlArgument, ControlDimension, ConvergenceError, StabilityError
-from ..linalg.backends import openblas_single_thread, resolve_backend
-from ..linalg.lowrank import LowRankFactor, factored_norm
-from ..spectrum import DEFAULT_SHIFTS, check_shifts, eigs_near
+from ..errors import ControlArgument, StabilityError
+from ..linalg.lowrank import factored_norm
+from ..spectrum import check_shifts, closed_loop_spectrum
 from .bernoulli import bernoulli
+from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
 from .lyapunov import lradi
+from .results import LQRHistory, LQRResult
 from .shifts import keep_away, normalize_shifts, penzl_shifts, projection_shifts
 
-__all__ = ["lqr", "care", "newton_adi", "radi_lqr", "NewtonHistory", "LQRResult"]
+__all__ = ["newton_adi", "radi_lqr", "FORCING"]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class NewtonHistory:
-    """Evidence of a Newton–ADI run.
-
-    Attributes
-    ----------
-    steps : list of dict
-        Per Newton step: ``residual`` (relative, ‖R(X)‖₂/‖λCᵀC‖₂), ``kchange``
-        (‖K_m − K_{m−1}‖_F/‖K_m‖_F), ``adi_steps``, ``adi_residual``, ``rank``, ``seconds``.
-    K0_source : str
-        ``'zero'`` (stable open loop), ``'bernoulli'`` (computed automatically) or ``'user'``.
-    open_loop_unstable : ndarray
-        Unstable finite eigenvalues found when ``K0`` was computed automatically.
-    shifts : ndarray
-        ADI shifts used.
-    timings : dict
-        Seconds per phase (``initial_feedback``, ``shifts``, ``newton``, ``closed_loop``).
-    solver : dict
-        Factor-cache statistics of the saddle-point layer.
-    converged : bool
-    shift_memory : dict
-        Bytes of one real factorisation, the cache budget and the number of shifts chosen to fit it.
-    """
-
-    steps: list = field(default_factory=list)
-    K0_source: str = "zero"
-    open_loop_unstable: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
-    shifts: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
-    timings: dict = field(default_factory=dict)
-    solver: dict = field(default_factory=dict)
-    converged: bool = False
-    shift_memory: dict = field(default_factory=dict)
-
-    @property
-    def residuals(self) -> list[float]:
-        """Relative Riccati residual after each Newton step."""
-        return [s["residual"] for s in self.steps]
-
-    @property
-    def final_residual(self) -> float:
-        return self.steps[-1]["residual"] if self.steps else float("nan")
-
-    def table(self) -> str:
-        """The convergence table as text."""
-        lines = [" step   rel. residual   rel. K change   ADI steps   rank   time [s]"]
-        for i, s in enumerate(self.steps, 1):
-            lines.append(f"{i:5d}   {s['residual']:13.3e}   {s['kchange']:13.3e}   {s['adi_steps']:9d}   "
-                         f"{s['rank']:4d}   {s['seconds']:8.2f}")
-        return "\n".join(lines)
-
-
-class LQRResult(tuple):
-    """``(K, S, E)`` like ``control.lqr``, with ``.K``, ``.S``, ``.E`` and ``.history``."""
-
-    def __new__(cls, K, S, E, history):
-        obj = super().__new__(cls, (K, S, E))
-        obj.K, obj.S, obj.E, obj.history = K, S, E, history
-        return obj
-
-
-def _check_inputs(sys, lam, K0):
-    if not np.isscalar(lam) or not np.isfinite(lam) or lam <= 0:
-        raise ControlArgument(f"lam must be a positive finite number, got {lam!r}")
-    if K0 is not None:
-        K0 = np.asarray(K0, dtype=float)
-        if K0.shape != (sys.ninputs, sys.n_v):
-            raise ControlDimension(f"K0 must have shape (n_r, n_v) = {(sys.ninputs, sys.n_v)}, got {K0.shape}")
-        if not np.all(np.isfinite(K0)):
-            raise ControlArgument("K0 has non-finite entries")
-    return K0
 
 
 def _progress(msg: str, verbose: bool) -> None:
@@ -114,12 +43,12 @@ def _progress(msg: str, verbose: bool) -> None:
         print(msg, flush=True)
 
 
-def _initial_feedback(sys, K0, eig_shifts, verbose, hist):
+def _initial_feedback(sys, K0, search_shifts, verbose, hist):
     """``K0`` as given (checked to stabilise), or zero / Bernoulli; records the choice in ``hist``."""
     t0 = time.perf_counter()
     bern = None
     if K0 is None:
-        bern = bernoulli(sys, shifts=eig_shifts)
+        bern = bernoulli(sys, search_shifts=search_shifts)
         K = bern.K0
         hist.open_loop_unstable = bern.eigenvalues
         hist.K0_source = "bernoulli" if bern.eigenvalues.size else "zero"
@@ -129,31 +58,12 @@ def _initial_feedback(sys, K0, eig_shifts, verbose, hist):
     else:
         K = sys.project_dual(K0.T).T  # only the Leray part of K0 acts on ker Gᵀ
         hist.K0_source = "user"
-        unstable = eigs_near(sys, eig_shifts, K=K, tol=1e-8)  # the signs of the real parts are what counts
-        unstable = unstable[unstable.real > 0]
-        if unstable.size:
-            raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues {np.round(unstable, 6)} "
-                                 "have positive real part")
+        spec = closed_loop_spectrum(sys, K, shifts=search_shifts)
+        if spec.unstable.size:
+            raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues "
+                                 f"{np.round(spec.unstable, 6)} have non-negative real part")
     hist.timings["initial_feedback"] = time.perf_counter() - t0
     return K, bern
-
-
-def _finish(sys, K, S, hist, tol, on_failure, what):
-    t0 = time.perf_counter()
-    E = eigs_near(sys, check_shifts(hist.shifts), k=10, K=K, tol=1e-8, transpose=True)
-    hist.timings["closed_loop"] = time.perf_counter() - t0
-    hist.solver = sys.saddle.stats.as_dict()
-    result = LQRResult(K, S, E, hist)
-    if not hist.converged:
-        count = hist.steps[-1]["adi_steps"] if what == "RADI" and hist.steps else len(hist.steps)
-        msg = (f"{what} did not converge in {count} steps: last relative residual "
-               f"{hist.final_residual:.3e} (tol {tol:.1e})")
-        if on_failure == "raise":
-            raise ConvergenceError(msg, history=hist, result=result)
-        warnings.warn(msg, RuntimeWarning, stacklevel=3)
-    if np.any(E.real >= 0):
-        raise StabilityError(f"computed K does not stabilise: closed-loop eigenvalues {E[E.real >= 0]}")
-    return result
 
 
 def _shift_setup(sys, K, shifts, num_shifts, hist):
@@ -198,43 +108,48 @@ def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
     return num
 
 
-def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10, maxiter: int = 3000,
-             shifts="penzl", num_shifts: int = 20, verbose: bool = False, on_failure: str = "raise",
-             eig_shifts=DEFAULT_SHIFTS, factor: bool = True, checkpoint=None) -> LQRResult:
-    """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); same interface as :func:`newton_adi`.
+def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, shifts="penzl",
+             num_shifts: int = 20, verbose: bool = False, on_failure: str = "raise", search_shifts=(),
+             factor: bool = True, checkpoint=None) -> LQRResult:
+    """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); arguments as in :func:`descriptorlqr.lqr`.
 
     ``shifts='penzl'`` cycles Penzl shifts (cached factorisations); ``'hamiltonian'`` renews
-    them from the projected Hamiltonian after each pass.  A user ``K0`` is not supported
-    (RADI needs ``R(X0) = λCᵀC``, which holds for ``K0 = 0`` and the Bernoulli feedback).
-    ``factor=False`` keeps only ``K`` (``S`` is ``None``): the factor is the largest array of
-    a large-level run.  A run whose residual stagnates stops early and is reported as not
-    converged (see ``stall_steps`` in :func:`~descriptorlqr.equations.radi.radi`).
-    ``checkpoint`` (a path, with ``factor=False``) saves ``K``, the residual factor and the
-    history every minute; an existing checkpoint for this system and ``lam`` is resumed,
-    skipping the initial feedback and the shifts (``K0_source = 'checkpoint'``).
+    them from the projected Hamiltonian after each pass.  RADI takes no user ``K0``: it needs
+    ``R(X0) = λCᵀC``, which holds for ``K0 = 0`` and the Bernoulli feedback.  ``maxiter``
+    counts RADI steps (a complex pair counts two).  ``factor=False`` keeps only ``K`` (``S`` is
+    ``None``): the factor is the largest array of a large-level run, and the certificate is
+    the estimate of :class:`~descriptorlqr.equations.certify.ResidualSketch`.  A run whose
+    residual stagnates stops early and is reported as not converged (see ``stall_steps`` in
+    :func:`~descriptorlqr.equations.radi.radi`).  ``checkpoint`` (a path, with ``factor=False``)
+    saves ``K``, the residual factor, the sketch and the history every minute; an existing
+    checkpoint for this system and ``lam`` is resumed, skipping the initial feedback and the
+    shifts (``K0_source = 'checkpoint'``).
     """
     from .radi import radi
 
-    if K0 is not None:
-        raise ControlArgument("method='radi' computes K0 itself (zero or Bernoulli); pass K0 to 'newton-adi'")
-    _check_inputs(sys, lam, None)
     if checkpoint is not None and factor:
         raise ControlArgument("a RADI checkpoint keeps K and the residual factor only: pass factor=False with it")
-    hist = NewtonHistory()
+    hist = LQRHistory(method="radi")
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
     state = _load_checkpoint(checkpoint, sys, lam, "radi")
+    sketch = None if factor else ResidualSketch(sys)
     bern = None
     if state is None:
-        K, bern = _initial_feedback(sys, None, eig_shifts, verbose, hist)
+        K, bern = _initial_feedback(sys, None, search_shifts, verbose, hist)
         p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
+        if sketch is not None:
+            sketch.add(bern.factor())
     else:
         K, p, mode = state["K"], state["shifts"], str(state["mode"])
         hist.K0_source, hist.shifts = "checkpoint", p
+        hist.open_loop_unstable = state["open_loop_unstable"]
+        sketch.restore(state)
         _progress(f"resuming RADI from {checkpoint} after {int(state['steps'])} steps "
                   f"(rel. residual {state['residuals'][-1]:.3e})", verbose)
 
     def save(st):
-        _save_checkpoint(checkpoint, "radi", lam, mode=mode, **st)
+        _save_checkpoint(checkpoint, "radi", lam, mode=mode, open_loop_unstable=hist.open_loop_unstable,
+                         **st, **sketch.state())
 
     t0 = time.perf_counter()
     last = [0, 1.0, 0.0]  # step, residual and time of the last report
@@ -248,23 +163,21 @@ def radi_lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float 
             _progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {now:.2f} s{eta}", True)
 
     head = bern.factor() if factor and bern is not None else None  # the Bernoulli part of the factor
-    K, Z, _, residuals, steps = radi(sys, Cp, K, p, tol=tol, maxiter=maxiter, keep_factor=factor, factor_head=head,
-                                     renew="hamiltonian" if mode == "hamiltonian" else None, progress=report,
-                                     avoid=_singular_shifts(hist),
+    K, Z, R, residuals, steps = radi(sys, Cp, K, p, tol=ITERATION_MARGIN * tol, maxiter=maxiter, keep_factor=factor,
+                                     factor_head=head, renew="hamiltonian" if mode == "hamiltonian" else None,
+                                     progress=report, avoid=_singular_shifts(hist), sketch=sketch,
                                      state=state, on_checkpoint=save if checkpoint is not None else None)
     hist.timings["radi"] = time.perf_counter() - t0
-    S = None
-    rank = 0
-    if factor:
-        S = LowRankFactor(Z)
-        rank = S.rank
+    rank = sum(b.shape[1] for b in Z) if factor else 0
     hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
-                       "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= tol, "rank": rank,
-                       "seconds": hist.timings["radi"], "shifts": len(p), "radi_residuals": residuals})
-    hist.converged = bool(residuals[-1] <= tol)
+                       "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,
+                       "rank": rank, "seconds": hist.timings["radi"], "shifts": len(p), "radi_residuals": residuals})
+    hist.converged = bool(residuals[-1] <= ITERATION_MARGIN * tol)
     _progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
               f"{hist.timings['radi']:.2f} s", verbose)
-    return _finish(sys, K, S, hist, tol, on_failure, "RADI")
+    recurrence = None if factor else SymmetricFactor(R, np.ones(R.shape[1]), sys.saddle.solve_plain_mass(R))
+    return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, sketch=sketch, recurrence=recurrence,
+                      check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="RADI")
 
 
 #: Inexact Newton forcing rules: ADI tolerance ``η_m ‖R(X_m)‖`` for Newton step ``m`` (1-based).
@@ -277,15 +190,21 @@ FORCING = {
 ARMIJO = 1e-4
 #: Shorter line-search steps count as failed (on level 6 a stalled ADI gave ξ ≈ 0).
 MIN_STEP = 1e-3
+#: Line-searched Newton steps stagnate when the residual has not fallen below this fraction of
+#: its value this many steps before; the run then continues with classical Kleinman steps.
+NEWTON_STALL_FACTOR, NEWTON_STALL_STEPS = 0.5, 3
 
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
                kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str = "quadratic",
                line_search: bool | None = None, adi_maxiter: int = 2000, adi_kchange_tol: float | None = None,
                shifts="penzl", num_shifts: int = 20, verbose: bool = False,
-               on_failure: str = "raise", eig_shifts=DEFAULT_SHIFTS, checkpoint=None,
+               on_failure: str = "raise", search_shifts=(), checkpoint=None,
                factor: bool = True) -> LQRResult:
     """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2), exact or inexact.
+
+    The arguments are checked by :func:`descriptorlqr.lqr`, the entry point; the ones only this
+    method takes are described here.
 
     Parameters
     ----------
@@ -298,7 +217,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     tol : float
         Stop when the relative residual ``‖R(X)‖₂ / ‖λCᵀC‖₂`` is below ``tol``.
     kchange_tol : float, optional
-        Alternatively stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's rule).
+        Also stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's rule); the
+        result counts as converged only if its certified residual meets ``tol`` as well.
     maxiter : int
         Newton steps at most.
     adi_tol : float or {'quadratic', 'superlinear', 'linear', 'exact'}
@@ -347,16 +267,13 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
 
     Notes
     -----
-    The returned factor ``S`` is the last ADI solution ``X̃``; when the last step length ``ξ``
-    (recorded per step as ``step_length``) is not 1, ``K`` is the line-searched
-    ``K_m + ξ (K̃ − K_m)`` and differs from ``Bᵀ X̃ M`` by ``(1 − ξ) ‖ΔK‖``.
+    The returned factor ``S`` is the last ADI solution ``X̃``, the one the certificate checks,
+    and ``K = Bᵀ X̃ M``; when the last step length ``ξ`` (recorded per step as ``step_length``) is
+    not 1 this differs from the line-searched iterate ``K_m + ξ (K̃ − K_m)`` by ``(1 − ξ) ‖ΔK‖``.
     """
-    K0 = _check_inputs(sys, lam, K0)
     resumed = _load_checkpoint(checkpoint, sys, lam, "newton")
     if resumed is not None:  # K0 is checked to stabilise: the last safe iterate of the stopped run
         K0, shifts = resumed["K_safe"], resumed["shifts"]
-    if on_failure not in ("raise", "warn"):
-        raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
     forcing = None
     choices = ["exact", *FORCING]
     if isinstance(adi_tol, str) and adi_tol == "exact":
@@ -368,8 +285,8 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     elif not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
         raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
     line_search = forcing is not None if line_search is None else bool(line_search)
-    hist = NewtonHistory()
-    K, _ = _initial_feedback(sys, K0, eig_shifts, verbose, hist)
+    hist = LQRHistory(method="newton-adi")
+    K, _ = _initial_feedback(sys, K0, search_shifts, verbose, hist)
     if resumed is not None:
         hist.K0_source = "checkpoint"
         hist.steps = json.loads(str(resumed["steps"]))
@@ -385,7 +302,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
 
     t0 = time.perf_counter()
-    Z = np.zeros((sys.n_v, 0))
+    Z, last_sketch, full_step = np.zeros((sys.n_v, 0)), None, None  # full_step: R(X̃) of the last ADI solution
     exact_tol = adi_tol if forcing is None else tol / 10
     # Exact full (classical Kleinman) steps from a stabilising K stabilise again; inexact or
     # line-searched ones need not.  Keep the last iterate reached by such a safe step.
@@ -402,12 +319,13 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         unknown = residual is None  # a user K0: exact first step
         step_tol = exact_tol if forcing is None or unknown else max(tol / 10, forcing(m, res) * res)
         for _attempt in range(2):
+            sketch = None if factor else ResidualSketch(sys)
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
                         ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor,
-                        avoid=_singular_shifts(hist))
+                        avoid=_singular_shifts(hist), sketch=sketch)
             ok = False
             if not adi.diverged:
-                xi, candidate, new_res, dK = _newton_update(sys, adi, K, residual, normC, tol, line_search)
+                xi, candidate, new_res, dK, full = _newton_update(sys, adi, K, residual, normC, tol, line_search)
                 ok = not adi.stalled and xi >= MIN_STEP and (
                     residual is None or new_res <= (1.0 - ARMIJO * xi) * res)
             if ok or step_tol <= exact_tol or (not at_safe and (adi.stalled or adi.diverged)):
@@ -437,7 +355,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         fallback = backtracked or (forcing is not None and not unknown and step_tol <= exact_tol)
         Knew = K + xi * dK
         kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
-        K, Z, residual, res = Knew, adi.Z, candidate, new_res
+        K, Z, residual, res, last_sketch, full_step = Knew, adi.Z, candidate, new_res, sketch, full
         rank = adi.steps * W.shape[1]
         at_safe = xi == 1.0 and step_tol <= exact_tol
         if at_safe:
@@ -459,16 +377,27 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
                              R_MinvU=residual.MinvU)
         if not np.isfinite(res):
             break
-        if res < tol or (kchange_tol is not None and kchange < kchange_tol):
+        if res < ITERATION_MARGIN * tol or (kchange_tol is not None and kchange < kchange_tol):
             hist.converged = True
             break
+        recent = hist.residuals[-NEWTON_STALL_STEPS - 1:]
+        if line_search and len(recent) > NEWTON_STALL_STEPS and res > NEWTON_STALL_FACTOR * recent[0]:
+            # damped steps that crawl (an unstable eigenvalue far out: step lengths 0.004): classical
+            # Kleinman steps from the last safe iterate converge, monotonically after the first
+            _progress(f"Newton {m:2d}: the line-searched steps stagnate (residual {res:.3e} after "
+                      f"{recent[0]:.3e} {NEWTON_STALL_STEPS} steps before); back to the last safe iterate for "
+                      "classical Kleinman steps", verbose)
+            line_search, forcing, backtracked = False, None, True
+            K, residual, res = safe_state
+            at_safe = True
         if mode == "projection":
             # start the next Newton step from the shifts of this step's last pass
             last = normalize_shifts(keep_away(projection_shifts(sys, adi.recent, K=K), _singular_shifts(hist)))
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
-    return _finish(sys, K, LowRankFactor(Z) if factor and Z is not None else None, hist, tol, on_failure,
-                   "Newton-ADI")
+    return finish_lqr(sys, K, Z if factor else None, hist, Cp=Cp, tol=tol, on_failure=on_failure,
+                      sketch=last_sketch, recurrence=full_step,
+                      check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="Newton-ADI")
 
 
 def _remaining(residuals: list[float], tol: float, seconds: float) -> str:
@@ -486,7 +415,7 @@ def _remaining(residuals: list[float], tol: float, seconds: float) -> str:
 
 
 def _newton_update(sys, adi, K, residual, normC, tol, search):
-    """Step length, factored new residual and its relative norm for the ADI solution ``adi``."""
+    """Step length, factored new residual, its relative norm, ``ΔK`` and the residual of the full step."""
     mass_solve = sys.saddle.solve_plain_mass
     dK = adi.K - K
     lyap_res = SymmetricFactor(adi.W, np.ones(adi.W.shape[1]), mass_solve(adi.W))
@@ -496,9 +425,10 @@ def _newton_update(sys, adi, K, residual, normC, tol, search):
     if search and residual is not None and new_res >= tol:
         xi, _, _ = line_search_step(residual, lyap_res, dK_sq)
         if xi != 1.0:
+            full = candidate
             candidate = SymmetricFactor.combine([(1.0 - xi, residual), (xi, lyap_res), (-xi**2, dK_sq)]).compressed()
-            return xi, candidate, candidate.norm() / normC, dK
-    return 1.0, candidate, new_res, dK
+            return xi, candidate, candidate.norm() / normC, dK, full
+    return 1.0, candidate, new_res, dK, candidate
 
 
 def _save_checkpoint(path, kind: str, lam: float, **arrays) -> None:
@@ -527,59 +457,3 @@ def _load_checkpoint(path, sys, lam, kind: str):
                               f"{str(data.get('kind'))!r}, K shape {None if K is None else K.shape}, "
                               f"lam {data.get('lam')}); expected a {kind!r} checkpoint")
     return data
-
-
-def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "newton-adi", tol: float = 1e-10,
-        maxiter: int = 30, shifts="penzl", backend: str | None = None, verbose: bool = False, **kwargs) -> LQRResult:
-    """Riccati feedback ``u = −K z`` of the index-2 system, in the style of ``control.lqr``.
-
-    Parameters
-    ----------
-    sys : DescriptorSystem
-    lam : float
-        Output weight ``λ > 0`` of the cost ``½∫ λ‖y‖² + ‖u‖² dt``.
-    K0 : ndarray, optional
-        Initial stabilising feedback (default: computed from the Bernoulli equation when the
-        open loop is unstable, see the history's ``K0_source``).
-    method : {'newton-adi', 'radi'}
-        Newton–Kleinman with LR-ADI (Algorithm 2 of the paper) or RADI.
-    tol : float
-        Relative Riccati residual tolerance.
-    maxiter : int
-        Newton steps at most.
-    shifts : {'penzl', 'projection'} or array_like
-        ADI shift strategy.
-    backend : {'auto', 'pardiso', 'superlu'}, optional
-        Switch the system's saddle-point backend before solving.
-    verbose : bool
-        Print a progress line per Newton step.
-    **kwargs
-        Passed to :func:`newton_adi` (``adi_tol``, ``kchange_tol``, ``on_failure``, ...).
-
-    Returns
-    -------
-    K : ndarray, (n_r, n_v)
-    S : LowRankFactor
-        ``X ≈ S.Z S.Zᵀ``.
-    E : ndarray
-        Closed-loop finite eigenvalues nearest the imaginary axis (all in the left half-plane).
-
-    The returned tuple also has ``.history`` (:class:`NewtonHistory`).
-    """
-    if backend is not None:
-
-        sys.saddle.backend = resolve_backend(backend, sys.n_v + sys.n_p)
-        sys.saddle.clear()
-    if method not in ("newton-adi", "radi"):
-        raise ControlArgument(f"method must be 'newton-adi' or 'radi', got {method!r}")
-    with openblas_single_thread():
-        if method == "radi":
-            return radi_lqr(sys, lam, K0=K0, tol=tol, maxiter=kwargs.pop("maxiter_radi", 3000), shifts=shifts,
-                            verbose=verbose, **kwargs)
-        return newton_adi(sys, lam, K0=K0, tol=tol, maxiter=maxiter, shifts=shifts, verbose=verbose, **kwargs)
-
-
-def care(sys, lam: float = 1.0, **kwargs):
-    """Solve the projected GARE; returns ``(S, E, K)`` like ``control.care``'s ``(X, L, G)``."""
-    K, S, E = lqr(sys, lam, **kwargs)
-    return S, E, K

@@ -13,7 +13,7 @@ import logging
 import numpy as np
 
 __all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts", "keep_away",
-           "SHIFT_CLEARANCE"]
+           "move_left", "SHIFT_CLEARANCE"]
 
 log = logging.getLogger(__name__)
 
@@ -85,15 +85,22 @@ def normalize_shifts(p: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-#: Shifts are kept at least this far, relative to ``|z|``, from each point ``z`` where the factorised
-#: matrix without the feedback is singular.  The Bernoulli ``K0`` puts closed-loop eigenvalues at
-#: ``−conj(λ_u)``, so Penzl shifts land on ``−λ_u`` and its conjugate, where ``A + qM`` is singular
-#: (to 1e-15 on small random ODEs), and the Sherman–Morrison–Woodbury solves there are wrong.
-SHIFT_CLEARANCE = 0.05
+#: Shifts are kept at least this fraction of ``|Re z|`` away from each point ``z`` where the
+#: factorised matrix without the feedback is singular.  The Bernoulli ``K0`` puts closed-loop
+#: eigenvalues at ``μ = −conj(λ_u)``, so Penzl shifts land on ``−λ_u`` and its conjugate, where
+#: ``A + qM`` is singular (to 1e-15 on small random ODEs), and the Sherman–Morrison–Woodbury
+#: solves there are wrong.  The radius scales with ``|Re λ_u|`` because a shift at distance
+#: ``d`` from ``μ`` still reduces that mode's ADI error by about ``d / (2 |Re μ|)`` per step (with
+#: a radius of ``0.05 |λ_u|`` an eigenvalue at ``0.001 + 1i`` took Newton–ADI 2000 steps per
+#: Newton step), while the feedback solves there lose only ``log10(1/d)`` digits, which their
+#: residual check and refinement make up (:class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
+SHIFT_CLEARANCE = 0.25
+#: A shift whose feedback solve fails anyway is moved left by this fraction of its modulus.
+SHIFT_MOVE = 0.05
 
 
 def keep_away(shifts, singular, clearance: float = SHIFT_CLEARANCE) -> np.ndarray:
-    """``shifts`` with each one closer than ``clearance · |z|`` to a point ``z`` of ``singular`` moved left.
+    """``shifts`` with each one closer than ``clearance · |Re z|`` to a point ``z`` of ``singular`` moved left.
 
     Moving left (to a more negative real part) keeps a shift stable, a real shift real and a
     conjugate pair a pair (``singular`` is closed under conjugation for real systems).
@@ -101,21 +108,29 @@ def keep_away(shifts, singular, clearance: float = SHIFT_CLEARANCE) -> np.ndarra
     Example
     -------
     >>> keep_away(np.array([-0.1, -1.0]), np.array([-0.1]))
-    array([-0.105+0.j, -1.   +0.j])
+    array([-0.125+0.j, -1.   +0.j])
     """
     p = np.array(shifts, dtype=complex)
     z = np.asarray(singular, dtype=complex).ravel()
     z = z[np.abs(z) > 0]
+    radius = clearance * np.maximum(np.abs(z.real), 1e-8 * np.abs(z))
     for i in range(p.size):
         for _ in range(4 * z.size + 1):  # each move is to the left: a few passes settle it
-            gap = np.abs(p[i] - z) - clearance * np.abs(z)
-            if z.size == 0 or gap.min() >= -1e-14 * np.abs(z[np.argmin(gap)]):
+            gap = np.abs(p[i] - z) - radius
+            if z.size == 0 or gap.min() >= -1e-14 * radius[np.argmin(gap)]:
                 break
             j = int(np.argmin(gap))
-            radius = clearance * abs(z[j])
             dy = p[i].imag - z[j].imag
-            p[i] = complex(z[j].real - np.sqrt(max(radius**2 - dy**2, 0.0)) * (1 + 1e-12), p[i].imag)
+            p[i] = complex(z[j].real - np.sqrt(max(radius[j] ** 2 - dy**2, 0.0)) * (1 + 1e-12), p[i].imag)
     return p
+
+
+def move_left(shifts: np.ndarray, i: int, fraction: float = SHIFT_MOVE) -> np.ndarray:
+    """``shifts`` with shift ``i`` (and its conjugate partner after it) moved left by ``fraction · |shift|``."""
+    out = shifts.copy()
+    width = 2 if out[i].imag else 1
+    out[i:i + width] -= fraction * abs(out[i])
+    return out
 
 
 def select_penzl(candidates: np.ndarray, num: int) -> np.ndarray:

@@ -36,6 +36,9 @@ __all__ = ["VonKarmanModel", "von_karman", "inflow_profile"]
 log = logging.getLogger(__name__)
 
 DIRICHLET = ("inflow", "walls", "obstacle")
+#: Where the large-scale searches look for the unstable eigenvalues of the vortex street: its
+#: shedding modes have imaginary parts 2-6 at Re 50-500 (``sys.search_shifts`` of the model).
+SEARCH_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
 
 
 def inflow_profile(x: np.ndarray) -> np.ndarray:
@@ -193,7 +196,8 @@ def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memo
     probes = geom.probe_points()
     C = _probe_matrix(fe, free, probes)
     sysB = np.zeros((free.size, 2))
-    sys = DescriptorSystem(M, A, G, sysB, C, backend=backend, memory_budget=memory_budget, check_rank=False)
+    sys = DescriptorSystem(M, A, G, sysB, C, backend=backend, memory_budget=memory_budget, check_rank=False,
+                           search_shifts=SEARCH_SHIFTS)
 
     # stationary lifting: A V + A_fb q + G p = 0, Gᵀ V + G_bᵀ q = 0
     rhs_mom = -(A_all[free] @ feed)

@@ -8,7 +8,9 @@ with ``A = −(S/Re + K(w) + R(w))`` and ``N(z) = ∫ (z·∇)z · φ`` — exac
 equations (4.1) rewritten around ``w``.  Time stepping is BDF2 with the linear part implicit
 and ``N`` extrapolated (``2zⁿ − zⁿ⁻¹``), so one constant saddle-point matrix is factorised once.
 ``N`` is explicit, so ``dt`` is bounded by a convective CFL condition on the perturbation:
-``dt = 0.01`` is stable on levels 0-1 with fully developed shedding, ``dt = 0.02`` is not.
+``dt = 0.01`` is stable on levels 0-1 with fully developed shedding, ``dt = 0.02`` is not on
+level 1; :func:`convective_step_limit` gives the bound of each mesh, and :func:`simulate` warns
+above it.
 The feedback ``u = −K z_free`` (``z_free`` the free velocity DOFs, i.e. ``u = −K (v − w)``,
 exact for Riccati feedbacks since ``K Πᵀ = K``, see :mod:`descriptorlqr.flows.model`) is
 applied implicitly: the response of a step to unit boundary data is precomputed, so each
@@ -21,6 +23,7 @@ import json
 import logging
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +32,8 @@ import scipy.sparse as sp
 
 from ..linalg.backends import factorize
 
-__all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator"]
+__all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator",
+           "convective_step_limit"]
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +122,35 @@ class SimulationResult:
                 "state_final_over_peak": float(ne[-1] / max(ne.max(), 1e-300))}
 
 
+#: Courant number ``dt · max|w| / h_min`` up to which :func:`simulate` resolves the flow.  The
+#: extrapolated (explicit) convection of the IMEX BDF2 scheme did not blow up in the runs
+#: measured (level 1, Re 300, uncontrolled, T = 20: Courant numbers 2.7, 5.4, 11), but it damps
+#: what it does not resolve: the shedding amplitude at T = 20 was 0.16, 0.12 and 0.05, and on
+#: level 0 at dt = 0.25 (Courant 17) the perturbation decayed to 4e-7 instead of shedding.
+CONVECTIVE_CFL = 2.0
+
+
+def convective_step_limit(model) -> float:
+    """Largest time step that resolves the convection in :func:`simulate`: ``CFL · h_min / max |w|``.
+
+    ``h_min`` is the shortest mesh edge and ``w`` the steady velocity (:data:`CONVECTIVE_CFL`;
+    levels 0 and 1: 0.030 and 0.015, so the guide's ``dt = 0.01`` is inside).  Larger steps give
+    a flow whose shedding the scheme's damping has changed or removed.
+
+    Example
+    -------
+    >>> import descriptorlqr as dl
+    >>> convective_step_limit(dl.von_karman(level=0, Re=100)) > 0.01
+    True
+    """
+    mesh = model.fe.mesh
+    edges = mesh.p[:, mesh.facets[0]] - mesh.p[:, mesh.facets[1]]
+    h_min = float(np.min(np.hypot(edges[0], edges[1])))
+    wx, wy = (model.w_full[c] for c in model.fe.components)
+    speed = float(np.max(np.hypot(wx, wy)))
+    return CONVECTIVE_CFL * h_min / max(speed, np.finfo(float).tiny)
+
+
 def _progress_bar(i, n, t0, stream):
     frac = i / n
     tty = stream.isatty()
@@ -131,7 +164,7 @@ def _progress_bar(i, n, t0, stream):
     stream.flush()
 
 
-def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.02, z0: np.ndarray | None = None,
+def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray | None = None,
              record_every: int = 5, snapshot_times=(), checkpoint: str | Path | None = None,
              checkpoint_every: int = 500, progress: bool = False, backend: str = "auto") -> SimulationResult:
     """Simulate the nonlinear flow from ``v(0) = w + z0`` with the feedback ``u = −K (v − w)``.
@@ -167,6 +200,11 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.02, z0: np.ndarray
     """
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
+    limit = convective_step_limit(model)
+    if dt > limit:
+        warnings.warn(f"dt = {dt:g} exceeds the step that resolves the convection on this mesh, about {limit:.3g} "
+                      f"(Courant number {CONVECTIVE_CFL:g}): the scheme's damping changes the flow", RuntimeWarning,
+                      stacklevel=2)
     fe, free = model.fe, model.free
     npr = fe.pressure.N
     n = free.size

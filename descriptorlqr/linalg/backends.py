@@ -42,7 +42,18 @@ def openblas_single_thread():
     """
     return _OPENBLAS.limit(limits=1)
 
-__all__ = ["available_backends", "factorize", "resolve_backend", "openblas_single_thread", "PardisoAnalysis"]
+
+def openblas_all_threads():
+    """Context giving OpenBLAS every core again, for dense BLAS-3 work between the sparse phases.
+
+    The certificate of a Riccati solution is Gram matrices and eigendecompositions of a few
+    hundred columns (see :mod:`descriptorlqr.equations.certify`), where threads pay.
+    """
+    return _OPENBLAS.limit(limits=os.cpu_count() or 1)
+
+
+__all__ = ["available_backends", "factorize", "resolve_backend", "openblas_single_thread", "openblas_all_threads",
+           "PardisoAnalysis", "spd_factorize"]
 
 
 @functools.cache
@@ -92,10 +103,14 @@ def resolve_backend(backend: str, size: int | None = None) -> str:
 class SuperLUFactor:
     """SuperLU factorisation (COLAMD, one BLAS thread)."""
 
-    def __init__(self, matrix: sp.spmatrix):
+    def __init__(self, matrix: sp.spmatrix, *, symmetric: bool = False):
         with openblas_single_thread():
             try:
-                self._lu = spla.splu(sp.csc_matrix(matrix), permc_spec="COLAMD")
+                if symmetric:  # diagonal pivots of a symmetric ordering: M = Pᵀ L D Lᵀ P
+                    self._lu = spla.splu(sp.csc_matrix(matrix), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                         options={"SymmetricMode": True})
+                else:
+                    self._lu = spla.splu(sp.csc_matrix(matrix), permc_spec="COLAMD")
             except RuntimeError as exc:
                 raise SolverError(f"SuperLU could not factorise the matrix: {exc}") from None
         self.dtype = self._lu.L.dtype
@@ -118,6 +133,28 @@ class SuperLUFactor:
     def release(self) -> None:
         """Drop the factors (same interface as :meth:`PardisoFactor.release`)."""
         self._lu = None
+
+
+def spd_factorize(matrix: sp.spmatrix) -> SuperLUFactor:
+    """Factorise a symmetric matrix with diagonal pivots and check that it is positive definite.
+
+    With a symmetric ordering and no row interchanges the pivots are the ``D`` of
+    ``P M Pᵀ = L D Lᵀ``, and by Sylvester's law of inertia ``M`` is positive definite exactly
+    when all of them are positive (level-1 mass matrix: 24 ms).
+
+    Raises
+    ------
+    SolverError
+        If ``matrix`` is not positive definite (the message gives the count of non-positive pivots).
+    """
+    fac = SuperLUFactor(matrix, symmetric=True)
+    pivots = fac._lu.U.diagonal()
+    if not np.array_equal(fac._lu.perm_r, fac._lu.perm_c):
+        raise SolverError("a zero pivot forced a row interchange: the matrix is singular or indefinite")
+    bad = int(np.sum(pivots <= 0))
+    if bad:
+        raise SolverError(f"{bad} of {pivots.size} pivots of its L D Lᵀ factorisation are not positive")
+    return fac
 
 
 #: Relative residual (per right-hand side) that PARDISO solves are refined to.

@@ -139,15 +139,19 @@ class SaddlePointSolver:
         Sparse direct solver; ``'auto'`` prefers PARDISO.
     memory_budget : int, optional
         Bytes the cached factorisations may hold together (default :func:`default_memory_budget`).
+    mass_factor : object, optional
+        A factorisation of ``M`` to solve with (the one that checked ``M`` positive definite).
     """
 
-    def __init__(self, M, A, G, backend: str = "auto", memory_budget: int | None = None):
+    def __init__(self, M, A, G, backend: str = "auto", memory_budget: int | None = None, mass_factor=None):
         self.M = sp.csr_matrix(M)
         self.A = sp.csr_matrix(A)
         self.G = sp.csr_matrix(G)
         self.n_v, self.n_p = self.G.shape
         self.backend = resolve_backend(backend, self.n_v + self.n_p)
         self.memory_budget = int(memory_budget if memory_budget is not None else default_memory_budget())
+        if self.memory_budget <= 0:
+            raise ValueError(f"memory_budget must be positive, got {memory_budget!r}")
         self._cache: OrderedDict = OrderedDict()
         self._shifted: dict = {}  # form -> ShiftedSaddle, made on first use
         self._analyses: dict = {}  # (form, dtype kind) -> shared PARDISO analyses
@@ -160,6 +164,9 @@ class SaddlePointSolver:
         self._forms_share = (self.M != self.M.T).nnz == 0
         self._tau = None  # ‖A‖₁ / ‖M‖₁, for the anchor shift of the PARDISO analyses
         self._norms = None  # ‖A‖₁, ‖M‖₁, ‖G‖₁: the scale of the backward errors of feedback solves
+        self._AT = self._GT = None  # Aᵀ, Gᵀ as CSR, made for the first residual of a feedback solve
+        if mass_factor is not None:
+            self._cache[self._cache_key("plain_mass", 0.0)] = mass_factor
 
     # -- factorisations -------------------------------------------------------------------
     def _matrix(self, key):
@@ -366,6 +373,8 @@ class SaddlePointSolver:
         :class:`~descriptorlqr.errors.ShiftError` is raised (the caller moves the shift).
         """
         form = "T" if transpose else "N"
+        q = complex(q)
+        q = q.real if q.imag == 0 else q
         if K is None:
             return self._raw_solve(form, q, rhs, refine_tol)
         if B is None:
@@ -395,9 +404,11 @@ class SaddlePointSolver:
     def _closed_loop_residual(self, form: str, q: complex, U, V, rhs: np.ndarray, x: np.ndarray) -> np.ndarray:
         """``[rhs; 0] − [[A(ᵀ) + qM − U Vᵀ, G], [Gᵀ, 0]] x`` for full solutions ``x``."""
         xv, xp = x[: self.n_v], x[self.n_v:]
-        Ax = self.A.T @ xv if form == "T" else self.A @ xv
+        if self._AT is None:
+            self._AT, self._GT = self.A.T.tocsr(), self.G.T.tocsr()
+        Ax = self._AT @ xv if form == "T" else self.A @ xv
         top = rhs - (Ax + q * (self.M @ xv) + self.G @ xp - U @ (V.T @ xv))
-        return np.vstack([top, -(self.G.T @ xv)])
+        return np.vstack([top, -(self._GT @ xv)])
 
     def _refine_smw(self, form, q, key, U, V, rhs, x, refine_tol):
         """Refine SMW solutions to backward error ``refine_tol``, or raise :class:`ShiftError`.

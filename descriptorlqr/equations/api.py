@@ -1,0 +1,228 @@
+"""``lqr`` and ``care``: argument checks, the choice of method, and the certified result.
+
+Every method ends in :func:`~descriptorlqr.equations.certify.finish_lqr`: the residual is
+recomputed from the returned factor and the original operators, it decides convergence, and the
+closed loop is checked to have no eigenvalue in the closed right half-plane.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from ..errors import ControlArgument, ControlDimension
+from ..linalg.backends import openblas_single_thread, resolve_backend
+from .results import LQRResult
+
+__all__ = ["lqr", "care", "METHODS", "DENSE_LQR_MAX_STATES", "choose_method"]
+
+METHODS = ("auto", "newton-adi", "radi", "dense")
+#: ``method='auto'`` solves systems with at most this many states densely (``control.care`` on
+#: the projected model, ``O(n³)``) and larger ones by RADI.  Measured on the benchmark machine
+#: (``benchmarks/dense_crossover.py``, see ``docs/benchmarks.md``): see there for the crossover.
+DENSE_LQR_MAX_STATES = 250
+#: Options that only one method takes (besides the common arguments of :func:`lqr`).
+METHOD_OPTIONS = {
+    "newton-adi": {"kchange_tol", "adi_tol", "line_search", "adi_maxiter", "adi_kchange_tol", "num_shifts",
+                   "checkpoint"},
+    "radi": {"num_shifts", "checkpoint"},
+    "dense": set(),
+}
+#: Shift strategies each method knows (an array of shifts works for both iterative methods).
+SHIFT_STRATEGIES = {"newton-adi": ("penzl", "projection"), "radi": ("penzl", "hamiltonian"), "dense": ("penzl",)}
+#: Steps at most when ``maxiter`` is not given: Newton steps, RADI steps.
+DEFAULT_MAXITER = {"newton-adi": 30, "radi": 3000}
+
+
+def _positive(name: str, value, *, below_one: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value <= 0 \
+            or (below_one and value >= 1):
+        what = "a number in (0, 1)" if below_one else "a positive finite number"
+        raise ControlArgument(f"{name} must be {what}, got {value!r}")
+    return float(value)
+
+
+def _feedback(sys, K0, name: str = "K0") -> np.ndarray:
+    """A real ``(n_r, n_v)`` copy of the feedback ``K0``, checked."""
+    try:
+        K0 = np.asarray(K0)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
+    if np.iscomplexobj(K0):
+        raise ControlArgument(f"{name} has complex entries: feedbacks here are real")
+    try:
+        K0 = np.array(K0, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
+    if K0.shape != (sys.ninputs, sys.n_v):
+        raise ControlDimension(f"{name} must have shape (n_r, n_v) = {(sys.ninputs, sys.n_v)}, got {K0.shape}")
+    if not np.all(np.isfinite(K0)):
+        raise ControlArgument(f"{name} has non-finite entries")
+    return K0
+
+
+def choose_method(sys, method: str, K0=None) -> str:
+    """The method ``lqr`` runs: ``method`` itself, or for ``'auto'`` newton-adi with a ``K0``,
+    dense up to :data:`DENSE_LQR_MAX_STATES` states and RADI beyond."""
+    if method not in METHODS:
+        raise ControlArgument(f"method must be one of {METHODS}, got {method!r}")
+    if method != "auto":
+        return method
+    if K0 is not None:
+        return "newton-adi"
+    return "dense" if sys.nstates <= DENSE_LQR_MAX_STATES else "radi"
+
+
+def _shifts(method: str, shifts):
+    if isinstance(shifts, str):
+        if shifts not in SHIFT_STRATEGIES[method]:
+            raise ControlArgument(f"shifts={shifts!r} is not a strategy of method={method!r} (it knows "
+                                  f"{SHIFT_STRATEGIES[method]} or an array of shifts)")
+        return shifts
+    if method == "dense":
+        raise ControlArgument("method='dense' uses no shifts: leave shifts at its default")
+    try:
+        p = np.asarray(shifts, dtype=complex).ravel()
+    except (TypeError, ValueError):
+        raise ControlArgument(f"shifts must be a strategy name or complex numbers, got {shifts!r}") from None
+    if p.size == 0 or not np.all(np.isfinite(p)) or np.any(p.real >= 0):
+        raise ControlArgument(f"shifts must be finite and in the open left half-plane, got {p}")
+    return p
+
+
+def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "auto", tol: float = 1e-10,
+        maxiter: int | None = None, shifts="penzl", backend: str | None = None, verbose: bool = False,
+        on_failure: str = "raise", factor: bool = True, search_shifts=(), **options) -> LQRResult:
+    """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    lam : float
+        Output weight ``λ > 0`` of the cost ``½∫ λ‖y‖² + ‖u‖² dt``.
+    K0 : ndarray, optional
+        Initial stabilising feedback for Newton–ADI (default: computed from the Bernoulli
+        equation when the open loop is unstable, see the history's ``K0_source``).
+    method : {'auto', 'newton-adi', 'radi', 'dense'}
+        ``'auto'`` (default): ``'dense'`` up to :data:`DENSE_LQR_MAX_STATES` states, ``'radi'``
+        beyond (the fastest in every measured row of the paper's grid), ``'newton-adi'`` when
+        ``K0`` is given.  ``'newton-adi'`` is Algorithm 2 of the paper (inexact by default),
+        ``'dense'`` is ``control.care`` on the projected model.  The history records the choice.
+    tol : float
+        Relative Riccati residual tolerance in (0, 1), met by the certified residual.
+    maxiter : int, optional
+        Newton steps (default 30) or RADI steps (default 3000) at most.
+    shifts : str or array_like
+        ``'penzl'`` (both iterative methods), ``'projection'`` (Newton–ADI), ``'hamiltonian'``
+        (RADI), or given shifts in the open left half-plane.
+    backend : {'auto', 'pardiso', 'superlu'}, optional
+        Switch the system's saddle-point backend before solving.
+    verbose : bool
+        Print a progress line per Newton step (every 50 RADI steps).
+    on_failure : {'raise', 'warn'}
+        A result whose certificate misses ``tol`` raises :class:`ConvergenceError` (with the
+        history and the result) or is returned with a ``RuntimeWarning``.
+    factor : bool
+        Return the factor ``S`` (else ``S`` is ``None`` and the certificate is an estimate).
+    search_shifts : sequence of complex
+        Where else to look for unstable eigenvalues (large systems; see
+        :func:`~descriptorlqr.spectrum.unstable_eigenpairs`) and closed-loop ones.
+    **options
+        Options of one method: Newton–ADI takes ``adi_tol``, ``kchange_tol``, ``line_search``,
+        ``adi_maxiter``, ``adi_kchange_tol``, ``num_shifts``, ``checkpoint``
+        (:func:`~descriptorlqr.equations.riccati.newton_adi`); RADI takes ``num_shifts`` and
+        ``checkpoint`` (:func:`~descriptorlqr.equations.riccati.radi_lqr`).
+
+    Returns
+    -------
+    K : ndarray, (n_r, n_v)
+        ``Bᵀ X M`` of the certified solution.
+    S : LowRankFactor or None
+        ``X ≈ S.Z S.Zᵀ``.
+    E : ndarray
+        Closed-loop finite eigenvalues sorted by decreasing real part: all of them for systems of
+        at most :data:`~descriptorlqr.spectrum.DENSE_EIG_MAX_STATES` states, else the
+        :data:`~descriptorlqr.spectrum.CLOSED_LOOP_COUNT` rightmost found.
+
+    The returned tuple also has ``.history`` (:class:`~descriptorlqr.equations.results.LQRHistory`):
+    the method, the iteration's and the certified residual, the closed-loop check, timings.
+
+    Raises
+    ------
+    ControlArgument, ControlDimension
+        For invalid arguments (named in the message).
+    ConvergenceError
+        If the certified residual misses ``tol`` (``on_failure='raise'``).
+    StabilityError
+        If the system is not stabilisable, ``K0`` does not stabilise, or the result does not.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1)
+    >>> K, S, E = res = lqr(sys, lam=2.0)
+    >>> res.history.method, bool(E.real.max() < 0), res.history.certified_residual < 1e-10
+    ('dense', True, True)
+    """
+    lam = _positive("lam", lam)
+    tol = _positive("tol", tol, below_one=True)
+    if on_failure not in ("raise", "warn"):
+        raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
+    if not isinstance(factor, bool | np.bool_):
+        raise ControlArgument(f"factor must be True or False, got {factor!r}")
+    K0 = None if K0 is None else _feedback(sys, K0)
+    name = choose_method(sys, method, K0)
+    if K0 is not None and name != "newton-adi":
+        raise ControlArgument(f"method={name!r} computes its own start: pass K0 with method='newton-adi'")
+    unknown = set(options) - set().union(*METHOD_OPTIONS.values())
+    if unknown:
+        known = sorted(set().union(*METHOD_OPTIONS.values()))
+        raise ControlArgument(f"unknown option(s) {sorted(unknown)}; the method options are {known}")
+    foreign = set(options) - METHOD_OPTIONS[name]
+    if foreign:
+        chosen = f" (method='auto' chose {name!r} for this system)" if method == "auto" else ""
+        raise ControlArgument(f"option(s) {sorted(foreign)} are not used by method={name!r}{chosen}")
+    shifts = _shifts(name, shifts)
+    if maxiter is not None and (isinstance(maxiter, bool) or not isinstance(maxiter, numbers.Integral) or maxiter < 1):
+        raise ControlArgument(f"maxiter must be an integer >= 1, got {maxiter!r}")
+    try:
+        search_shifts = tuple(complex(s) for s in np.atleast_1d(search_shifts))
+    except (TypeError, ValueError):
+        raise ControlArgument(f"search_shifts must be complex numbers, got {search_shifts!r}") from None
+    if not all(np.isfinite(s) for s in search_shifts):
+        raise ControlArgument(f"search_shifts must be finite, got {search_shifts}")
+    if backend is not None:
+        try:
+            sys.saddle.backend = resolve_backend(backend, sys.n_v + sys.n_p)
+        except ValueError as exc:
+            raise ControlArgument(f"backend: {exc}") from None
+        sys.saddle.clear()
+    with openblas_single_thread():
+        if name == "dense":
+            from .dense import dense_riccati
+
+            if maxiter is not None:
+                raise ControlArgument("method='dense' takes no maxiter")
+            return dense_riccati(sys, lam, tol=tol, on_failure=on_failure)
+        from .riccati import newton_adi, radi_lqr
+
+        common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
+                      on_failure=on_failure, factor=factor, search_shifts=search_shifts)
+        if name == "radi":
+            return radi_lqr(sys, lam, **common, **options)
+        return newton_adi(sys, lam, K0=K0, **common, **options)
+
+
+def care(sys, lam: float = 1.0, **kwargs):
+    """Solve the projected GARE; returns ``(S, E, K)`` like ``control.care``'s ``(X, L, G)``.
+
+    Arguments as in :func:`lqr`.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> S, E, K = care(random_ode(20, unstable=[0.5], seed=0), lam=1.0)
+    """
+    K, S, E = lqr(sys, lam, **kwargs)
+    return S, E, K

@@ -1,0 +1,459 @@
+"""Residuals recomputed from a returned low-rank solution and the original operators.
+
+An iteration knows its residual only through its own recurrences, and those assume exact
+solves: an ill-conditioned saddle-point solve leaves them small while the returned ``X = Z Zᵀ``
+is wrong.  Here the residual of ``X`` is computed again, from ``Z``, ``A``, ``M``, ``B`` and
+the right-hand side only, in the coordinates of an M-orthonormal basis ``T`` of ``ker Gᵀ``
+(the same norm as the dense projected equation):
+
+    R̂(X) = Ĉ Ĉᵀ + F̂ X̂ + X̂ F̂ᵀ − X̂ B̂ B̂ᵀ X̂,      F̂ = Âᵀ (Riccati), Âcᵀ or Âc (Lyapunov).
+
+``Z`` is made M-orthonormal (``Z = Q S``, Gram matrix, eigendecomposition, one more pass for
+accuracy); ``F̂ Q̂`` is one mass saddle-point solve per column of ``Q``; the parts of ``F̂ Q̂``
+and ``Ĉ`` outside ``span Q̂`` are orthonormalised too; and ``R̂`` becomes a small symmetric
+matrix in that basis, whose eigenvalues give ``‖R̂‖₂``.  The cost is ``O(n r²)`` flops for a
+factor of ``r`` columns (measured in ``docs/benchmarks.md``); no dense ``n × n`` array is formed.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..errors import ConvergenceError, SolverError, StabilityError
+from ..linalg.backends import openblas_all_threads
+from ..linalg.lowrank import LowRankFactor
+from ..spectrum import closed_loop_spectrum
+from .results import LQRResult
+
+__all__ = ["Certificate", "riccati_residual", "lyapunov_residual", "compress_factor", "extend_basis"]
+
+#: The iterations stop when their own residual is below this fraction of ``tol``, so that the
+#: certificate, which sees the rounding that their recurrences do not, meets ``tol``: on a
+#: 74-state Oseen model RADI's recurrence said 8.7e-11 where the residual of its factor was
+#: 1.20e-10 (1.23e-10 certified; extended-precision dense recomputation 1.198e-10).
+ITERATION_MARGIN = 0.5
+#: Gram eigenvalues below this fraction of the largest are dropped when a factor is made
+#: M-orthonormal: ``X`` changes by at most that fraction of ``‖X‖`` per dropped direction.
+GRAM_DROP = 1e-15
+#: Directions of a factor with at least this fraction of the largest weight are normalised
+#: through the Gram matrix; smaller ones (whose normalisation its rounding would spoil) are
+#: orthogonalised column by column.
+NORMALISE_WEIGHT = 1e-8
+
+
+@dataclass
+class Certificate:
+    """A residual recomputed independently of the iteration that produced the solution.
+
+    Attributes
+    ----------
+    residual : float
+        ``‖R̂(X)‖₂ / ‖Ĉ Ĉᵀ‖₂`` in the M-orthonormal coordinates of ``ker Gᵀ``.
+    floor : float
+        Rounding error the recomputation may have, on the same scale: a tolerance below it
+        cannot be certified in double precision (large ``‖X‖`` with large ``‖K‖``).
+    rank : int
+        Numerical rank of the factor (columns kept after making it M-orthonormal).
+    seconds : float
+        Time the recomputation took.
+    method : str
+        ``'factored'`` (exact, from ``Z``) or ``'dense'`` (projected dense model).
+    K : ndarray or None
+        ``Bᵀ X M`` of the certified ``X`` (Riccati only).
+    """
+
+    residual: float
+    floor: float
+    rank: int
+    seconds: float
+    method: str = "factored"
+    K: np.ndarray | None = None
+
+
+def _cholqr(Q: np.ndarray, M) -> tuple[np.ndarray, np.ndarray]:
+    """``Q L⁻ᵀ`` with ``Qᵀ M Q = L Lᵀ``, and ``L``: one pass that makes a nearly M-orthonormal ``Q`` orthonormal."""
+    gram = Q.T @ (M @ Q)
+    L = np.linalg.cholesky(0.5 * (gram + gram.T))
+    return sla.solve_triangular(L, Q.T, lower=True).T, L
+
+
+def _chunks(Z, size: int):
+    """The columns of ``Z`` (an array or a list of column blocks) in pieces of about ``size`` columns."""
+    blocks = [Z] if isinstance(Z, np.ndarray) else list(Z)
+    pending, width = [], 0
+    for b in blocks:
+        for i in range(0, b.shape[1], size):
+            piece = b[:, i:i + size]
+            pending.append(piece)
+            width += piece.shape[1]
+            if width >= size:
+                yield np.hstack(pending) if len(pending) > 1 else pending[0]
+                pending, width = [], 0
+    if pending:
+        yield np.hstack(pending)
+
+
+def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """``Q`` (M-orthonormal) and symmetric ``X̃`` with ``Z Zᵀ ≈ Q X̃ Qᵀ``, dropping weights below ``drop · ‖X‖``.
+
+    The columns are taken ``chunk`` at a time: ``[Y, Z_c] U``, with ``U`` the eigenvectors of
+    the small Gram matrix whose eigenvalues are kept, replaces ``Y`` (an orthogonal transformation,
+    so no accuracy is lost to the conditioning of ``Z``), and ``Y`` never has more columns than
+    the numerical rank plus one chunk.  Low-rank factors are far from full rank (a RADI factor of
+    1838 columns has numerical rank 310 on level 0), so this costs ``O(n · columns · rank)``
+    instead of the ``O(columns³)`` of one eigendecomposition of the whole Gram matrix.  The
+    directions of large weight are then normalised (a Cholesky pass restores their
+    orthogonality); those of small weight, whose normalisation the rounding of the Gram matrix
+    would spoil, join the basis by :func:`extend_basis` unnormalised.
+
+    Parameters
+    ----------
+    Z : ndarray (n, r), or a list of column blocks
+    M : sparse SPD matrix
+    """
+    cols = list(_chunks(Z, chunk))
+    n = cols[0].shape[0] if cols else (Z.shape[0] if isinstance(Z, np.ndarray) else 0)
+    Y, MY, w = np.zeros((n, 0)), np.zeros((n, 0)), np.zeros(0)  # Yᵀ M Y = diag(w)
+    steps = max(len(cols), 1)
+    for c in cols:
+        Mc = M @ c
+        cross = MY.T @ c
+        gram = np.block([[np.diag(w), cross], [cross.T, c.T @ Mc]])
+        mu, U = np.linalg.eigh(0.5 * (gram + gram.T))
+        # the errors of the dropped parts add up over the steps: each may drop drop/steps
+        keep = mu > drop / steps * max(mu.max(), w.max(initial=0.0))
+        U = U[:, keep]
+        Y, MY, w = np.hstack([Y, c]) @ U, np.hstack([MY, Mc]) @ U, mu[keep]
+    if not w.size:
+        return Y, np.zeros((0, 0))
+    big = w > NORMALISE_WEIGHT * w.max()
+    Q, L = _cholqr(Y[:, big] / np.sqrt(w[big]), M)
+    Xs = L.T @ (w[big][:, None] * L)
+    if big.all():
+        return Q, Xs
+    Q2, C, S = extend_basis(Q, Y[:, ~big], M)
+    r, r2 = Q.shape[1], Q2.shape[1]
+    out = np.zeros((r + r2, r + r2))
+    out[:r, :r] = Xs + C @ C.T
+    out[:r, r:] = C @ S.T
+    out[r:, :r] = S @ C.T
+    out[r:, r:] = S @ S.T
+    return np.hstack([Q, Q2]), out
+
+
+def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``V = Q C + Q_new S`` with ``[Q, Q_new]`` M-orthonormal (``Q`` M-orthonormal on entry).
+
+    Classical Gram–Schmidt with reorthogonalisation ("twice is enough"), against the basis so far
+    a block of columns at a time and then column by column within the block, and a third pass for
+    a remainder that is small against its column: normalised, such a remainder is orthogonal to
+    the basis only to ``eps·‖v‖/‖remainder‖``.  Nothing is dropped because it is small (only a
+    direction that lies in the span after the third pass): in a residual the small parts of
+    ``F̂ Q̂`` meet the large entries of ``X̂``, so the eigendecomposition of a Gram matrix, which
+    resolves singular values only down to ``√eps`` of the largest, lost up to three digits of the
+    residual on an ODE with ``‖X‖ = 10⁶``.
+    """
+    n, k = V.shape
+    q0 = Q.shape[1]
+    basis = np.zeros((n, q0 + k), order="F")
+    Mbasis = np.zeros((n, q0 + k), order="F")
+    basis[:, :q0] = Q
+    Mbasis[:, :q0] = M @ Q
+    m = q0
+    coef = np.zeros((q0 + k, k))
+    for j0 in range(0, k, block):
+        Vb = np.array(V[:, j0:j0 + block], order="F")
+        MVb = M @ Vb
+        vnorms = np.sqrt(np.maximum(np.sum(Vb * MVb, axis=0), 0.0))
+        for _ in range(2):  # against the basis of the earlier blocks, as one block
+            h = Mbasis[:, :m].T @ Vb
+            Vb -= basis[:, :m] @ h
+            coef[:m, j0:j0 + Vb.shape[1]] += h
+        first = m
+        for jj in range(Vb.shape[1]):
+            j = j0 + jj
+            v = Vb[:, jj]
+            for _ in range(2):  # against this block's new directions
+                h = Mbasis[:, first:m].T @ v
+                v = v - basis[:, first:m] @ h
+                coef[first:m, j] += h
+            Mv = M @ v
+            norm = np.sqrt(max(float(v @ Mv), 0.0))
+            if norm == 0.0 or norm <= np.finfo(float).tiny * max(vnorms[jj], 1.0):
+                continue
+            u, Mu = v / norm, Mv / norm
+            if norm < 1e-6 * vnorms[jj]:  # normalised, the small remainder carries the rounding of the passes
+                h = Mbasis[:, :m].T @ u
+                u = u - basis[:, :m] @ h
+                coef[:m, j] += norm * h
+                Mu = M @ u
+                unorm = np.sqrt(max(float(u @ Mu), 0.0))
+                if unorm < 0.5:  # the remainder was rounding error: no new direction
+                    continue
+                norm *= unorm
+                u, Mu = u / unorm, Mu / unorm
+            basis[:, m], Mbasis[:, m] = u, Mu
+            coef[m, j] = norm
+            m += 1
+    return np.ascontiguousarray(basis[:, q0:m]), coef[:q0], coef[q0:m]
+
+
+def _residual(sys, Z, C_velocity, apply_F, B):
+    """``‖R̂‖₂``, ``‖ĈĈᵀ‖₂`` and the rounding floor for ``R̂ = ĈĈᵀ + F̂X̂ + X̂F̂ᵀ − X̂B̂B̂ᵀX̂``.
+
+    ``B = None``: no quadratic term.  ``C_velocity`` is ``T Ĉ`` (velocity vectors in
+    ``ker Gᵀ``), ``apply_F(V)`` the velocity operator whose Leray part is ``T F̂ Tᵀ M``.
+    Returns the two norms, the floor (absolute), the rank and ``Q, X̃`` with ``X = Q X̃ Qᵀ``.
+
+    The floor is the first-order effect on ``R̂`` of a perturbation of ``X̂`` by
+    ``(GRAM_DROP + 4 eps) ‖X̂‖`` — what representing ``X`` in a basis can resolve: on an ODE with
+    ``‖X‖ = 10⁶`` and ``‖K‖ = 770`` it was 4e-8 relative (the residual of the same ``X``,
+    computed densely in extended precision, was 7e-10; in double precision 1e-8).
+    """
+    M = sys.M
+    Q, Xs = compress_factor(Z, M)
+    r = Q.shape[1]
+    Q2, H, S2 = extend_basis(Q, sys.saddle.solve_mass(apply_F(Q)), M)
+    QQ2 = np.hstack([Q, Q2])
+    Q3, c12, c3 = extend_basis(QQ2, C_velocity, M)
+    r2, r3 = Q2.shape[1], Q3.shape[1]
+    c = np.vstack([c12, c3])
+    FQ = np.vstack([H, S2, np.zeros((r3, r))])  # F̂ Q̂ in the basis [Q, Q2, Q3]
+    FX = FQ @ Xs
+    small = c @ c.T
+    small[:, :r] += FX
+    small[:r, :] += FX.T
+    sensitivity = 2 * np.linalg.norm(FQ, 2) if r else 0.0
+    if B is not None:
+        QB = Q.T @ B
+        XB = Xs @ QB
+        small[:r, :r] -= XB @ XB.T
+        sensitivity += 2 * np.linalg.norm(QB, 2) * np.linalg.norm(XB, 2) if r else 0.0
+    rho = r + r2 + r3
+    small = 0.5 * (small[:rho, :rho] + small[:rho, :rho].T)
+    norm = float(np.abs(sla.eigvalsh(small)).max()) if rho else 0.0
+    ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
+    eps = np.finfo(float).eps
+    floor = (GRAM_DROP + 4 * eps) * (np.linalg.norm(Xs, 2) if r else 0.0) * sensitivity + 4 * eps * ref
+    return norm, ref, float(floor), r, Q, Xs
+
+
+def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
+    """Certified relative residual of ``Cp Cpᵀ + Aᵀ X M + M X A − M X B Bᵀ X M`` for ``X = Z Zᵀ``.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+    Z : ndarray, (n_v, r)
+        Factor with columns in ``ker Gᵀ``.
+    Cp : ndarray, (n_v, p)
+        Projected right-hand side factor (``√λ Π Cᵀ``).
+
+    Returns
+    -------
+    Certificate
+        With ``K = Bᵀ X M`` of the certified ``X``.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, unstable=[0.5], seed=0)
+    >>> res = sys.lqr(lam=1.0, method="radi")
+    >>> riccati_residual(sys, res.S.Z, sys.project_dual(sys.C.T)).residual < 1e-9
+    True
+    """
+    t0 = time.perf_counter()
+    norm, ref, floor, r, Q, Xs = _residual(sys, Z, sys.saddle.solve_mass(Cp), lambda V: sys.A.T @ V, sys.B)
+    K = (sys.B.T @ Q) @ Xs @ (sys.M @ Q).T if r else np.zeros((sys.ninputs, sys.n_v))
+    ref = max(ref, np.finfo(float).tiny)
+    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K)
+
+
+def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None = None,
+                      transpose: bool = True) -> Certificate:
+    """Certified relative residual of the projected Lyapunov equation solved by ``X = Z Zᵀ``.
+
+    ``𝒜 X M + M X 𝒜ᵀ + Π W Wᵀ Πᵀ`` with ``𝒜 = (A − BK)ᵀ`` (``transpose=True``) or ``A − BK``,
+    relative to ``‖Π W Wᵀ Πᵀ‖`` (both in the coordinates of ``ker Gᵀ``); ``W`` is projected here.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, seed=0)
+    >>> S = sys.lyap(sys.C.T)
+    >>> lyapunov_residual(sys, S.Z, sys.C.T).residual < 1e-10
+    True
+    """
+    t0 = time.perf_counter()
+    B = sys.B
+
+    def apply_F(V):
+        if transpose:
+            out = sys.A.T @ V
+            return out if K is None else out - K.T @ (B.T @ V)
+        out = sys.A @ V
+        return out if K is None else out - B @ (K @ V)
+
+    Wv = sys.saddle.solve_mass(np.asarray(W, dtype=float))
+    norm, ref, floor, r, _, _ = _residual(sys, Z, Wv, apply_F, None)
+    ref = max(ref, np.finfo(float).tiny)
+    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0)
+
+
+#: Probe vectors of :class:`ResidualSketch`.
+SKETCH_PROBES = 8
+
+
+class ResidualSketch:
+    """Products of a factor ``X = Σ Z_j Z_jᵀ`` with a few probe vectors, gathered block by block.
+
+    For runs that keep no factor (``factor=False``).  The probes ``Ω`` are smooth random
+    velocities in ``ker Gᵀ``, ``A⁻¹ M g`` for Gaussian ``g`` (a saddle-point solve), made
+    M-orthonormal; ``X M Ω``, ``X A Ω`` and ``K_X = Bᵀ X M`` are accumulated as the blocks are
+    made (``O(n · columns · probes)`` flops, ``n × (3 · probes + n_r)`` numbers).  At the end the
+    true residual applied to the probes, ``R(X) Ω``, is compared with the recurrence's
+    ``R_rec Ω``; the estimate is
+
+        ‖R̂_rec‖₂ + √(n̂ / probes) · ‖(R̂(X) − R̂_rec) Ω̂‖_F
+
+    — exact for the recurrence; the difference is zero in exact arithmetic, and a recurrence that
+    wrong solves made optimistic shows in it (random ODEs whose Penzl shifts sat on ``−λ_u``:
+    estimates 0.08 and 0.9 where the factored certificates were 0.05 and 0.8).  The scaling is that
+    of an unbiased Frobenius-norm estimate for uniformly distributed probes; smooth probes are
+    used because on white-noise ones ``A Ω`` is large and the rounding of the cancelling terms
+    alone gave 8e-9 on level 0, where the residual was 4.9e-11 (smooth probes: 4.9e-11).
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, seed=0)
+    >>> sketch = ResidualSketch(sys)
+    >>> sketch.add(np.zeros((20, 3)))
+    """
+
+    def __init__(self, sys, probes: int = SKETCH_PROBES, seed: int = 0):
+        n = sys.n_v
+        probes = min(probes, sys.nstates)
+        rng = np.random.default_rng(seed)
+        g = sys.M @ rng.standard_normal((n, probes))
+        try:
+            omega = sys.saddle.solve(0.0, g, transpose=False)
+        except SolverError:  # A singular: any other real shift smooths as well
+            omega = sys.saddle.solve(sys.saddle.anchor_shift(np.float64), g, transpose=False)
+        self.omega, _ = _cholqr(omega, sys.M)
+        self._sys = sys
+        self._MO, self._AO = sys.M @ self.omega, sys.A @ self.omega
+        self.XMO = np.zeros((n, probes))
+        self.XAO = np.zeros((n, probes))
+        self.K = np.zeros((sys.ninputs, n))
+
+    def add(self, Z: np.ndarray) -> None:
+        """Add the columns ``Z`` of the factor (``X += Z Zᵀ``)."""
+        if Z.shape[1] == 0:
+            return
+        self.XMO += Z @ (Z.T @ self._MO)
+        self.XAO += Z @ (Z.T @ self._AO)
+        self.K += (self._sys.B.T @ Z) @ (self._sys.M @ Z).T
+
+    def state(self) -> dict:
+        """Arrays that :meth:`restore` takes back (for checkpoints)."""
+        return {"sketch_XMO": self.XMO, "sketch_XAO": self.XAO, "sketch_K": self.K}
+
+    def restore(self, state: dict) -> None:
+        """Continue from :meth:`state` of a sketch with the same system, probes and seed."""
+        self.XMO, self.XAO, self.K = state["sketch_XMO"], state["sketch_XAO"], state["sketch_K"]
+
+    def estimate(self, Cp: np.ndarray, recurrence_apply, recurrence_norm: float) -> float:
+        """The estimate above, relative to ``‖Ĉp Ĉpᵀ‖₂``.
+
+        ``recurrence_apply(V)`` is ``R_rec V`` (forces) and ``recurrence_norm`` is ``‖R̂_rec‖₂``.
+        """
+        sys = self._sys
+        O = self.omega
+        R = Cp @ (Cp.T @ O) + sys.A.T @ self.XMO + sys.M @ self.XAO - self.K.T @ (self.K @ O)
+        E = R - recurrence_apply(O)
+        col2 = np.sum(E * sys.saddle.solve_mass(E), axis=0)  # ‖Tᵀ e‖² for forces e
+        diff = np.sqrt(sys.nstates / O.shape[1]) * np.sqrt(max(float(col2.sum()), 0.0))
+        ref = float(np.linalg.eigvalsh(Cp.T @ sys.saddle.solve_mass(Cp)).max())
+        return (recurrence_norm + diff) / max(ref, np.finfo(float).tiny)
+
+
+def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, on_failure: str,
+               sketch: ResidualSketch | None = None, recurrence=None, check_shifts=(), what: str = "LQR"):
+    """Certify an LQR result and return it as ``(K, S, E)``, or raise with its history.
+
+    Parameters
+    ----------
+    factor : ndarray or list of blocks or None
+        ``X = Z Zᵀ`` (``None`` with ``factor=False``: then ``sketch`` and ``recurrence``, the
+        iteration's residual of the same ``X`` as a ``SymmetricFactor``, give the estimate).
+    hist : LQRHistory
+        ``hist.converged`` says whether the iteration met its own stopping rule; on return it
+        says whether the certificate meets ``tol`` as well.
+    check_shifts : sequence of complex
+        Extra shifts of the closed-loop search (large systems).
+
+    Returns
+    -------
+    LQRResult
+        ``K`` is ``Bᵀ X M`` of the certified ``X`` (from the factor, or accumulated by the sketch).
+
+    Raises
+    ------
+    StabilityError
+        If the closed loop has an eigenvalue in the closed right half-plane.
+    ConvergenceError
+        If the iteration or the certificate misses ``tol`` (with ``on_failure='raise'``;
+        ``'warn'`` returns with a warning instead).
+    """
+    t0 = time.perf_counter()
+    if factor is not None:
+        with openblas_all_threads():
+            cert = riccati_residual(sys, factor, Cp)
+        certified, floor, K_out = cert.residual, cert.floor, cert.K
+        info = {"method": "factored", "rank": cert.rank}
+    elif sketch is not None and recurrence is not None:
+        def apply(V):
+            return recurrence.U @ (recurrence.d[:, None] * (recurrence.U.T @ V))
+
+        certified, floor, K_out = sketch.estimate(Cp, apply, recurrence.norm()), 0.0, sketch.K
+        info = {"method": "sketch", "rank": 0}
+    else:  # the run made no iterate to certify
+        certified, floor, K_out = float("inf"), 0.0, K
+        info = {"method": "none", "rank": 0}
+    info.update(residual=certified, floor=floor, seconds=time.perf_counter() - t0,
+                k_consistency=float(np.linalg.norm(K - K_out) / max(np.linalg.norm(K_out), np.finfo(float).tiny)))
+    hist.certified_residual, hist.certificate = certified, info
+    hist.timings["certificate"] = info["seconds"]
+    resolved = certified <= tol
+    at_floor = not resolved and floor > tol and certified <= floor
+    hist.converged = bool(hist.converged and (resolved or at_floor))
+
+    t0 = time.perf_counter()
+    spec = closed_loop_spectrum(sys, K_out, shifts=check_shifts)
+    hist.timings["closed_loop"] = time.perf_counter() - t0
+    hist.closed_loop = {"method": spec.method, "max_real": float(spec.eigenvalues.real.max()),
+                        "count": int(spec.eigenvalues.size), "seconds": hist.timings["closed_loop"]}
+    hist.solver = sys.saddle.stats.as_dict()
+    S = None if factor is None else LowRankFactor(factor)
+    result = LQRResult(K_out, S, spec.eigenvalues, hist)
+    if spec.unstable.size:
+        raise StabilityError(f"{what}: the computed K does not stabilise: closed-loop eigenvalues "
+                             f"{np.round(spec.unstable, 6)} ({spec.method} search)", history=hist, result=result)
+    if not hist.converged:
+        last = hist.final_residual
+        msg = (f"{what} did not converge: certified residual {certified:.3e} ({info['method']}), "
+               f"iteration's last residual {last:.3e}, tolerance {tol:.1e}")
+        if on_failure == "raise":
+            raise ConvergenceError(msg, history=hist, result=result)
+        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+    elif at_floor:
+        warnings.warn(f"{what}: the tolerance {tol:.1e} is below what double precision can certify for this X "
+                      f"(rounding floor {floor:.1e}, large ‖X‖ and ‖K‖); certified residual {certified:.3e}",
+                      RuntimeWarning, stacklevel=3)
+    return result

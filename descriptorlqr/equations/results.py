@@ -1,0 +1,99 @@
+"""Result types of the Riccati solvers: ``(K, S, E)`` with the evidence of the run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["LQRHistory", "LQRResult"]
+
+
+@dataclass
+class LQRHistory:
+    """Evidence of an LQR (or LQE) run, whatever the method.
+
+    Attributes
+    ----------
+    method : str
+        ``'newton-adi'``, ``'radi'`` or ``'dense'`` (the one ``method='auto'`` chose, too).
+    steps : list of dict
+        Per Newton step (one entry for RADI and dense): ``residual`` (relative, ‖R(X)‖₂/‖λCᵀC‖₂,
+        from the iteration's recurrence), ``kchange`` (‖K_m − K_{m−1}‖_F/‖K_m‖_F),
+        ``adi_steps``, ``adi_residual``, ``rank``, ``seconds``.
+    certified_residual : float
+        The residual recomputed from the returned factor and the original operators (see
+        :mod:`descriptorlqr.equations.certify`); it decides ``converged``.  With ``factor=False``
+        it is the documented estimate of :class:`~descriptorlqr.equations.certify.ResidualSketch`.
+    certificate : dict
+        ``residual``, ``floor`` (the rounding error the recomputation may have), ``method``
+        (``'factored'`` or ``'sketch'``), ``rank``, ``seconds``, and ``k_consistency``
+        (``‖K − BᵀXM‖/‖K‖`` between the iteration's ``K`` and that of the certified ``X``).
+    closed_loop : dict
+        ``method`` (``'dense'``: all eigenvalues; ``'search'``), ``max_real`` (largest real
+        part found), ``count`` (eigenvalues found), ``seconds``.
+    K0_source : str
+        ``'zero'`` (stable open loop), ``'bernoulli'`` (computed automatically), ``'user'``,
+        ``'checkpoint'`` or ``'none'`` (dense method).
+    open_loop_unstable : ndarray
+        Unstable finite eigenvalues found when ``K0`` was computed automatically.
+    shifts : ndarray
+        ADI shifts used (after keeping them away from ``−λ`` for those eigenvalues).
+    timings : dict
+        Seconds per phase (``initial_feedback``, ``shifts``, ``newton`` or ``radi`` or
+        ``dense``, ``certificate``, ``closed_loop``).
+    solver : dict
+        Factor-cache statistics of the saddle-point layer.
+    converged : bool
+        The iteration met its stopping rule **and** the certificate meets the tolerance.
+    shift_memory : dict
+        Bytes of one real factorisation, the cache budget and the number of shifts chosen to fit it.
+    """
+
+    method: str = ""
+    steps: list = field(default_factory=list)
+    certified_residual: float = float("nan")
+    certificate: dict = field(default_factory=dict)
+    closed_loop: dict = field(default_factory=dict)
+    K0_source: str = "zero"
+    open_loop_unstable: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    shifts: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    timings: dict = field(default_factory=dict)
+    solver: dict = field(default_factory=dict)
+    converged: bool = False
+    shift_memory: dict = field(default_factory=dict)
+
+    @property
+    def residuals(self) -> list[float]:
+        """Relative Riccati residual after each step, from the iteration."""
+        return [s["residual"] for s in self.steps]
+
+    @property
+    def final_residual(self) -> float:
+        """The iteration's last relative residual (see :attr:`certified_residual` for the recomputed one)."""
+        return self.steps[-1]["residual"] if self.steps else float("nan")
+
+    def table(self) -> str:
+        """The convergence table as text, with the certificate below it."""
+        lines = [" step   rel. residual   rel. K change   ADI steps   rank   time [s]"]
+        for i, s in enumerate(self.steps, 1):
+            lines.append(f"{i:5d}   {s['residual']:13.3e}   {s['kchange']:13.3e}   {s['adi_steps']:9d}   "
+                         f"{s['rank']:4d}   {s['seconds']:8.2f}")
+        if self.certificate:
+            lines.append(f"certified residual {self.certified_residual:.3e} ({self.certificate['method']}, "
+                         f"rounding floor {self.certificate['floor']:.1e}); method {self.method}")
+        return "\n".join(lines)
+
+
+class LQRResult(tuple):
+    """``(K, S, E)`` like ``control.lqr``, with ``.K``, ``.S``, ``.E`` and ``.history``.
+
+    ``E`` holds all finite closed-loop eigenvalues for small systems and the
+    :data:`~descriptorlqr.spectrum.CLOSED_LOOP_COUNT` rightmost found for large ones, sorted by
+    decreasing real part.
+    """
+
+    def __new__(cls, K, S, E, history):
+        obj = super().__new__(cls, (K, S, E))
+        obj.K, obj.S, obj.E, obj.history = K, S, E, history
+        return obj
