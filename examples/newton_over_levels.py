@@ -23,7 +23,7 @@ def main(argv=None) -> dict:
     hists, data = {}, {}
     for level in args.levels:
         model = von_karman(level=level, Re=args.re)
-        res = model.sys.lqr(lam=1.0, tol=args.tol, on_failure="warn")
+        res = model.sys.lqr(lam=1.0, method="newton-adi", tol=args.tol, on_failure="warn")
         h = res.history
         hists[f"level {level} (n_v={model.sys.n_v})"] = h
         data[str(level)] = {"n_v": model.sys.n_v, "residuals": h.residuals,

@@ -17,8 +17,8 @@ from descriptorlqr.plotting import plot_newton, save
 
 
 def _run(sys, lam, args):
-    res = sys.lqr(lam=lam, tol=1e-14, kchange_tol=args.kchange_tol, adi_tol=1e-12, adi_kchange_tol=args.adi_tol,
-                  maxiter=40, on_failure="warn")
+    res = sys.lqr(lam=lam, method="newton-adi", tol=1e-14, kchange_tol=args.kchange_tol, adi_tol=1e-12,
+                  adi_kchange_tol=args.adi_tol, maxiter=40, on_failure="warn")
     h = res.history
     return h, {"residuals": h.residuals, "kchange": [s["kchange"] for s in h.steps],
                "adi_steps": [s["adi_steps"] for s in h.steps], "K0": h.K0_source}

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from descriptorlqr import von_karman
+from descriptorlqr.equations.dense import lqr_dense
 
 
 @functools.cache
@@ -15,10 +16,22 @@ def level0(Re: float):
     return von_karman(level=0, Re=Re)
 
 
+@functools.cache
+def level0_dense(Re: float, lam: float):
+    """python-control's LQR of the projected level-0 model: ``(K, X̂, E)`` (about 20 s each, so once)."""
+    return lqr_dense(level0(Re).sys, lam)
+
+
 @pytest.fixture(scope="session")
 def model_factory():
     """``model_factory(Re)`` returns the cached level-0 model at that Reynolds number."""
     return level0
+
+
+@pytest.fixture(scope="session")
+def dense_factory():
+    """``dense_factory(Re, lam)`` returns the cached dense LQR ``(K, X̂, E)`` of the level-0 model."""
+    return level0_dense
 
 
 @pytest.fixture()

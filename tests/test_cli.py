@@ -9,7 +9,7 @@ def test_lqr_command_writes_K(tmp_path, capsys):
     rc = main(["lqr", "--level", "0", "--re", "500", "--lam", "1", "--method", "radi", "-o", str(path)])
     out = capsys.readouterr().out
     assert rc == 0
-    assert "final relative residual" in out and "K0: bernoulli" in out
+    assert "certified relative residual" in out and "K0: bernoulli" in out
     assert load_feedback(path).shape[0] == 2
 
 

@@ -8,7 +8,7 @@ from descriptorlqr import ControlArgument
 from descriptorlqr.equations.filter import lqe
 
 
-@pytest.mark.parametrize("Re", [100.0, 300.0])
+@pytest.mark.parametrize("Re", [pytest.param(100.0, marks=pytest.mark.slow), 300.0])
 def test_lqe_matches_dense(model_factory, Re):
     import control
 

@@ -5,7 +5,6 @@ import pytest
 
 import descriptorlqr as dl
 from descriptorlqr.equations import riccati
-from descriptorlqr.equations.dense import lqr_dense
 from descriptorlqr.equations.line_search import SymmetricFactor, line_search
 
 
@@ -48,12 +47,14 @@ def test_line_search_polynomial_is_the_residual_along_the_step(model_factory, rn
 
 
 @pytest.mark.parametrize("Re", [300.0, 500.0])
-@pytest.mark.parametrize("forcing", ["linear", "superlinear", "quadratic"])
-def test_inexact_newton_matches_exact_and_dense(model_factory, Re, forcing):
+@pytest.mark.parametrize("forcing", [pytest.param("linear", marks=pytest.mark.slow),
+                                     pytest.param("superlinear", marks=pytest.mark.slow), "quadratic"])
+def test_inexact_newton_matches_exact_and_dense(model_factory, dense_factory, Re, forcing):
+    """The default forcing in the fast suite; the other two with ``make test-slow``."""
     sys = model_factory(Re).sys
-    exact = sys.lqr(lam=1.0, adi_tol="exact")
-    res = sys.lqr(lam=1.0, adi_tol=forcing)
-    Kd = lqr_dense(sys, 1.0)[0]
+    exact = sys.lqr(lam=1.0, method="newton-adi", adi_tol="exact")
+    res = sys.lqr(lam=1.0, method="newton-adi", adi_tol=forcing)
+    Kd = dense_factory(Re, 1.0)[0]
     err_exact = np.linalg.norm(res.K - exact.K) / np.linalg.norm(exact.K)
     err_dense = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)
     h = res.history
@@ -68,28 +69,29 @@ def test_inexact_newton_matches_exact_and_dense(model_factory, Re, forcing):
 
 
 @pytest.mark.parametrize("eta", [0.5])
-def test_unstabilising_inexact_steps_fall_back_to_exact_steps(model_factory, monkeypatch, eta):
+def test_unstabilising_inexact_steps_fall_back_to_exact_steps(model_factory, dense_factory, monkeypatch, eta):
     sys = model_factory(300.0).sys
     # very loose forcing: the first inexact step from the Bernoulli K0 does not stabilise (measured)
     monkeypatch.setitem(riccati.FORCING, "linear", lambda m, res: eta)
-    res = sys.lqr(lam=1.0, adi_tol="linear", maxiter=100)  # a constant forcing converges linearly only
+    # a constant forcing converges linearly only
+    res = sys.lqr(lam=1.0, method="newton-adi", adi_tol="linear", maxiter=100)
     steps = res.history.steps
     print([(round(s["residual"], 4), s["adi_steps"], s["fallback"]) for s in steps])
     assert any(s["fallback"] for s in steps)
     assert res.history.final_residual <= 1e-10
-    Kd = lqr_dense(sys, 1.0)[0]
+    Kd = dense_factory(300.0, 1.0)[0]
     assert np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) <= 1e-7
 
 
 def test_bad_adi_tol_is_named(model_factory):
     sys = model_factory(300.0).sys
     with pytest.raises(dl.ControlArgument, match="adi_tol"):
-        sys.lqr(lam=1.0, adi_tol="fast")
+        sys.lqr(lam=1.0, method="newton-adi", adi_tol="fast")
     with pytest.raises(dl.ControlArgument, match="adi_tol"):
-        sys.lqr(lam=1.0, adi_tol=2.0)
+        sys.lqr(lam=1.0, method="newton-adi", adi_tol=2.0)
 
 
-def test_user_K0_first_step_is_exact_then_inexact(model_factory):
+def test_user_K0_first_step_is_exact_then_inexact(model_factory, dense_factory):
     """A user K0 has no known residual: its first step is an exact full Kleinman step (an
     inexact one at forcing 0.1 would discard a good K0, e.g. a coarse-level feedback)."""
     sys = model_factory(500.0).sys
@@ -99,5 +101,5 @@ def test_user_K0_first_step_is_exact_then_inexact(model_factory):
     assert res.history.K0_source == "user" and res.history.converged
     assert steps[0]["adi_tol"] == pytest.approx(tol / 10) and steps[0]["step_length"] == 1.0
     assert any(s["adi_tol"] > tol / 10 for s in steps[1:])  # the forcing rule takes over
-    Kd, _, _ = lqr_dense(sys, 1.0)
+    Kd, _, _ = dense_factory(500.0, 1.0)
     assert np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) <= 1e-7

@@ -9,7 +9,7 @@ import scipy.sparse.linalg as spla
 
 import descriptorlqr as dl
 from descriptorlqr.equations.bernoulli import bernoulli_sign
-from descriptorlqr.equations.dense import lqr_dense, lyap_dense, verify
+from descriptorlqr.equations.dense import lyap_dense, verify
 from descriptorlqr.equations.lyapunov import lyap
 from descriptorlqr.equations.shifts import penzl_shifts
 from descriptorlqr.errors import SolverError
@@ -18,14 +18,18 @@ from descriptorlqr.linalg.lowrank import LowRankFactor
 from descriptorlqr.linalg.saddle import SaddlePointSolver
 from descriptorlqr.spectrum import eigs_near, unstable_eigenpairs
 
+#: The Re x lam grid; lam = 1 in the fast suite (its dense references are shared by other tests:
+#: a dense level-0 LQR takes about 20 s), the rest with ``make test-slow``.
+GRID = [pytest.param(Re, lam, marks=[] if lam == 1.0 else [pytest.mark.slow])
+        for Re in (100.0, 300.0, 500.0) for lam in (0.1, 1.0, 2.0)]
 
-@pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
-@pytest.mark.parametrize("lam", [0.1, 1.0, 2.0])
-def test_newton_adi_matches_dense_care(model_factory, Re, lam):
+
+@pytest.mark.parametrize("Re, lam", GRID)
+def test_newton_adi_matches_dense_care(model_factory, dense_factory, Re, lam):
     sys = model_factory(Re).sys
-    res = sys.lqr(lam=lam)
+    res = sys.lqr(lam=lam, method="newton-adi")
     K, S, E = res
-    Kd, _, Ed = lqr_dense(sys, lam)
+    Kd, _, Ed = dense_factory(Re, lam)
     err = np.linalg.norm(K - Kd) / np.linalg.norm(Kd)
     check = verify(sys, K, lam, S, compare=False)
     print(f"Re={Re:g} lam={lam:g}: |K-Kd|/|Kd|={err:.2e}, residual {res.history.final_residual:.2e} "
@@ -320,21 +324,25 @@ def test_bad_input_errors(model_factory):
 def test_nonconvergence_carries_history(model_factory):
     sys = model_factory(100.0).sys
     with pytest.raises(dl.ConvergenceError) as info:
-        sys.lqr(lam=1.0, maxiter=1)
+        sys.lqr(lam=1.0, method="newton-adi", maxiter=1)
     assert len(info.value.history.steps) == 1
     assert info.value.result.K.shape == (2, sys.n_v)
     with pytest.warns(RuntimeWarning, match="did not converge"):
-        res = sys.lqr(lam=1.0, maxiter=1, on_failure="warn")
+        res = sys.lqr(lam=1.0, method="newton-adi", maxiter=1, on_failure="warn")
     assert not res.history.converged
 
 
-def test_user_K0_and_kchange_criterion(model_factory):
+def test_user_K0_and_kchange_criterion(model_factory, dense_factory):
     sys = model_factory(300.0).sys
     K0 = sys.stabilize()
-    res = sys.lqr(lam=1.0, K0=K0, tol=1e-14, kchange_tol=1e-8, maxiter=30)
-    assert res.history.K0_source == "user"
+    # the paper's rule stops on the K change; tol = 1e-14 is below what the certificate resolves
+    with pytest.warns(RuntimeWarning, match="below what double precision can certify"):
+        res = sys.lqr(lam=1.0, K0=K0, tol=1e-14, kchange_tol=1e-8, maxiter=30)
+    h = res.history
+    assert h.K0_source == "user" and h.method == "newton-adi" and h.converged
+    assert 1e-14 < h.certified_residual <= h.certificate["floor"] < 1e-11
     assert res.history.steps[-1]["kchange"] < 1e-8
-    Kd, _, _ = lqr_dense(sys, 1.0)
+    Kd, _, _ = dense_factory(300.0, 1.0)
     assert np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) < 1e-6
 
 
@@ -362,10 +370,10 @@ def test_lowrank_factor_from_blocks_assembles_once(rng):
 
 
 @pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
-def test_radi_matches_dense_and_newton(model_factory, Re):
+def test_radi_matches_dense_and_newton(model_factory, dense_factory, Re):
     sys = model_factory(Re).sys
     res = sys.lqr(lam=1.0, method="radi")
-    Kd, _, _ = lqr_dense(sys, 1.0)
+    Kd, _, _ = dense_factory(Re, 1.0)
     err = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)
     check = verify(sys, res.K, 1.0, res.S, compare=False)
     print(f"RADI Re={Re:g}: |K-Kd|/|Kd| = {err:.2e}, residual {res.history.final_residual:.2e} "
@@ -381,14 +389,16 @@ def test_radi_rejects_user_K0(model_factory):
         sys.lqr(lam=1.0, method="radi", K0=np.zeros((2, sys.n_v)))
 
 
-def test_paper_stopping_rules(model_factory):
+def test_paper_stopping_rules(model_factory, dense_factory):
     """Algorithm 2 as printed: ADI and Newton both stop on the relative change of K."""
     sys = model_factory(100.0).sys
-    res = sys.lqr(lam=1.0, tol=1e-14, kchange_tol=1e-8, adi_tol=1e-14, adi_kchange_tol=1e-7, maxiter=40)
+    with pytest.warns(RuntimeWarning, match="did not converge: certified residual"):  # tol 1e-14 is not met
+        res = sys.lqr(lam=1.0, method="newton-adi", tol=1e-14, kchange_tol=1e-8, adi_tol=1e-14,
+                      adi_kchange_tol=1e-7, maxiter=40, on_failure="warn")
     steps = res.history.steps
     assert steps[-1]["kchange"] < 1e-8
     assert all(s["adi_steps"] < 600 for s in steps)
-    Kd, _, _ = lqr_dense(sys, 1.0)
+    Kd, _, _ = dense_factory(100.0, 1.0)
     err = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)
     print(f"paper rules: {len(steps)} Newton steps, ADI {[s['adi_steps'] for s in steps]}, "
           f"residual {res.history.final_residual:.1e}, |K-Kd|/|Kd| {err:.1e}")
@@ -399,8 +409,8 @@ def test_paper_stopping_rules(model_factory):
 @pytest.mark.parametrize("Re", [100.0, 300.0, 500.0])
 def test_radi_and_inexact_newton_match_exact_newton_on_level1(Re):
     sys = dl.von_karman(level=1, Re=Re).sys
-    Kn = sys.lqr(lam=1.0, adi_tol="exact").K
-    for kwargs in ({"method": "radi"}, {"adi_tol": "quadratic"}):
+    Kn = sys.lqr(lam=1.0, method="newton-adi", adi_tol="exact").K
+    for kwargs in ({"method": "radi"}, {"method": "newton-adi", "adi_tol": "quadratic"}):
         K = sys.lqr(lam=1.0, **kwargs).K
         err = np.linalg.norm(K - Kn) / np.linalg.norm(Kn)
         print(f"level 1 Re {Re:g} {kwargs}: |K - K_exact| / |K_exact| = {err:.2e}")
@@ -412,8 +422,9 @@ def test_radi_checkpoint_resumes_a_stopped_run(model_factory, tmp_path):
     ck = tmp_path / "radi.npz"
     full = sys.lqr(lam=1.0, method="radi", factor=False)
     assert full.S is None and full.history.converged
-    with pytest.warns(RuntimeWarning, match="RADI did not converge in 40 steps"):
-        sys.lqr(lam=1.0, method="radi", factor=False, checkpoint=ck, maxiter_radi=40, on_failure="warn")
+    with pytest.warns(RuntimeWarning, match="RADI did not converge"):
+        sys.lqr(lam=1.0, method="radi", factor=False, checkpoint=ck, maxiter=40, on_failure="warn")
+    # (the warning says "RADI did not converge: certified residual ..., iteration's last residual ...")
     assert ck.exists()
     resumed = sys.lqr(lam=1.0, method="radi", factor=False, checkpoint=ck)
     h = resumed.history
@@ -423,7 +434,7 @@ def test_radi_checkpoint_resumes_a_stopped_run(model_factory, tmp_path):
     with pytest.raises(dl.ControlArgument, match="factor=False"):
         sys.lqr(lam=1.0, method="radi", checkpoint=tmp_path / "other.npz")
     with pytest.raises(dl.ControlArgument, match="'newton'"):
-        sys.lqr(lam=1.0, checkpoint=ck)  # a RADI checkpoint is not a Newton one
+        sys.lqr(lam=1.0, method="newton-adi", checkpoint=ck)  # a RADI checkpoint is not a Newton one
 
 
 def test_shift_count_fits_the_factor_cache():
@@ -443,11 +454,11 @@ def test_newton_checkpoint_resumes(model_factory, tmp_path):
     sys = model_factory(300.0).sys
     ck = tmp_path / "newton.npz"
     with pytest.raises(dl.ConvergenceError):
-        sys.lqr(lam=1.0, maxiter=3, checkpoint=ck)  # "killed" after three Newton steps
-    res = sys.lqr(lam=1.0, checkpoint=ck)
-    full = sys.lqr(lam=1.0)
+        sys.lqr(lam=1.0, method="newton-adi", maxiter=3, checkpoint=ck)  # "killed" after three Newton steps
+    res = sys.lqr(lam=1.0, method="newton-adi", checkpoint=ck)
+    full = sys.lqr(lam=1.0, method="newton-adi")
     assert res.history.K0_source == "checkpoint"
     assert len(res.history.steps) == len(full.history.steps)
     assert np.linalg.norm(res.K - full.K) / np.linalg.norm(full.K) < 1e-8
     with pytest.raises(dl.ControlArgument, match="does not fit"):
-        sys.lqr(lam=2.0, checkpoint=ck)
+        sys.lqr(lam=2.0, method="newton-adi", checkpoint=ck)

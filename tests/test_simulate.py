@@ -125,5 +125,5 @@ def test_demo_pipeline_on_level0(tmp_path):
     import json
 
     numbers = json.loads((tmp_path / "numbers.json").read_text())
-    assert numbers["final_residual"] < 1e-10
+    assert numbers["final_residual"] < 1e-10 and numbers["certified_residual"] < 1e-10
     assert numbers["runs"]["K"]["y_final_over_peak"] < 1e-2

@@ -29,6 +29,7 @@ def test_interpolation_is_exact_for_quadratics(pair):
     np.testing.assert_allclose(got, [pts[0] ** 2, pts[0] * pts[1]], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_coarse_feedback_stabilises_and_warm_starts_fine_level(pair):
     coarse, fine = pair
     Kc = coarse.sys.lqr(lam=2.0, method="radi").K
@@ -38,7 +39,7 @@ def test_coarse_feedback_stabilises_and_warm_starts_fine_level(pair):
           f"closed loop with the coarse K: max Re {E.real.max():.4f}")
     assert E.real.max() < 0
     warm = fine.sys.lqr(lam=2.0, K0=Kf0)
-    cold = fine.sys.lqr(lam=2.0)
+    cold = fine.sys.lqr(lam=2.0, method="newton-adi")
     err = np.linalg.norm(warm.K - cold.K) / np.linalg.norm(cold.K)
     print(f"Newton steps: from the coarse K {len(warm.history.steps)}, from Bernoulli {len(cold.history.steps)}; "
           f"difference of the results {err:.1e}")

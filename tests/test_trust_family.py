@@ -1,0 +1,235 @@
+"""The synthetic test family: small ODE and index-2 systems through every method, against dense CARE.
+
+Every case goes through ``newton-adi``, ``radi`` and ``auto``.  A result must have a K within
+1e-8 of SciPy's dense CARE on the projected model (an algorithm independent of ours), a certified
+residual that meets the tolerance (or, where double precision cannot resolve it, its rounding
+floor, with a warning), and a closed loop whose finite eigenvalues — all of them, computed
+densely — lie in the open left half-plane.  Cases that no feedback can stabilise must raise
+``StabilityError`` naming the eigenvalue.  Then the large-system paths (eigenvalue searches
+instead of dense analysis) are forced on the same small systems.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import descriptorlqr as dl
+from descriptorlqr import spectrum, synthetic
+from descriptorlqr.equations import bernoulli as bernoulli_module
+
+TOL = 1e-10
+
+
+#: The names of :func:`descriptorlqr.synthetic.family`, for the parametrisation.
+CASES = ["ode-stable", "ode-issue-seed0", "ode-issue-seed2", "ode-issue-seed7", "ode-spd-mass", "ode-ten-unstable",
+         "ode-far-diagonal", "ode-siso", "oseen-square", "index2-random", "index2-nine-unstable"]
+METHODS = ("newton-adi", "radi", "auto")
+
+
+def _dense_K(sys, lam):
+    p = sys.projected()
+    X = sla.solve_continuous_are(p.A, p.B, lam * p.C.T @ p.C, np.eye(sys.ninputs))
+    return (p.B.T @ X) @ (sys.M @ p.T).T
+
+
+@pytest.fixture(scope="module")
+def family():
+    """Each case built once, with its dense reference K."""
+    cases = synthetic.family()
+    assert sorted(cases) == sorted(CASES)
+    return {name: (sys, lam, _dense_K(sys, lam)) for name, (sys, lam) in cases.items()}
+
+
+def _check(sys, lam, Kd, res, name, method):
+    h = res.history
+    err = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) if np.linalg.norm(Kd) else np.linalg.norm(res.K)
+    print(f"{name:22s} {method:10s} -> {h.method:10s} |K-Kd|/|Kd| {err:.1e}  certified {h.certified_residual:.1e} "
+          f"(floor {h.certificate['floor']:.0e})  iteration {h.final_residual:.1e}  max Re E {res.E.real.max():+.3f}")
+    assert h.converged
+    assert err <= 1e-8
+    assert h.certified_residual <= max(TOL, h.certificate["floor"])
+    assert h.certificate["method"] == "factored" and h.certificate["k_consistency"] < 1e-8
+    # E as python-control gives it: every finite closed-loop eigenvalue (small system), sorted
+    assert res.E.size == sys.nstates and np.all(res.E.real < 0)
+    assert np.all(np.diff(res.E.real) <= 1e-12)
+    p = sys.projected()
+    ref = np.linalg.eigvals(p.A - p.B @ (res.K @ p.T))
+    assert np.allclose(np.sort_complex(res.E), np.sort_complex(ref), atol=1e-8 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("name", CASES)
+def test_family_against_dense(family, name, method):
+    sys, lam, Kd = family[name]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = sys.lqr(lam=lam, method=method, tol=TOL)
+    floor = res.history.certificate["floor"]
+    if floor > TOL and res.history.certified_residual > TOL:  # tol below the resolution: said so
+        assert any("below what double precision can certify" in str(w.message) for w in caught)
+    _check(sys, lam, Kd, res, name, method)
+
+
+def test_auto_chooses_dense_for_small_and_radi_for_large(family, monkeypatch):
+    from descriptorlqr.equations import api
+
+    sys, lam, _ = family["index2-random"]
+    assert sys.lqr(lam=lam).history.method == "dense"
+    monkeypatch.setattr(api, "DENSE_LQR_MAX_STATES", 10)
+    assert sys.lqr(lam=lam).history.method == "radi"
+    K0 = sys.stabilize()
+    assert sys.lqr(lam=lam, K0=K0).history.method == "newton-adi"
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_unstabilisable_mode_is_named(method):
+    sys = synthetic.unstabilizable_ode(20, unreachable=0.5)
+    with pytest.raises(dl.StabilityError, match=r"0\.5.*cannot be reached from B.*not stabilisable"):
+        sys.lqr(lam=1.0, method=method)
+
+
+def test_the_wrong_answers_of_the_issue_are_gone(family):
+    """RADI reported 7.7e-11 / 5.1e-11 / 8.4e-11 here while the true residuals were 0.14 / 0.31 / 15."""
+    for name in ("ode-issue-seed0", "ode-issue-seed2", "ode-issue-seed7"):
+        sys, lam, Kd = family[name]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = sys.lqr(lam=lam, method="radi")
+        Z = res.S.Z
+        A, B, C = sys.A.toarray(), sys.B, sys.C
+        X = Z @ Z.T
+        R = lam * C.T @ C + A.T @ X + X @ A - X @ B @ B.T @ X
+        dense = np.linalg.norm(R, 2) / np.linalg.norm(lam * C.T @ C, 2)
+        print(f"{name}: dense residual of the returned factor {dense:.1e}, certified "
+              f"{res.history.certified_residual:.1e}")
+        assert dense < 1e-7  # 1e-10 where double precision resolves it; seed 7 has ‖X‖ = 10⁶
+        assert np.linalg.norm(res.K - Kd) <= 1e-8 * np.linalg.norm(Kd)
+
+
+def test_shifts_keep_away_from_the_singular_points(family):
+    sys, lam, _ = family["ode-issue-seed0"]
+    res = sys.lqr(lam=lam, method="radi")
+    lam_u = res.history.open_loop_unstable
+    assert lam_u.size == 3
+    for z in lam_u:
+        gap = np.min(np.abs(res.history.shifts + z))
+        assert gap >= 0.25 * abs(z.real) * (1 - 1e-9)  # SHIFT_CLEARANCE of |Re λ_u| from −λ_u
+
+
+def test_a_failing_feedback_solve_moves_the_shift(family):
+    """Right on −λ_u the SMW formula cancels: the solve raises ShiftError and RADI moves the shift."""
+    from descriptorlqr.equations.radi import solve_moving_shift
+
+    sys, lam, _ = family["ode-issue-seed0"]
+    bern = sys.bernoulli()
+    z = bern.eigenvalues[np.argmin(np.abs(bern.eigenvalues.imag))]  # the real unstable eigenvalue
+    shifts = np.array([-z])
+    rhs = sys.project_dual(sys.C.T)
+    with pytest.raises(dl.ShiftError):
+        sys.saddle.solve(shifts[0], rhs, K=bern.K0, B=sys.B)
+    x, moved = solve_moving_shift(sys, shifts, 0, rhs, transpose=True, K=bern.K0)
+    assert moved[0].real < shifts[0].real
+    F = sys.A.T.toarray() - bern.K0.T @ sys.B.T + moved[0].real * sys.M.toarray()
+    assert np.linalg.norm(F @ x - rhs) <= 1e-11 * np.linalg.norm(F, 1) * np.linalg.norm(x)
+
+
+@pytest.fixture()
+def large_paths(monkeypatch):
+    """Force the searches that large systems use (no dense eigenvalues) on the small systems."""
+    monkeypatch.setattr(spectrum, "DENSE_EIG_MAX_STATES", 0)
+    monkeypatch.setattr(bernoulli_module, "DENSE_EIG_MAX_STATES", 0)
+
+
+def test_search_finds_a_far_unstable_eigenvalue(large_paths):
+    """+30 on a diagonal system is far from every shift: the rightmost search finds it."""
+    lam, H, W = spectrum.unstable_eigenpairs(synthetic.far_diagonal_ode())
+    assert lam.size == 1 and abs(lam[0] - 30.0) < 1e-10
+
+
+def test_search_finds_all_24_unstable_modes(large_paths):
+    """The search at the origin sees 16; the rounds on the closed loop with K0 find the rest."""
+    unstable = list(np.linspace(0.1, 2.0, 12)) + [0.3 + 1j * k for k in range(1, 7)]
+    sys = synthetic.random_ode(80, unstable=unstable, seed=4)
+    b = sys.bernoulli()
+    lam, H = b.eigenvalues, b.H
+    expected = np.concatenate([unstable, np.conj(unstable[12:])])
+    assert lam.size == 24
+    assert max(np.min(np.abs(lam - z)) for z in expected) < 1e-8
+    for i in range(lam.size):  # eigenpairs, not just eigenvalues
+        assert np.linalg.norm(sys.A @ H[:, i] - lam[i] * (sys.M @ H[:, i])) < 1e-8 * np.linalg.norm(H[:, i])
+
+
+def test_search_adds_what_the_first_round_missed(large_paths, monkeypatch):
+    """An unstable mode the shift-and-invert searches do not reach is found on the closed loop."""
+    sys = synthetic.random_ode(40, unstable=[0.3, 60.0], seed=9)
+    calls = []
+    real_search = spectrum.rightmost_search
+
+    def blind_once(s, K=None, k=spectrum.DETECTOR_COUNT):  # the first (open-loop) search sees nothing
+        calls.append(K is None)
+        if len(calls) == 1:
+            return np.zeros(0, complex), np.zeros((s.n_v, 0), complex)
+        return real_search(s, K, k)
+
+    monkeypatch.setattr(spectrum, "rightmost_search", blind_once)
+    b = sys.bernoulli()
+    assert calls[0] and not calls[-1]  # the closed loop with the first K0 was searched
+    assert b.eigenvalues.size == 2 and np.min(np.abs(b.eigenvalues - 60.0)) < 1e-8
+
+
+def test_unreachable_mode_is_named_on_the_large_path(large_paths):
+    with pytest.raises(dl.StabilityError, match="cannot be reached"):
+        synthetic.unstabilizable_ode(20, unreachable=0.5).bernoulli()
+
+
+@pytest.mark.parametrize("method", ["radi", "newton-adi"])
+@pytest.mark.parametrize("name", ["ode-issue-seed0", "oseen-square", "ode-far-diagonal"])
+def test_large_paths_against_dense(family, large_paths, name, method):
+    """Searched unstable spectrum, searched closed loop: the same K, E the rightmost found."""
+    sys, lam, Kd = family[name]
+    res = sys.lqr(lam=lam, method=method)
+    h = res.history
+    err = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)
+    print(f"{name} {method} (search paths): |K-Kd|/|Kd| {err:.1e}, certified {h.certified_residual:.1e}, "
+          f"E {np.round(res.E[:3], 4)}")
+    assert h.converged and err <= 1e-8 and h.certified_residual <= TOL
+    assert h.closed_loop["method"] == "search" and 0 < res.E.size <= spectrum.CLOSED_LOOP_COUNT
+    p = sys.projected()
+    ref = np.linalg.eigvals(p.A - p.B @ (res.K @ p.T))
+    ref = ref[np.argsort(-ref.real)]
+    assert np.all(np.diff(res.E.real) <= 1e-12) and res.E.real.max() < 0
+    assert abs(res.E[0].real - ref[0].real) < 1e-8 * max(1.0, abs(ref[0]))  # the rightmost is found
+    assert len({complex(np.round(z, 8)) for z in res.E}) == res.E.size  # no duplicates
+
+
+def test_factor_free_runs_are_certified_by_the_sketch(family):
+    sys, lam, Kd = family["oseen-square"]
+    res = sys.lqr(lam=lam, method="radi", factor=False)
+    h = res.history
+    assert res.S is None and h.certificate["method"] == "sketch" and h.converged
+    assert h.certified_residual <= TOL and np.linalg.norm(res.K - Kd) <= 1e-8 * np.linalg.norm(Kd)
+    full = sys.lqr(lam=lam, method="radi")
+    # the estimate is the recurrence plus a difference that is rounding here: within a few times
+    # the factored certificate of the same run
+    print(f"sketch {h.certified_residual:.2e}, recurrence {full.history.final_residual:.2e}, "
+          f"factored {full.history.certified_residual:.2e}")
+    assert full.history.final_residual <= h.certified_residual <= 5 * full.history.certified_residual
+
+
+def test_lyap_and_lqe_are_certified(family):
+    sys, lam, _ = family["index2-random"]
+    K = sys.lqr(lam=lam).K
+    S = sys.lyap(sys.C.T, K=K, tol=1e-12)
+    assert S.certificate.residual <= 1e-12
+    p = sys.projected()
+    Ac = p.A - p.B @ (K @ p.T)
+    Xd = sla.solve_continuous_lyapunov(Ac.T, -(p.C.T @ p.C))
+    X = p.T.T @ sys.M @ S.Z
+    assert np.linalg.norm(X @ X.T - Xd) <= 1e-9 * np.linalg.norm(Xd)
+    L, P, E = res = sys.lqe(rv=0.5, method="radi")
+    Ld = sla.solve_continuous_are(p.A.T, p.C.T, p.B @ p.B.T, 0.5 * np.eye(sys.noutputs))
+    Ld = Ld @ p.C.T / 0.5
+    assert res.history.certified_residual <= TOL
+    assert np.linalg.norm(p.T.T @ L - Ld) <= 1e-8 * np.linalg.norm(Ld)
