@@ -100,7 +100,8 @@ def test_save_load_round_trip(model_factory, tmp_path):
 
 def test_blow_up_is_reported_with_time(model_factory):
     m = model_factory(500.0)
-    with pytest.raises(SimulationError, match=r"non-finite at t ="):
+    with pytest.raises(SimulationError, match=r"non-finite at t ="), \
+            pytest.warns(RuntimeWarning, match="exceeds the step that resolves the convection"):
         simulate(m, None, T=50.0, dt=0.25, z0=initial_perturbation(m, 5.0))
 
 
@@ -109,7 +110,7 @@ def test_bad_arguments(model_factory):
     with pytest.raises(ValueError, match="dt"):
         simulate(m, None, T=1.0, dt=0.0)
     with pytest.raises(ValueError, match="K must have shape"):
-        simulate(m, np.zeros((3, 3)), T=1.0, dt=0.1)
+        simulate(m, np.zeros((3, 3)), T=1.0, dt=0.01)
 
 
 def test_demo_pipeline_on_level0(tmp_path):

@@ -451,9 +451,21 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
                f"iteration's last residual {last:.3e}, tolerance {tol:.1e}")
         if on_failure == "raise":
             raise ConvergenceError(msg, history=hist, result=result)
-        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+        warnings.warn(msg, RuntimeWarning, stacklevel=_caller_level())
     elif at_floor:
         warnings.warn(f"{what}: the tolerance {tol:.1e} is below what double precision can certify for this X "
                       f"(rounding floor {floor:.1e}, large ‖X‖ and ‖K‖); certified residual {certified:.3e}",
-                      RuntimeWarning, stacklevel=3)
+                      RuntimeWarning, stacklevel=_caller_level())
     return result
+
+
+def _caller_level() -> int:
+    """``stacklevel`` that points a warning at the first frame outside this package (the user's call)."""
+    import inspect
+    from pathlib import Path
+
+    package = str(Path(__file__).resolve().parents[1])
+    for level, frame in enumerate(inspect.stack()[1:], start=1):
+        if not str(Path(frame.filename).resolve()).startswith(package):
+            return level
+    return 1
