@@ -1,0 +1,169 @@
+"""The synthetic test family through every method, against a dense CARE: the table of issue 14.
+
+For each system of :func:`descriptorlqr.synthetic.family` and each method (``newton-adi``,
+``radi``, ``auto``) it records ‖K − K_dense‖/‖K_dense‖ (SciPy's CARE on the projected model),
+the certified residual beside the iteration's own, the time, and what was raised.  With
+``--baseline-tree`` the same systems (written as ``.npz``) also go through another checkout of
+the package in a subprocess — say the commit before the certificates — and its rows show what
+that code reported (its "residual" is its recurrence) and what its factor's residual really was.
+
+    python benchmarks/trust_family.py --baseline-tree ../baseline
+
+Writes ``out/benchmarks/trust_family.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+
+sys.path.insert(0, str(Path(__file__).parent))
+from lqr_levels import provenance  # noqa: E402
+
+METHODS = ("newton-adi", "radi", "auto")
+
+#: Run in the baseline checkout: ``python -c BASELINE_SCRIPT npz method lam`` prints one JSON row.
+BASELINE_SCRIPT = r"""
+import json, sys, time, warnings
+import numpy as np
+from descriptorlqr.io import load_npz
+warnings.simplefilter("ignore")
+path, method, lam = sys.argv[1], sys.argv[2], float(sys.argv[3])
+s = load_npz(path)
+row = {}
+t0 = time.perf_counter()
+try:
+    kw = {} if method == "auto" else {"method": method}
+    res = s.lqr(lam=lam, on_failure="warn", **kw)
+    row.update(ok=True, converged=bool(res.history.converged), reported=float(res.history.final_residual),
+               K=res.K.tolist(), Z=None if res.S is None else res.S.Z.tolist())
+except Exception as exc:
+    row.update(ok=False, error=f"{type(exc).__name__}: {str(exc)[:120]}")
+row["seconds"] = time.perf_counter() - t0
+print(json.dumps(row))
+"""
+
+
+def dense_reference(sys_, lam):
+    p = sys_.projected()
+    X = sla.solve_continuous_are(p.A, p.B, lam * p.C.T @ p.C, np.eye(sys_.ninputs))
+    return (p.B.T @ X) @ (sys_.M @ p.T).T
+
+
+def true_residual(sys_, Z, lam) -> float:
+    """Residual of ``X = Z Zᵀ`` on the projected model, in extended precision (the reference)."""
+    p = sys_.projected()
+    L = np.longdouble
+    Zh = (p.T.T @ (sys_.M @ Z)).astype(L)
+    A, B, C = p.A.astype(L), p.B.astype(L), p.C.astype(L)
+    X = Zh @ Zh.T
+    R = lam * C.T @ C + A.T @ X + X @ A - (X @ B) @ (B.T @ X)
+    return float(np.linalg.norm(R.astype(float), 2) / np.linalg.norm(lam * (p.C.T @ p.C), 2))
+
+
+def run_current(sys_, lam, method, Kd) -> dict:
+    t0 = time.perf_counter()
+    row = {}
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = sys_.lqr(lam=lam, method=method, on_failure="warn")
+        h = res.history
+        row.update(ok=True, chosen=h.method, converged=bool(h.converged), reported=h.final_residual,
+                   certified=h.certified_residual, floor=h.certificate["floor"],
+                   K_error=float(np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)),
+                   true=true_residual(sys_, res.S.Z, lam), max_real=float(res.E.real.max()),
+                   warnings=[str(w.message)[:100] for w in caught])
+    except Exception as exc:  # noqa: BLE001 - a row says what was raised
+        row.update(ok=False, error=f"{type(exc).__name__}: {str(exc)[:120]}")
+    row["seconds"] = time.perf_counter() - t0
+    return row
+
+
+def run_baseline(tree: Path, npz: Path, sys_, lam, method, Kd) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    proc = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(npz), method, str(lam)], capture_output=True,
+                          text=True, env=env, cwd=tree)
+    if proc.returncode != 0:
+        return {"ok": False, "error": proc.stderr.strip().splitlines()[-1][:120] if proc.stderr else "crashed"}
+    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    if row.get("ok"):
+        K = np.array(row.pop("K"))
+        Z = row.pop("Z")
+        row["K_error"] = float(np.linalg.norm(K - Kd) / np.linalg.norm(Kd))
+        row["true"] = true_residual(sys_, np.array(Z), lam) if Z is not None else float("nan")
+    return row
+
+
+def markdown(rows: list[dict], baseline: bool) -> str:
+    head = ("| case | n | unstable | method | chose | converged | ‖K−K_dense‖/‖K_dense‖ | certified | iteration | "
+            "true residual | floor | time [s] |")
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        c = r["current"]
+        if c["ok"]:
+            lines.append(f"| {r['case']} | {r['n']} | {r['unstable']} | {r['method']} | {c['chosen']} | "
+                         f"{'yes' if c['converged'] else 'no'} | {c['K_error']:.1e} | {c['certified']:.1e} | "
+                         f"{c['reported']:.1e} | {c['true']:.1e} | {c['floor']:.0e} | {c['seconds']:.2f} |")
+        else:
+            lines.append(f"| {r['case']} | {r['n']} | {r['unstable']} | {r['method']} | | raised | "
+                         f"{c['error']} | | | | | {c['seconds']:.2f} |")
+    if baseline:
+        lines += ["", "The same systems through the baseline checkout (its residual is its recurrence):", "",
+                  "| case | method | reported converged | reported residual | true residual | ‖K−K_dense‖/‖K_dense‖ | "
+                  "time [s] |", "|" + "---|" * 7]
+        for r in rows:
+            b = r["baseline"]
+            if b.get("ok"):
+                lines.append(f"| {r['case']} | {r['method']} | {'yes' if b['converged'] else 'no'} | "
+                             f"{b['reported']:.1e} | {b['true']:.1e} | {b['K_error']:.1e} | {b['seconds']:.2f} |")
+            else:
+                lines.append(f"| {r['case']} | {r['method']} | raised | {b['error']} | | | |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    from descriptorlqr import synthetic
+    from descriptorlqr.io import save_npz
+    from descriptorlqr.spectrum import unstable_eigenpairs
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline-tree", type=Path, help="another checkout of the package to run the same cases")
+    ap.add_argument("--out", default="out/benchmarks/trust_family")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name, (sys_, lam) in synthetic.family().items():
+        Kd = dense_reference(sys_, lam)
+        npz = save_npz(sys_, out.parent / "family" / name)
+        unstable = int(unstable_eigenpairs(sys_)[0].size)
+        for method in METHODS:
+            row = {"case": name, "n": sys_.nstates, "unstable": unstable, "method": method, "lam": lam,
+                   "current": run_current(sys_, lam, method, Kd)}
+            if args.baseline_tree:
+                row["baseline"] = run_baseline(args.baseline_tree.resolve(), npz.resolve(), sys_, lam, method, Kd)
+            rows.append(row)
+            c = row["current"]
+            print(f"{name:22s} {method:10s} " + (f"K {c['K_error']:.1e} certified {c['certified']:.1e}" if c["ok"]
+                                                 else c["error"]), flush=True)
+    meta = provenance()
+    out.with_suffix(".json").write_text(json.dumps({"provenance": meta, "rows": rows}, indent=1))
+    text = markdown(rows, args.baseline_tree is not None)
+    out.with_suffix(".md").write_text(f"Commit {meta['commit']}, {meta['date']}, machine {meta['machine']}\n\n"
+                                      + text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
