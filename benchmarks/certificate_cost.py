@@ -67,7 +67,7 @@ def main() -> int:
     ap.add_argument("--out", default="out/benchmarks/certificate_cost")
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
-    out = Path(args.out)
+    out = Path(args.out).resolve()
     (out.parent / "K").mkdir(parents=True, exist_ok=True)
     rows = []
     lines = ["| level | method | LQR [s] | certificate [s] | share | closed loop [s] | initial feedback [s] | "

@@ -47,11 +47,12 @@ CHECK_SHIFTS = (0.0,)
 #: Unstable eigenvalues per shift-and-invert search to begin with (doubled while the farthest
 #: one found is still unstable).
 SEARCH_COUNT = 12
-#: Rightmost eigenvalues sought by the search on ``Πᵀ M⁻¹ A`` and its restarts at most: it is
-#: cheap (solves with the mass matrix only, about 25 per restart) and converges where the
-#: unstable eigenvalues are extreme in the spectrum (on a random ODE with eight left at Re 0.3
-#: it needed 20 restarts, not 6); on the stiff flow operators it does not converge, and it stops.
-DETECTOR_COUNT, DETECTOR_RESTARTS = 6, 20
+#: Rightmost eigenvalues sought by the search on ``Πᵀ M⁻¹ A``, its Krylov dimension and its
+#: restarts at most: it is cheap (solves with the mass matrix only, at most about 280) and
+#: converges where the unstable eigenvalues are extreme in the spectrum (a random ODE with eight
+#: left at Re 0.3: 62 solves with 60 vectors; with 30 it needed 20 restarts, 480 solves); on the
+#: stiff flow operators it does not converge, and it stops.
+DETECTOR_COUNT, DETECTOR_NCV, DETECTOR_RESTARTS = 6, 60, 4
 #: ARPACK's Krylov dimension per wanted eigenvalue.  The 12 eigenvalues at each search shift
 #: (tolerance 1e-8) took 481-661 solves on level 1 and 525-656 on level 2 (Re 100-500) with
 #: ``ncv = 2k + 1``, 309-425 and 346-534 with ``ncv = 5k``, finding the same unstable pairs;
@@ -245,8 +246,13 @@ def polish_unstable(sys, lam: np.ndarray, H: np.ndarray, dist: np.ndarray | None
 
 def _search_shifts(sys, extra) -> list:
     """The origin, the system's search shifts and ``extra``, without repeats (conjugates count as one)."""
+    return _unique_shifts((0.0, *sys.search_shifts, *np.atleast_1d(np.asarray(extra, dtype=complex))))
+
+
+def _unique_shifts(shifts) -> list:
+    """``shifts`` without repeats (conjugates count as one), real ones as floats."""
     out = []
-    for s in (0.0, *sys.search_shifts, *np.atleast_1d(np.asarray(extra, dtype=complex))):
+    for s in shifts:
         s = complex(s)
         s = complex(s.real, abs(s.imag))
         if all(abs(s - t) > 1e-12 * max(1.0, abs(t)) for t in out):
@@ -300,7 +306,7 @@ def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
 
     op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
     v0 = sys.saddle.solve_mass(sys.M @ np.random.default_rng(1).standard_normal(n))
-    ncv = min(sys.nstates - 1, max(NCV_PER_EIGENVALUE * k, 20))
+    ncv = min(sys.nstates - 1, DETECTOR_NCV)
     try:
         with openblas_single_thread():
             lam, V = spla.eigs(op, k=k, which="LR", v0=v0, ncv=ncv, tol=1e-10, maxiter=DETECTOR_RESTARTS)
@@ -355,10 +361,10 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
     """Finite eigenvalues of ``A − BK`` on ``ker Gᵀ``, for the certificate of a feedback.
 
     Small systems: every eigenvalue of the projected ``Â − B̂K̂``.  Large ones: shift-and-invert
-    at the origin, at the system's ``search_shifts`` and at ``shifts`` (the Riccati solvers give
-    the mirrored ADI shifts nearest the axis, whose transposed factorisations they have cached),
-    and the rightmost-eigenvalue search on ``Πᵀ M⁻¹ (A − BK)``, none of which depends on
-    flow-tuned numbers.
+    at the origin and at ``shifts`` (the Riccati solvers give the mirrored ADI shifts nearest the
+    axis, whose transposed factorisations they have cached, and the caller's search shifts), and
+    the rightmost-eigenvalue search on ``Πᵀ M⁻¹ (A − BK)``; none of them depends on the
+    flow-tuned ``sys.search_shifts``, which only say where the open loop's instabilities are.
 
     Example
     -------
@@ -375,7 +381,7 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
         lam = lam[np.lexsort((-lam.imag, -lam.real))]
         return ClosedLoopSpectrum(lam, lam[lam.real >= 0], "dense")
     found = []
-    for s in _search_shifts(sys, shifts):
+    for s in _unique_shifts((0.0, *np.atleast_1d(np.asarray(shifts, dtype=complex)))):
         k = min(SEARCH_COUNT, sys.nstates - 3)
         lam, _ = _eigs_avoiding_singular(sys, k, s, 1e-8, K=K, transpose=transpose)
         found.extend([lam, lam.conj()] if complex(s).imag else [lam])

@@ -337,9 +337,9 @@ def test_user_K0_and_kchange_criterion(model_factory, dense_factory):
     K0 = sys.stabilize()
     # the paper's rule stops on the K change; tol = 1e-14 is below what the certificate resolves
     with pytest.warns(RuntimeWarning, match="below what double precision can certify"):
-        res = sys.lqr(lam=1.0, K0=K0, tol=1e-14, kchange_tol=1e-8, maxiter=30)
+        res = sys.lqr(lam=1.0, K0=K0, tol=1e-14, kchange_tol=1e-8, maxiter=30, on_failure="warn")
     h = res.history
-    assert h.K0_source == "user" and h.method == "newton-adi" and h.converged
+    assert h.K0_source == "user" and h.method == "newton-adi" and not h.converged
     assert 1e-14 < h.certified_residual <= h.certificate["floor"] < 1e-11
     assert res.history.steps[-1]["kchange"] < 1e-8
     Kd, _, _ = dense_factory(300.0, 1.0)

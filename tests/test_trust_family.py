@@ -42,14 +42,14 @@ def family():
     return {name: (sys, lam, _dense_K(sys, lam)) for name, (sys, lam) in cases.items()}
 
 
-def _check(sys, lam, Kd, res, name, method):
+def _check(sys, lam, Kd, res, name, method, tol=TOL):
     h = res.history
     err = np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) if np.linalg.norm(Kd) else np.linalg.norm(res.K)
     print(f"{name:22s} {method:10s} -> {h.method:10s} |K-Kd|/|Kd| {err:.1e}  certified {h.certified_residual:.1e} "
           f"(floor {h.certificate['floor']:.0e})  iteration {h.final_residual:.1e}  max Re E {res.E.real.max():+.3f}")
     assert h.converged
     assert err <= 1e-8
-    assert h.certified_residual <= max(TOL, h.certificate["floor"])
+    assert h.certified_residual <= tol
     assert h.certificate["method"] == "factored" and h.certificate["k_consistency"] < 1e-8
     # E as python-control gives it: every finite closed-loop eigenvalue (small system), sorted
     assert res.E.size == sys.nstates and np.all(res.E.real < 0)
@@ -59,16 +59,25 @@ def _check(sys, lam, Kd, res, name, method):
     assert np.allclose(np.sort_complex(res.E), np.sort_complex(ref), atol=1e-8 * np.abs(ref).max())
 
 
+#: ``‖X‖ = 10⁶`` and ``‖K‖ = 770``: the residual of the best factor is 1e-9 (extended precision), the
+#: certificate's rounding floor 3e-7, so tol = 1e-10 cannot be certified (SciPy's own dense X has 5e-7).
+UNCERTIFIABLE = {"ode-issue-seed7": 1e-6}
+
+
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("name", CASES)
 def test_family_against_dense(family, name, method):
     sys, lam, Kd = family[name]
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        res = sys.lqr(lam=lam, method=method, tol=TOL)
-    floor = res.history.certificate["floor"]
-    if floor > TOL and res.history.certified_residual > TOL:  # tol below the resolution: said so
-        assert any("below what double precision can certify" in str(w.message) for w in caught)
+    if name in UNCERTIFIABLE:
+        with pytest.raises(dl.ConvergenceError, match="below what double precision can certify") as info:
+            sys.lqr(lam=lam, method=method, tol=TOL)
+        res = info.value.result
+        assert np.linalg.norm(res.K - Kd) <= 1e-8 * np.linalg.norm(Kd)  # the result itself is good
+        assert info.value.history.certificate["floor"] > TOL
+        res = sys.lqr(lam=lam, method=method, tol=UNCERTIFIABLE[name])  # a tolerance it can certify
+        _check(sys, lam, Kd, res, name, method, tol=UNCERTIFIABLE[name])
+        return
+    res = sys.lqr(lam=lam, method=method, tol=TOL)
     _check(sys, lam, Kd, res, name, method)
 
 
@@ -96,7 +105,7 @@ def test_the_wrong_answers_of_the_issue_are_gone(family):
         sys, lam, Kd = family[name]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = sys.lqr(lam=lam, method="radi")
+            res = sys.lqr(lam=lam, method="radi", on_failure="warn")
         Z = res.S.Z
         A, B, C = sys.A.toarray(), sys.B, sys.C
         X = Z @ Z.T

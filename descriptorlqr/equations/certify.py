@@ -55,8 +55,9 @@ class Certificate:
     residual : float
         ``‖R̂(X)‖₂ / ‖Ĉ Ĉᵀ‖₂`` in the M-orthonormal coordinates of ``ker Gᵀ``.
     floor : float
-        Rounding error the recomputation may have, on the same scale: a tolerance below it
-        cannot be certified in double precision (large ``‖X‖`` with large ``‖K‖``).
+        Rounding error the recomputation may have, on the same scale (a first-order bound, often
+        pessimistic): a tolerance below it may not be certifiable in double precision (large
+        ``‖X‖`` with large ``‖K‖``), and the error message of an unconverged result says so.
     rank : int
         Numerical rank of the factor (columns kept after making it M-orthonormal).
     seconds : float
@@ -118,17 +119,17 @@ def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple
     """
     cols = list(_chunks(Z, chunk))
     n = cols[0].shape[0] if cols else (Z.shape[0] if isinstance(Z, np.ndarray) else 0)
-    Y, MY, w = np.zeros((n, 0)), np.zeros((n, 0)), np.zeros(0)  # Yᵀ M Y = diag(w)
+    Y, w = np.zeros((n, 0)), np.zeros(0)  # Yᵀ M Y = diag(w)
     steps = max(len(cols), 1)
     for c in cols:
         Mc = M @ c
-        cross = MY.T @ c
+        cross = Y.T @ Mc
         gram = np.block([[np.diag(w), cross], [cross.T, c.T @ Mc]])
-        mu, U = np.linalg.eigh(0.5 * (gram + gram.T))
+        gram = 0.5 * (gram + gram.T)
+        mu, U = np.linalg.eigh(gram)
         # the errors of the dropped parts add up over the steps: each may drop drop/steps
         keep = mu > drop / steps * max(mu.max(), w.max(initial=0.0))
-        U = U[:, keep]
-        Y, MY, w = np.hstack([Y, c]) @ U, np.hstack([MY, Mc]) @ U, mu[keep]
+        Y, w = np.hstack([Y, c]) @ U[:, keep], mu[keep]
     if not w.size:
         return Y, np.zeros((0, 0))
     big = w > NORMALISE_WEIGHT * w.max()
@@ -146,17 +147,44 @@ def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple
     return np.hstack([Q, Q2]), out
 
 
-def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _mgs(V: np.ndarray, M, keep_above: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``V = U S`` with M-orthonormal ``U``: Gram–Schmidt column by column, each twice.
+
+    A column whose remainder has M-norm at most ``keep_above[j]`` adds no direction (its part
+    along the earlier ones is kept in ``S``).
+    """
+    n, k = V.shape
+    U = np.zeros((n, k), order="F")
+    MU = np.zeros((n, k), order="F")
+    S = np.zeros((k, k))
+    t = 0
+    for j in range(k):
+        v = V[:, j].copy()
+        for _ in range(2):
+            h = MU[:, :t].T @ v
+            v -= U[:, :t] @ h
+            S[:t, j] += h
+        Mv = M @ v
+        norm = np.sqrt(max(float(v @ Mv), 0.0))
+        if norm <= keep_above[j] or norm == 0.0:
+            continue
+        U[:, t], MU[:, t] = v / norm, Mv / norm
+        S[t, j] = norm
+        t += 1
+    return U[:, :t], S[:t]
+
+
+def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``V = Q C + Q_new S`` with ``[Q, Q_new]`` M-orthonormal (``Q`` M-orthonormal on entry).
 
-    Classical Gram–Schmidt with reorthogonalisation ("twice is enough"), against the basis so far
-    a block of columns at a time and then column by column within the block, and a third pass for
-    a remainder that is small against its column: normalised, such a remainder is orthogonal to
-    the basis only to ``eps·‖v‖/‖remainder‖``.  Nothing is dropped because it is small (only a
-    direction that lies in the span after the third pass): in a residual the small parts of
-    ``F̂ Q̂`` meet the large entries of ``X̂``, so the eigendecomposition of a Gram matrix, which
-    resolves singular values only down to ``√eps`` of the largest, lost up to three digits of the
-    residual on an ODE with ``‖X‖ = 10⁶``.
+    A block of columns at a time: classical Gram–Schmidt against the basis so far, twice ("twice
+    is enough"), Gram–Schmidt within the block, and once more against the basis for the new,
+    normalised directions: a small remainder, normalised, is orthogonal to the basis only to
+    ``eps·‖v‖/‖remainder‖``.  Nothing is dropped because it is small (only a direction that lies in
+    the span after that last pass): in a residual the small parts of ``F̂ Q̂`` meet the large
+    entries of ``X̂``, so the eigendecomposition of a Gram matrix, which resolves singular values
+    only down to ``√eps`` of the largest, lost up to three digits of the residual on an ODE with
+    ``‖X‖ = 10⁶``.  The passes against the basis are matrix–matrix products.
     """
     n, k = V.shape
     q0 = Q.shape[1]
@@ -166,40 +194,25 @@ def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 32) -> tuple[n
     Mbasis[:, :q0] = M @ Q
     m = q0
     coef = np.zeros((q0 + k, k))
+    tiny = np.finfo(float).tiny
     for j0 in range(0, k, block):
-        Vb = np.array(V[:, j0:j0 + block], order="F")
-        MVb = M @ Vb
-        vnorms = np.sqrt(np.maximum(np.sum(Vb * MVb, axis=0), 0.0))
-        for _ in range(2):  # against the basis of the earlier blocks, as one block
+        cols = slice(j0, min(j0 + block, k))
+        Vb = np.array(V[:, cols], order="F")
+        for _ in range(2):
             h = Mbasis[:, :m].T @ Vb
             Vb -= basis[:, :m] @ h
-            coef[:m, j0:j0 + Vb.shape[1]] += h
-        first = m
-        for jj in range(Vb.shape[1]):
-            j = j0 + jj
-            v = Vb[:, jj]
-            for _ in range(2):  # against this block's new directions
-                h = Mbasis[:, first:m].T @ v
-                v = v - basis[:, first:m] @ h
-                coef[first:m, j] += h
-            Mv = M @ v
-            norm = np.sqrt(max(float(v @ Mv), 0.0))
-            if norm == 0.0 or norm <= np.finfo(float).tiny * max(vnorms[jj], 1.0):
-                continue
-            u, Mu = v / norm, Mv / norm
-            if norm < 1e-6 * vnorms[jj]:  # normalised, the small remainder carries the rounding of the passes
-                h = Mbasis[:, :m].T @ u
-                u = u - basis[:, :m] @ h
-                coef[:m, j] += norm * h
-                Mu = M @ u
-                unorm = np.sqrt(max(float(u @ Mu), 0.0))
-                if unorm < 0.5:  # the remainder was rounding error: no new direction
-                    continue
-                norm *= unorm
-                u, Mu = u / unorm, Mu / unorm
-            basis[:, m], Mbasis[:, m] = u, Mu
-            coef[m, j] = norm
-            m += 1
+            coef[:m, cols] += h
+        U, S = _mgs(Vb, M, np.full(Vb.shape[1], tiny))
+        if not U.shape[1]:
+            continue
+        h = Mbasis[:, :m].T @ U  # the last pass, on normalised directions
+        U -= basis[:, :m] @ h
+        coef[:m, cols] += h @ S
+        U, S2 = _mgs(U, M, np.full(U.shape[1], 0.5))  # a direction that collapsed was rounding error
+        t = U.shape[1]
+        basis[:, m:m + t], Mbasis[:, m:m + t] = U, M @ U
+        coef[m:m + t, cols] = S2 @ S
+        m += t
     return np.ascontiguousarray(basis[:, q0:m]), coef[:q0], coef[q0:m]
 
 
@@ -430,9 +443,7 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
                 k_consistency=float(np.linalg.norm(K - K_out) / max(np.linalg.norm(K_out), np.finfo(float).tiny)))
     hist.certified_residual, hist.certificate = certified, info
     hist.timings["certificate"] = info["seconds"]
-    resolved = certified <= tol
-    at_floor = not resolved and floor > tol and certified <= floor
-    hist.converged = bool(hist.converged and (resolved or at_floor))
+    hist.converged = bool(hist.converged and certified <= tol)
 
     t0 = time.perf_counter()
     spec = closed_loop_spectrum(sys, K_out, shifts=check_shifts)
@@ -449,13 +460,13 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
         last = hist.final_residual
         msg = (f"{what} did not converge: certified residual {certified:.3e} ({info['method']}), "
                f"iteration's last residual {last:.3e}, tolerance {tol:.1e}")
+        if floor > tol:
+            msg += (f"; the tolerance is below what double precision can certify for this X (rounding floor "
+                    f"{floor:.1e}: large ‖X‖ and ‖K‖), so pass tol >= {floor:.0e}, or on_failure='warn' to take the "
+                    "result as it is")
         if on_failure == "raise":
             raise ConvergenceError(msg, history=hist, result=result)
         warnings.warn(msg, RuntimeWarning, stacklevel=_caller_level())
-    elif at_floor:
-        warnings.warn(f"{what}: the tolerance {tol:.1e} is below what double precision can certify for this X "
-                      f"(rounding floor {floor:.1e}, large ‖X‖ and ‖K‖); certified residual {certified:.3e}",
-                      RuntimeWarning, stacklevel=_caller_level())
     return result
 
 

@@ -256,7 +256,7 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     S.adi = out
     S.certificate = lyapunov_residual(sys, out.Z, W, K=K, transpose=transpose)
     cert = S.certificate
-    if raise_on_failure and not (out.converged and cert.residual <= max(tol, cert.floor)):
+    if raise_on_failure and not (out.converged and cert.residual <= tol):
         raise ConvergenceError(
             f"LR-ADI did not reach tol={tol:.1e} in {out.steps} steps: iteration's residual "
             f"{out.residuals[-1]:.2e}, certified residual {cert.residual:.2e}", history=out, result=S)
