@@ -37,6 +37,9 @@ __all__ = ["Certificate", "riccati_residual", "lyapunov_residual", "compress_fac
 #: 74-state Oseen model RADI's recurrence said 8.7e-11 where the residual of its factor was
 #: 1.20e-10 (1.23e-10 certified; extended-precision dense recomputation 1.198e-10).
 ITERATION_MARGIN = 0.5
+#: A certified residual within this factor of the rounding floor is limited by rounding, not by
+#: the iteration: the error message then says which tolerance can be certified.
+FLOOR_LIMITED = 100.0
 #: Gram eigenvalues below this fraction of the largest are dropped when a factor is made
 #: M-orthonormal: ``X`` changes by at most that fraction of ``‖X‖`` per dropped direction.
 GRAM_DROP = 1e-15
@@ -460,10 +463,12 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
         last = hist.final_residual
         msg = (f"{what} did not converge: certified residual {certified:.3e} ({info['method']}), "
                f"iteration's last residual {last:.3e}, tolerance {tol:.1e}")
-        if floor > tol:
+        if floor > tol and certified <= FLOOR_LIMITED * floor:
             msg += (f"; the tolerance is below what double precision can certify for this X (rounding floor "
                     f"{floor:.1e}: large ‖X‖ and ‖K‖), so pass tol >= {floor:.0e}, or on_failure='warn' to take the "
                     "result as it is")
+        elif floor > tol:
+            msg += f"; the tolerance is also below this X's rounding floor {floor:.1e}"
         if on_failure == "raise":
             raise ConvergenceError(msg, history=hist, result=result)
         warnings.warn(msg, RuntimeWarning, stacklevel=_caller_level())
