@@ -1,6 +1,7 @@
 """The synthetic test family through every method, against a dense CARE: the table of issue 14.
 
-For each system of :func:`descriptorlqr.synthetic.family` and each method (``newton-adi``,
+For each system of :func:`descriptorlqr.synthetic.family` (and an unstabilisable one, which
+must raise) and each method (``newton-adi``,
 ``radi``, ``auto``) it records ‖K − K_dense‖/‖K_dense‖ (SciPy's CARE on the projected model),
 the certified residual beside the iteration's own, the time, and what was raised.  With
 ``--baseline-tree`` the same systems (written as ``.npz``) also go through another checkout of
@@ -47,7 +48,7 @@ try:
     row.update(ok=True, converged=bool(res.history.converged), reported=float(res.history.final_residual),
                K=res.K.tolist(), Z=None if res.S is None else res.S.Z.tolist())
 except Exception as exc:
-    row.update(ok=False, error=f"{type(exc).__name__}: {str(exc)[:120]}")
+    row.update(ok=False, error=f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}")
 row["seconds"] = time.perf_counter() - t0
 print(json.dumps(row))
 """
@@ -57,6 +58,11 @@ def dense_reference(sys_, lam):
     p = sys_.projected()
     X = sla.solve_continuous_are(p.A, p.B, lam * p.C.T @ p.C, np.eye(sys_.ninputs))
     return (p.B.T @ X) @ (sys_.M @ p.T).T
+
+
+def _relative_error(K, Kd) -> float:
+    """‖K − K_dense‖/‖K_dense‖, NaN where there is no dense K (an unstabilisable system)."""
+    return float("nan") if Kd is None else float(np.linalg.norm(K - Kd) / np.linalg.norm(Kd))
 
 
 def true_residual(sys_, Z, lam) -> float:
@@ -80,11 +86,11 @@ def run_current(sys_, lam, method, Kd) -> dict:
         h = res.history
         row.update(ok=True, chosen=h.method, converged=bool(h.converged), reported=h.final_residual,
                    certified=h.certified_residual, floor=h.certificate["floor"],
-                   K_error=float(np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)),
+                   K_error=_relative_error(res.K, Kd),
                    true=true_residual(sys_, res.S.Z, lam), max_real=float(res.E.real.max()),
                    warnings=[str(w.message)[:100] for w in caught])
     except Exception as exc:  # noqa: BLE001 - a row says what was raised
-        row.update(ok=False, error=f"{type(exc).__name__}: {str(exc)[:120]}")
+        row.update(ok=False, error=f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}")
     row["seconds"] = time.perf_counter() - t0
     return row
 
@@ -99,7 +105,7 @@ def run_baseline(tree: Path, npz: Path, sys_, lam, method, Kd) -> dict:
     if row.get("ok"):
         K = np.array(row.pop("K"))
         Z = row.pop("Z")
-        row["K_error"] = float(np.linalg.norm(K - Kd) / np.linalg.norm(Kd))
+        row["K_error"] = _relative_error(K, Kd)
         row["true"] = true_residual(sys_, np.array(Z), lam) if Z is not None else float("nan")
     return row
 
@@ -143,8 +149,9 @@ def main() -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name, (sys_, lam) in synthetic.family().items():
-        Kd = dense_reference(sys_, lam)
+    cases = {**synthetic.family(), "ode-unstabilisable": (synthetic.unstabilizable_ode(), 1.0)}
+    for name, (sys_, lam) in cases.items():
+        Kd = None if name == "ode-unstabilisable" else dense_reference(sys_, lam)
         npz = save_npz(sys_, out.parent / "family" / name)
         unstable = int(unstable_eigenpairs(sys_)[0].size)
         for method in METHODS:

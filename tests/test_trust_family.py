@@ -144,6 +144,26 @@ def test_a_failing_feedback_solve_moves_the_shift(family):
     assert np.linalg.norm(F @ x - rhs) <= 1e-11 * np.linalg.norm(F, 1) * np.linalg.norm(x)
 
 
+def test_a_feedback_solve_survives_a_refactorisation_of_its_shift(family, monkeypatch):
+    """A solve whose refinement fails refactorises its shift and drops the SMW data built on the
+    old factors (found by benchmarks/dense_crossover.py on a 1850-state Oseen model: KeyError)."""
+    sys, _, _ = family["oseen-square"]
+    sad = sys.saddle
+    K = np.random.default_rng(3).standard_normal((sys.ninputs, sys.n_v)) * 1e-2
+    rhs = sys.project_dual(sys.C.T)
+    expected = sad.solve(-0.7, rhs, K=K, B=sys.B)
+    raw = sad._raw_solve
+
+    def refactorising(form, q, *args, **kwargs):
+        out = raw(form, q, *args, **kwargs)
+        sad._drop_smw((form, q))  # what replacing the factorisation of this shift does
+        return out
+
+    monkeypatch.setattr(sad, "_raw_solve", refactorising)
+    x = sad.solve(-0.7, rhs, K=K, B=sys.B)
+    assert np.linalg.norm(x - expected) <= 1e-10 * np.linalg.norm(expected)
+
+
 @pytest.fixture()
 def large_paths(monkeypatch):
     """Force the searches that large systems use (no dense eigenvalues) on the small systems."""

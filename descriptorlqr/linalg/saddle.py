@@ -391,13 +391,21 @@ class SaddlePointSolver:
                                    full_solution=True)
             x = both[:, : rhs2.shape[1]]
             self._store_smw(key, U, V, both[:, rhs2.shape[1]:])
-        x = self._smw_correct(key, V, x)
+        x = self._smw_correct(key, U, V, x)
         x = self._refine_smw(form, q, key, U, V, rhs2, x, refine_tol)
         x = x[: self.n_v]
         return x[:, 0] if vec else x
 
-    def _smw_correct(self, key, V, x: np.ndarray) -> np.ndarray:
-        """``F⁻¹ b`` (full vectors) to ``(F − U Vᵀ)⁻¹ b`` by the stored SMW factor."""
+    def _smw_correct(self, key, U, V, x: np.ndarray) -> np.ndarray:
+        """``F⁻¹ b`` (full vectors) to ``(F − U Vᵀ)⁻¹ b`` by the stored SMW factor.
+
+        A solve that replaced the shift's factorisation (refinement failed) dropped the SMW
+        factor built on the old one: it is then made again with the new factorisation.
+        """
+        if key not in self._smw:
+            form, q, _, refine_tol = key
+            self._store_smw(key, U, V, self._raw_solve(form, q, U.astype(x.dtype, copy=False), refine_tol,
+                                                       full_solution=True))
         Fu, small = self._smw[key]
         return x + Fu @ np.linalg.solve(small, V.T @ x[: self.n_v])
 
@@ -435,7 +443,7 @@ class SaddlePointSolver:
                 return x
             self.stats.smw_refinements += 1
             dx = self._raw_solve(form, q, r[:, bad], refine_tol, full_solution=True)
-            x[:, bad] += self._smw_correct(key, V, dx)
+            x[:, bad] += self._smw_correct(key, U, V, dx)
         eta = backward_error(self._closed_loop_residual(form, q, U, V, rhs, x), x)
         if np.any(eta > tol):
             self.stats.shift_errors += 1
