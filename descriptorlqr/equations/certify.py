@@ -8,8 +8,9 @@ the right-hand side only, in the coordinates of an M-orthonormal basis ``T`` of 
 
     R̂(X) = Ĉ Ĉᵀ + F̂ X̂ + X̂ F̂ᵀ − X̂ B̂ B̂ᵀ X̂,      F̂ = Âᵀ (Riccati), Âcᵀ or Âc (Lyapunov).
 
-``Z`` is made M-orthonormal (``Z = Q S``, Gram matrix, eigendecomposition, one more pass for
-accuracy); ``F̂ Q̂`` is one mass saddle-point solve per column of ``Q``; the parts of ``F̂ Q̂``
+``Z`` is made M-orthonormal (``Z = Q S`` by :func:`~descriptorlqr.linalg.lowrank.compress_factor`:
+Gram matrix, eigendecomposition, one more pass for accuracy); ``F̂ Q̂`` is one mass
+saddle-point solve per column of ``Q``; the parts of ``F̂ Q̂``
 and ``Ĉ`` outside ``span Q̂`` are orthonormalised too; and ``R̂`` becomes a small symmetric
 matrix in that basis, whose eigenvalues give ``‖R̂‖₂``.  The cost is ``O(n r²)`` flops for a
 factor of ``r`` columns (measured in ``docs/benchmarks.md``); no dense ``n × n`` array is formed.
@@ -26,11 +27,11 @@ import scipy.linalg as sla
 
 from ..errors import ConvergenceError, SolverError, StabilityError
 from ..linalg.backends import openblas_all_threads
-from ..linalg.lowrank import LowRankFactor
+from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr
 from ..spectrum import closed_loop_spectrum
 from .results import LQRResult
 
-__all__ = ["Certificate", "riccati_residual", "lyapunov_residual", "compress_factor", "extend_basis"]
+__all__ = ["Certificate", "riccati_residual", "lyapunov_residual"]
 
 #: The iterations stop when their own residual is below this fraction of ``tol``, so that the
 #: certificate, which sees the rounding that their recurrences do not, meets ``tol``: on a
@@ -40,13 +41,7 @@ ITERATION_MARGIN = 0.5
 #: A certified residual within this factor of the rounding floor is limited by rounding, not by
 #: the iteration: the error message then says which tolerance can be certified.
 FLOOR_LIMITED = 100.0
-#: Gram eigenvalues below this fraction of the largest are dropped when a factor is made
-#: M-orthonormal: ``X`` changes by at most that fraction of ``‖X‖`` per dropped direction.
-GRAM_DROP = 1e-15
-#: Directions of a factor with at least this fraction of the largest weight are normalised
-#: through the Gram matrix; smaller ones (whose normalisation its rounding would spoil) are
-#: orthogonalised column by column.
-NORMALISE_WEIGHT = 1e-8
+
 
 
 @dataclass
@@ -77,146 +72,6 @@ class Certificate:
     seconds: float
     method: str = "factored"
     K: np.ndarray | None = None
-
-
-def _cholqr(Q: np.ndarray, M) -> tuple[np.ndarray, np.ndarray]:
-    """``Q L⁻ᵀ`` with ``Qᵀ M Q = L Lᵀ``, and ``L``: one pass that makes a nearly M-orthonormal ``Q`` orthonormal."""
-    gram = Q.T @ (M @ Q)
-    L = np.linalg.cholesky(0.5 * (gram + gram.T))
-    return sla.solve_triangular(L, Q.T, lower=True).T, L
-
-
-def _chunks(Z, size: int):
-    """The columns of ``Z`` (an array or a list of column blocks) in pieces of about ``size`` columns."""
-    blocks = [Z] if isinstance(Z, np.ndarray) else list(Z)
-    pending, width = [], 0
-    for b in blocks:
-        for i in range(0, b.shape[1], size):
-            piece = b[:, i:i + size]
-            pending.append(piece)
-            width += piece.shape[1]
-            if width >= size:
-                yield np.hstack(pending) if len(pending) > 1 else pending[0]
-                pending, width = [], 0
-    if pending:
-        yield np.hstack(pending)
-
-
-def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    """``Q`` (M-orthonormal) and symmetric ``X̃`` with ``Z Zᵀ ≈ Q X̃ Qᵀ``, dropping weights below ``drop · ‖X‖``.
-
-    The columns are taken ``chunk`` at a time: ``[Y, Z_c] U``, with ``U`` the eigenvectors of
-    the small Gram matrix whose eigenvalues are kept, replaces ``Y`` (an orthogonal transformation,
-    so no accuracy is lost to the conditioning of ``Z``), and ``Y`` never has more columns than
-    the numerical rank plus one chunk.  Low-rank factors are far from full rank (a RADI factor of
-    1838 columns has numerical rank 310 on level 0), so this costs ``O(n · columns · rank)``
-    instead of the ``O(columns³)`` of one eigendecomposition of the whole Gram matrix.  The
-    directions of large weight are then normalised (a Cholesky pass restores their
-    orthogonality); those of small weight, whose normalisation the rounding of the Gram matrix
-    would spoil, join the basis by :func:`extend_basis` unnormalised.
-
-    Parameters
-    ----------
-    Z : ndarray (n, r), or a list of column blocks
-    M : sparse SPD matrix
-    """
-    cols = list(_chunks(Z, chunk))
-    n = cols[0].shape[0] if cols else (Z.shape[0] if isinstance(Z, np.ndarray) else 0)
-    Y, w = np.zeros((n, 0)), np.zeros(0)  # Yᵀ M Y = diag(w)
-    steps = max(len(cols), 1)
-    for c in cols:
-        Mc = M @ c
-        cross = Y.T @ Mc
-        gram = np.block([[np.diag(w), cross], [cross.T, c.T @ Mc]])
-        gram = 0.5 * (gram + gram.T)
-        mu, U = np.linalg.eigh(gram)
-        # the errors of the dropped parts add up over the steps: each may drop drop/steps
-        keep = mu > drop / steps * max(mu.max(), w.max(initial=0.0))
-        Y, w = np.hstack([Y, c]) @ U[:, keep], mu[keep]
-    if not w.size:
-        return Y, np.zeros((0, 0))
-    big = w > NORMALISE_WEIGHT * w.max()
-    Q, L = _cholqr(Y[:, big] / np.sqrt(w[big]), M)
-    Xs = L.T @ (w[big][:, None] * L)
-    if big.all():
-        return Q, Xs
-    Q2, C, S = extend_basis(Q, Y[:, ~big], M)
-    r, r2 = Q.shape[1], Q2.shape[1]
-    out = np.zeros((r + r2, r + r2))
-    out[:r, :r] = Xs + C @ C.T
-    out[:r, r:] = C @ S.T
-    out[r:, :r] = S @ C.T
-    out[r:, r:] = S @ S.T
-    return np.hstack([Q, Q2]), out
-
-
-def _mgs(V: np.ndarray, M, keep_above: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``V = U S`` with M-orthonormal ``U``: Gram–Schmidt column by column, each twice.
-
-    A column whose remainder has M-norm at most ``keep_above[j]`` adds no direction (its part
-    along the earlier ones is kept in ``S``).
-    """
-    n, k = V.shape
-    U = np.zeros((n, k), order="F")
-    MU = np.zeros((n, k), order="F")
-    S = np.zeros((k, k))
-    t = 0
-    for j in range(k):
-        v = V[:, j].copy()
-        for _ in range(2):
-            h = MU[:, :t].T @ v
-            v -= U[:, :t] @ h
-            S[:t, j] += h
-        Mv = M @ v
-        norm = np.sqrt(max(float(v @ Mv), 0.0))
-        if norm <= keep_above[j] or norm == 0.0:
-            continue
-        U[:, t], MU[:, t] = v / norm, Mv / norm
-        S[t, j] = norm
-        t += 1
-    return U[:, :t], S[:t]
-
-
-def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``V = Q C + Q_new S`` with ``[Q, Q_new]`` M-orthonormal (``Q`` M-orthonormal on entry).
-
-    A block of columns at a time: classical Gram–Schmidt against the basis so far, twice ("twice
-    is enough"), Gram–Schmidt within the block, and once more against the basis for the new,
-    normalised directions: a small remainder, normalised, is orthogonal to the basis only to
-    ``eps·‖v‖/‖remainder‖``.  Nothing is dropped because it is small (only a direction that lies in
-    the span after that last pass): in a residual the small parts of ``F̂ Q̂`` meet the large
-    entries of ``X̂``, so the eigendecomposition of a Gram matrix, which resolves singular values
-    only down to ``√eps`` of the largest, lost up to three digits of the residual on an ODE with
-    ``‖X‖ = 10⁶``.  The passes against the basis are matrix–matrix products.
-    """
-    n, k = V.shape
-    q0 = Q.shape[1]
-    basis = np.zeros((n, q0 + k), order="F")
-    Mbasis = np.zeros((n, q0 + k), order="F")
-    basis[:, :q0] = Q
-    Mbasis[:, :q0] = M @ Q
-    m = q0
-    coef = np.zeros((q0 + k, k))
-    tiny = np.finfo(float).tiny
-    for j0 in range(0, k, block):
-        cols = slice(j0, min(j0 + block, k))
-        Vb = np.array(V[:, cols], order="F")
-        for _ in range(2):
-            h = Mbasis[:, :m].T @ Vb
-            Vb -= basis[:, :m] @ h
-            coef[:m, cols] += h
-        U, S = _mgs(Vb, M, np.full(Vb.shape[1], tiny))
-        if not U.shape[1]:
-            continue
-        h = Mbasis[:, :m].T @ U  # the last pass, on normalised directions
-        U -= basis[:, :m] @ h
-        coef[:m, cols] += h @ S
-        U, S2 = _mgs(U, M, np.full(U.shape[1], 0.5))  # a direction that collapsed was rounding error
-        t = U.shape[1]
-        basis[:, m:m + t], Mbasis[:, m:m + t] = U, M @ U
-        coef[m:m + t, cols] = S2 @ S
-        m += t
-    return np.ascontiguousarray(basis[:, q0:m]), coef[:q0], coef[q0:m]
 
 
 def _residual(sys, Z, C_velocity, apply_F, B):
@@ -361,7 +216,7 @@ class ResidualSketch:
             omega = sys.saddle.solve(0.0, g, transpose=False)
         except SolverError:  # A singular: any other real shift smooths as well
             omega = sys.saddle.solve(sys.saddle.anchor_shift(np.float64), g, transpose=False)
-        self.omega, _ = _cholqr(omega, sys.M)
+        self.omega, _ = mass_cholqr(omega, sys.M)
         self._sys = sys
         self._MO, self._AO = sys.M @ self.omega, sys.A @ self.omega
         self.XMO = np.zeros((n, probes))
