@@ -266,9 +266,10 @@ def test_radi_converges_on_level4():
     sys = dl.von_karman(level=4, Re=500.0).sys
     res = sys.lqr(lam=1.0, method="radi", factor=False)
     h = res.history
-    print(f"level 4 RADI: {h.steps[0]['adi_steps']} steps, residual {h.final_residual:.2e}, {h.timings}, "
-          f"{h.shift_memory}, {h.solver}")
+    print(f"level 4 RADI: {h.steps[0]['adi_steps']} steps, residual {h.final_residual:.2e}, "
+          f"sketch estimate {h.certified_residual:.2e}, {h.timings}, {h.shift_memory}, {h.solver}")
     assert h.converged and h.final_residual <= 1e-10
+    assert h.certificate["method"] == "sketch" and h.certified_residual <= 1e-10
     assert np.all(res.E.real < 0)
     assert h.solver["factorizations"] <= h.shift_memory["num_shifts"] + 10
 

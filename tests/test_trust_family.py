@@ -18,6 +18,7 @@ import scipy.linalg as sla
 import descriptorlqr as dl
 from descriptorlqr import spectrum, synthetic
 from descriptorlqr.equations import bernoulli as bernoulli_module
+from descriptorlqr.equations import certify
 
 TOL = 1e-10
 
@@ -245,6 +246,36 @@ def test_factor_free_runs_are_certified_by_the_sketch(family):
     print(f"sketch {h.certified_residual:.2e}, recurrence {full.history.final_residual:.2e}, "
           f"factored {full.history.certified_residual:.2e}")
     assert full.history.final_residual <= h.certified_residual <= 5 * full.history.certified_residual
+
+
+@pytest.mark.parametrize("name", ["ode-issue-seed0", "ode-spd-mass", "oseen-square", "index2-random"])
+def test_the_sketch_sees_a_wrong_factor_that_the_recurrence_hides(family, name):
+    """A factor made wrong on purpose, with a recurrence that claims residual 0: the sketch's
+    estimate must be of the size of the factored certificate of that factor."""
+    sys, lam, _ = family[name]
+    Z = sys.lqr(lam=lam, method="radi").S.Z
+    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+    for wrong in (Z * (1 + 1e-6), np.hstack([Z, 1e-4 * Z[:, :1]])):
+        true = certify.riccati_residual(sys, wrong, Cp).residual
+        sketch = certify.ResidualSketch(sys)
+        sketch.add(wrong)
+        estimate = sketch.estimate(Cp, np.zeros_like, 0.0)
+        print(f"{name}: certificate {true:.2e}, sketch {estimate:.2e}")
+        assert true > 1e-11 and 0.3 * true <= estimate <= 4 * true
+
+
+def test_force_norms_do_not_cancel_on_gradients(family):
+    """The sketch's residual columns are mostly gradients ``G μ`` (removed by the projection):
+    their projected norm must come from the small solenoidal part, not from a cancelling
+    ``fᵀ T Tᵀ f`` (which gave ±1e-10 instead of 5e-16 on level 4)."""
+    sys = family["index2-random"][0]
+    p = sys.projected()
+    rng = np.random.default_rng(0)
+    small = sys.M @ (p.T @ rng.standard_normal((sys.nstates, 3)))  # forces with Tᵀ f known
+    exact = np.linalg.norm(p.T.T @ small, axis=0)
+    gradient = sys.G @ rng.standard_normal((sys.n_p, 3))
+    forces = small + 1e6 * gradient * (np.linalg.norm(small) / np.linalg.norm(gradient))
+    assert np.allclose(certify.force_norms(sys, forces), exact, rtol=1e-6)
 
 
 def test_lyap_and_lqe_are_certified(family):

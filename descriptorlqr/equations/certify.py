@@ -31,7 +31,7 @@ from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_b
 from ..spectrum import closed_loop_spectrum
 from .results import LQRResult
 
-__all__ = ["Certificate", "riccati_residual", "lyapunov_residual"]
+__all__ = ["Certificate", "riccati_residual", "lyapunov_residual", "force_norms"]
 
 #: The iterations stop when their own residual is below this fraction of ``tol``, so that the
 #: certificate, which sees the rounding that their recurrences do not, meets ``tol``: on a
@@ -176,6 +176,25 @@ def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0)
 
 
+def force_norms(sys, F: np.ndarray) -> np.ndarray:
+    """``‖Tᵀ f‖`` for each column ``f`` of ``F`` (forces), the norm of the projected coordinates.
+
+    Computed as ``‖x‖_M`` of the Leray projection ``x = T Tᵀ f`` (a mass saddle-point solve), a
+    sum of positive terms.  The shorter ``fᵀ x`` cancels when ``f`` is mostly a gradient ``G μ``,
+    as the sketch's residual columns are: on level 4 it gave ``±1e-10 ‖ĈĈᵀ‖`` (of either
+    sign) where ``‖x‖_M`` is ``5e-16 ‖ĈĈᵀ‖``.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_index2
+    >>> sys = random_index2(30, 5, seed=0)
+    >>> force_norms(sys, sys.G @ np.ones((5, 1))) < 1e-12   # a pure gradient
+    array([ True])
+    """
+    x = sys.saddle.solve_mass(F)
+    return np.sqrt(np.maximum(np.sum(x * (sys.M @ x), axis=0), 0.0))
+
+
 #: Probe vectors of :class:`ResidualSketch`.
 SKETCH_PROBES = 8
 
@@ -194,10 +213,11 @@ class ResidualSketch:
 
     — exact for the recurrence; the difference is zero in exact arithmetic, and a recurrence that
     wrong solves made optimistic shows in it (random ODEs whose Penzl shifts sat on ``−λ_u``:
-    estimates 0.08 and 0.9 where the factored certificates were 0.05 and 0.8).  The scaling is that
-    of an unbiased Frobenius-norm estimate for uniformly distributed probes; smooth probes are
-    used because on white-noise ones ``A Ω`` is large and the rounding of the cancelling terms
-    alone gave 8e-9 on level 0, where the residual was 4.9e-11 (smooth probes: 4.9e-11).
+    estimates 0.08 and 0.9 where the factored certificates were 0.05 and 0.8; factors perturbed
+    on purpose in the synthetic family: 0.4–2.7 times the certificate).  The scaling is that of an
+    unbiased Frobenius-norm estimate for uniformly distributed probes.  Smooth probes resolve the
+    difference with less rounding than white-noise ones (level 0, Re 500, recurrence 4.8826e-11:
+    estimates 4.8872e-11 and 4.8940e-11); the column norms are taken by :func:`force_norms`.
 
     Example
     -------
@@ -247,9 +267,7 @@ class ResidualSketch:
         sys = self._sys
         O = self.omega
         R = Cp @ (Cp.T @ O) + sys.A.T @ self.XMO + sys.M @ self.XAO - self.K.T @ (self.K @ O)
-        E = R - recurrence_apply(O)
-        col2 = np.sum(E * sys.saddle.solve_mass(E), axis=0)  # ‖Tᵀ e‖² for forces e
-        diff = np.sqrt(sys.nstates / O.shape[1]) * np.sqrt(max(float(col2.sum()), 0.0))
+        diff = np.sqrt(sys.nstates / O.shape[1]) * np.linalg.norm(force_norms(sys, R - recurrence_apply(O)))
         ref = float(np.linalg.eigvalsh(Cp.T @ sys.saddle.solve_mass(Cp)).max())
         return (recurrence_norm + diff) / max(ref, np.finfo(float).tiny)
 
