@@ -1,16 +1,19 @@
-"""Figures (matplotlib, Agg backend): spectra, convergence histories, outputs, flow snapshots."""
+"""Figures (matplotlib): spectra, convergence histories, outputs, flow snapshots.
+
+Importing this module chooses no backend: the figures appear wherever the user's matplotlib
+shows them (a notebook, a window, or nowhere on a headless machine, where matplotlib itself
+falls back to Agg).  The command line (:mod:`descriptorlqr.cli`) selects Agg, since it only
+writes files.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.colors  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.tri  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.colors
+import matplotlib.pyplot as plt
+import matplotlib.tri
+import numpy as np
 
 __all__ = ["plot_spectrum", "plot_newton", "plot_outputs", "plot_snapshots", "animate", "save", "FIG13_CMAP"]
 

@@ -27,7 +27,8 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .errors import ControlArgument, ConvergenceError, SolverError
-from .linalg.backends import REFINE_TOL, openblas_all_threads, openblas_single_thread
+from .linalg.backends import REFINE_TOL
+from .linalg.threads import openblas_all_threads, openblas_single_thread
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
            "ClosedLoopSpectrum", "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]

@@ -127,7 +127,7 @@ def test_backends_agree(model_factory, q, transpose, rng):
 
 @pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
 def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng, monkeypatch, caplog):
-    from descriptorlqr.linalg import backends
+    from descriptorlqr.linalg import pardiso as backends
 
     sys = model_factory(500.0).sys
     sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="pardiso")
@@ -186,7 +186,7 @@ def test_both_forms_solve_with_one_factorisation(model_factory, rng, backend):
 @pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
 def test_pardiso_shifts_share_one_analysis(model_factory, rng):
     """All shifts of one form and data type are factorised on one PARDISO analysis."""
-    from descriptorlqr.linalg.backends import PardisoFactor
+    from descriptorlqr.linalg.pardiso import PardisoFactor
 
     sys = model_factory(500.0).sys
     sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="pardiso")
@@ -235,12 +235,12 @@ def test_pardiso_analysis_at_the_anchor_shift_needs_no_refinement(model_factory,
 def test_openblas_single_thread_limits_every_openblas():
     """Regression: ``limits={"openblas": 1}`` matched no library, so BLAS threads kept spinning
     between PARDISO solves (ARPACK steps took 5 ms instead of 0.3 ms on level 1)."""
-    from descriptorlqr.linalg.backends import _THREADS, openblas_single_thread
+    from descriptorlqr.linalg.threads import openblas_single_thread, thread_controller
 
-    libs = [d for d in _THREADS.info() if d["internal_api"] == "openblas"]
+    libs = [d for d in thread_controller().info() if d["internal_api"] == "openblas"]
     assert libs
     with openblas_single_thread():
-        assert all(d["num_threads"] == 1 for d in _THREADS.info() if d["internal_api"] == "openblas")
+        assert all(d["num_threads"] == 1 for d in thread_controller().info() if d["internal_api"] == "openblas")
 
 
 @pytest.mark.parametrize("Re", [300.0, 500.0])

@@ -12,7 +12,8 @@ import numbers
 import numpy as np
 
 from ..errors import ControlArgument, ControlDimension
-from ..linalg.backends import openblas_single_thread, resolve_backend
+from ..linalg.backends import resolve_backend
+from ..linalg.threads import openblas_single_thread
 from .results import LQRResult
 
 __all__ = ["lqr", "care", "METHODS", "DENSE_LQR_MAX_STATES", "choose_method"]

@@ -26,8 +26,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import ConvergenceError, SolverError, StabilityError
-from ..linalg.backends import openblas_all_threads
 from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr
+from ..linalg.threads import openblas_all_threads
 from ..spectrum import closed_loop_spectrum
 from .results import LQRResult
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+
+from ..linalg.threads import every_library_single_thread
 
 __all__ = ["lqr_dense", "lyap_dense", "verify", "Verification", "dense_riccati"]
 
@@ -36,7 +37,7 @@ def lqr_dense(sys, lam: float = 1.0):
     A, B, C = np.array(ss.A), np.array(ss.B), np.array(ss.C)
     Q = lam * (C.T @ C)
     Q = 0.5 * (Q + Q.T)
-    with threadpool_limits(1):
+    with every_library_single_thread():
         Khat, X, E = control.lqr(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=_slycot_method())
     K = np.asarray(Khat) @ (T.T @ sys.M)
     return K, np.asarray(X), np.asarray(E)
@@ -50,7 +51,7 @@ def lyap_dense(sys, W: np.ndarray, transpose: bool = True) -> np.ndarray:
     T = ss.basis
     Wh = T.T @ np.asarray(W)
     A = np.array(ss.A)
-    with threadpool_limits(1):
+    with every_library_single_thread():
         X = control.lyap((A.T if transpose else A).copy(), Wh @ Wh.T)
     return 0.5 * (X + X.T)
 
@@ -82,7 +83,7 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
     T = ss.basis
     A, B, C = np.array(ss.A), np.array(ss.B), np.array(ss.C)
     Khat = K @ T
-    with threadpool_limits(1):
+    with every_library_single_thread():
         E = np.linalg.eigvals(A - B @ Khat)
     residual = None
     if S is not None:

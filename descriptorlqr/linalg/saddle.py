@@ -30,7 +30,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import ShiftError, SolverError
-from .backends import REFINE_MAXITER, REFINE_TOL, PardisoAnalysis, PardisoFactor, factorize, resolve_backend
+from .backends import REFINE_MAXITER, REFINE_TOL, factorize, resolve_backend
+from .pardiso import PardisoAnalysis, PardisoFactor
 
 __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
 

@@ -1,0 +1,72 @@
+"""Thread settings of the BLAS libraries, scoped to the work that needs them.
+
+Nothing here acts at import: each setting is a context manager around the calls it is for, and
+the previous state is restored on exit.  OpenBLAS (numpy, ARPACK) is pinned to one thread during
+the sparse phases, where MKL PARDISO keeps its threads, and gets every core for the dense BLAS-3
+work of the certificate; the dense CARE runs with every library on one thread.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+__all__ = ["openblas_single_thread", "openblas_all_threads", "every_library_single_thread", "thread_controller"]
+
+
+@functools.cache
+def thread_controller():
+    """The process's ``threadpoolctl.ThreadpoolController``, scanned once on first use (a scan per call is slow).
+
+    Imported here, not at the top: importing threadpoolctl sets ``KMP_DUPLICATE_LIB_OK`` in
+    ``os.environ``, which ``import descriptorlqr`` should not do.
+    """
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+@functools.cache
+def _openblas():
+    # ``limit(limits={"openblas": 1})`` matches no library (the keys are user APIs or prefixes,
+    # and the prefix is "libscipy_openblas"): select by internal API instead.
+    return thread_controller().select(internal_api="openblas")
+
+
+def openblas_single_thread():
+    """Context pinning OpenBLAS (numpy/ARPACK) to one thread while MKL keeps its threads.
+
+    Tall-skinny BLAS work between sparse solves gains nothing from threads, and OpenBLAS
+    threads spinning between calls slowed interleaved PARDISO solves 3-5x on 2 cores.
+
+    Example
+    -------
+    >>> with openblas_single_thread():
+    ...     pass
+    """
+    return _openblas().limit(limits=1)
+
+
+def openblas_all_threads():
+    """Context giving OpenBLAS every core again, for dense BLAS-3 work between the sparse phases.
+
+    The certificate of a Riccati solution is Gram matrices and eigendecompositions of a few
+    hundred columns (see :mod:`descriptorlqr.equations.certify`), where threads pay.
+
+    Example
+    -------
+    >>> with openblas_all_threads():
+    ...     pass
+    """
+    return _openblas().limit(limits=os.cpu_count() or 1)
+
+
+def every_library_single_thread():
+    """Context limiting every BLAS and OpenMP library threadpoolctl finds to one thread (the dense CARE).
+
+    Example
+    -------
+    >>> with every_library_single_thread():
+    ...     pass
+    """
+    return thread_controller().limit(limits=1)
