@@ -88,7 +88,7 @@ def main() -> int:
         coarse_res = coarse.sys.lqr(lam=args.lam, tol=args.tol, method="radi", factor=False)
         warm = {"level": args.warm_start_level, "n_v": coarse.sys.n_v, "model_seconds": t_coarse_model,
                 "lqr_seconds": time.perf_counter() - t0, "residual": coarse_res.history.final_residual}
-        coarse.sys.saddle.clear()
+        coarse.sys.operator.clear()
         print(f"warm start: level {warm['level']} (n_v {warm['n_v']}) model {t_coarse_model:.0f} s, "
               f"RADI {warm['lqr_seconds']:.0f} s, residual {warm['residual']:.1e}", flush=True)
     with PeakMemory() as model_mem:
@@ -98,7 +98,7 @@ def main() -> int:
     sys = model.sys
     print(f"level {args.level}: n_v {sys.n_v}, n_p {sys.n_p}, model {t_model:.0f} s "
           f"({ {k: round(v, 1) for k, v in model.timings.items()} }), peak {model_mem.peak / 2**30:.2f} GiB, "
-          f"cache budget {sys.saddle.memory_budget / 2**30:.1f} GiB", flush=True)
+          f"cache budget {sys.operator.memory_budget / 2**30:.1f} GiB", flush=True)
     kwargs = {"method": method, **options}
     if warm is not None:
         from descriptorlqr.flows.transfer import transfer_feedback

@@ -112,7 +112,7 @@ def run_single(level: int, Re: float, method: str, lam: float, tol: float, backe
     return {
         "level": level, "Re": Re, "method": method, "lam": lam, "tol": tol, "kchange_tol": kchange_tol,
         "criterion": criterion, "K_file": str(kfile),
-        "backend": model.sys.saddle.backend,
+        "backend": model.sys.operator.backend,
         "n_v": model.sys.n_v, "n_p": model.sys.n_p, "model_seconds": t_model, "lqr_seconds": t_lqr,
         "phases": h.timings, "newton_steps": len(h.steps), "adi_steps": [s["adi_steps"] for s in h.steps],
         "residuals": h.residuals, "final_residual": h.final_residual, "converged": h.converged,

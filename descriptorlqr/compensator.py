@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ControlDimension
+from .operators import feedback_update
 
 __all__ = ["LQGCompensator", "ReducedCompensator", "lqg", "reduce_lqg"]
 
@@ -79,7 +80,7 @@ class LQGCompensator:
         rhs = -(sys.M @ self.xhat / dt + self.L @ y_model)
         Bs = np.hstack([sys.B, self.L])
         Ks = np.vstack([self.K, sys.C])
-        self.xhat = sys.saddle.solve(-1.0 / dt, rhs, transpose=False, K=Ks, B=Bs)
+        self.xhat = sys.operator.solve(-1.0 / dt, rhs, transpose=False, update=feedback_update(Ks, Bs, False))
         return self.control()
 
 

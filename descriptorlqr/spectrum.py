@@ -27,8 +27,8 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .errors import ControlArgument, ConvergenceError, SolverError
-from .linalg.backends import REFINE_TOL
 from .linalg.threads import openblas_all_threads, openblas_single_thread
+from .operators import feedback_update
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
            "ClosedLoopSpectrum", "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
@@ -77,12 +77,12 @@ def _operator(sys, sigma: complex, K, transpose: bool, tol: float):
     q = q.real if q.imag == 0 else q
     dtype = np.complex128 if isinstance(q, complex) else np.float64
     n = sys.n_v
-    refine_tol = max(REFINE_TOL, 1e-2 * tol)  # solves two digits below the ARPACK tolerance
+    refine_tol = max(sys.operator.refine_tol, 1e-2 * tol)  # solves two digits below the ARPACK tolerance
+    update = feedback_update(K, sys.B, transpose)
 
     def matvec(x):
         x = np.asarray(x).reshape(n)
-        return sys.saddle.solve(q, sys.M @ x, transpose=transpose, K=K, B=sys.B if K is not None else None,
-                                refine_tol=refine_tol)
+        return sys.operator.solve(q, sys.M @ x, transpose=transpose, update=update, refine_tol=refine_tol)
 
     return spla.LinearOperator((n, n), matvec=matvec, dtype=dtype)
 
@@ -126,7 +126,7 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
             raise ControlArgument(f"K must have shape {(sys.ninputs, sys.n_v)}, got {K.shape}")
     op = _operator(sys, sigma, K, transpose, tol)
     rng = np.random.default_rng(seed)
-    v0 = sys.saddle.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(op.dtype)
+    v0 = sys.operator.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(op.dtype)
     ncv = min(n_fin - 1, max(NCV_PER_EIGENVALUE * k, 20))
     try:
         with openblas_single_thread():
@@ -303,10 +303,10 @@ def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
         y = sys.A @ x
         if K is not None:
             y = y - sys.B @ (K @ x)
-        return sys.saddle.solve_mass(y)
+        return sys.operator.solve_mass(y)
 
     op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
-    v0 = sys.saddle.solve_mass(sys.M @ np.random.default_rng(1).standard_normal(n))
+    v0 = sys.operator.solve_mass(sys.M @ np.random.default_rng(1).standard_normal(n))
     ncv = min(sys.nstates - 1, DETECTOR_NCV)
     try:
         with openblas_single_thread():
@@ -414,10 +414,11 @@ def _inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, 
     (accurate to ~1e-8) reach working accuracy.
     """
     q = -(lam + INVERSE_ITERATION_OFFSET * (1 + abs(lam)))
-    B = sys.B if K is not None else None
+    update = feedback_update(K, sys.B, transpose)
     y = x / np.linalg.norm(x)
     for _ in range(steps):
-        y = sys.saddle.solve(q, sys.M @ y, transpose=transpose, K=K, B=B, refine_tol=INVERSE_ITERATION_REFINE_TOL)
+        y = sys.operator.solve(q, sys.M @ y, transpose=transpose, update=update,
+                               refine_tol=INVERSE_ITERATION_REFINE_TOL)
         y /= np.linalg.norm(y)
     return y
 
@@ -437,7 +438,7 @@ def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 5) -
     the right eigenvector (not close to ``ω`` for the non-normal flow operator).  ``ω`` is scaled
     so that ``ωᴴ M right = 1``.
     """
-    y = _inverse_iteration(sys, lam, sys.saddle.solve_mass(sys.M @ right.conj()), K, transpose=True, steps=steps)
+    y = _inverse_iteration(sys, lam, sys.operator.solve_mass(sys.M @ right.conj()), K, transpose=True, steps=steps)
     omega = y.conj()
     scale = omega.conj() @ (sys.M @ right)
     if abs(scale) < 1e-12 * np.linalg.norm(omega) * np.linalg.norm(sys.M @ right):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import numbers
 from dataclasses import dataclass
 
@@ -11,7 +12,9 @@ import scipy.sparse as sp
 from .errors import ControlArgument, ControlDimension, SolverError
 from .linalg import projection
 from .linalg.backends import spd_factorize
+from .linalg.ode import ODEOperator
 from .linalg.saddle import SaddlePointSolver
+from .operators import Operator
 
 __all__ = ["DescriptorSystem", "ProjectedModel"]
 
@@ -173,12 +176,33 @@ class DescriptorSystem:
             self.search_shifts = tuple(complex(s) for s in np.atleast_1d(search_shifts))
         except (TypeError, ValueError):
             raise ControlArgument(f"search_shifts must be complex numbers, got {search_shifts!r}") from None
+        self._mass_factor = mass_factor
+        self.operator = self._make_operator(backend, memory_budget)
+        self._projected = None
+
+    def _make_operator(self, backend: str, memory_budget: int | None) -> Operator:
+        """The operator of these matrices: saddle-point solves, or plain ones without constraint."""
         try:
-            self.saddle = SaddlePointSolver(self.M, self.A, self.G, backend=backend, memory_budget=memory_budget,
-                                            mass_factor=mass_factor)
+            if self.n_p == 0:
+                return ODEOperator(self.M, self.A, backend=backend, memory_budget=memory_budget,
+                                   mass_factor=self._mass_factor)
+            return SaddlePointSolver(self.M, self.A, self.G, backend=backend, memory_budget=memory_budget,
+                                     mass_factor=self._mass_factor)
         except ValueError as exc:
             raise ControlArgument(f"backend: {exc}") from None
-        self._projected = None
+
+    def with_backend(self, backend: str) -> DescriptorSystem:
+        """The same system with a fresh operator on another sparse direct solver (``self`` is unchanged).
+
+        Example
+        -------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> random_ode(10, seed=0).with_backend("superlu").operator.backend
+        'superlu'
+        """
+        other = copy.copy(self)
+        other.operator = self._make_operator(backend, self.operator.memory_budget)
+        return other
 
     # -- inputs and outputs ---------------------------------------------------------------
     @property
@@ -229,16 +253,16 @@ class DescriptorSystem:
 
     def __repr__(self) -> str:
         return (f"DescriptorSystem(n_v={self.n_v}, n_p={self.n_p}, ninputs={self.ninputs}, "
-                f"noutputs={self.noutputs}, backend={self.saddle.backend!r})")
+                f"noutputs={self.noutputs}, backend={self.operator.backend!r})")
 
     # -- projections --------------------------------------------------------------------
     def project_velocity(self, v: np.ndarray) -> np.ndarray:
         """Discrete Leray projection ``Πᵀ v`` (one saddle-point solve per column)."""
-        return projection.project_velocity(self.saddle, self._check_rows("v", v))
+        return self.operator.project_velocity(self._check_rows("v", v))
 
     def project_dual(self, f: np.ndarray) -> np.ndarray:
         """Dual projection ``Π f`` of right-hand sides (one saddle-point solve per column)."""
-        return projection.project_dual(self.saddle, self._check_rows("f", f))
+        return self.operator.project_dual(self._check_rows("f", f))
 
     def _check_rows(self, name, x):
         x = np.asarray(x)

@@ -11,7 +11,7 @@ from descriptorlqr.equations.line_search import SymmetricFactor, line_search
 def _factor(sys, rng, r, signs=None):
     U = sys.project_dual(rng.standard_normal((sys.n_v, r)))
     d = rng.choice([-1.0, 1.0], size=r) * rng.uniform(0.5, 2.0, r) if signs is None else signs
-    return SymmetricFactor(U, d, sys.saddle.solve_plain_mass(U))
+    return SymmetricFactor(U, d, sys.operator.solve_plain_mass(U))
 
 
 def _dense(sys, f):

@@ -16,6 +16,7 @@ from descriptorlqr.errors import SolverError
 from descriptorlqr.linalg.backends import available_backends
 from descriptorlqr.linalg.lowrank import LowRankFactor
 from descriptorlqr.linalg.saddle import SaddlePointSolver
+from descriptorlqr.operators import feedback_update
 from descriptorlqr.spectrum import eigs_near, unstable_eigenpairs
 
 #: The Re x lam grid; lam = 1 in the fast suite (its dense references are shared by other tests:
@@ -111,7 +112,7 @@ def test_backends_agree(model_factory, q, transpose, rng):
     sols = {}
     for name in names:
         sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend=name)
-        sols[name] = sad.solve(q, rhs, transpose=transpose, K=K, B=sys.B)
+        sols[name] = sad.solve(q, rhs, transpose=transpose, update=feedback_update(K, sys.B, transpose))
     ref = sols["superlu"]
     for name, x in sols.items():
         assert np.linalg.norm(x - ref) / np.linalg.norm(ref) <= 1e-12, name
@@ -173,7 +174,7 @@ def test_both_forms_solve_with_one_factorisation(model_factory, rng, backend):
     rhs = rng.standard_normal((sys.n_v, 3))
     for q in (-0.7, -0.5 - 3j):
         for KK in (None, K):
-            x = sad.solve(q, rhs, transpose=False, K=KK, B=None if KK is None else sys.B)
+            x = sad.solve(q, rhs, transpose=False, update=feedback_update(KK, sys.B, False))
             F = sp.bmat([[sys.A + q * sys.M - (0 if KK is None else sp.csr_matrix(sys.B @ KK)), sys.G],
                          [sys.G.T, None]]).tocsc()
             full = np.vstack([rhs, np.zeros((sys.n_p, 3))])
@@ -251,8 +252,8 @@ def test_unstable_eigenpairs_are_polished_to_working_accuracy(model_factory, Re)
     assert lam.size == 2 and np.allclose(lam[0], np.conj(lam[1]))
     for i, li in enumerate(lam):
         h, w = H[:, i], W[:, i]
-        right = sys.saddle.solve_mass(sys.A @ h - li * (sys.M @ h))  # Leray part of the residual
-        left = sys.saddle.solve_mass(sys.A.T @ w - np.conj(li) * (sys.M @ w))
+        right = sys.operator.solve_mass(sys.A @ h - li * (sys.M @ h))  # Leray part of the residual
+        left = sys.operator.solve_mass(sys.A.T @ w - np.conj(li) * (sys.M @ w))
         print(f"{li:.8f}: right {np.linalg.norm(right) / np.linalg.norm(h):.1e}, "
               f"left {np.linalg.norm(left) / np.linalg.norm(w):.1e}")
         assert np.linalg.norm(right) <= 1e-12 * np.linalg.norm(h)
@@ -287,7 +288,7 @@ def test_factor_cache_reuses_and_respects_budget(model_factory, rng):
         small.solve(q, x)
     assert small.stats.evictions == 2 and len(small._cache) == 1
     before = sad.cached_bytes
-    sad.release("T", -1.0)  # freed at once, not counted as an eviction; a later solve refactorises
+    sad.release(-1.0)  # freed at once, not counted as an eviction; a later solve refactorises
     assert sad.cached_bytes < before and sad.stats.evictions == 0
     sad.solve(-1.0, x)
     assert sad.stats.misses == 3
@@ -440,8 +441,8 @@ def test_radi_checkpoint_resumes_a_stopped_run(model_factory, tmp_path):
 
 def test_shift_count_fits_the_factor_cache():
     sys = dl.von_karman(level=0, Re=500.0).sys
-    unit = sys.saddle.factor("T", 0.0).nbytes  # one real factorisation
-    sys.saddle.memory_budget = int(6.5 * unit / 0.9)
+    unit = sys.operator.factor("T", 0.0).nbytes  # one real factorisation
+    sys.operator.memory_budget = int(6.5 * unit / 0.9)
     res = sys.lqr(lam=1.0, method="radi")
     mem = res.history.shift_memory
     print(mem, res.history.solver)

@@ -19,6 +19,7 @@ import descriptorlqr as dl
 from descriptorlqr import spectrum, synthetic
 from descriptorlqr.equations import bernoulli as bernoulli_module
 from descriptorlqr.equations import certify
+from descriptorlqr.operators import feedback_update
 
 TOL = 1e-10
 
@@ -138,7 +139,7 @@ def test_a_failing_feedback_solve_moves_the_shift(family):
     shifts = np.array([-z])
     rhs = sys.project_dual(sys.C.T)
     with pytest.raises(dl.ShiftError):
-        sys.saddle.solve(shifts[0], rhs, K=bern.K0, B=sys.B)
+        sys.operator.solve(shifts[0], rhs, update=feedback_update(bern.K0, sys.B, True))
     x, moved = solve_moving_shift(sys, shifts, 0, rhs, transpose=True, K=bern.K0)
     assert moved[0].real < shifts[0].real
     F = sys.A.T.toarray() - bern.K0.T @ sys.B.T + moved[0].real * sys.M.toarray()
@@ -149,10 +150,10 @@ def test_a_feedback_solve_survives_a_refactorisation_of_its_shift(family, monkey
     """A solve whose refinement fails refactorises its shift and drops the SMW data built on the
     old factors (found by benchmarks/dense_crossover.py on a 1850-state Oseen model: KeyError)."""
     sys, _, _ = family["oseen-square"]
-    sad = sys.saddle
+    sad = sys.operator
     K = np.random.default_rng(3).standard_normal((sys.ninputs, sys.n_v)) * 1e-2
     rhs = sys.project_dual(sys.C.T)
-    expected = sad.solve(-0.7, rhs, K=K, B=sys.B)
+    expected = sad.solve(-0.7, rhs, update=feedback_update(K, sys.B, True))
     raw = sad._raw_solve
 
     def refactorising(form, q, *args, **kwargs):
@@ -161,7 +162,7 @@ def test_a_feedback_solve_survives_a_refactorisation_of_its_shift(family, monkey
         return out
 
     monkeypatch.setattr(sad, "_raw_solve", refactorising)
-    x = sad.solve(-0.7, rhs, K=K, B=sys.B)
+    x = sad.solve(-0.7, rhs, update=feedback_update(K, sys.B, True))
     assert np.linalg.norm(x - expected) <= 1e-10 * np.linalg.norm(expected)
 
 

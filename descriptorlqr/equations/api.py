@@ -12,7 +12,6 @@ import numbers
 import numpy as np
 
 from ..errors import ControlArgument, ControlDimension
-from ..linalg.backends import resolve_backend
 from ..linalg.threads import openblas_single_thread
 from .results import LQRResult
 
@@ -118,7 +117,8 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
         ``'penzl'`` (both iterative methods), ``'projection'`` (Newton–ADI), ``'hamiltonian'``
         (RADI), or given shifts in the open left half-plane.
     backend : {'auto', 'pardiso', 'superlu'}, optional
-        Switch the system's saddle-point backend before solving.
+        Solve with this sparse direct solver (a copy of the system with a fresh operator;
+        ``sys`` itself is not changed).
     verbose : bool
         Print a progress line per Newton step (every 50 RADI steps).
     on_failure : {'raise', 'warn'}
@@ -194,11 +194,7 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
     if not all(np.isfinite(s) for s in search_shifts):
         raise ControlArgument(f"search_shifts must be finite, got {search_shifts}")
     if backend is not None:
-        try:
-            sys.saddle.backend = resolve_backend(backend, sys.n_v + sys.n_p)
-        except ValueError as exc:
-            raise ControlArgument(f"backend: {exc}") from None
-        sys.saddle.clear()
+        sys = sys.with_backend(backend)  # a new operator: the caller's system keeps its own
     with openblas_single_thread():
         if name == "dense":
             from .dense import dense_riccati

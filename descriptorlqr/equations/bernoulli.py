@@ -198,7 +198,7 @@ def _right_eigenvector(sys, z: complex) -> np.ndarray:
     from ..spectrum import _inverse_iteration
 
     rng = np.random.default_rng(0)
-    x = sys.saddle.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(complex)
+    x = sys.operator.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(complex)
     return _inverse_iteration(sys, z, x, None, transpose=False, steps=4)
 
 
@@ -233,7 +233,7 @@ def check_reachable(sys, lam: np.ndarray, W: np.ndarray) -> None:
     if lam.size == 0:
         return
     Bt = W.conj().T @ sys.B
-    Bhat = np.sqrt(max(np.linalg.eigvalsh(sys.B.T @ sys.saddle.solve_mass(sys.B)).max(), 0.0))  # ‖TᵀB‖₂
+    Bhat = np.sqrt(max(np.linalg.eigvalsh(sys.B.T @ sys.operator.solve_mass(sys.B)).max(), 0.0))  # ‖TᵀB‖₂
     wnorm = np.sqrt(np.abs(np.sum(W.conj() * (sys.M @ W), axis=0)))
     rows = Bt / (wnorm[:, None] * max(Bhat, np.finfo(float).tiny))
     done = np.zeros(lam.size, bool)

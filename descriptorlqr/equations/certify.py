@@ -89,7 +89,7 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     M = sys.M
     Q, Xs = compress_factor(Z, M)
     r = Q.shape[1]
-    Q2, H, S2 = extend_basis(Q, sys.saddle.solve_mass(apply_F(Q)), M)
+    Q2, H, S2 = extend_basis(Q, sys.operator.solve_mass(apply_F(Q)), M)
     QQ2 = np.hstack([Q, Q2])
     Q3, c12, c3 = extend_basis(QQ2, C_velocity, M)
     r2, r3 = Q2.shape[1], Q3.shape[1]
@@ -139,7 +139,7 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
     True
     """
     t0 = time.perf_counter()
-    norm, ref, floor, r, Q, Xs = _residual(sys, Z, sys.saddle.solve_mass(Cp), lambda V: sys.A.T @ V, sys.B)
+    norm, ref, floor, r, Q, Xs = _residual(sys, Z, sys.operator.solve_mass(Cp), lambda V: sys.A.T @ V, sys.B)
     K = (sys.B.T @ Q) @ Xs @ (sys.M @ Q).T if r else np.zeros((sys.ninputs, sys.n_v))
     ref = max(ref, np.finfo(float).tiny)
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K)
@@ -170,7 +170,7 @@ def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None
         out = sys.A @ V
         return out if K is None else out - B @ (K @ V)
 
-    Wv = sys.saddle.solve_mass(np.asarray(W, dtype=float))
+    Wv = sys.operator.solve_mass(np.asarray(W, dtype=float))
     norm, ref, floor, r, _, _ = _residual(sys, Z, Wv, apply_F, None)
     ref = max(ref, np.finfo(float).tiny)
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0)
@@ -191,7 +191,7 @@ def force_norms(sys, F: np.ndarray) -> np.ndarray:
     >>> force_norms(sys, sys.G @ np.ones((5, 1))) < 1e-12   # a pure gradient
     array([ True])
     """
-    x = sys.saddle.solve_mass(F)
+    x = sys.operator.solve_mass(F)
     return np.sqrt(np.maximum(np.sum(x * (sys.M @ x), axis=0), 0.0))
 
 
@@ -233,9 +233,9 @@ class ResidualSketch:
         rng = np.random.default_rng(seed)
         g = sys.M @ rng.standard_normal((n, probes))
         try:
-            omega = sys.saddle.solve(0.0, g, transpose=False)
+            omega = sys.operator.solve(0.0, g, transpose=False)
         except SolverError:  # A singular: any other real shift smooths as well
-            omega = sys.saddle.solve(sys.saddle.anchor_shift(np.float64), g, transpose=False)
+            omega = sys.operator.solve(sys.operator.anchor_shift(np.float64), g, transpose=False)
         self.omega, _ = mass_cholqr(omega, sys.M)
         self._sys = sys
         self._MO, self._AO = sys.M @ self.omega, sys.A @ self.omega
@@ -268,7 +268,7 @@ class ResidualSketch:
         O = self.omega
         R = Cp @ (Cp.T @ O) + sys.A.T @ self.XMO + sys.M @ self.XAO - self.K.T @ (self.K @ O)
         diff = np.sqrt(sys.nstates / O.shape[1]) * np.linalg.norm(force_norms(sys, R - recurrence_apply(O)))
-        ref = float(np.linalg.eigvalsh(Cp.T @ sys.saddle.solve_mass(Cp)).max())
+        ref = float(np.linalg.eigvalsh(Cp.T @ sys.operator.solve_mass(Cp)).max())
         return (recurrence_norm + diff) / max(ref, np.finfo(float).tiny)
 
 
@@ -326,7 +326,7 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
     hist.timings["closed_loop"] = time.perf_counter() - t0
     hist.closed_loop = {"method": spec.method, "max_real": float(spec.eigenvalues.real.max()),
                         "count": int(spec.eigenvalues.size), "seconds": hist.timings["closed_loop"]}
-    hist.solver = sys.saddle.stats.as_dict()
+    hist.solver = sys.operator.stats.as_dict()
     S = None if factor is None else LowRankFactor(factor)
     result = LQRResult(K_out, S, spec.eigenvalues, hist)
     if spec.unstable.size:

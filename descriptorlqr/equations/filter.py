@@ -31,7 +31,7 @@ def dual_system(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 
             raise ControlArgument(f"{name} must be a positive finite number, got {val!r}")
     Bw = sys.B if Bw is None else _as_dense("Bw", Bw, sys.n_v, rows=True)
     return DescriptorSystem(sys.M, sys.A.T, sys.G, sys.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
-                            backend=sys.saddle.backend, memory_budget=sys.saddle.memory_budget, check_rank=False,
+                            backend=sys.operator.backend, memory_budget=sys.operator.memory_budget, check_rank=False,
                             search_shifts=sys.search_shifts)
 
 

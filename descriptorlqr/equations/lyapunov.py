@@ -118,7 +118,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     if shifts.size == 0 or np.any(shifts.real >= 0):
         raise ValueError("ADI shifts must be non-empty and lie in the open left half-plane")
     shifts = normalize_shifts(shifts)
-    mass_solve = sys.saddle.solve_plain_mass
+    mass_solve = sys.operator.solve_plain_mass
     Wj = np.array(W, dtype=float)
     MinvW = mass_solve(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
     ones = np.ones(Wj.shape[1])

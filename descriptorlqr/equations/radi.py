@@ -19,6 +19,7 @@ import scipy.linalg as sla
 
 from ..errors import ShiftError
 from ..linalg.lowrank import factored_norm
+from ..operators import feedback_update
 
 __all__ = ["radi", "hamiltonian_shifts", "solve_moving_shift"]
 
@@ -106,7 +107,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         raise ValueError("a RADI state holds K and the residual factor only: resume with keep_factor=False")
     shifts = normalize_shifts(np.asarray(shifts, dtype=complex))
     initial = set(shifts.tolist())  # kept cached: the closed-loop check solves with the smallest of them
-    mass_solve = sys.saddle.solve_plain_mass
+    mass_solve = sys.operator.solve_plain_mass
     blocks = []  # the factor's column blocks V_j L_j⁻ᵀ (X = Σ V_j Y_j⁻¹ V_jᵀ, Y_j = L_j L_jᵀ)
     recent = deque(maxlen=2)  # the last two blocks, for the Hamiltonian shifts
     stall_steps = max(200, 10 * shifts.size) if stall_steps is None else stall_steps
@@ -128,7 +129,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
                 new = normalize_shifts(keep_away(hamiltonian_shifts(sys, np.hstack(recent), K, R), avoid))
                 if new.size:
                     for old in set(shifts.tolist()) - set(new.tolist()) - initial:  # used once: free them
-                        sys.saddle.release("T", old)
+                        sys.operator.release(old)
                     shifts = new
             i = 0
         V, shifts = solve_moving_shift(sys, shifts, i, R, transpose=True, K=K)
@@ -206,7 +207,8 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
 
     for _ in range(MAX_SHIFT_MOVES):
         try:
-            return sys.saddle.solve(shifts[i], rhs, transpose=transpose, K=K, B=None if K is None else sys.B), shifts
+            return sys.operator.solve(shifts[i], rhs, transpose=transpose,
+                                      update=feedback_update(K, sys.B, transpose)), shifts
         except ShiftError:
             s = shifts[i]
             shifts = move_left(shifts, i)

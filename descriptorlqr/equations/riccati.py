@@ -36,6 +36,10 @@ __all__ = ["newton_adi", "radi_lqr", "FORCING"]
 
 log = logging.getLogger(__name__)
 
+#: Share of the cache budget a shift cycle is sized to fill: the factorisations the eigenvalue
+#: searches and the closed-loop check make besides the cycle's need the rest.
+CACHE_FILL = 0.9
+
 
 def _progress(msg: str, verbose: bool) -> None:
     log.info(msg)
@@ -97,14 +101,14 @@ def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
     ``num`` shifts need about ``num`` units.  The shared PARDISO analyses of the real and the
     complex shifts (about the same size) are held besides.
     """
-    unit = sys.saddle.factor("T", 0.0).nbytes
-    reserved = 2 * sys.saddle.analysis_bytes("T")
-    fit = int((0.9 * sys.saddle.memory_budget - reserved) // max(unit, 1))
+    cost = sys.operator.factor_cost()
+    unit, reserved = cost.factor_bytes, 2 * cost.shared_bytes
+    fit = int((CACHE_FILL * cost.budget_bytes - reserved) // max(unit, 1))
     num = max(2, min(num_shifts, fit))
-    hist.shift_memory = {"factor_bytes": unit, "budget_bytes": sys.saddle.memory_budget, "num_shifts": num}
+    hist.shift_memory = {"factor_bytes": unit, "budget_bytes": cost.budget_bytes, "num_shifts": num}
     if num < num_shifts:
         log.warning("using %d instead of %d shifts: %d factorisations of %.2f GiB fit the %.1f GiB cache budget",
-                    num, num_shifts, fit, unit / 2**30, sys.saddle.memory_budget / 2**30)
+                    num, num_shifts, fit, unit / 2**30, cost.budget_bytes / 2**30)
     return num
 
 
@@ -175,7 +179,7 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
     hist.converged = bool(residuals[-1] <= ITERATION_MARGIN * tol)
     _progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
               f"{hist.timings['radi']:.2f} s", verbose)
-    recurrence = None if factor else SymmetricFactor(R, np.ones(R.shape[1]), sys.saddle.solve_plain_mass(R))
+    recurrence = None if factor else SymmetricFactor(R, np.ones(R.shape[1]), sys.operator.solve_plain_mass(R))
     return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, sketch=sketch, recurrence=recurrence,
                       check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="RADI")
 
@@ -292,7 +296,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         hist.steps = json.loads(str(resumed["steps"]))
         _progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
 
-    mass_solve = sys.saddle.solve_plain_mass
+    mass_solve = sys.operator.solve_plain_mass
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
     residual = None  # factored R(X_m), when known
     if hist.K0_source in ("zero", "bernoulli"):
@@ -416,7 +420,7 @@ def _remaining(residuals: list[float], tol: float, seconds: float) -> str:
 
 def _newton_update(sys, adi, K, residual, normC, tol, search):
     """Step length, factored new residual, its relative norm, ``ΔK`` and the residual of the full step."""
-    mass_solve = sys.saddle.solve_plain_mass
+    mass_solve = sys.operator.solve_plain_mass
     dK = adi.K - K
     lyap_res = SymmetricFactor(adi.W, np.ones(adi.W.shape[1]), mass_solve(adi.W))
     dK_sq = SymmetricFactor(dK.T, np.ones(dK.shape[0]), mass_solve(dK.T))

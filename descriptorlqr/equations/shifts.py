@@ -12,6 +12,8 @@ import logging
 
 import numpy as np
 
+from ..operators import feedback_update
+
 __all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts", "keep_away",
            "move_left", "SHIFT_CLEARANCE"]
 
@@ -40,7 +42,7 @@ def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, inner=None) -> np.ndarray:
 
 def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = 30, km: int = 20, seed: int = 0) -> np.ndarray:
     """Ritz values of the projected (closed-loop) operator: ``kp`` forward and ``km`` inverse steps."""
-    sad = sys.saddle
+    sad = sys.operator
     B = sys.B if K is not None else None
     if transpose:
         def op(x):
@@ -51,8 +53,10 @@ def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = 30, km: int = 
             ax = sys.A @ x - (B @ (K @ x) if K is not None else 0)
             return sad.solve_mass(ax)
 
+    update = feedback_update(K, sys.B, transpose)
+
     def inv(x):
-        return sad.solve(0.0, sys.M @ x, transpose=transpose, K=K, B=B)
+        return sad.solve(0.0, sys.M @ x, transpose=transpose, update=update)
 
     rng = np.random.default_rng(seed)
     v0 = sad.solve_mass(sys.M @ rng.standard_normal(sys.n_v))

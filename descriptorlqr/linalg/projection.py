@@ -1,8 +1,8 @@
-"""Discrete Leray projection by saddle-point solves, and a dense basis of ker Gᵀ for coarse models.
+"""A dense M-orthonormal basis of ``ker Gᵀ``, for the projected dense model of coarse systems.
 
-``Πᵀ = I − M⁻¹G(GᵀM⁻¹G)⁻¹Gᵀ`` maps velocities onto the discretely divergence-free ones and
-``Π = I − G(GᵀM⁻¹G)⁻¹GᵀM⁻¹`` is its dual on right-hand sides (section 2.3 of the paper).
-Neither is ever formed: each application is one solve with ``[[M, G], [Gᵀ, 0]]``.
+The projections themselves, ``Πᵀ = I − M⁻¹G(GᵀM⁻¹G)⁻¹Gᵀ`` on velocities and its dual ``Π`` on
+right-hand sides (section 2.3 of the paper), are never formed: the operator applies them with
+one solve with ``[[M, G], [Gᵀ, 0]]`` each (:meth:`~descriptorlqr.operators.Operator.project_velocity`).
 """
 
 from __future__ import annotations
@@ -10,17 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["project_velocity", "project_dual", "mass_orthonormal_nullspace"]
-
-
-def project_velocity(saddle, v: np.ndarray) -> np.ndarray:
-    """``Πᵀ v``: solve ``[[M, G], [Gᵀ, 0]] [x; p] = [M v; 0]`` and return ``x``."""
-    return saddle.solve_mass(saddle.M @ v)
-
-
-def project_dual(saddle, f: np.ndarray) -> np.ndarray:
-    """``Π f``: solve ``[[M, G], [Gᵀ, 0]] [x; p] = [f; 0]`` and return ``M x``."""
-    return saddle.M @ saddle.solve_mass(f)
+__all__ = ["mass_orthonormal_nullspace"]
 
 
 def mass_orthonormal_nullspace(M, G) -> np.ndarray:

@@ -30,6 +30,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import ShiftError, SolverError
+from ..operators import FactorCost
 from .backends import REFINE_MAXITER, REFINE_TOL, factorize, resolve_backend
 from .pardiso import PardisoAnalysis, PardisoFactor
 
@@ -130,7 +131,10 @@ class ShiftedSaddle:
 
 
 class SaddlePointSolver:
-    """Cached saddle-point solves ``[[Aᵀ + qM − KᵀBᵀ, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``.
+    """The index-2 :class:`~descriptorlqr.operators.Operator`: cached saddle-point solves.
+
+    ``[[Aᵀ + qM − UVᵀ, G], [Gᵀ, 0]] [x; *] = [rhs; 0]`` (or with ``A``), every shift factorised
+    once, the low-rank update by Sherman–Morrison–Woodbury.
 
     Parameters
     ----------
@@ -149,6 +153,8 @@ class SaddlePointSolver:
         self.A = sp.csr_matrix(A)
         self.G = sp.csr_matrix(G)
         self.n_v, self.n_p = self.G.shape
+        self.n = self.n_v
+        self.refine_tol = REFINE_TOL
         self.backend = resolve_backend(backend, self.n_v + self.n_p)
         self.memory_budget = int(memory_budget if memory_budget is not None else default_memory_budget())
         if self.memory_budget <= 0:
@@ -268,12 +274,13 @@ class SaddlePointSolver:
             self._discard(next(iter(self._cache)))  # least recently used first
             self.stats.evictions += 1
 
-    def release(self, form: str, q: complex) -> None:
-        """Free the cached factorisation of ``form`` at shift ``q`` now (no-op if none is cached).
+    def release(self, q: complex, *, transpose: bool = True) -> None:
+        """Free the cached factorisation at shift ``q`` now (no-op if none is cached).
 
         For shifts that will not be used again (renewed RADI shifts): their memory is reused by
         the next factorisation instead of being taken fresh from the system.
         """
+        form = "T" if transpose or self._forms_share else "N"
         key = self._cache_key(form, q)
         if key in self._cache:
             self._discard(key)
@@ -355,33 +362,30 @@ class SaddlePointSolver:
             log.warning("saddle-point solve (%s, q=%s): %d column(s) at relative residual %.1e after refinement",
                         form, q, fac.last_unrefined, fac.last_residual)
 
-    def solve(self, q: complex, rhs: np.ndarray, *, transpose: bool = True,
-              K: np.ndarray | None = None, B: np.ndarray | None = None,
+    def solve(self, q: complex, rhs: np.ndarray, *, transpose: bool = True, update=None,
               refine_tol: float | None = None) -> np.ndarray:
-        """Velocity part ``x`` of the shifted saddle-point solve with optional feedback.
+        """Velocity part ``x`` of the shifted saddle-point solve with an optional low-rank update.
 
-        ``transpose=True`` solves ``[[Aᵀ − KᵀBᵀ + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``;
-        ``transpose=False`` solves ``[[A − BK + qM, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``.
+        ``transpose=True`` solves ``[[Aᵀ + qM − UVᵀ, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``;
+        ``transpose=False`` solves ``[[A + qM − UVᵀ, G], [Gᵀ, 0]] [x; *] = [rhs; 0]``, with
+        ``update = (U, V)`` (a feedback: :func:`~descriptorlqr.operators.feedback_update`).
         The result lies in ``ker Gᵀ``.  ``refine_tol`` is the relative residual each solve is
         refined to (default :data:`~descriptorlqr.linalg.backends.REFINE_TOL`); the eigenvalue
         searches ask for less than the Riccati iterations.
 
-        With ``K`` the solve is the Sherman–Morrison–Woodbury formula on the factorisation without
-        ``K``, and its residual is computed with the closed-loop matrix itself: where the matrix
-        without ``K`` is (nearly) singular, as at ``q = −λ`` for an eigenvalue ``λ`` that ``K``
-        moves, the formula cancels and the solution is wrong while the factorisation is not.  Such
-        columns are refined with the same formula; if that does not reach ``refine_tol``,
+        With an update the solve is the Sherman–Morrison–Woodbury formula on the factorisation
+        without it, and its residual is computed with the updated matrix itself: where the matrix
+        without the update is (nearly) singular, as at ``q = −λ`` for an eigenvalue ``λ`` that a
+        feedback moves, the formula cancels and the solution is wrong while the factorisation is
+        not.  Such columns are refined with the same formula; if that does not reach ``refine_tol``,
         :class:`~descriptorlqr.errors.ShiftError` is raised (the caller moves the shift).
         """
         form = "T" if transpose else "N"
         q = complex(q)
         q = q.real if q.imag == 0 else q
-        if K is None:
+        if update is None:
             return self._raw_solve(form, q, rhs, refine_tol)
-        if B is None:
-            raise ValueError("B is required together with K")
-        # transposed: F - U Vᵀ with U = Kᵀ, V = B; non-transposed: U = B, V = Kᵀ.
-        U, V = (K.T, B) if transpose else (B, K.T)
+        U, V = update
         vec = np.ndim(rhs) == 1
         rhs2 = np.asarray(rhs).reshape(self.n_v, -1)
         key = self._smw_key(form, q, U, V, refine_tol)
@@ -476,3 +480,24 @@ class SaddlePointSolver:
     def solve_mass(self, rhs: np.ndarray) -> np.ndarray:
         """Velocity part of ``[[M, G], [Gᵀ, 0]] [x; *] = [rhs; 0]`` (the Leray projection)."""
         return self._raw_solve("mass", 0.0, rhs)
+
+    # -- the rest of the operator interface ------------------------------------------------
+    def apply_A(self, V: np.ndarray, *, transpose: bool = False) -> np.ndarray:
+        """``A V`` (or ``Aᵀ V``)."""
+        return self.A.T @ V if transpose else self.A @ V
+
+    def apply_M(self, V: np.ndarray) -> np.ndarray:
+        """``M V``."""
+        return self.M @ V
+
+    def project_velocity(self, v: np.ndarray) -> np.ndarray:
+        """``Πᵀ v``: solve ``[[M, G], [Gᵀ, 0]] [x; p] = [M v; 0]`` and return ``x``."""
+        return self.solve_mass(self.M @ v)
+
+    def project_dual(self, f: np.ndarray) -> np.ndarray:
+        """``Π f``: solve ``[[M, G], [Gᵀ, 0]] [x; p] = [f; 0]`` and return ``M x``."""
+        return self.M @ self.solve_mass(f)
+
+    def factor_cost(self) -> FactorCost:
+        """One real factorisation of the transposed form (at ``q = 0``) and the shared analyses of that form."""
+        return FactorCost(self.factor("T", 0.0).nbytes, self.analysis_bytes("T"), self.memory_budget)

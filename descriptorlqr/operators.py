@@ -1,0 +1,123 @@
+"""The one interface between a system and the algorithms: products, shifted solves, projections.
+
+Every algorithm in :mod:`descriptorlqr.equations` and :mod:`descriptorlqr.spectrum` reaches the
+matrices' solves through an :class:`Operator` (``sys.operator``) and nothing else: no algorithm
+factorises, reads a backend's internals or changes the operator's settings.  Two implementations
+exist: :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver` for the index-2 system (every solve
+a saddle-point solve, never the Leray projector itself) and
+:class:`~descriptorlqr.linalg.ode.ODEOperator` for ``G`` with no columns (sparse LU of ``A + qM``,
+no saddle matrix).  Another (a PETSc one) implements the same methods and is chosen in
+:class:`~descriptorlqr.system.DescriptorSystem`; ``equations/`` does not change.
+
+The state space is ``ker Gᵀ`` (all of ``ℝⁿ`` for an ODE).  Vectors are velocities (``n`` rows);
+right-hand sides of solves are forces (also ``n`` rows; their constraint part is zero).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["Operator", "FactorCost", "feedback_update"]
+
+
+@dataclass(frozen=True)
+class FactorCost:
+    """What the factorisations of an operator hold in memory, for sizing a shift cycle.
+
+    Attributes
+    ----------
+    factor_bytes : int
+        One real factorisation of the shifted matrix (measured at ``q = 0``).
+    shared_bytes : int
+        Held besides, once, by all factorisations of one data type (PARDISO's shared analysis).
+    budget_bytes : int
+        What the cache of factorisations may hold together.
+    """
+
+    factor_bytes: int
+    shared_bytes: int
+    budget_bytes: int
+
+
+def feedback_update(K: np.ndarray | None, B: np.ndarray, transpose: bool):
+    """The low-rank update ``(U, V)`` with ``U Vᵀ = Kᵀ Bᵀ`` (``transpose``) or ``B K``, or ``None`` without ``K``.
+
+    A solve with the closed-loop matrix ``Aᵀ − KᵀBᵀ + qM`` is ``operator.solve(q, rhs,
+    update=feedback_update(K, B, True))``.
+
+    Example
+    -------
+    >>> U, V = feedback_update(np.ones((1, 3)), np.ones((3, 1)), transpose=True)
+    >>> U.shape, V.shape
+    ((3, 1), (3, 1))
+    """
+    if K is None:
+        return None
+    return (K.T, B) if transpose else (B, K.T)
+
+
+@runtime_checkable
+class Operator(Protocol):
+    """What an algorithm may ask of a system's matrices.
+
+    Attributes
+    ----------
+    n : int
+        Rows of a state vector (velocities).
+    backend : str
+        Name of the sparse direct solver.
+    memory_budget : int
+        Bytes the cached factorisations may hold together.
+    refine_tol : float
+        Relative residual every solve reaches unless asked for less (``refine_tol=``).
+    stats
+        Counters of the factorisations and solves (``stats.as_dict()`` goes into histories).
+    """
+
+    n: int
+    backend: str
+    memory_budget: int
+    refine_tol: float
+    stats: object
+
+    def apply_A(self, V: np.ndarray, *, transpose: bool = False) -> np.ndarray:
+        """``A V`` (or ``Aᵀ V``)."""
+
+    def apply_M(self, V: np.ndarray) -> np.ndarray:
+        """``M V``."""
+
+    def solve(self, q: complex, rhs: np.ndarray, *, transpose: bool = True, update=None,
+              refine_tol: float | None = None) -> np.ndarray:
+        """The ``x`` in ``ker Gᵀ`` with ``(Aᵀ + qM − U Vᵀ) x − rhs ∈ range G`` (``transpose``; else ``A``).
+
+        ``update`` is ``(U, V)`` or ``None``; it never enters a factorisation
+        (Sherman–Morrison–Woodbury), and a solve it makes inaccurate raises
+        :class:`~descriptorlqr.errors.ShiftError`.
+        """
+
+    def solve_mass(self, rhs: np.ndarray) -> np.ndarray:
+        """``T Tᵀ rhs`` for an M-orthonormal basis ``T`` of ``ker Gᵀ`` (the projected ``M⁻¹``)."""
+
+    def solve_plain_mass(self, rhs: np.ndarray) -> np.ndarray:
+        """``M⁻¹ rhs`` without the constraint."""
+
+    def project_velocity(self, v: np.ndarray) -> np.ndarray:
+        """``Πᵀ v``: the M-orthogonal projection of velocities onto ``ker Gᵀ``."""
+
+    def project_dual(self, f: np.ndarray) -> np.ndarray:
+        """``Π f``: the dual projection of forces."""
+
+    def factor_cost(self) -> FactorCost:
+        """Memory one factorisation takes (makes the one at ``q = 0`` if it is not cached)."""
+
+    def release(self, q: complex, *, transpose: bool = True) -> None:
+        """Free the factorisation at shift ``q`` now (a shift that will not be used again)."""
+
+    def clear(self) -> None:
+        """Free every cached factorisation."""
+
+    def anchor_shift(self, dtype) -> complex:
+        """A shift on the scale of the matrices, at which ``A + qM`` is regular in practice."""

@@ -1,0 +1,160 @@
+"""The operator interface: its two implementations against dense algebra, and a third plugged in from outside."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import descriptorlqr as dl
+from descriptorlqr import synthetic
+from descriptorlqr.linalg.ode import ODEOperator
+from descriptorlqr.linalg.saddle import SaddlePointSolver
+from descriptorlqr.operators import FactorCost, Operator, feedback_update
+
+
+@pytest.fixture(scope="module")
+def systems():
+    return {"ode": synthetic.random_ode(30, unstable=[0.4, 0.2 + 1j], mass="spd", seed=3),
+            "index2": synthetic.random_index2(60, 9, unstable=[0.3], seed=4)}
+
+
+def _dense_solve(sys, q, rhs, transpose, update):
+    """The velocity part of the (updated) shifted saddle-point system, densely."""
+    M, A, G = sys.M.toarray(), sys.A.toarray(), sys.G.toarray()
+    top = (A.T if transpose else A) + q * M
+    if update is not None:
+        top = top - update[0] @ update[1].T
+    n, p = G.shape
+    F = np.block([[top, G], [G.T, np.zeros((p, p))]])
+    full = np.zeros((n + p, rhs.shape[1]), dtype=complex)
+    full[:n] = rhs
+    return np.linalg.solve(F, full)[:n]
+
+
+def test_each_system_gets_the_operator_of_its_kind(systems):
+    assert type(systems["ode"].operator) is ODEOperator
+    assert type(systems["index2"].operator) is SaddlePointSolver
+    assert all(isinstance(s.operator, Operator) for s in systems.values())
+
+
+@pytest.mark.parametrize("kind", ["ode", "index2"])
+@pytest.mark.parametrize("transpose", [True, False])
+@pytest.mark.parametrize("q", [-0.7, -0.3 + 2.0j])
+def test_shifted_solves_with_and_without_a_feedback_match_dense_algebra(systems, kind, transpose, q):
+    sys = systems[kind]
+    rng = np.random.default_rng(0)
+    rhs = rng.standard_normal((sys.n_v, 3))
+    K = rng.standard_normal((sys.ninputs, sys.n_v))
+    for update in (None, feedback_update(K, sys.B, transpose)):
+        x = sys.operator.solve(q, rhs, transpose=transpose, update=update)
+        ref = _dense_solve(sys, q, rhs, transpose, update)
+        assert np.linalg.norm(x - ref) <= 1e-10 * np.linalg.norm(ref)
+        assert np.linalg.norm(sys.G.T @ x) <= 1e-12 * np.linalg.norm(x)
+
+
+@pytest.mark.parametrize("kind", ["ode", "index2"])
+def test_projections_and_mass_solves(systems, kind):
+    sys = systems[kind]
+    op = sys.operator
+    rng = np.random.default_rng(1)
+    v, f = rng.standard_normal((sys.n_v, 2)), rng.standard_normal((sys.n_v, 2))
+    Minv = np.linalg.inv(sys.M.toarray())
+    Pv = op.project_velocity(v)
+    assert np.linalg.norm(sys.G.T @ Pv) <= 1e-12 * np.linalg.norm(v)
+    assert np.allclose(op.project_velocity(Pv), Pv, rtol=0, atol=1e-12 * np.linalg.norm(v))  # a projection
+    assert np.linalg.norm(sys.G.T @ (Minv @ op.project_dual(f))) <= 1e-12 * np.linalg.norm(f)
+    T = sys.projected().T
+    assert np.allclose(op.solve_mass(f), T @ (T.T @ f), rtol=0, atol=1e-12 * np.linalg.norm(f))
+    assert np.allclose(op.solve_plain_mass(f), Minv @ f, rtol=0, atol=1e-12 * np.linalg.norm(Minv @ f))
+    assert np.allclose(op.apply_A(v, transpose=True), sys.A.T @ v) and np.allclose(op.apply_M(v), sys.M @ v)
+    if kind == "ode":
+        assert np.array_equal(Pv, v) and Pv is not v
+
+
+def test_factor_cost_release_and_a_backend_copy(systems):
+    sys = synthetic.random_index2(60, 9, unstable=[0.3], seed=4)
+    cost = sys.operator.factor_cost()
+    assert isinstance(cost, FactorCost) and cost.budget_bytes == sys.operator.memory_budget
+    assert cost.factor_bytes > 8 * sys.n_v  # at least the values of a triangular factor
+    misses = sys.operator.stats.misses
+    sys.operator.solve(0.0, np.ones(sys.n_v))
+    assert sys.operator.stats.misses == misses  # the cost query made the q = 0 factorisation
+    sys.operator.release(0.0)
+    sys.operator.solve(0.0, np.ones(sys.n_v))
+    assert sys.operator.stats.misses == misses + 1
+    before = sys.operator
+    copy = sys.with_backend("superlu")
+    assert sys.operator is before and copy.operator is not before and copy.operator.backend == "superlu"
+    assert copy.M is sys.M  # the validated matrices are shared, not copied again
+    K1 = sys.lqr(lam=1.0, method="radi", backend="superlu").K
+    assert sys.operator is before  # lqr(backend=...) leaves the caller's system alone
+    assert np.linalg.norm(K1 - sys.lqr(lam=1.0, method="radi").K) <= 1e-10 * np.linalg.norm(K1)
+
+
+class DenseOperator:
+    """A third operator, written outside the package: dense saddle-point solves, no caching, no SMW."""
+
+    backend = "dense-test"
+    memory_budget = 2**30
+    refine_tol = 1e-12
+
+    def __init__(self, sys):
+        self.M, self.A, self.G = (m.toarray() for m in (sys.M, sys.A, sys.G))
+        self.n = sys.n_v
+        self.solves = 0
+        self.stats = SimpleNamespace(as_dict=lambda: {"solves": self.solves})
+
+    def _saddle(self, top, rhs):
+        n, p = self.G.shape
+        rhs = np.asarray(rhs)
+        full = np.zeros((n + p,) + rhs.shape[1:], dtype=np.result_type(top, rhs))
+        full[:n] = rhs
+        self.solves += 1
+        return np.linalg.solve(np.block([[top, self.G], [self.G.T, np.zeros((p, p))]]), full)[:n]
+
+    def apply_A(self, V, *, transpose=False):
+        return (self.A.T if transpose else self.A) @ V
+
+    def apply_M(self, V):
+        return self.M @ V
+
+    def solve(self, q, rhs, *, transpose=True, update=None, refine_tol=None):
+        top = (self.A.T if transpose else self.A) + q * self.M
+        return self._saddle(top if update is None else top - update[0] @ update[1].T, rhs)
+
+    def solve_mass(self, rhs):
+        return self._saddle(self.M, rhs)
+
+    def solve_plain_mass(self, rhs):
+        return np.linalg.solve(self.M, rhs)
+
+    def project_velocity(self, v):
+        return self.solve_mass(self.M @ v)
+
+    def project_dual(self, f):
+        return self.M @ self.solve_mass(f)
+
+    def factor_cost(self):
+        return FactorCost(self.M.nbytes, 0, self.memory_budget)
+
+    def release(self, q, *, transpose=True):
+        pass
+
+    def clear(self):
+        pass
+
+    def anchor_shift(self, dtype):
+        return -1.0
+
+
+@pytest.mark.parametrize("method", ["radi", "newton-adi"])
+def test_a_third_operator_plugs_in_without_changing_the_solvers(method):
+    reference = synthetic.random_index2(60, 9, unstable=[0.3, 0.1 + 1j], seed=5)
+    sys = synthetic.random_index2(60, 9, unstable=[0.3, 0.1 + 1j], seed=5)
+    sys.operator = DenseOperator(sys)
+    assert isinstance(sys.operator, Operator)
+    res = dl.lqr(sys, lam=1.0, method=method)
+    ref = dl.lqr(reference, lam=1.0, method=method)
+    assert res.history.converged and res.history.certified_residual <= 1e-10 and sys.operator.solves > 0
+    assert np.linalg.norm(res.K - ref.K) <= 1e-9 * np.linalg.norm(ref.K)
+    assert res.history.solver == {"solves": sys.operator.solves}
