@@ -120,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--output-feedback", action="store_true",
-                   help="also run LQG from the 7 probes: full-order and reduced compensators")
+                   help="also run LQG from the model's probes: full-order and reduced compensators")
     p.add_argument("--order", type=int, default=50, help="order of the reduced compensator (default 50)")
     p.add_argument("--noise", type=float, default=0.0, help="measurement noise std for the LQG runs (default 0)")
     p.set_defaults(func=cmd_demo)

@@ -22,7 +22,7 @@ def shedding_frequency(result: SimulationResult, probe: int = 3, window: float =
     spec = np.abs(np.fft.rfft(y * np.hanning(len(y)), n))
     k = int(np.argmax(spec[1:]) + 1)
     if 1 <= k < len(spec) - 1:
-        a, b, c = np.log(spec[k - 1:k + 2] + 1e-300)
+        a, b, c = np.log(spec[k - 1:k + 2] + np.finfo(float).tiny)
         if a - 2 * b + c != 0:
             k = k + 0.5 * (a - c) / (a - 2 * b + c)
     return float(2 * np.pi * k / (n * dt))
@@ -31,7 +31,7 @@ def shedding_frequency(result: SimulationResult, probe: int = 3, window: float =
 def decay_rate(result: SimulationResult, start_fraction: float = 0.3) -> float:
     """Exponential decay rate of ``‖y(t)‖`` fitted after ``start_fraction`` of the run (positive = decay)."""
     ny = np.linalg.norm(result.y, axis=1)
-    sel = (result.t >= start_fraction * result.t[-1]) & (ny > 1e-300)
+    sel = (result.t >= start_fraction * result.t[-1]) & (ny > np.finfo(float).tiny)
     sel &= ny > 1e-14 * ny.max()
     if sel.sum() < 3:
         return float("inf")

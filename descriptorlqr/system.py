@@ -7,75 +7,22 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
+from .compensator import lqg
+from .equations.api import care, lqr
+from .equations.bernoulli import bernoulli, stabilize
+from .equations.filter import lqe
+from .equations.lyapunov import lyap
 from .errors import ControlArgument, ControlDimension, SolverError
 from .linalg import projection
 from .linalg.backends import spd_factorize
 from .linalg.ode import ODEOperator
 from .linalg.saddle import SaddlePointSolver
 from .operators import Operator
+from .spectrum import finite_eigs
+from .validation import as_dense, as_sparse, positive
 
 __all__ = ["DescriptorSystem", "ProjectedModel"]
-
-
-def _real(name: str, out):
-    """``out`` (an ndarray or sparse matrix) as real: a complex one with a non-zero imaginary part is refused."""
-    if np.iscomplexobj(out):
-        imag = out.imag
-        if (imag.nnz if sp.issparse(imag) else np.count_nonzero(imag)):
-            raise ControlArgument(f"{name} has complex entries: descriptor systems here are real")
-        out = out.real
-    return out
-
-
-def _as_sparse(name: str, mat) -> sp.csr_matrix:
-    """A real CSR copy of ``mat`` (the caller's arrays are never shared or modified)."""
-    if mat is None:
-        raise ControlArgument(f"{name} is required")
-    try:
-        mat = mat if sp.issparse(mat) else np.asarray(mat)
-    except (TypeError, ValueError) as exc:
-        raise ControlArgument(f"{name} could not be converted to a real sparse matrix: {exc}") from None
-    mat = _real(name, mat)
-    try:
-        out = sp.csr_matrix(mat, dtype=float, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise ControlArgument(f"{name} could not be converted to a real sparse matrix: {exc}") from None
-    if out.ndim != 2:
-        raise ControlDimension(f"{name} must be two-dimensional, got shape {out.shape}")
-    out.sum_duplicates()
-    if not np.all(np.isfinite(out.data)):
-        raise ControlArgument(f"{name} has non-finite entries (NaN or inf)")
-    return out
-
-
-def _as_dense(name: str, mat, n: int, rows: bool) -> np.ndarray:
-    """A real 2-D copy of ``mat``; a vector is one column (``rows``) or one row, with ``n`` entries."""
-    if mat is None:
-        raise ControlArgument(f"{name} is required")
-    try:
-        out = mat.toarray() if sp.issparse(mat) else np.asarray(mat)
-    except (TypeError, ValueError) as exc:
-        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
-    out = _real(name, out)
-    try:
-        out = np.array(out, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
-    if out.ndim == 1:
-        out = out[:, None] if rows else out[None, :]
-    if out.ndim != 2:
-        raise ControlDimension(f"{name} must be two-dimensional, got shape {out.shape}")
-    if (out.shape[0] if rows else out.shape[1]) != n:
-        which = "rows" if rows else "columns"
-        raise ControlDimension(f"{name} must have {n} {which} (like M), got shape {out.shape}")
-    if out.size == 0:
-        what = "input (a column)" if rows else "output (a row)"
-        raise ControlDimension(f"{name} must have at least one {what}, got shape {out.shape}")
-    if not np.all(np.isfinite(out)):
-        raise ControlArgument(f"{name} has non-finite entries (NaN or inf)")
-    return out
 
 
 @dataclass(frozen=True)
@@ -144,9 +91,9 @@ class DescriptorSystem:
 
     def __init__(self, M, A, G, B, C, *, backend: str = "auto", memory_budget: int | None = None,
                  check_rank: bool = True, search_shifts=()):
-        self.M = _as_sparse("M", M)
-        self.A = _as_sparse("A", A)
-        self.G = _as_sparse("G", G)
+        self.M = as_sparse("M", M)
+        self.A = as_sparse("A", A)
+        self.G = as_sparse("G", G)
         n_v = self.M.shape[0]
         if self.M.shape != (n_v, n_v) or n_v == 0:
             raise ControlDimension(f"M must be square and non-empty, got shape {self.M.shape}")
@@ -156,8 +103,8 @@ class DescriptorSystem:
             raise ControlDimension(f"G must have {n_v} rows (like M), got shape {self.G.shape}")
         if self.G.shape[1] >= n_v:
             raise ControlDimension(f"G must have fewer columns than rows (n_p < n_v), got shape {self.G.shape}")
-        self._B = _as_dense("B", B, n_v, rows=True)
-        self._C = _as_dense("C", C, n_v, rows=False)
+        self._B = as_dense("B", B, n_v, rows=True)
+        self._C = as_dense("C", C, n_v, rows=False)
         if memory_budget is not None and not (isinstance(memory_budget, numbers.Real) and memory_budget > 0):
             raise ControlArgument(f"memory_budget must be a positive number of bytes, got {memory_budget!r}")
         asym = abs(self.M - self.M.T).max() if self.M.nnz else 0.0
@@ -212,7 +159,7 @@ class DescriptorSystem:
 
     @B.setter
     def B(self, value) -> None:
-        self._B = _as_dense("B", value, self.n_v, rows=True)
+        self._B = as_dense("B", value, self.n_v, rows=True)
         self._projected = None
 
     @property
@@ -222,7 +169,7 @@ class DescriptorSystem:
 
     @C.setter
     def C(self, value) -> None:
-        self._C = _as_dense("C", value, self.n_v, rows=False)
+        self._C = as_dense("C", value, self.n_v, rows=False)
         self._projected = None
 
     # -- sizes --------------------------------------------------------------------------
@@ -279,8 +226,6 @@ class DescriptorSystem:
 
         See :func:`descriptorlqr.spectrum.finite_eigs`; ``K`` gives the closed loop (2.12).
         """
-        from .spectrum import finite_eigs
-
         return finite_eigs(self, k=k, sigma=sigma, K=K, vectors=vectors)
 
     # -- dense projected model ----------------------------------------------------------
@@ -325,45 +270,49 @@ class DescriptorSystem:
         """Dense M-orthonormal basis ``T`` of ``ker Gᵀ`` (cached; small systems only)."""
         return self.projected().T
 
+    # -- the dual system ------------------------------------------------------------------
+    def dual(self, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0) -> DescriptorSystem:
+        """The dual system ``(M, Aᵀ, G, Cᵀ/√rv, √qw Bwᵀ)``, whose LQR feedback is ``(L √rv)ᵀ`` (see :func:`lqe`).
+
+        Its solves are the non-transposed ones of this system, on an operator of the same backend.
+
+        Example
+        -------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> random_ode(10, seed=0).dual(rv=0.5).ninputs
+        3
+        """
+        qw, rv = positive("qw", qw), positive("rv", rv)
+        Bw = self.B if Bw is None else as_dense("Bw", Bw, self.n_v, rows=True)
+        return DescriptorSystem(self.M, self.A.T, self.G, self.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
+                                backend=self.operator.backend, memory_budget=self.operator.memory_budget,
+                                check_rank=False, search_shifts=self.search_shifts)
+
     # -- control (thin wrappers) ---------------------------------------------------------
     def lqr(self, lam: float = 1.0, **kwargs):
         """Riccati feedback; see :func:`descriptorlqr.lqr`."""
-        from .equations.api import lqr
-
         return lqr(self, lam=lam, **kwargs)
 
     def lqe(self, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
         """Observer (Kalman) gain; see :func:`descriptorlqr.lqe`."""
-        from .equations.filter import lqe
-
         return lqe(self, Bw, qw, rv, **kwargs)
 
     def lqg(self, lam: float = 1.0, **kwargs):
         """LQG compensator (K and L); see :func:`descriptorlqr.compensator.lqg`."""
-        from .compensator import lqg
-
         return lqg(self, lam=lam, **kwargs)
 
     def care(self, lam: float = 1.0, **kwargs):
         """Solve the projected GARE; see :func:`descriptorlqr.care`."""
-        from .equations.api import care
-
         return care(self, lam=lam, **kwargs)
 
     def lyap(self, W: np.ndarray, **kwargs):
         """Projected Lyapunov equation; see :func:`descriptorlqr.lyap`."""
-        from .equations.lyapunov import lyap
-
         return lyap(self, W, **kwargs)
 
     def bernoulli(self, **kwargs):
         """Projected Bernoulli equation on the unstable eigenspace; see :func:`descriptorlqr.bernoulli`."""
-        from .equations.bernoulli import bernoulli
-
         return bernoulli(self, **kwargs)
 
     def stabilize(self, **kwargs) -> np.ndarray:
         """Initial stabilising feedback ``K0``; see :func:`descriptorlqr.stabilize`."""
-        from .equations.bernoulli import stabilize
-
         return stabilize(self, **kwargs)

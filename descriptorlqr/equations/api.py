@@ -11,8 +11,9 @@ import numbers
 
 import numpy as np
 
-from ..errors import ControlArgument, ControlDimension
+from ..errors import ControlArgument
 from ..linalg.threads import openblas_single_thread
+from ..validation import feedback_matrix, positive
 from .results import LQRResult
 
 __all__ = ["lqr", "care", "METHODS", "DENSE_LQR_MAX_STATES", "choose_method"]
@@ -33,33 +34,6 @@ METHOD_OPTIONS = {
 SHIFT_STRATEGIES = {"newton-adi": ("penzl", "projection"), "radi": ("penzl", "hamiltonian"), "dense": ("penzl",)}
 #: Steps at most when ``maxiter`` is not given: Newton steps, RADI steps.
 DEFAULT_MAXITER = {"newton-adi": 30, "radi": 3000}
-
-
-def _positive(name: str, value, *, below_one: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value <= 0 \
-            or (below_one and value >= 1):
-        what = "a number in (0, 1)" if below_one else "a positive finite number"
-        raise ControlArgument(f"{name} must be {what}, got {value!r}")
-    return float(value)
-
-
-def _feedback(sys, K0, name: str = "K0") -> np.ndarray:
-    """A real ``(n_r, n_v)`` copy of the feedback ``K0``, checked."""
-    try:
-        K0 = np.asarray(K0)
-    except (TypeError, ValueError) as exc:
-        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
-    if np.iscomplexobj(K0):
-        raise ControlArgument(f"{name} has complex entries: feedbacks here are real")
-    try:
-        K0 = np.array(K0, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
-    if K0.shape != (sys.ninputs, sys.n_v):
-        raise ControlDimension(f"{name} must have shape (n_r, n_v) = {(sys.ninputs, sys.n_v)}, got {K0.shape}")
-    if not np.all(np.isfinite(K0)):
-        raise ControlArgument(f"{name} has non-finite entries")
-    return K0
 
 
 def choose_method(sys, method: str, K0=None) -> str:
@@ -166,13 +140,13 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
     >>> res.history.method, bool(E.real.max() < 0), res.history.certified_residual < 1e-10
     ('dense', True, True)
     """
-    lam = _positive("lam", lam)
-    tol = _positive("tol", tol, below_one=True)
+    lam = positive("lam", lam)
+    tol = positive("tol", tol, below_one=True)
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
     if not isinstance(factor, bool | np.bool_):
         raise ControlArgument(f"factor must be True or False, got {factor!r}")
-    K0 = None if K0 is None else _feedback(sys, K0)
+    K0 = None if K0 is None else feedback_matrix(sys, K0)
     name = choose_method(sys, method, K0)
     if K0 is not None and name != "newton-adi":
         raise ControlArgument(f"method={name!r} computes its own start: pass K0 with method='newton-adi'")

@@ -75,7 +75,8 @@ def _refine_bernoulli(A: np.ndarray, B: np.ndarray, Y: np.ndarray) -> np.ndarray
 
     def residual(Y):
         K = B.conj().T @ Y
-        return np.linalg.norm(A.conj().T @ Y + Y @ A - K.conj().T @ K) / max(np.linalg.norm(K) ** 2, 1e-300)
+        scale = max(np.linalg.norm(K) ** 2, np.finfo(float).tiny)
+        return np.linalg.norm(A.conj().T @ Y + Y @ A - K.conj().T @ K) / scale
 
     best = residual(Y)
     for _ in range(BERNOULLI_REFINEMENT_STEPS):
@@ -125,13 +126,16 @@ class BernoulliResult:
         J = np.vstack([np.eye(n), 1j * np.eye(n)])
         mid = (J @ self.X0 @ J.conj().T).real
         d, U = np.linalg.eigh(0.5 * (mid + mid.T))
-        keep = d > 1e-14 * max(d.max(), 1e-300)
+        keep = d > 1e-14 * max(d.max(), np.finfo(float).tiny)
         return Wr @ (U[:, keep] * np.sqrt(d[keep]))
 
 
 #: A mode is unreachable when ``|wᴴ B| / (‖w‖ ‖B̂‖)`` (``w`` its left eigenvector, norms in the
 #: coordinates of ``ker Gᵀ``) is below this: no feedback can move it.
 UNREACHABLE_TOL = 1e-10
+#: Condition number of ``Wᴴ M H`` above which the unstable eigenvectors count as dependent: the
+#: small Bernoulli equation on them would lose more than 10 of the 16 digits.
+EIGENVECTOR_COND_MAX = 1e10
 #: Rounds of search → Bernoulli → closed-loop check at most (each round adds the unstable
 #: eigenvalues that the check of the last ``K0`` found).
 MAX_ROUNDS = 6
@@ -209,7 +213,7 @@ def _bernoulli_feedback(sys, lam, H, W) -> BernoulliResult:
         z = np.zeros((0, 0))
         return BernoulliResult(lam, H, W, z, z, np.zeros((0, n_r)), z, np.zeros((n_r, n_v)))
     Mt = W.conj().T @ (sys.M @ H)
-    if np.linalg.cond(Mt) > 1e10:
+    if np.linalg.cond(Mt) > EIGENVECTOR_COND_MAX:
         raise ConvergenceError("the unstable eigenvectors are nearly dependent "
                                f"(cond(Wᴴ M H) = {np.linalg.cond(Mt):.1e}); eigenvalues found: {np.round(lam, 6)}")
     At = W.conj().T @ (sys.A @ H)
@@ -217,7 +221,7 @@ def _bernoulli_feedback(sys, lam, H, W) -> BernoulliResult:
     check_reachable(sys, lam, W)
     X0 = bernoulli_sign(At, Bt, Mt)
     K0c = Bt.conj().T @ X0 @ (W.conj().T @ sys.M)
-    imag = np.abs(K0c.imag).max() / max(np.abs(K0c.real).max(), 1e-300)
+    imag = np.abs(K0c.imag).max() / max(np.abs(K0c.real).max(), np.finfo(float).tiny)
     if imag > 1e-8:
         raise ConvergenceError(f"K0 is not real (relative imaginary part {imag:.1e}): eigenpairs incomplete")
     log.info("Bernoulli K0 for unstable eigenvalues %s", lam)

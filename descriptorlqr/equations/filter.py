@@ -13,26 +13,9 @@ Newton–ADI or RADI) applies unchanged.
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 
-from ..errors import ControlArgument
-
-__all__ = ["dual_system", "lqe"]
-
-
-def dual_system(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0):
-    """The dual ``DescriptorSystem`` whose LQR feedback is ``(L √rv)ᵀ``."""
-    from ..system import DescriptorSystem, _as_dense
-
-    for name, val in (("qw", qw), ("rv", rv)):
-        if isinstance(val, bool) or not isinstance(val, numbers.Real) or not np.isfinite(val) or val <= 0:
-            raise ControlArgument(f"{name} must be a positive finite number, got {val!r}")
-    Bw = sys.B if Bw is None else _as_dense("Bw", Bw, sys.n_v, rows=True)
-    return DescriptorSystem(sys.M, sys.A.T, sys.G, sys.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
-                            backend=sys.operator.backend, memory_budget=sys.operator.memory_budget, check_rank=False,
-                            search_shifts=sys.search_shifts)
+__all__ = ["lqe"]
 
 
 def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
@@ -62,7 +45,7 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **k
     from .api import lqr
     from .results import LQRResult
 
-    dual = dual_system(sys, Bw, qw, rv)
+    dual = sys.dual(Bw, qw, rv)
     Kd, P, E = res = lqr(dual, lam=1.0, **kwargs)
     L = Kd.T / np.sqrt(rv)
     return LQRResult(L, P, E, res.history)

@@ -55,12 +55,12 @@ class SymmetricFactor:
             return self
         gram = self.U.T @ self.MinvU
         g, Q = np.linalg.eigh(0.5 * (gram + gram.T))
-        ok = g > 1e-14 * max(g.max(), 1e-300)
+        ok = g > 1e-14 * max(g.max(), np.finfo(float).tiny)
         basis = Q[:, ok] / np.sqrt(g[ok])  # U @ basis is orthonormal in the projected coordinates
         S = Q[:, ok] * np.sqrt(g[ok])  # U = (U @ basis) @ Sᵀ
         core = S.T @ (self.d[:, None] * S)
         lam, Y = np.linalg.eigh(0.5 * (core + core.T))
-        keep = np.abs(lam) > rtol * max(np.abs(lam).max(initial=0.0), 1e-300)
+        keep = np.abs(lam) > rtol * max(np.abs(lam).max(initial=0.0), np.finfo(float).tiny)
         T = basis @ Y[:, keep]
         return SymmetricFactor(self.U @ T, lam[keep], self.MinvU @ T)
 

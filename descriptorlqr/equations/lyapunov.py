@@ -123,7 +123,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     MinvW = mass_solve(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
     ones = np.ones(Wj.shape[1])
     r_initial = factored_norm(Wj, ones, MinvU=MinvW)
-    norm0 = max(r_initial if norm0 is None else norm0, 1e-300)
+    norm0 = max(r_initial if norm0 is None else norm0, np.finfo(float).tiny)
     r_initial /= norm0
     ref, ref_step = r_initial, 0  # the residual must halve every STALL_STEPS steps
     blocks = []
@@ -172,7 +172,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         if Kacc is not None:
             dK = (accumulate.T @ blk) @ (sys.M @ blk).T
             Kacc = Kacc + dK
-            rel_k = np.linalg.norm(dK) / max(np.linalg.norm(Kacc), 1e-300)
+            rel_k = np.linalg.norm(dK) / max(np.linalg.norm(Kacc), np.finfo(float).tiny)
             res.kchange.append(float(rel_k))
         r = factored_norm(Wj, ones, MinvU=MinvW) / norm0
         res.residuals.append(float(r))
@@ -238,14 +238,13 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     True
     """
     from ..errors import ControlArgument
-    from ..system import _as_dense
-    from .api import _feedback, _positive
+    from ..validation import as_dense, feedback_matrix, positive
     from .certify import lyapunov_residual
     from .shifts import penzl_shifts
 
-    W = _as_dense("W", W, sys.n_v, rows=True)
-    tol = _positive("tol", tol, below_one=True)
-    K = None if K is None else _feedback(sys, K, "K")
+    W = as_dense("W", W, sys.n_v, rows=True)
+    tol = positive("tol", tol, below_one=True)
+    K = None if K is None else feedback_matrix(sys, K, "K")
     if isinstance(maxiter, bool) or not isinstance(maxiter, numbers.Integral) or maxiter < 1:
         raise ControlArgument(f"maxiter must be an integer >= 1, got {maxiter!r}")
     Wp = sys.project_dual(W)

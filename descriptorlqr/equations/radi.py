@@ -42,7 +42,8 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
     ok = np.isfinite(w) & (w.real < 0)
     w, V = w[ok], V[:, ok]
     n = Q.shape[1]
-    infl = np.linalg.norm(V[n:], axis=0) ** 2 / np.maximum(np.abs(np.sum(V[n:].conj() * (Ep @ V[:n]), 0)), 1e-300)
+    coupling = np.abs(np.sum(V[n:].conj() * (Ep @ V[:n]), 0))
+    infl = np.linalg.norm(V[n:], axis=0) ** 2 / np.maximum(coupling, np.finfo(float).tiny)
     order = np.argsort(-infl)
     from .shifts import normalize_shifts
 

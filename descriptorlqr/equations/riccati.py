@@ -36,6 +36,9 @@ __all__ = ["newton_adi", "radi_lqr", "FORCING"]
 
 log = logging.getLogger(__name__)
 
+#: An exact Newton step solves its Lyapunov equation to this fraction of ``tol``: the Riccati
+#: residual of the step is the ADI residual plus ``ΔKᵀΔK``, so the ADI part must be well below it.
+EXACT_ADI_FRACTION = 0.1
 #: Share of the cache budget a shift cycle is sized to fill: the factorisations the eigenvalue
 #: searches and the closed-loop check make besides the cycle's need the rest.
 CACHE_FILL = 0.9
@@ -281,7 +284,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     forcing = None
     choices = ["exact", *FORCING]
     if isinstance(adi_tol, str) and adi_tol == "exact":
-        adi_tol = tol / 10
+        adi_tol = EXACT_ADI_FRACTION * tol
     elif isinstance(adi_tol, str):
         if adi_tol not in FORCING:
             raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
@@ -307,7 +310,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
 
     t0 = time.perf_counter()
     Z, last_sketch, full_step = np.zeros((sys.n_v, 0)), None, None  # full_step: R(X̃) of the last ADI solution
-    exact_tol = adi_tol if forcing is None else tol / 10
+    exact_tol = adi_tol if forcing is None else EXACT_ADI_FRACTION * tol
     # Exact full (classical Kleinman) steps from a stabilising K stabilise again; inexact or
     # line-searched ones need not.  Keep the last iterate reached by such a safe step.
     safe_state, at_safe = (K, residual, res), True
@@ -321,7 +324,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         ts = time.perf_counter()
         W = np.hstack([Cp, K.T])
         unknown = residual is None  # a user K0: exact first step
-        step_tol = exact_tol if forcing is None or unknown else max(tol / 10, forcing(m, res) * res)
+        step_tol = exact_tol if forcing is None or unknown else max(EXACT_ADI_FRACTION * tol, forcing(m, res) * res)
         for _attempt in range(2):
             sketch = None if factor else ResidualSketch(sys)
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
@@ -358,7 +361,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         # (an exact full step from a safe iterate is accepted without decrease: classical Kleinman)
         fallback = backtracked or (forcing is not None and not unknown and step_tol <= exact_tol)
         Knew = K + xi * dK
-        kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), 1e-300))
+        kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), np.finfo(float).tiny))
         K, Z, residual, res, last_sketch, full_step = Knew, adi.Z, candidate, new_res, sketch, full
         rank = adi.steps * W.shape[1]
         at_safe = xi == 1.0 and step_tol <= exact_tol

@@ -62,7 +62,7 @@ def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = 30, km: int = 
     v0 = sad.solve_mass(sys.M @ rng.standard_normal(sys.n_v))
     rp = _arnoldi_ritz(op, v0, kp)
     rm = _arnoldi_ritz(inv, v0, km)
-    rm = rm[np.abs(rm) > 1e-300]
+    rm = rm[np.abs(rm) > np.finfo(float).tiny]
     return np.concatenate([rp, 1.0 / rm])
 
 

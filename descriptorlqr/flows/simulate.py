@@ -118,8 +118,8 @@ class SimulationResult:
         """Final / peak ratios of ``‖y‖`` and of ``‖v − w‖_M``."""
         ny = np.linalg.norm(self.y, axis=1)
         ne = np.sqrt(2 * self.energy)
-        return {"y_final_over_peak": float(ny[-1] / max(ny.max(), 1e-300)),
-                "state_final_over_peak": float(ne[-1] / max(ne.max(), 1e-300))}
+        return {"y_final_over_peak": float(ny[-1] / max(ny.max(), np.finfo(float).tiny)),
+                "state_final_over_peak": float(ne[-1] / max(ne.max(), np.finfo(float).tiny))}
 
 
 #: Courant number ``dt · max|w| / h_min`` up to which :func:`simulate` resolves the flow.  The

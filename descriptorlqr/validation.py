@@ -1,0 +1,129 @@
+"""Checks of user input shared by the system and the solvers: each error names the argument.
+
+Matrices are copied to real arrays (complex entries with a non-zero imaginary part, non-finite
+entries and wrong shapes are refused); scalars are checked for range.  Nothing here knows about
+systems beyond their sizes.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import ControlArgument, ControlDimension
+
+__all__ = ["as_sparse", "as_dense", "positive", "feedback_matrix"]
+
+
+def _real(name: str, out):
+    """``out`` (an ndarray or sparse matrix) as real: a complex one with a non-zero imaginary part is refused."""
+    if np.iscomplexobj(out):
+        imag = out.imag
+        if (imag.nnz if sp.issparse(imag) else np.count_nonzero(imag)):
+            raise ControlArgument(f"{name} has complex entries: descriptor systems here are real")
+        out = out.real
+    return out
+
+
+def as_sparse(name: str, mat) -> sp.csr_matrix:
+    """A real CSR copy of ``mat`` (the caller's arrays are never shared or modified).
+
+    Example
+    -------
+    >>> as_sparse("M", np.eye(2)).nnz
+    2
+    """
+    if mat is None:
+        raise ControlArgument(f"{name} is required")
+    try:
+        mat = mat if sp.issparse(mat) else np.asarray(mat)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real sparse matrix: {exc}") from None
+    mat = _real(name, mat)
+    try:
+        out = sp.csr_matrix(mat, dtype=float, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real sparse matrix: {exc}") from None
+    if out.ndim != 2:
+        raise ControlDimension(f"{name} must be two-dimensional, got shape {out.shape}")
+    out.sum_duplicates()
+    if not np.all(np.isfinite(out.data)):
+        raise ControlArgument(f"{name} has non-finite entries (NaN or inf)")
+    return out
+
+
+def as_dense(name: str, mat, n: int, rows: bool) -> np.ndarray:
+    """A real 2-D copy of ``mat``; a vector is one column (``rows``) or one row, with ``n`` entries.
+
+    Example
+    -------
+    >>> as_dense("B", [1.0, 2.0], 2, rows=True).shape
+    (2, 1)
+    """
+    if mat is None:
+        raise ControlArgument(f"{name} is required")
+    try:
+        out = mat.toarray() if sp.issparse(mat) else np.asarray(mat)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
+    out = _real(name, out)
+    try:
+        out = np.array(out, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
+    if out.ndim == 1:
+        out = out[:, None] if rows else out[None, :]
+    if out.ndim != 2:
+        raise ControlDimension(f"{name} must be two-dimensional, got shape {out.shape}")
+    if (out.shape[0] if rows else out.shape[1]) != n:
+        which = "rows" if rows else "columns"
+        raise ControlDimension(f"{name} must have {n} {which} (like M), got shape {out.shape}")
+    if out.size == 0:
+        what = "input (a column)" if rows else "output (a row)"
+        raise ControlDimension(f"{name} must have at least one {what}, got shape {out.shape}")
+    if not np.all(np.isfinite(out)):
+        raise ControlArgument(f"{name} has non-finite entries (NaN or inf)")
+    return out
+
+
+def positive(name: str, value, *, below_one: bool = False) -> float:
+    """``value`` as a float if it is a positive finite real number (and below 1 with ``below_one``).
+
+    Example
+    -------
+    >>> positive("tol", 1e-10, below_one=True)
+    1e-10
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value <= 0 \
+            or (below_one and value >= 1):
+        what = "a number in (0, 1)" if below_one else "a positive finite number"
+        raise ControlArgument(f"{name} must be {what}, got {value!r}")
+    return float(value)
+
+
+def feedback_matrix(sys, K0, name: str = "K0") -> np.ndarray:
+    """A real ``(n_r, n_v)`` copy of the feedback ``K0`` of ``sys``, checked.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> feedback_matrix(random_ode(5, seed=0), np.zeros((2, 5))).shape
+    (2, 5)
+    """
+    try:
+        K0 = np.asarray(K0)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
+    if np.iscomplexobj(K0):
+        raise ControlArgument(f"{name} has complex entries: feedbacks here are real")
+    try:
+        K0 = np.array(K0, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
+    if K0.shape != (sys.ninputs, sys.n_v):
+        raise ControlDimension(f"{name} must have shape (n_r, n_v) = {(sys.ninputs, sys.n_v)}, got {K0.shape}")
+    if not np.all(np.isfinite(K0)):
+        raise ControlArgument(f"{name} has non-finite entries")
+    return K0
