@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import descriptorlqr as dl
-from descriptorlqr.equations import riccati
+from descriptorlqr.equations import newton
 from descriptorlqr.equations.line_search import SymmetricFactor, line_search
 
 
@@ -72,7 +72,7 @@ def test_inexact_newton_matches_exact_and_dense(model_factory, dense_factory, Re
 def test_unstabilising_inexact_steps_fall_back_to_exact_steps(model_factory, dense_factory, monkeypatch, eta):
     sys = model_factory(300.0).sys
     # very loose forcing: the first inexact step from the Bernoulli K0 does not stabilise (measured)
-    monkeypatch.setitem(riccati.FORCING, "linear", lambda m, res: eta)
+    monkeypatch.setitem(newton.FORCING, "linear", lambda m, res: eta)
     # a constant forcing converges linearly only
     res = sys.lqr(lam=1.0, method="newton-adi", adi_tol="linear", maxiter=100)
     steps = res.history.steps

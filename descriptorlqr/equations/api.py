@@ -106,8 +106,8 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
     **options
         Options of one method: Newton–ADI takes ``adi_tol``, ``kchange_tol``, ``line_search``,
         ``adi_maxiter``, ``adi_kchange_tol``, ``num_shifts``, ``checkpoint``
-        (:func:`~descriptorlqr.equations.riccati.newton_adi`); RADI takes ``num_shifts`` and
-        ``checkpoint`` (:func:`~descriptorlqr.equations.riccati.radi_lqr`).
+        (:func:`~descriptorlqr.equations.newton.newton_adi`); RADI takes ``num_shifts`` and
+        ``checkpoint`` (:func:`~descriptorlqr.equations.radi.radi_lqr`).
 
     Returns
     -------
@@ -176,7 +176,8 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
             if maxiter is not None:
                 raise ControlArgument("method='dense' takes no maxiter")
             return dense_riccati(sys, lam, tol=tol, on_failure=on_failure)
-        from .riccati import newton_adi, radi_lqr
+        from .newton import newton_adi
+        from .radi import radi_lqr
 
         common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
                       on_failure=on_failure, factor=factor, search_shifts=search_shifts)

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
+from ..equations.iteration import save_checkpoint
 from ..linalg.backends import factorize
 
 __all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator",
@@ -287,9 +288,8 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
         if progress and (step % max(1, nsteps // 100) == 0 or step == nsteps):
             _progress_bar(step - state["step"], nsteps - state["step"], t0, sys.stderr)
         if checkpoint is not None and step % checkpoint_every == 0:
-            Path(checkpoint).parent.mkdir(parents=True, exist_ok=True)
-            np.savez(checkpoint, n=n, dt=dt, step=step, z=z, z_old=z_old, u=u, u_old=u_old,
-                     rec=np.array(state["rec"]))
+            save_checkpoint(checkpoint, n=n, dt=dt, step=step, z=z, z_old=z_old, u=u, u_old=u_old,
+                            rec=np.array(state["rec"]))
     if progress:
         sys.stderr.write("\n")
     rec = np.array(state["rec"])

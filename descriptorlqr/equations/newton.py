@@ -1,4 +1,4 @@
-"""Newton–Kleinman–ADI (Algorithm 2) and RADI drivers for the projected GARE.
+"""Newton–Kleinman–ADI (Algorithm 2) for the projected GARE, exact or inexact (forcing, line search).
 
 The GARE (2.10) in the velocity coordinates reads, on ``ker Gᵀ``,
 
@@ -8,7 +8,7 @@ Each Newton step solves the Lyapunov equation (2.11) with right-hand side factor
 ``Wᵀ = [√λ Cᵀ, Kᵀ]`` by LR-ADI on the saddle-point layer and accumulates the new ``K``
 directly.  The Riccati residual of the new iterate is exactly
 ``R(X_m) = L_m − ΔKᵀΔK`` (``L_m`` the ADI residual ``W_res W_resᵀ``, ``ΔK = K_m − K_{m−1}``),
-so its norm costs one small eigenvalue problem per step.  Both drivers end in
+so its norm costs one small eigenvalue problem per step.  The driver ends in
 :func:`~descriptorlqr.equations.certify.finish_lqr`, which recomputes the residual from the
 returned factor and checks the closed loop; :func:`descriptorlqr.lqr` is the entry point.
 """
@@ -21,172 +21,25 @@ import time
 
 import numpy as np
 
-from ..errors import ControlArgument, StabilityError
+from ..errors import ControlArgument
 from ..linalg.lowrank import factored_norm
-from ..spectrum import check_shifts, closed_loop_spectrum
-from .bernoulli import bernoulli
+from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
+from .iteration import load_checkpoint, progress, remaining_steps, save_checkpoint
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
 from .lyapunov import lradi
 from .results import LQRHistory, LQRResult
-from .shifts import keep_away, normalize_shifts, penzl_shifts, projection_shifts
+from .shifts import keep_away, normalize_shifts, projection_shifts
+from .start import initial_feedback, shift_setup, singular_shifts
 
-__all__ = ["newton_adi", "radi_lqr", "FORCING"]
+__all__ = ["newton_adi", "FORCING"]
 
 log = logging.getLogger(__name__)
 
 #: An exact Newton step solves its Lyapunov equation to this fraction of ``tol``: the Riccati
 #: residual of the step is the ADI residual plus ``ΔKᵀΔK``, so the ADI part must be well below it.
 EXACT_ADI_FRACTION = 0.1
-#: Share of the cache budget a shift cycle is sized to fill: the factorisations the eigenvalue
-#: searches and the closed-loop check make besides the cycle's need the rest.
-CACHE_FILL = 0.9
-
-
-def _progress(msg: str, verbose: bool) -> None:
-    log.info(msg)
-    if verbose:
-        print(msg, flush=True)
-
-
-def _initial_feedback(sys, K0, search_shifts, verbose, hist):
-    """``K0`` as given (checked to stabilise), or zero / Bernoulli; records the choice in ``hist``."""
-    t0 = time.perf_counter()
-    bern = None
-    if K0 is None:
-        bern = bernoulli(sys, search_shifts=search_shifts)
-        K = bern.K0
-        hist.open_loop_unstable = bern.eigenvalues
-        hist.K0_source = "bernoulli" if bern.eigenvalues.size else "zero"
-        if bern.eigenvalues.size:
-            _progress(f"open loop has {bern.eigenvalues.size} unstable eigenvalue(s) "
-                      f"{np.round(bern.eigenvalues, 4)}; K0 from the Bernoulli equation", verbose)
-    else:
-        K = sys.project_dual(K0.T).T  # only the Leray part of K0 acts on ker Gᵀ
-        hist.K0_source = "user"
-        spec = closed_loop_spectrum(sys, K, shifts=search_shifts)
-        if spec.unstable.size:
-            raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues "
-                                 f"{np.round(spec.unstable, 6)} have non-negative real part")
-    hist.timings["initial_feedback"] = time.perf_counter() - t0
-    return K, bern
-
-
-def _shift_setup(sys, K, shifts, num_shifts, hist):
-    t0 = time.perf_counter()
-    if isinstance(shifts, str):
-        if shifts not in ("penzl", "projection", "hamiltonian"):
-            raise ControlArgument(f"shifts must be 'penzl', 'projection', 'hamiltonian' or an array, got {shifts!r}")
-        p = penzl_shifts(sys, K=K, num=_shifts_that_fit(sys, num_shifts, hist))
-        mode = shifts
-    else:
-        p = np.asarray(shifts, dtype=complex)
-        mode = "given"
-    p = normalize_shifts(keep_away(p, _singular_shifts(hist)))
-    hist.shifts = p
-    hist.timings["shifts"] = time.perf_counter() - t0
-    return p, mode
-
-
-def _singular_shifts(hist) -> np.ndarray:
-    """Shifts ``q`` where ``Aᵀ + qM`` is singular, as far as known: ``−λ`` for the open-loop unstable ``λ``."""
-    lam = np.asarray(hist.open_loop_unstable, dtype=complex)
-    return -np.concatenate([lam, lam.conj()])
-
-
-def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
-    """``num_shifts``, reduced so that the factorisations of all shifts fit the cache budget.
-
-    A cyclic shift sequence longer than the cache would miss on every solve (LRU evicts exactly
-    the factor needed next).  One real factorisation (at ``q = 0``, which the Ritz values
-    need anyway) measures the unit; a complex pair takes two shifts and about twice the memory, so
-    ``num`` shifts need about ``num`` units.  The shared PARDISO analyses of the real and the
-    complex shifts (about the same size) are held besides.
-    """
-    cost = sys.operator.factor_cost()
-    unit, reserved = cost.factor_bytes, 2 * cost.shared_bytes
-    fit = int((CACHE_FILL * cost.budget_bytes - reserved) // max(unit, 1))
-    num = max(2, min(num_shifts, fit))
-    hist.shift_memory = {"factor_bytes": unit, "budget_bytes": cost.budget_bytes, "num_shifts": num}
-    if num < num_shifts:
-        log.warning("using %d instead of %d shifts: %d factorisations of %.2f GiB fit the %.1f GiB cache budget",
-                    num, num_shifts, fit, unit / 2**30, cost.budget_bytes / 2**30)
-    return num
-
-
-def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, shifts="penzl",
-             num_shifts: int = 20, verbose: bool = False, on_failure: str = "raise", search_shifts=(),
-             factor: bool = True, checkpoint=None) -> LQRResult:
-    """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); arguments as in :func:`descriptorlqr.lqr`.
-
-    ``shifts='penzl'`` cycles Penzl shifts (cached factorisations); ``'hamiltonian'`` renews
-    them from the projected Hamiltonian after each pass.  RADI takes no user ``K0``: it needs
-    ``R(X0) = λCᵀC``, which holds for ``K0 = 0`` and the Bernoulli feedback.  ``maxiter``
-    counts RADI steps (a complex pair counts two).  ``factor=False`` keeps only ``K`` (``S`` is
-    ``None``): the factor is the largest array of a large-level run, and the certificate is
-    the estimate of :class:`~descriptorlqr.equations.certify.ResidualSketch`.  A run whose
-    residual stagnates stops early and is reported as not converged (see ``stall_steps`` in
-    :func:`~descriptorlqr.equations.radi.radi`).  ``checkpoint`` (a path, with ``factor=False``)
-    saves ``K``, the residual factor, the sketch and the history every minute; an existing
-    checkpoint for this system and ``lam`` is resumed, skipping the initial feedback and the
-    shifts (``K0_source = 'checkpoint'``).
-    """
-    from .radi import radi
-
-    if checkpoint is not None and factor:
-        raise ControlArgument("a RADI checkpoint keeps K and the residual factor only: pass factor=False with it")
-    hist = LQRHistory(method="radi")
-    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
-    state = _load_checkpoint(checkpoint, sys, lam, "radi")
-    sketch = None if factor else ResidualSketch(sys)
-    bern = None
-    if state is None:
-        K, bern = _initial_feedback(sys, None, search_shifts, verbose, hist)
-        p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
-        if sketch is not None:
-            sketch.add(bern.factor())
-    else:
-        K, p, mode = state["K"], state["shifts"], str(state["mode"])
-        hist.K0_source, hist.shifts = "checkpoint", p
-        hist.open_loop_unstable = state["open_loop_unstable"]
-        sketch.restore(state)
-        _progress(f"resuming RADI from {checkpoint} after {int(state['steps'])} steps "
-                  f"(rel. residual {state['residuals'][-1]:.3e})", verbose)
-
-    def save(st):
-        _save_checkpoint(checkpoint, "radi", lam, mode=mode, open_loop_unstable=hist.open_loop_unstable,
-                         **st, **sketch.state())
-
-    t0 = time.perf_counter()
-    last = [0, 1.0, 0.0]  # step, residual and time of the last report
-
-    def report(step, res):
-        if verbose and step - last[0] >= 50:
-            now = time.perf_counter() - t0
-            rate = np.log(res / last[1]) / (step - last[0])  # log residual per step, < 0 when converging
-            eta = f", ~{np.log(tol / res) / rate * (now - last[2]) / (step - last[0]):.0f} s to go" if rate < 0 else ""
-            last[:] = [step, res, now]
-            _progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {now:.2f} s{eta}", True)
-
-    head = bern.factor() if factor and bern is not None else None  # the Bernoulli part of the factor
-    K, Z, R, residuals, steps = radi(sys, Cp, K, p, tol=ITERATION_MARGIN * tol, maxiter=maxiter, keep_factor=factor,
-                                     factor_head=head, renew="hamiltonian" if mode == "hamiltonian" else None,
-                                     progress=report, avoid=_singular_shifts(hist), sketch=sketch,
-                                     state=state, on_checkpoint=save if checkpoint is not None else None)
-    hist.timings["radi"] = time.perf_counter() - t0
-    rank = sum(b.shape[1] for b in Z) if factor else 0
-    hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
-                       "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,
-                       "rank": rank, "seconds": hist.timings["radi"], "shifts": len(p), "radi_residuals": residuals})
-    hist.converged = bool(residuals[-1] <= ITERATION_MARGIN * tol)
-    _progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
-              f"{hist.timings['radi']:.2f} s", verbose)
-    recurrence = None if factor else SymmetricFactor(R, np.ones(R.shape[1]), sys.operator.solve_plain_mass(R))
-    return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, sketch=sketch, recurrence=recurrence,
-                      check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="RADI")
-
-
 #: Inexact Newton forcing rules: ADI tolerance ``η_m ‖R(X_m)‖`` for Newton step ``m`` (1-based).
 FORCING = {
     "linear": lambda m, res: 0.1,
@@ -278,7 +131,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     and ``K = Bᵀ X̃ M``; when the last step length ``ξ`` (recorded per step as ``step_length``) is
     not 1 this differs from the line-searched iterate ``K_m + ξ (K̃ − K_m)`` by ``(1 − ξ) ‖ΔK‖``.
     """
-    resumed = _load_checkpoint(checkpoint, sys, lam, "newton")
+    resumed = load_checkpoint(checkpoint, sys, lam, "newton")
     if resumed is not None:  # K0 is checked to stabilise: the last safe iterate of the stopped run
         K0, shifts = resumed["K_safe"], resumed["shifts"]
     forcing = None
@@ -293,11 +146,11 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
     line_search = forcing is not None if line_search is None else bool(line_search)
     hist = LQRHistory(method="newton-adi")
-    K, _ = _initial_feedback(sys, K0, search_shifts, verbose, hist)
+    K, _ = initial_feedback(sys, K0, search_shifts, verbose, hist)
     if resumed is not None:
         hist.K0_source = "checkpoint"
         hist.steps = json.loads(str(resumed["steps"]))
-        _progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
+        progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
 
     mass_solve = sys.operator.solve_plain_mass
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
@@ -306,7 +159,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         residual = SymmetricFactor(Cp, np.ones(Cp.shape[1]), mass_solve(Cp))
     normC = factored_norm(Cp, np.ones(Cp.shape[1]), mass_solve)
     res = hist.steps[-1]["residual"] if hist.steps else 1.0
-    p, mode = _shift_setup(sys, K, shifts, num_shifts, hist)
+    p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
 
     t0 = time.perf_counter()
     Z, last_sketch, full_step = np.zeros((sys.n_v, 0)), None, None  # full_step: R(X̃) of the last ADI solution
@@ -329,7 +182,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             sketch = None if factor else ResidualSketch(sys)
             adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
                         ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor,
-                        avoid=_singular_shifts(hist), sketch=sketch)
+                        avoid=singular_shifts(hist), sketch=sketch)
             ok = False
             if not adi.diverged:
                 xi, candidate, new_res, dK, full = _newton_update(sys, adi, K, residual, normC, tol, line_search)
@@ -338,13 +191,13 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             if ok or step_tol <= exact_tol or (not at_safe and (adi.stalled or adi.diverged)):
                 break  # (an ADI that fails after an inexact step suggests K no longer stabilises)
             why = "its ADI stalled" if adi.stalled else "it did not decrease the residual"
-            _progress(f"Newton {m:2d}: inexact step (ADI tol {step_tol:.1e}) failed ({why}, "
+            progress(f"Newton {m:2d}: inexact step (ADI tol {step_tol:.1e}) failed ({why}, "
                       f"{'diverged' if adi.diverged else f'step length {xi:.2e}'}); recomputing with ADI tol "
                       f"{exact_tol:.1e}", verbose)
             step_tol = exact_tol
         if not ok and not at_safe:
             # an inexact or line-searched step since the last safe iterate may not have stabilised A − BK
-            _progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
+            progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
                       "for exact Newton steps (on large levels method='radi' avoids this)", verbose)
             # exact steps from here on, still line-searched (Benner, Byers 1998); a second
             # backtrack drops the line search too: classical Kleinman steps, which stabilise
@@ -356,7 +209,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
                                "adi_residual": adi.residuals[-1], "adi_converged": False, "adi_tol": step_tol,
                                "step_length": float("nan"), "fallback": False, "rank": 0,
                                "seconds": time.perf_counter() - ts, "shifts": len(p), "diverged": True})
-            _progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", verbose)
+            progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", verbose)
             break
         # (an exact full step from a safe iterate is accepted without decrease: classical Kleinman)
         fallback = backtracked or (forcing is not None and not unknown and step_tol <= exact_tol)
@@ -374,14 +227,14 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
                 "seconds": time.perf_counter() - ts, "shifts": len(p)}
         hist.steps.append(step)
         cap = "" if adi.converged else " (ADI not converged)"
-        _progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
-                  f"ADI steps {adi.steps:4d}{cap}  step {xi:.3f}  rank {rank:5d}  {step['seconds']:.2f} s"
-                  f"  (elapsed {time.perf_counter() - t0:.1f} s{_remaining(hist.residuals, tol, step['seconds'])})",
-                  verbose)
+        eta = remaining_steps(hist.residuals, tol, step["seconds"])
+        progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
+                 f"ADI steps {adi.steps:4d}{cap}  step {xi:.3f}  rank {rank:5d}  {step['seconds']:.2f} s"
+                 f"  (elapsed {time.perf_counter() - t0:.1f} s{eta})", verbose)
         if checkpoint is not None:
-            _save_checkpoint(checkpoint, "newton", lam, K=K, shifts=p, steps=json.dumps(hist.steps),
-                             K_safe=safe_state[0], res_safe=safe_state[2], R_U=residual.U, R_d=residual.d,
-                             R_MinvU=residual.MinvU)
+            save_checkpoint(checkpoint, kind="newton", lam=lam, K=K, shifts=p, steps=json.dumps(hist.steps),
+                            K_safe=safe_state[0], res_safe=safe_state[2], R_U=residual.U, R_d=residual.d,
+                            R_MinvU=residual.MinvU)
         if not np.isfinite(res):
             break
         if res < ITERATION_MARGIN * tol or (kchange_tol is not None and kchange < kchange_tol):
@@ -391,7 +244,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         if line_search and len(recent) > NEWTON_STALL_STEPS and res > NEWTON_STALL_FACTOR * recent[0]:
             # damped steps that crawl (an unstable eigenvalue far out: step lengths 0.004): classical
             # Kleinman steps from the last safe iterate converge, monotonically after the first
-            _progress(f"Newton {m:2d}: the line-searched steps stagnate (residual {res:.3e} after "
+            progress(f"Newton {m:2d}: the line-searched steps stagnate (residual {res:.3e} after "
                       f"{recent[0]:.3e} {NEWTON_STALL_STEPS} steps before); back to the last safe iterate for "
                       "classical Kleinman steps", verbose)
             line_search, forcing, backtracked = False, None, True
@@ -399,26 +252,12 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
             at_safe = True
         if mode == "projection":
             # start the next Newton step from the shifts of this step's last pass
-            last = normalize_shifts(keep_away(projection_shifts(sys, adi.recent, K=K), _singular_shifts(hist)))
+            last = normalize_shifts(keep_away(projection_shifts(sys, adi.recent, K=K), singular_shifts(hist)))
             p = last if last.size else p
     hist.timings["newton"] = time.perf_counter() - t0
     return finish_lqr(sys, K, Z if factor else None, hist, Cp=Cp, tol=tol, on_failure=on_failure,
                       sketch=last_sketch, recurrence=full_step,
                       check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="Newton-ADI")
-
-
-def _remaining(residuals: list[float], tol: float, seconds: float) -> str:
-    """Rough estimate of the Newton steps still needed, from the observed order of convergence."""
-    if len(residuals) < 2 or not 0 < residuals[-1] < min(1.0, residuals[-2]) or residuals[-1] <= tol:
-        return ""
-    r0, r1 = np.log(residuals[-2]), np.log(residuals[-1])
-    order = r1 / r0 if r0 < 0 else 1.0
-    if order > 1.1:  # superlinear: r_{m+1} ≈ r_m^order
-        steps = np.log(np.log(tol) / r1) / np.log(order)
-    else:  # linear: r_{m+1} ≈ (r_m / r_{m-1}) r_m
-        steps = np.log(tol / residuals[-1]) / (r1 - r0)
-    steps = max(1, int(np.ceil(steps)))
-    return f", ~{steps} more step{'s' * (steps > 1)}, ~{steps * seconds:.0f} s at this step's cost"
 
 
 def _newton_update(sys, adi, K, residual, normC, tol, search):
@@ -436,31 +275,3 @@ def _newton_update(sys, adi, K, residual, normC, tol, search):
             candidate = SymmetricFactor.combine([(1.0 - xi, residual), (xi, lyap_res), (-xi**2, dK_sq)]).compressed()
             return xi, candidate, candidate.norm() / normC, dK, full
     return 1.0, candidate, new_res, dK, candidate
-
-
-def _save_checkpoint(path, kind: str, lam: float, **arrays) -> None:
-    """Write ``arrays`` atomically (a killed run never leaves a half-written checkpoint)."""
-    from pathlib import Path
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, kind=kind, lam=lam, **arrays)
-    tmp.replace(path)
-
-
-def _load_checkpoint(path, sys, lam, kind: str):
-    """The arrays of a checkpoint of this ``kind`` written for ``sys`` and ``lam``, or ``None``."""
-    from pathlib import Path
-
-    if path is None or not Path(path).exists():
-        return None
-    with np.load(path) as f:
-        data = {k: f[k] for k in f.files}
-    K = data.get("K")
-    if str(data.get("kind")) != kind or K is None or K.shape != (sys.ninputs, sys.n_v) \
-            or float(data["lam"]) != float(lam):
-        raise ControlArgument(f"checkpoint {path} does not fit this system / lam / method (kind "
-                              f"{str(data.get('kind'))!r}, K shape {None if K is None else K.shape}, "
-                              f"lam {data.get('lam')}); expected a {kind!r} checkpoint")
-    return data

@@ -1,0 +1,75 @@
+"""What the iterative drivers share: progress lines, the remaining-time estimate, checkpoints.
+
+Progress goes to the ``logging`` logger of the calling module's package (``descriptorlqr``), and
+with ``verbose`` also to standard output.  A checkpoint is an ``.npz`` written atomically (to a
+temporary file, then renamed), so that a killed run never leaves a half-written one.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ControlArgument
+
+__all__ = ["progress", "remaining_steps", "save_checkpoint", "load_checkpoint"]
+
+log = logging.getLogger(__name__)
+
+
+def progress(msg: str, verbose: bool) -> None:
+    log.info(msg)
+    if verbose:
+        print(msg, flush=True)
+
+
+def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:
+    """Rough estimate of the Newton steps still needed, from the observed order of convergence."""
+    if len(residuals) < 2 or not 0 < residuals[-1] < min(1.0, residuals[-2]) or residuals[-1] <= tol:
+        return ""
+    r0, r1 = np.log(residuals[-2]), np.log(residuals[-1])
+    order = r1 / r0 if r0 < 0 else 1.0
+    if order > 1.1:  # superlinear: r_{m+1} ≈ r_m^order
+        steps = np.log(np.log(tol) / r1) / np.log(order)
+    else:  # linear: r_{m+1} ≈ (r_m / r_{m-1}) r_m
+        steps = np.log(tol / residuals[-1]) / (r1 - r0)
+    steps = max(1, int(np.ceil(steps)))
+    return f", ~{steps} more step{'s' * (steps > 1)}, ~{steps * seconds:.0f} s at this step's cost"
+
+
+def save_checkpoint(path, **arrays) -> Path:
+    """Write ``arrays`` to the ``.npz`` file ``path`` atomically (a killed run never leaves a half-written one).
+
+    The Riccati drivers store ``kind`` and ``lam`` among the arrays (:func:`load_checkpoint`
+    checks them); :func:`descriptorlqr.flows.simulate.simulate` stores its time-stepping state.
+
+    Example
+    -------
+    >>> import tempfile, pathlib
+    >>> path = save_checkpoint(pathlib.Path(tempfile.mkdtemp()) / "ck.npz", step=3)
+    >>> int(np.load(path)["step"])
+    3
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+    return path
+
+
+def load_checkpoint(path, sys, lam, kind: str):
+    """The arrays of a checkpoint of this ``kind`` written for ``sys`` and ``lam``, or ``None``."""
+    if path is None or not Path(path).exists():
+        return None
+    with np.load(path) as f:
+        data = {k: f[k] for k in f.files}
+    K = data.get("K")
+    if str(data.get("kind")) != kind or K is None or K.shape != (sys.ninputs, sys.n_v) \
+            or float(data["lam"]) != float(lam):
+        raise ControlArgument(f"checkpoint {path} does not fit this system / lam / method (kind "
+                              f"{str(data.get('kind'))!r}, K shape {None if K is None else K.shape}, "
+                              f"lam {data.get('lam')}); expected a {kind!r} checkpoint")
+    return data
