@@ -8,13 +8,14 @@ temporary file, then renamed), so that a killed run never leaves a half-written 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ControlArgument
 
-__all__ = ["progress", "remaining_steps", "save_checkpoint", "load_checkpoint"]
+__all__ = ["progress", "remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard"]
 
 log = logging.getLogger(__name__)
 
@@ -73,3 +74,31 @@ def load_checkpoint(path, sys, lam, kind: str):
                               f"{str(data.get('kind'))!r}, K shape {None if K is None else K.shape}, "
                               f"lam {data.get('lam')}); expected a {kind!r} checkpoint")
     return data
+
+
+@dataclass
+class StallGuard:
+    """The stall rule of the ADI and RADI iterations: no progress on a reference value for ``window`` steps.
+
+    A value below ``factor`` times the reference becomes the new reference; the iteration has
+    stalled when ``window`` steps pass without one.  LR-ADI asks its residual to halve
+    (``factor = 0.5``), RADI to improve on its best (``factor = 1``).
+
+    Example
+    -------
+    >>> guard = StallGuard(window=2, factor=0.5, reference=1.0)
+    >>> [guard.stalled(step, r) for step, r in enumerate([0.4, 0.3, 0.25], start=1)]
+    [False, False, True]
+    """
+
+    window: int
+    factor: float = 1.0
+    reference: float = np.inf
+    reference_step: int = 0
+
+    def stalled(self, step: int, value: float) -> bool:
+        """Record ``value`` at ``step``; true if the iteration has stalled."""
+        if value < self.factor * self.reference:
+            self.reference, self.reference_step = value, step
+            return False
+        return step - self.reference_step >= self.window

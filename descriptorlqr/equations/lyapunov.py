@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import ConvergenceError
 from ..linalg.lowrank import LowRankFactor, factored_norm
+from .iteration import StallGuard
 
 __all__ = ["ADIResult", "lradi", "lyap"]
 
@@ -125,7 +126,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     r_initial = factored_norm(Wj, ones, MinvU=MinvW)
     norm0 = max(r_initial if norm0 is None else norm0, np.finfo(float).tiny)
     r_initial /= norm0
-    ref, ref_step = r_initial, 0  # the residual must halve every STALL_STEPS steps
+    guard = StallGuard(STALL_STEPS, factor=0.5, reference=r_initial)  # the residual must halve every STALL_STEPS steps
     blocks = []
     Kacc = None if accumulate is None else np.zeros((accumulate.shape[1], sys.n_v))
     res = ADIResult(Z=np.zeros((sys.n_v, 0)), W=Wj)
@@ -182,9 +183,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         if r <= tol or (ktol is not None and Kacc is not None and res.kchange[-1] <= ktol):
             converged = True
             break
-        if r <= 0.5 * ref:
-            ref, ref_step = r, steps
-        elif steps - ref_step >= STALL_STEPS:
+        if guard.stalled(steps, r):
             res.stalled = True
             break
     res.recent = np.hstack(blocks[-4:])[:, -4 * W.shape[1]:] if blocks else res.Z

@@ -22,7 +22,7 @@ from ..linalg.lowrank import factored_norm
 from ..operators import feedback_update
 from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import load_checkpoint, progress, save_checkpoint
+from .iteration import StallGuard, load_checkpoint, progress, save_checkpoint
 from .line_search import SymmetricFactor
 from .results import LQRHistory, LQRResult
 from .start import initial_feedback, shift_setup, singular_shifts
@@ -123,10 +123,12 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         MinvR = mass_solve(R)  # updated by the recurrence, no further solves with M
         norm0 = factored_norm(R, np.ones(R.shape[1]), MinvU=MinvR) if norm0 is None else norm0
         K = np.array(K0, dtype=float)
-        residuals, best, best_step, i, steps = [], np.inf, 0, 0, 0
+        residuals, i, steps = [], 0, 0
+        guard = StallGuard(stall_steps)
     else:
         R, MinvR, K, shifts = state["R"], state["MinvR"], state["K"], state["shifts"]
-        norm0, best, best_step = float(state["norm0"]), float(state["best"]), int(state["best_step"])
+        norm0 = float(state["norm0"])
+        guard = StallGuard(stall_steps, reference=float(state["best"]), reference_step=int(state["best_step"]))
         residuals, i, steps = list(state["residuals"]), int(state["i"]), int(state["steps"])
     w = R.shape[1]
     last_save = time.perf_counter()
@@ -181,17 +183,16 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             progress(steps, res)
         if not np.isfinite(res) or res <= tol:
             break
-        if res < best:
-            best, best_step = res, steps
+        stalled = guard.stalled(steps, res)
         if on_checkpoint is not None and time.perf_counter() - last_save >= checkpoint_seconds:
-            on_checkpoint(_state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps))
+            on_checkpoint(_state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps))
             last_save = time.perf_counter()
-        if steps - best_step >= stall_steps:
+        if stalled:
             log.warning("RADI stagnated: residual %.2e has not improved on %.2e (step %d) for %d steps",
-                        res, best, best_step, steps - best_step)
+                        res, guard.reference, guard.reference_step, steps - guard.reference_step)
             break
     if on_checkpoint is not None and not residuals[-1] <= tol:  # stopped unconverged: resumable
-        on_checkpoint(_state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps))
+        on_checkpoint(_state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps))
     if not keep_factor:
         return K, None, R, residuals, steps
     head = [] if factor_head is None else [np.asarray(factor_head, dtype=float)]
@@ -232,10 +233,10 @@ def _keep(blocks, sketch, block: np.ndarray) -> None:
         sketch.add(block)
 
 
-def _state(K, R, MinvR, shifts, norm0, best, best_step, residuals, i, steps) -> dict:
+def _state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps) -> dict:
     """The arrays that let :func:`radi` continue exactly where it stopped."""
-    return {"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": best,
-            "best_step": best_step, "residuals": np.array(residuals), "i": i, "steps": steps}
+    return {"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": guard.reference,
+            "best_step": guard.reference_step, "residuals": np.array(residuals), "i": i, "steps": steps}
 
 
 def _inv_chol_t(Y: np.ndarray) -> np.ndarray:
