@@ -1,5 +1,8 @@
+import re
+
 import numpy as np
 
+from descriptorlqr import von_karman
 from descriptorlqr.cli import main
 from descriptorlqr.io import load_feedback
 
@@ -9,8 +12,14 @@ def test_lqr_command_writes_K(tmp_path, capsys):
     rc = main(["lqr", "--level", "0", "--re", "500", "--lam", "1", "--method", "radi", "-o", str(path)])
     out = capsys.readouterr().out
     assert rc == 0
-    assert "certified relative residual" in out and "K0: bernoulli" in out
-    assert load_feedback(path).shape[0] == 2
+    summary = re.search(r"K0: (\w+); certified relative residual ([0-9.e+-]+); "
+                        r"max Re\(closed-loop eigenvalue\) ([0-9.e+-]+)", out)
+    assert summary, out
+    assert summary.group(1) == "bernoulli" and float(summary.group(2)) <= 1e-10 and float(summary.group(3)) < 0
+    K = load_feedback(path)
+    model = von_karman(level=0, Re=500.0)
+    E = model.sys.eigs(k=6, sigma=0.5 + 3j, K=K)  # the written K stabilises: the shedding modes moved left
+    assert K.shape == (2, model.sys.n_v) and E.real.max() < 0
 
 
 def test_simulate_command_and_bad_K(tmp_path, capsys):

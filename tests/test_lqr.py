@@ -117,13 +117,10 @@ def test_backends_agree(model_factory, q, transpose, rng):
     for name, x in sols.items():
         assert np.linalg.norm(x - ref) / np.linalg.norm(ref) <= 1e-12, name
     # the SMW solve is the solve with the dense low-rank update
-    import scipy.sparse as sp
-
     Ablk = (sys.A.T - K.T @ sys.B.T) if transpose else (sys.A - sys.B @ K)
     F = np.block([[Ablk + q * sys.M.toarray(), sys.G.toarray()], [sys.G.T.toarray(), np.zeros((sys.n_p, sys.n_p))]])
     full = np.linalg.solve(F, np.vstack([rhs, np.zeros((sys.n_p, 3))]))[: sys.n_v]
     assert np.linalg.norm(full - ref) / np.linalg.norm(full) <= 1e-10
-    assert sp.issparse(sys.A)
 
 
 @pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")

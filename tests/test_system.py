@@ -32,7 +32,6 @@ def test_projection_divergence_free_and_idempotent(model_factory, rng):
 
 def test_eigs_match_dense_pencil(model_factory):
     sys = model_factory(300.0).sys
-    n = sys.n_v + sys.n_p
     Abig = sp.bmat([[sys.A, sys.G], [sys.G.T, None]]).toarray()
     Mbig = sp.block_diag([sys.M, sp.csr_matrix((sys.n_p, sys.n_p))]).toarray()
     lam_dense = sla.eig(Abig, Mbig, right=False)
@@ -43,7 +42,6 @@ def test_eigs_match_dense_pencil(model_factory):
         nearest = lam_dense[np.argsort(np.abs(lam_dense - sigma))[:8]]
         for z in lam:
             assert np.min(np.abs(nearest - z)) < 1e-8 * max(1, abs(z)), (sigma, z)
-    assert n > 0
 
 
 def test_statespace_projection(model_factory):
