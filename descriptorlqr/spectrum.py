@@ -15,6 +15,11 @@ shift-and-invert at the origin, at the system's own ``search_shifts`` (a flow mo
 its shedding modes are) and at the caller's, each search widened while the farthest eigenvalue
 it found is still unstable, and by a rightmost-eigenvalue search on the operator ``Πᵀ M⁻¹ A``
 itself, which finds unstable eigenvalues far out in the right half-plane.
+
+The module is longer than the others (about 450 lines) because the open-loop search for ``K0``
+and the closed-loop certificate must use the same searches with the same safeguards (singular
+shifts moved, inverse-iteration polish, duplicates merged); a split would put one rule in two
+places.
 """
 
 from __future__ import annotations

@@ -14,7 +14,11 @@ are assembled on one fixed sparsity pattern, and a new shift costs only its nume
 factorisation.  Since ``M = Mᵀ``, the non-transposed matrix is the transpose of the transposed
 one at the same shift: its solves use that factorisation (transposed solves), so the eigenvalue
 searches, the Bernoulli polish and the Riccati iterations share one analysis and every shift is
-factorised once (level 1, Re 500: 19 instead of 20 factorisations and 2 instead of 4 analyses).
+factorised once for both forms (counts in ``docs/benchmarks.md``).
+
+The module is longer than the others (about 500 lines) because the cache, the shared analyses
+and the SMW data are one state with one invariant: SMW data exist only for a factorisation that
+is cached, and eviction, release and refactorisation keep it so.
 """
 
 from __future__ import annotations
@@ -325,10 +329,10 @@ class SaddlePointSolver:
         """Replace a PARDISO factorisation that refinement cannot make accurate.
 
         A factorisation on the shared analysis is redone with an analysis of its own; one with
-        its own analysis is redone by SuperLU.  Level 4, Re 500, ``q = −1.68 + 3.67i`` (before
-        the analyses were shared): PARDISO's solves had relative residual 1e-1 (no perturbed
-        pivots, the same in every run) and each refinement step gained only a factor 4; SuperLU
-        (6.7 s instead of 1.1 s, 2.7x the memory) solves to 1e-14.
+        its own analysis is redone by SuperLU.  Seen on level 4, Re 500, ``q = −1.68 + 3.67i``
+        with an analysis made at a small shift: PARDISO's solves had relative residual 1e-1 (no
+        perturbed pivots, the same in every run) and each refinement step gained only a factor
+        4; SuperLU (6.7 s instead of 1.1 s, 2.7x the memory) solves to 1e-14.
         """
         key = self._cache_key(form, q)
         q = key[1]
