@@ -148,7 +148,8 @@ class DescriptorSystem:
         'superlu'
         """
         other = copy.copy(self)
-        other.operator = self._make_operator(backend, self.operator.memory_budget)
+        other._mass_factor = None  # each operator owns its factorisations: one may evict or release them
+        other.operator = other._make_operator(backend, self.operator.memory_budget)
         return other
 
     # -- inputs and outputs ---------------------------------------------------------------

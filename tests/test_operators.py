@@ -86,6 +86,8 @@ def test_factor_cost_release_and_a_backend_copy(systems):
     copy = sys.with_backend("superlu")
     assert sys.operator is before and copy.operator is not before and copy.operator.backend == "superlu"
     assert copy.M is sys.M  # the validated matrices are shared, not copied again
+    copy.operator.clear()  # frees the copy's factorisations only (they are not shared)
+    assert np.allclose(sys.operator.solve_plain_mass(sys.M @ np.ones(sys.n_v)), 1.0)
     K1 = sys.lqr(lam=1.0, method="radi", backend="superlu").K
     assert sys.operator is before  # lqr(backend=...) leaves the caller's system alone
     assert np.linalg.norm(K1 - sys.lqr(lam=1.0, method="radi").K) <= 1e-10 * np.linalg.norm(K1)
