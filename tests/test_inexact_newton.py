@@ -6,6 +6,7 @@ import pytest
 import descriptorlqr as dl
 from descriptorlqr.equations import newton
 from descriptorlqr.equations.line_search import SymmetricFactor, line_search
+from descriptorlqr.synthetic import random_index2
 
 
 def _factor(sys, rng, r, signs=None):
@@ -20,8 +21,8 @@ def _dense(sys, f):
     return UT @ (f.d[:, None] * UT.T)
 
 
-def test_symmetric_factor_norms_and_compression_match_dense(model_factory, rng):
-    sys = model_factory(300.0).sys
+def test_symmetric_factor_norms_and_compression_match_dense(rng):
+    sys = random_index2(60, 12, seed=3)
     f = _factor(sys, rng, 6)
     twice = SymmetricFactor.combine([(1.0, f), (0.5, f)])  # rank 12, represents 1.5 f
     X = _dense(sys, f)
@@ -32,8 +33,8 @@ def test_symmetric_factor_norms_and_compression_match_dense(model_factory, rng):
     assert np.linalg.norm(_dense(sys, c) - 1.5 * X) <= 1e-10 * np.linalg.norm(X)
 
 
-def test_line_search_polynomial_is_the_residual_along_the_step(model_factory, rng):
-    sys = model_factory(300.0).sys
+def test_line_search_polynomial_is_the_residual_along_the_step(rng):
+    sys = random_index2(60, 12, seed=3)
     R, L = _factor(sys, rng, 5), _factor(sys, rng, 4)
     D = _factor(sys, rng, 2, signs=np.ones(2))
     xi, fro, poly = line_search(R, L, D)

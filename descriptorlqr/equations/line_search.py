@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..linalg.lowrank import projected_norm
+
 __all__ = ["SymmetricFactor", "line_search"]
 
 
@@ -38,16 +40,9 @@ class SymmetricFactor:
     def rank(self) -> int:
         return self.U.shape[1]
 
-    def eigenvalues(self) -> np.ndarray:
-        """Nonzero eigenvalues of ``Tᵀ U diag(d) Uᵀ T`` (``T`` an M-orthonormal basis of ``ker Gᵀ``)."""
-        return self.compressed().d
-
     def norm(self, ord: str | int = 2) -> float:
         """Spectral (``2``) or Frobenius (``'fro'``) norm in the projected coordinates."""
-        ev = self.eigenvalues()
-        if ev.size == 0:
-            return 0.0
-        return float(np.abs(ev).max()) if ord == 2 else float(np.sqrt(np.sum(ev**2)))
+        return projected_norm(self.U, self.d, self.MinvU, ord)
 
     def compressed(self, rtol: float = 1e-14) -> SymmetricFactor:
         """Equivalent factor of minimal rank: ``d`` are the eigenvalues above ``rtol · max``."""

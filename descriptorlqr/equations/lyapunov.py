@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConvergenceError
-from ..linalg.lowrank import LowRankFactor, factored_norm
+from ..linalg.lowrank import LowRankFactor, projected_norm
 from .iteration import StallGuard
 
 __all__ = ["ADIResult", "lradi", "lyap"]
@@ -123,7 +123,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     Wj = np.array(W, dtype=float)
     MinvW = mass_solve(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
     ones = np.ones(Wj.shape[1])
-    r_initial = factored_norm(Wj, ones, MinvU=MinvW)
+    r_initial = projected_norm(Wj, ones, MinvW)
     norm0 = max(r_initial if norm0 is None else norm0, np.finfo(float).tiny)
     r_initial /= norm0
     guard = StallGuard(STALL_STEPS, factor=0.5, reference=r_initial)  # the residual must halve every STALL_STEPS steps
@@ -175,7 +175,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             Kacc = Kacc + dK
             rel_k = np.linalg.norm(dK) / max(np.linalg.norm(Kacc), np.finfo(float).tiny)
             res.kchange.append(float(rel_k))
-        r = factored_norm(Wj, ones, MinvU=MinvW) / norm0
+        r = projected_norm(Wj, ones, MinvW) / norm0
         res.residuals.append(float(r))
         if not np.isfinite(r) or r > DIVERGENCE_FACTOR * r_initial:
             res.diverged = True

@@ -18,22 +18,24 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ControlArgument
-from ..linalg.lowrank import factored_norm
+from ..linalg.lowrank import projected_norm
 from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import load_checkpoint, progress, remaining_steps, save_checkpoint
+from .iteration import StallGuard, load_checkpoint, progress, remaining_steps, save_checkpoint
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
-from .lyapunov import lradi
+from .lyapunov import ADIResult, lradi
 from .results import LQRHistory, LQRResult
 from .shifts import keep_away, normalize_shifts, projection_shifts
 from .start import initial_feedback, shift_setup, singular_shifts
 
-__all__ = ["newton_adi", "FORCING"]
+__all__ = ["newton_adi", "NewtonKleinman", "NewtonPolicy", "Iterate", "FORCING"]
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +53,229 @@ ARMIJO = 1e-4
 #: Shorter line-search steps count as failed (on level 6 a stalled ADI gave ξ ≈ 0).
 MIN_STEP = 1e-3
 #: Line-searched Newton steps stagnate when the residual has not fallen below this fraction of
-#: its value this many steps before; the run then continues with classical Kleinman steps.
+#: its reference value for this many steps; the run then continues with classical Kleinman steps.
 NEWTON_STALL_FACTOR, NEWTON_STALL_STEPS = 0.5, 3
+
+
+@dataclass(frozen=True)
+class NewtonPolicy:
+    """How Newton steps are taken: the forcing rule of the inexact ADI (``None``: exact) and the line search.
+
+    The policy only ever gets more careful: :meth:`after_backtrack` goes from inexact to exact
+    line-searched steps (Benner, Byers 1998) and from those to classical Kleinman steps (exact,
+    full), which stabilise from a stabilising iterate.
+
+    Example
+    -------
+    >>> p = NewtonPolicy(FORCING["quadratic"], line_search=True)
+    >>> p.after_backtrack().inexact, p.after_backtrack().line_search, p.after_backtrack().after_backtrack()
+    (False, True, NewtonPolicy(forcing=None, line_search=False))
+    """
+
+    forcing: Callable[[int, float], float] | None
+    line_search: bool
+
+    @property
+    def inexact(self) -> bool:
+        return self.forcing is not None
+
+    def after_backtrack(self) -> NewtonPolicy:
+        """The policy after a return to the last safe iterate."""
+        return NewtonPolicy(None, self.line_search and self.inexact)
+
+
+CLASSICAL = NewtonPolicy(None, line_search=False)
+
+
+@dataclass(frozen=True)
+class Iterate:
+    """A Newton iterate: ``K``, its factored Riccati residual (``None`` if unknown) and the relative norm of it."""
+
+    K: np.ndarray
+    residual: SymmetricFactor | None
+    res: float
+
+
+@dataclass
+class _Attempt:
+    """One ADI solve of a Newton step and what the step would give."""
+
+    adi: ADIResult
+    step_tol: float
+    sketch: ResidualSketch | None
+    step_length: float = float("nan")
+    candidate: SymmetricFactor | None = None  # residual after the (line-searched) step
+    res: float = float("inf")
+    dK: np.ndarray | None = None
+    full_step: SymmetricFactor | None = None  # residual of the ADI solution itself (ξ = 1)
+    acceptable: bool = False
+
+
+class NewtonKleinman:
+    """The state of one Newton–Kleinman–ADI run and its transitions.
+
+    State: the current :class:`Iterate`, the last *safe* one (reached by an exact full step, or
+    ``K0``), whether the current one is safe, the :class:`NewtonPolicy`, and the stall guard of the
+    line-searched steps.  One :meth:`step` is:
+
+    1. solve the Lyapunov equation of the step with the policy's ADI tolerance;
+    2. an inexact step that fails (stalled ADI, step length below :data:`MIN_STEP`, or no
+       sufficient decrease) is solved again exactly;
+    3. a step that still fails from an unsafe iterate sends the run back to the safe iterate with
+       a more careful policy (:meth:`NewtonPolicy.after_backtrack`); from a safe iterate it is taken
+       (a classical Kleinman step needs no decrease);
+    4. line-searched steps that stagnate send the run back to the safe iterate for classical steps.
+    """
+
+    def __init__(self, sys, lam, *, K, hist, policy, exact_tol, tol, kchange_tol, shifts, mode, adi_maxiter,
+                 adi_kchange_tol, factor, verbose, checkpoint):
+        self.sys, self.lam, self.hist, self.policy = sys, lam, hist, policy
+        self.exact_tol, self.tol, self.kchange_tol = exact_tol, tol, kchange_tol
+        self.shifts, self.mode = shifts, mode
+        self.adi_maxiter, self.adi_kchange_tol = adi_maxiter, adi_kchange_tol
+        self.factor, self.verbose, self.checkpoint = factor, verbose, checkpoint
+        mass_solve = sys.operator.solve_plain_mass
+        self.Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+        self.normC = projected_norm(self.Cp, np.ones(self.Cp.shape[1]), mass_solve(self.Cp))
+        known = hist.K0_source in ("zero", "bernoulli")  # R(X0) = λCᵀC
+        residual = SymmetricFactor(self.Cp, np.ones(self.Cp.shape[1]), mass_solve(self.Cp)) if known else None
+        self.current = Iterate(K, residual, hist.steps[-1]["residual"] if hist.steps else 1.0)
+        self.safe, self.at_safe, self.backtracked = self.current, True, False
+        self.guard = StallGuard(NEWTON_STALL_STEPS, NEWTON_STALL_FACTOR, np.inf, len(hist.steps))
+        self.Z = np.zeros((sys.n_v, 0))
+        self.sketch = None  # residual sketch of the last accepted step (factor=False)
+        self.full_step = None  # factored residual of the last accepted ADI solution
+        self.converged = False
+
+    def resume(self, state: dict) -> None:
+        """Continue from a checkpoint's iterate and safe iterate."""
+        self.safe = Iterate(state["K_safe"], None, float(state["res_safe"]))
+        residual = SymmetricFactor(state["R_U"], state["R_d"], state["R_MinvU"])
+        self.current = Iterate(state["K"], residual, self.current.res)
+        self.at_safe = bool(np.array_equal(self.current.K, self.safe.K))
+
+    def step_tolerance(self, m: int) -> float:
+        """ADI tolerance of Newton step ``m``: exact, or the forcing rule (never below the exact one)."""
+        if not self.policy.inexact or self.current.residual is None:  # a user K0: exact first step
+            return self.exact_tol
+        return max(EXACT_ADI_FRACTION * self.tol, self.policy.forcing(m, self.current.res) * self.current.res)
+
+    def step(self, m: int) -> bool:
+        """Newton step ``m``; false when the run must stop (converged, diverged or not finite)."""
+        ts = time.perf_counter()
+        W = np.hstack([self.Cp, self.current.K.T])
+        attempt = self._solve(W, self.step_tolerance(m))
+        failed_adi = attempt.adi.stalled or attempt.adi.diverged
+        retried = not attempt.acceptable and attempt.step_tol > self.exact_tol and (self.at_safe or not failed_adi)
+        if retried:
+            why = "its ADI stalled" if attempt.adi.stalled else "it did not decrease the residual"
+            length = "diverged" if attempt.adi.diverged else f"step length {attempt.step_length:.2e}"
+            progress(f"Newton {m:2d}: inexact step (ADI tol {attempt.step_tol:.1e}) failed ({why}, {length}); "
+                     f"recomputing with ADI tol {self.exact_tol:.1e}", self.verbose)
+            attempt = self._solve(W, self.exact_tol)
+        if not attempt.acceptable and not self.at_safe:
+            progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
+                     "for exact Newton steps (on large levels method='radi' avoids this)", self.verbose)
+            self._back_to_safe(self.policy.after_backtrack(), m)
+            return True
+        if attempt.adi.diverged:
+            self._record(m, attempt, ts, kchange=float("nan"), fallback=False, rank=0, diverged=True)
+            progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", self.verbose)
+            return False
+        return self._accept(m, attempt, W.shape[1], ts, fallback=retried or self.backtracked)
+
+    def _solve(self, W, step_tol: float) -> _Attempt:
+        sys, cur = self.sys, self.current
+        sketch = None if self.factor else ResidualSketch(sys)
+        adi = lradi(sys, W, self.shifts, K=cur.K, tol=step_tol, norm0=self.normC, maxiter=self.adi_maxiter,
+                    accumulate=sys.B, ktol=self.adi_kchange_tol, renew_shifts=self.mode == "projection",
+                    keep_factor=self.factor, avoid=singular_shifts(self.hist), sketch=sketch)
+        attempt = _Attempt(adi, step_tol, sketch)
+        if adi.diverged:
+            return attempt
+        mass_solve = sys.operator.solve_plain_mass
+        dK = adi.K - cur.K
+        lyap_res = SymmetricFactor(adi.W, np.ones(adi.W.shape[1]), mass_solve(adi.W))
+        dK_sq = SymmetricFactor(dK.T, np.ones(dK.shape[0]), mass_solve(dK.T))
+        full = SymmetricFactor.combine([(1.0, lyap_res), (-1.0, dK_sq)]).compressed()
+        xi, candidate = 1.0, full
+        if self.policy.line_search and cur.residual is not None and full.norm() / self.normC >= self.tol:
+            xi, _, _ = line_search_step(cur.residual, lyap_res, dK_sq)
+            if xi != 1.0:
+                candidate = SymmetricFactor.combine([(1.0 - xi, cur.residual), (xi, lyap_res),
+                                                     (-xi**2, dK_sq)]).compressed()
+        attempt.step_length, attempt.candidate, attempt.dK, attempt.full_step = xi, candidate, dK, full
+        attempt.res = candidate.norm() / self.normC
+        attempt.acceptable = not adi.stalled and xi >= MIN_STEP and (
+            cur.residual is None or attempt.res <= (1.0 - ARMIJO * xi) * cur.res)
+        return attempt
+
+    def _accept(self, m: int, attempt: _Attempt, width: int, ts: float, fallback: bool) -> bool:
+        adi, xi, cur = attempt.adi, attempt.step_length, self.current
+        exact = attempt.step_tol <= self.exact_tol
+        K = cur.K + xi * attempt.dK
+        kchange = float(xi * np.linalg.norm(attempt.dK) / max(np.linalg.norm(K), np.finfo(float).tiny))
+        self.current = Iterate(K, attempt.candidate, attempt.res)
+        self.Z, self.sketch, self.full_step = adi.Z, attempt.sketch, attempt.full_step
+        self.at_safe = xi == 1.0 and exact  # a classical Kleinman step from a stabilising K stabilises
+        if self.at_safe:
+            self.safe = self.current
+        step = self._record(m, attempt, ts, kchange=kchange, fallback=fallback, rank=adi.steps * width)
+        cap = "" if adi.converged else " (ADI not converged)"
+        eta = remaining_steps(self.hist.residuals, self.tol, step["seconds"])
+        progress(f"Newton {m:2d}: rel. residual {attempt.res:.3e}  rel. K change {kchange:.3e}  "
+                 f"ADI steps {adi.steps:4d}{cap}  step {xi:.3f}  rank {step['rank']:5d}  {step['seconds']:.2f} s"
+                 f"  (elapsed {time.perf_counter() - self.started:.1f} s{eta})", self.verbose)
+        self._save()
+        if not np.isfinite(attempt.res):
+            return False
+        if attempt.res < ITERATION_MARGIN * self.tol or (self.kchange_tol is not None and kchange < self.kchange_tol):
+            self.converged = True
+            return False
+        if self.policy.line_search and self.guard.stalled(m, attempt.res):
+            # damped steps that crawl (an unstable eigenvalue far out: step lengths 0.004): classical
+            # Kleinman steps from the last safe iterate converge, monotonically after the first
+            progress(f"Newton {m:2d}: the line-searched steps stagnate (residual {attempt.res:.3e}, not below "
+                     f"{NEWTON_STALL_FACTOR} x {self.guard.reference:.3e} for {NEWTON_STALL_STEPS} steps); back to "
+                     "the last safe iterate for classical Kleinman steps", self.verbose)
+            self._back_to_safe(CLASSICAL, m)
+        if self.mode == "projection":
+            # start the next Newton step from the shifts of this step's last pass
+            renewed = projection_shifts(self.sys, adi.recent, K=self.current.K)
+            renewed = normalize_shifts(keep_away(renewed, singular_shifts(self.hist)))
+            self.shifts = renewed if renewed.size else self.shifts
+        return True
+
+    def _back_to_safe(self, policy: NewtonPolicy, m: int) -> None:
+        self.policy, self.current, self.at_safe, self.backtracked = policy, self.safe, True, True
+        self.guard = StallGuard(NEWTON_STALL_STEPS, NEWTON_STALL_FACTOR, np.inf, m)
+
+    def _record(self, m, attempt, ts, *, kchange, fallback, rank, diverged=False) -> dict:
+        adi = attempt.adi
+        step = {"residual": float("inf") if diverged else attempt.res, "kchange": kchange, "adi_steps": adi.steps,
+                "adi_residual": adi.residuals[-1] if adi.residuals else float("nan"),
+                "adi_converged": False if diverged else adi.converged, "adi_tol": attempt.step_tol,
+                "step_length": float("nan") if diverged else attempt.step_length, "fallback": fallback,
+                "rank": rank, "seconds": time.perf_counter() - ts, "shifts": len(self.shifts)}
+        if diverged:
+            step["diverged"] = True
+        self.hist.steps.append(step)
+        return step
+
+    def _save(self) -> None:
+        if self.checkpoint is None:
+            return
+        cur, safe = self.current, self.safe
+        save_checkpoint(self.checkpoint, kind="newton", lam=self.lam, K=cur.K, shifts=self.shifts,
+                        steps=json.dumps(self.hist.steps), K_safe=safe.K, res_safe=safe.res, R_U=cur.residual.U,
+                        R_d=cur.residual.d, R_MinvU=cur.residual.MinvU)
+
+    def run(self, maxiter: int) -> None:
+        """Newton steps until converged, diverged, or ``maxiter``."""
+        self.started = time.perf_counter()
+        for m in range(len(self.hist.steps) + 1, maxiter + 1):
+            if not self.step(m):
+                break
 
 
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
@@ -144,134 +367,25 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         forcing = FORCING[adi_tol]
     elif not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
         raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
-    line_search = forcing is not None if line_search is None else bool(line_search)
+    policy = NewtonPolicy(forcing, forcing is not None if line_search is None else bool(line_search))
     hist = LQRHistory(method="newton-adi")
     K, _ = initial_feedback(sys, K0, search_shifts, verbose, hist)
     if resumed is not None:
         hist.K0_source = "checkpoint"
         hist.steps = json.loads(str(resumed["steps"]))
         progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
-
-    mass_solve = sys.operator.solve_plain_mass
-    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
-    residual = None  # factored R(X_m), when known
-    if hist.K0_source in ("zero", "bernoulli"):
-        residual = SymmetricFactor(Cp, np.ones(Cp.shape[1]), mass_solve(Cp))
-    normC = factored_norm(Cp, np.ones(Cp.shape[1]), mass_solve)
-    res = hist.steps[-1]["residual"] if hist.steps else 1.0
     p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
 
     t0 = time.perf_counter()
-    Z, last_sketch, full_step = np.zeros((sys.n_v, 0)), None, None  # full_step: R(X̃) of the last ADI solution
-    exact_tol = adi_tol if forcing is None else EXACT_ADI_FRACTION * tol
-    # Exact full (classical Kleinman) steps from a stabilising K stabilise again; inexact or
-    # line-searched ones need not.  Keep the last iterate reached by such a safe step.
-    safe_state, at_safe = (K, residual, res), True
-    backtracked = False
+    run = NewtonKleinman(sys, lam, K=K, hist=hist, policy=policy,
+                         exact_tol=adi_tol if forcing is None else EXACT_ADI_FRACTION * tol, tol=tol,
+                         kchange_tol=kchange_tol, shifts=p, mode=mode, adi_maxiter=adi_maxiter,
+                         adi_kchange_tol=adi_kchange_tol, factor=factor, verbose=verbose, checkpoint=checkpoint)
     if resumed is not None:
-        safe_state = (K, None, float(resumed["res_safe"]))
-        K = resumed["K"]
-        residual = SymmetricFactor(resumed["R_U"], resumed["R_d"], resumed["R_MinvU"])
-        at_safe = bool(np.array_equal(K, safe_state[0]))
-    for m in range(len(hist.steps) + 1, maxiter + 1):
-        ts = time.perf_counter()
-        W = np.hstack([Cp, K.T])
-        unknown = residual is None  # a user K0: exact first step
-        step_tol = exact_tol if forcing is None or unknown else max(EXACT_ADI_FRACTION * tol, forcing(m, res) * res)
-        for _attempt in range(2):
-            sketch = None if factor else ResidualSketch(sys)
-            adi = lradi(sys, W, p, K=K, tol=step_tol, norm0=normC, maxiter=adi_maxiter, accumulate=sys.B,
-                        ktol=adi_kchange_tol, renew_shifts=mode == "projection", keep_factor=factor,
-                        avoid=singular_shifts(hist), sketch=sketch)
-            ok = False
-            if not adi.diverged:
-                xi, candidate, new_res, dK, full = _newton_update(sys, adi, K, residual, normC, tol, line_search)
-                ok = not adi.stalled and xi >= MIN_STEP and (
-                    residual is None or new_res <= (1.0 - ARMIJO * xi) * res)
-            if ok or step_tol <= exact_tol or (not at_safe and (adi.stalled or adi.diverged)):
-                break  # (an ADI that fails after an inexact step suggests K no longer stabilises)
-            why = "its ADI stalled" if adi.stalled else "it did not decrease the residual"
-            progress(f"Newton {m:2d}: inexact step (ADI tol {step_tol:.1e}) failed ({why}, "
-                      f"{'diverged' if adi.diverged else f'step length {xi:.2e}'}); recomputing with ADI tol "
-                      f"{exact_tol:.1e}", verbose)
-            step_tol = exact_tol
-        if not ok and not at_safe:
-            # an inexact or line-searched step since the last safe iterate may not have stabilised A − BK
-            progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
-                      "for exact Newton steps (on large levels method='radi' avoids this)", verbose)
-            # exact steps from here on, still line-searched (Benner, Byers 1998); a second
-            # backtrack drops the line search too: classical Kleinman steps, which stabilise
-            line_search = line_search and forcing is not None
-            (K, residual, res), at_safe, backtracked, forcing = safe_state, True, True, None
-            continue
-        if adi.diverged:
-            hist.steps.append({"residual": float("inf"), "kchange": float("nan"), "adi_steps": adi.steps,
-                               "adi_residual": adi.residuals[-1], "adi_converged": False, "adi_tol": step_tol,
-                               "step_length": float("nan"), "fallback": False, "rank": 0,
-                               "seconds": time.perf_counter() - ts, "shifts": len(p), "diverged": True})
-            progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", verbose)
-            break
-        # (an exact full step from a safe iterate is accepted without decrease: classical Kleinman)
-        fallback = backtracked or (forcing is not None and not unknown and step_tol <= exact_tol)
-        Knew = K + xi * dK
-        kchange = float(xi * np.linalg.norm(dK) / max(np.linalg.norm(Knew), np.finfo(float).tiny))
-        K, Z, residual, res, last_sketch, full_step = Knew, adi.Z, candidate, new_res, sketch, full
-        rank = adi.steps * W.shape[1]
-        at_safe = xi == 1.0 and step_tol <= exact_tol
-        if at_safe:
-            safe_state = (K, residual, res)
-        step = {"residual": res, "kchange": kchange, "adi_steps": adi.steps,
-                "adi_residual": adi.residuals[-1] if adi.residuals else float("nan"),
-                "adi_converged": adi.converged, "adi_tol": step_tol, "step_length": xi,
-                "fallback": fallback, "rank": rank,
-                "seconds": time.perf_counter() - ts, "shifts": len(p)}
-        hist.steps.append(step)
-        cap = "" if adi.converged else " (ADI not converged)"
-        eta = remaining_steps(hist.residuals, tol, step["seconds"])
-        progress(f"Newton {m:2d}: rel. residual {res:.3e}  rel. K change {kchange:.3e}  "
-                 f"ADI steps {adi.steps:4d}{cap}  step {xi:.3f}  rank {rank:5d}  {step['seconds']:.2f} s"
-                 f"  (elapsed {time.perf_counter() - t0:.1f} s{eta})", verbose)
-        if checkpoint is not None:
-            save_checkpoint(checkpoint, kind="newton", lam=lam, K=K, shifts=p, steps=json.dumps(hist.steps),
-                            K_safe=safe_state[0], res_safe=safe_state[2], R_U=residual.U, R_d=residual.d,
-                            R_MinvU=residual.MinvU)
-        if not np.isfinite(res):
-            break
-        if res < ITERATION_MARGIN * tol or (kchange_tol is not None and kchange < kchange_tol):
-            hist.converged = True
-            break
-        recent = hist.residuals[-NEWTON_STALL_STEPS - 1:]
-        if line_search and len(recent) > NEWTON_STALL_STEPS and res > NEWTON_STALL_FACTOR * recent[0]:
-            # damped steps that crawl (an unstable eigenvalue far out: step lengths 0.004): classical
-            # Kleinman steps from the last safe iterate converge, monotonically after the first
-            progress(f"Newton {m:2d}: the line-searched steps stagnate (residual {res:.3e} after "
-                      f"{recent[0]:.3e} {NEWTON_STALL_STEPS} steps before); back to the last safe iterate for "
-                      "classical Kleinman steps", verbose)
-            line_search, forcing, backtracked = False, None, True
-            K, residual, res = safe_state
-            at_safe = True
-        if mode == "projection":
-            # start the next Newton step from the shifts of this step's last pass
-            last = normalize_shifts(keep_away(projection_shifts(sys, adi.recent, K=K), singular_shifts(hist)))
-            p = last if last.size else p
+        run.resume(resumed)
+    run.run(maxiter)
+    hist.converged = run.converged
     hist.timings["newton"] = time.perf_counter() - t0
-    return finish_lqr(sys, K, Z if factor else None, hist, Cp=Cp, tol=tol, on_failure=on_failure,
-                      sketch=last_sketch, recurrence=full_step,
+    return finish_lqr(sys, run.current.K, run.Z if factor else None, hist, Cp=run.Cp, tol=tol,
+                      on_failure=on_failure, sketch=run.sketch, recurrence=run.full_step,
                       check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="Newton-ADI")
-
-
-def _newton_update(sys, adi, K, residual, normC, tol, search):
-    """Step length, factored new residual, its relative norm, ``ΔK`` and the residual of the full step."""
-    mass_solve = sys.operator.solve_plain_mass
-    dK = adi.K - K
-    lyap_res = SymmetricFactor(adi.W, np.ones(adi.W.shape[1]), mass_solve(adi.W))
-    dK_sq = SymmetricFactor(dK.T, np.ones(dK.shape[0]), mass_solve(dK.T))
-    candidate = SymmetricFactor.combine([(1.0, lyap_res), (-1.0, dK_sq)]).compressed()
-    new_res = candidate.norm() / normC
-    if search and residual is not None and new_res >= tol:
-        xi, _, _ = line_search_step(residual, lyap_res, dK_sq)
-        if xi != 1.0:
-            full = candidate
-            candidate = SymmetricFactor.combine([(1.0 - xi, residual), (xi, lyap_res), (-xi**2, dK_sq)]).compressed()
-            return xi, candidate, candidate.norm() / normC, dK, full
-    return 1.0, candidate, new_res, dK, candidate

@@ -18,7 +18,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import ControlArgument, ShiftError
-from ..linalg.lowrank import factored_norm
+from ..linalg.lowrank import projected_norm
 from ..operators import feedback_update
 from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
@@ -121,7 +121,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     if state is None:
         R = np.array(Cp, dtype=float)
         MinvR = mass_solve(R)  # updated by the recurrence, no further solves with M
-        norm0 = factored_norm(R, np.ones(R.shape[1]), MinvU=MinvR) if norm0 is None else norm0
+        norm0 = projected_norm(R, np.ones(R.shape[1]), MinvR) if norm0 is None else norm0
         K = np.array(K0, dtype=float)
         residuals, i, steps = [], 0, 0
         guard = StallGuard(stall_steps)
@@ -177,7 +177,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             recent.append(VV)
             steps += 2
             i += 2
-        res = factored_norm(R, np.ones(w), MinvU=MinvR) / norm0
+        res = projected_norm(R, np.ones(w), MinvR) / norm0
         residuals.append(res)
         if progress is not None:
             progress(steps, res)

@@ -20,7 +20,10 @@ class LQRHistory:
     steps : list of dict
         Per Newton step (one entry for RADI and dense): ``residual`` (relative, ‖R(X)‖₂/‖λCᵀC‖₂,
         from the iteration's recurrence), ``kchange`` (‖K_m − K_{m−1}‖_F/‖K_m‖_F),
-        ``adi_steps``, ``adi_residual``, ``rank``, ``seconds``.
+        ``adi_steps``, ``adi_residual``, ``rank``, ``seconds``; Newton steps also ``adi_tol``,
+        ``step_length`` (of the line search) and ``fallback`` (the step was recomputed with the
+        exact ADI tolerance, or the run had returned to its last safe iterate; see
+        :class:`~descriptorlqr.equations.newton.NewtonKleinman`).
     certified_residual : float
         The residual recomputed from the returned factor and the original operators (see
         :mod:`descriptorlqr.equations.certify`); it decides ``converged``.  With ``factor=False``

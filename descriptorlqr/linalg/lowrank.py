@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["LowRankFactor", "compress_columns", "factored_norm", "compress_factor", "extend_basis", "mass_cholqr"]
+__all__ = ["LowRankFactor", "compress_columns", "projected_norm", "compress_factor", "extend_basis", "mass_cholqr"]
 
 #: Gram eigenvalues below this fraction of the largest are dropped when a factor is made
 #: M-orthonormal: ``X`` changes by at most that fraction of ``‖X‖`` per dropped direction.
@@ -85,21 +85,28 @@ def compress_columns(Z: np.ndarray, rtol: float = 1e-14) -> np.ndarray:
     return Q @ (U[:, keep] * s[keep])
 
 
-def factored_norm(U: np.ndarray, signs: np.ndarray, mass_solve=None, *, MinvU: np.ndarray | None = None) -> float:
-    """``‖Tᵀ U diag(signs) Uᵀ T‖₂`` for projected ``U``.
+def projected_norm(U: np.ndarray, d: np.ndarray, MinvU: np.ndarray, ord: str | int = 2) -> float:
+    """``‖Tᵀ U diag(d) Uᵀ T‖`` for projected ``U`` (``T`` an M-orthonormal basis of ``ker Gᵀ``).
 
-    Give either ``mass_solve(x) = M⁻¹ x`` or the product ``MinvU = M⁻¹ U`` (which the ADI
-    and RADI recurrences update without solves).
+    ``MinvU = M⁻¹ U`` (the ADI and RADI recurrences update it without solves); ``ord`` is ``2``
+    (spectral) or ``'fro'``.  The eigenvalues of ``diag(d)·gram`` (``gram = Uᵀ M⁻¹ U``) are those
+    of the symmetric ``gram^½ diag(d) gram^½``, so no basis ``T`` is formed.
+
+    Example
+    -------
+    >>> U = np.array([[1.0, 0.0], [0.0, 2.0]])
+    >>> projected_norm(U, np.array([1.0, -1.0]), U), projected_norm(U, np.array([1.0, -1.0]), U, "fro")
+    (4.0, 4.123105625617661)
     """
     if U.shape[1] == 0:
         return 0.0
-    gram = U.T @ (MinvU if MinvU is not None else mass_solve(U))
+    gram = U.T @ MinvU
     gram = 0.5 * (gram + gram.T)
-    # eigenvalues of D·gram equal those of gram^½ D gram^½ (symmetric)
     w, V = np.linalg.eigh(gram)
     w = np.clip(w, 0.0, None)
     half = (V * np.sqrt(w)) @ V.T
-    return float(np.max(np.abs(sla.eigvalsh(half @ (signs[:, None] * half)))))
+    ev = sla.eigvalsh(half @ (d[:, None] * half))
+    return float(np.max(np.abs(ev))) if ord == 2 else float(np.sqrt(np.sum(ev**2)))
 
 
 def mass_cholqr(Q: np.ndarray, M) -> tuple[np.ndarray, np.ndarray]:
