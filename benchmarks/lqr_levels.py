@@ -26,17 +26,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from descriptorlqr.flows.paper import PAPER_TABLE2
+
 K_DIR = Path("out/benchmarks/K")
-
-PAPER_TABLE2 = {  # seconds, lambda = 1, tol_Newton = 1e-8 (K change), tol_ADI = 1e-7
-    1: {100: 2.2e2, 200: 5.0e2, 300: 4.2e2, 400: 6.4e2, 500: 9.5e2},
-    2: {100: 4.4e2, 200: 1.5e3, 300: 1.6e3, 400: 1.7e3, 500: 2.5e3},
-    3: {100: 1.3e3, 200: 4.6e3, 300: 7.3e3, 400: 9.1e3, 500: 1.2e4},
-    4: {100: 2.6e3, 200: 1.1e4, 300: 1.7e4, 400: 2.4e4, 500: 3.2e4},
-    5: {100: 1.0e4, 200: 2.6e4, 300: 4.7e4, 400: 5.9e4, 500: 7.1e4},
-    6: {100: 2.5e4, 200: 4.6e4, 300: 7.0e4, 400: 1.1e5, 500: 1.5e5},
-}
-
 
 #: Benchmark name -> (``lqr`` method, keyword arguments).
 METHODS = {

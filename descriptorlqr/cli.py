@@ -21,11 +21,13 @@ def _model(args):
 
 
 def cmd_eigs(args) -> int:
+    from .flows.model import SHEDDING_SHIFT
     from .plotting import plot_spectrum, save
 
     model = _model(args)
-    lam = model.sys.eigs(k=args.k, sigma=args.sigma)
-    print(f"{args.k} finite eigenvalues nearest {args.sigma}:")
+    sigma = SHEDDING_SHIFT if args.sigma is None else args.sigma
+    lam = model.sys.eigs(k=args.k, sigma=sigma)
+    print(f"{args.k} finite eigenvalues nearest {sigma}:")
     for z in lam:
         print(f"  {z.real:+.6f} {z.imag:+.6f}j")
     out = Path(args.out)
@@ -150,7 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eigs", help="finite eigenvalues of the linearised flow near a shift")
     common(p)
     p.add_argument("--k", type=int, default=10, help="number of eigenvalues (default 10)")
-    p.add_argument("--sigma", type=complex, default=0.5 + 3j, help="shift (default 0.5+3j)")
+    p.add_argument("--sigma", type=complex, default=None,
+                   help="shift-and-invert centre (default: flows.model.SHEDDING_SHIFT, near the shedding pair)")
     p.set_defaults(func=cmd_eigs)
     return parser
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from .errors import ControlDimension
 from .operators import feedback_update
+from .validation import checked_arguments
 
 __all__ = ["LQGCompensator", "ReducedCompensator", "lqg", "reduce_lqg"]
 
@@ -84,6 +85,7 @@ class LQGCompensator:
         return self.control()
 
 
+@checked_arguments
 def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, feedthrough=None,
         noise: float = 0.0, seed: int = 0, method: str = "radi", **kwargs) -> LQGCompensator:
     """LQG compensator: ``K`` from :func:`~descriptorlqr.lqr`, ``L`` from :func:`~descriptorlqr.lqe`.
@@ -151,6 +153,7 @@ class ReducedCompensator:
         return control.StateSpace(self.Ar, self.Br, self.Cr, np.zeros((self.Cr.shape[0], self.Br.shape[1])))
 
 
+@checked_arguments
 def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthrough=None, noise: float = 0.0,
                seed: int = 0) -> ReducedCompensator:
     """LQG balanced truncation (Jonckheere–Silverman) by the square-root method on low-rank factors.

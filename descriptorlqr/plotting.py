@@ -78,7 +78,8 @@ def plot_outputs(results: dict, title: str = "Closed-loop outputs and controls")
         axes[1].plot(r.t, r.y[:, r.y.shape[1] // 2], label=label)
         for i in range(r.u.shape[1] if np.any(r.u) else 0):
             axes[2].plot(r.t, r.u[:, i], ls="-" if i == 0 else "--", label=f"{label}: u{i + 1}")
-    axes[0].set_ylabel("‖y(t)‖₂ (7 probes)")
+    probes = next(iter(results.values())).y.shape[1] if results else 0
+    axes[0].set_ylabel(f"‖y(t)‖₂ ({probes} probes)")
     axes[1].set_ylabel("y at the middle probe")
     axes[2].set_ylabel("controls u(t)")
     axes[2].set_xlabel("t")

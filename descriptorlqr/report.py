@@ -18,7 +18,7 @@ def _fmt(z: complex) -> str:
 def run_demo(args) -> int:
     """Run the main job (see ``descriptorlqr demo --help``) and write ``<out>/report.md``."""
     from .closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
-    from .flows.model import von_karman
+    from .flows.model import SHEDDING_SHIFT, von_karman
     from .io import save_feedback
     from .plotting import animate, plot_newton, plot_outputs, plot_snapshots, plot_spectrum, save
 
@@ -32,7 +32,7 @@ def run_demo(args) -> int:
     print(f"{model.summary()}  [{times['model']:.1f} s]", flush=True)
 
     t0 = time.perf_counter()
-    lam_ol = model.sys.eigs(k=args.k, sigma=0.5 + 3j)
+    lam_ol = model.sys.eigs(k=args.k, sigma=SHEDDING_SHIFT)
     lam_ol = np.concatenate([lam_ol, lam_ol.conj()[lam_ol.imag != 0]])
     unstable = lam_ol[lam_ol.real > 0]
     times["spectrum"] = time.perf_counter() - t0
@@ -49,7 +49,7 @@ def run_demo(args) -> int:
     res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, method="newton-adi", verbose=True)
     times["K"] = time.perf_counter() - t0
     hist = res.history
-    lam_k0 = model.sys.eigs(k=args.k, sigma=0.5 + 3j, K=K0)
+    lam_k0 = model.sys.eigs(k=args.k, sigma=SHEDDING_SHIFT, K=K0)
     lam_k = res.E
     save(plot_spectrum({"open loop": lam_ol, "K0": np.concatenate([lam_k0, lam_k0.conj()]), "K": lam_k},
                        title=f"Finite eigenvalues, level {args.level}, Re={args.re:g}"), out / "spectrum.png")
@@ -123,14 +123,15 @@ def _output_feedback(model, res, args, out, runs) -> dict:
          out / "output_feedback.png")
     return {"observer_seconds": t_lqe, "full_order": full.order, "reduced_order": reduced.order,
             "lqg_characteristic_values": reduced.hsv[: max(args.order, 10)].tolist(),
-            "runs": {k: r.decay() for k, r in lqg_runs.items()}, "noise": args.noise}
+            "runs": {k: r.decay() for k, r in lqg_runs.items()}, "noise": args.noise,
+            "probes": model.probes.shape[0]}
 
 
 def _lqg_report(n: dict) -> str:
     rows = "\n".join(f"| {k} | {v['y_final_over_peak']:.2e} | {v['state_final_over_peak']:.2e} |"
                      for k, v in n["runs"].items())
     return f"""
-## Output feedback (LQG from the 7 probes, measurement noise {n['noise']:g})
+## Output feedback (LQG from the {n['probes']} probes, measurement noise {n['noise']:g})
 
 | run | final/peak ‖y‖ | final/peak ‖v − w‖ |
 |---|---|---|

@@ -34,6 +34,7 @@ import scipy.sparse.linalg as spla
 from .errors import ControlArgument, ConvergenceError, SolverError
 from .linalg.threads import openblas_all_threads, openblas_single_thread
 from .operators import feedback_update
+from .validation import checked_arguments
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
            "ClosedLoopSpectrum", "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
@@ -92,6 +93,7 @@ def _operator(sys, sigma: complex, K, transpose: bool, tol: float):
     return spla.LinearOperator((n, n), matvec=matvec, dtype=dtype)
 
 
+@checked_arguments
 def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None = None,
                 vectors: bool = False, transpose: bool = False, tol: float = 1e-12, seed: int = 0):
     """``k`` finite eigenvalues of the (closed-loop) pencil nearest ``sigma``.
@@ -177,6 +179,7 @@ def eigs_near(sys, shifts=None, k: int = 12, *, K: np.ndarray | None = None,
     return lam
 
 
+@checked_arguments
 def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8):
     """All finite eigenvalues with positive real part, with right and left eigenvectors.
 

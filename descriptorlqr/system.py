@@ -20,7 +20,7 @@ from .linalg.ode import ODEOperator
 from .linalg.saddle import SaddlePointSolver
 from .operators import Operator
 from .spectrum import finite_eigs
-from .validation import as_dense, as_sparse, positive
+from .validation import as_dense, as_sparse, checked_arguments, positive
 
 __all__ = ["DescriptorSystem", "ProjectedModel"]
 
@@ -89,6 +89,7 @@ class DescriptorSystem:
     (3, 1, 1)
     """
 
+    @checked_arguments
     def __init__(self, M, A, G, B, C, *, backend: str = "auto", memory_budget: int | None = None,
                  check_rank: bool = True, search_shifts=()):
         self.M = as_sparse("M", M)

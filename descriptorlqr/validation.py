@@ -7,6 +7,8 @@ systems beyond their sizes.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import numbers
 
 import numpy as np
@@ -14,7 +16,7 @@ import scipy.sparse as sp
 
 from .errors import ControlArgument, ControlDimension
 
-__all__ = ["as_sparse", "as_dense", "positive", "feedback_matrix"]
+__all__ = ["as_sparse", "as_dense", "positive", "feedback_matrix", "checked_arguments"]
 
 
 def _real(name: str, out):
@@ -127,3 +129,34 @@ def feedback_matrix(sys, K0, name: str = "K0") -> np.ndarray:
     if not np.all(np.isfinite(K0)):
         raise ControlArgument(f"{name} has non-finite entries")
     return K0
+
+
+def checked_arguments(func):
+    """Decorator: a call with an unknown, missing or surplus argument raises ``ControlArgument`` naming it.
+
+    Python's own ``TypeError`` for such a call names the argument too, but is not the toolbox's
+    error class, so ``except ControlArgument`` would miss it; the message also lists the
+    arguments the function takes.
+
+    Example
+    -------
+    >>> @checked_arguments
+    ... def solve(sys, *, tol=1e-10):
+    ...     return tol
+    >>> solve(None, tolerance=1e-8)
+    Traceback (most recent call last):
+    ...
+    control.exception.ControlArgument: solve(): got an unexpected keyword argument 'tolerance' (it takes sys, tol)
+    """
+    signature = inspect.signature(func)
+
+    @functools.wraps(func)
+    def checked(*args, **kwargs):
+        try:
+            signature.bind(*args, **kwargs)
+        except TypeError as exc:
+            names = ", ".join(n for n in signature.parameters if n != "self")
+            raise ControlArgument(f"{func.__qualname__}(): {exc} (it takes {names})") from None
+        return func(*args, **kwargs)
+
+    return checked

@@ -11,11 +11,9 @@ import time
 from pathlib import Path
 
 from descriptorlqr import von_karman
+from descriptorlqr.flows.paper import PAPER_TABLE2
 
-PAPER = {1: [2.2e2, 5.0e2, 4.2e2, 6.4e2, 9.5e2], 2: [4.4e2, 1.5e3, 1.6e3, 1.7e3, 2.5e3],
-         3: [1.3e3, 4.6e3, 7.3e3, 9.1e3, 1.2e4], 4: [2.6e3, 1.1e4, 1.7e4, 2.4e4, 3.2e4],
-         5: [1.0e4, 2.6e4, 4.7e4, 5.9e4, 7.1e4], 6: [2.5e4, 4.6e4, 7.0e4, 1.1e5, 1.5e5]}
-PAPER_RE = [100, 200, 300, 400, 500]
+PAPER_RE = sorted(PAPER_TABLE2[1])
 
 
 def main(argv=None) -> dict:
@@ -39,7 +37,7 @@ def main(argv=None) -> dict:
         cells = []
         for Re in args.re:
             ours = data[f"{level},{Re:g}"]["seconds"]
-            paper = PAPER.get(level, [None] * 5)[PAPER_RE.index(int(Re))] if int(Re) in PAPER_RE else None
+            paper = PAPER_TABLE2.get(level, {}).get(int(Re))
             cells.append(f"{ours:.1f} / {paper:.1e}" if paper else f"{ours:.1f} / -")
         lines.append(f"| {level} | " + " | ".join(cells) + " |")
     out = Path(args.out)

@@ -191,3 +191,42 @@ def test_cli_rejects_an_unstable_time_step(tmp_path, capsys):
     rc = main(["simulate", "--level", "0", "--re", "100", "--dt", "0.25", "--T", "1", "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert rc == 2 and "exceeds the step that resolves the convection" in err
+
+
+def _calls(sys):
+    """Every public entry point, called with a keyword it does not take."""
+    import descriptorlqr.compensator as comp
+    from descriptorlqr.flows.simulate import simulate
+
+    K = np.zeros((sys.ninputs, sys.n_v))
+    return {
+        "lqr": lambda **kw: dl.lqr(sys, **kw),
+        "care": lambda **kw: dl.care(sys, **kw),
+        "lqe": lambda **kw: dl.lqe(sys, **kw),
+        "lqg": lambda **kw: comp.lqg(sys, **kw),
+        "lyap": lambda **kw: dl.lyap(sys, sys.C.T, **kw),
+        "bernoulli": lambda **kw: dl.bernoulli(sys, **kw),
+        "stabilize": lambda **kw: dl.stabilize(sys, **kw),
+        "lqr_dense": lambda **kw: dl.lqr_dense(sys, **kw),
+        "verify": lambda **kw: dl.verify(sys, K, **kw),
+        "finite_eigs": lambda **kw: dl.finite_eigs(sys, **kw),
+        "unstable_eigenpairs": lambda **kw: dl.unstable_eigenpairs(sys, **kw),
+        "von_karman": lambda **kw: dl.von_karman(level=0, **kw),
+        "simulate": lambda **kw: simulate(None, **kw),
+        "DescriptorSystem": lambda **kw: dl.DescriptorSystem(sys.M, sys.A, sys.G, sys.B, sys.C, **kw),
+        "sys.lyap": lambda **kw: sys.lyap(sys.C.T, **kw),
+        "sys.stabilize": lambda **kw: sys.stabilize(**kw),
+    }
+
+
+@pytest.mark.parametrize("name", list(_calls(synthetic.random_ode(4, seed=0))))
+def test_an_unknown_option_raises_control_argument_naming_it(small, name):
+    """No function swallows or mistypes an option: ``tolerance`` (for ``tol``) is refused by name,
+    before any work is done (``von_karman`` builds no mesh, ``simulate`` needs no model)."""
+    with pytest.raises(dl.ControlArgument, match="tolerance"):
+        _calls(small)[name](tolerance=1e-8)
+
+
+def test_an_option_of_another_method_is_named_with_the_method(small):
+    with pytest.raises(dl.ControlArgument, match=r"\['adi_tol'\] are not used by method='radi'"):
+        small.lqr(method="radi", adi_tol="exact")

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from descriptorlqr import ControlArgument
 from descriptorlqr.flows.geometry import PAPER_TABLE1, build_mesh, geometry_for_level
 from descriptorlqr.flows.model import DIRICHLET
 from descriptorlqr.flows.taylor_hood import TaylorHood
@@ -66,5 +67,5 @@ def test_bad_geometry_parameters():
         geometry_for_level(1, feed_angles=(60, 30))
     with pytest.raises(ValueError, match="level"):
         geometry_for_level(9)
-    with pytest.raises(TypeError, match="unknown geometry parameter"):
+    with pytest.raises(ControlArgument, match="wingspan"):
         geometry_for_level(1, wingspan=3)

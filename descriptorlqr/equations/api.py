@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import ControlArgument
 from ..linalg.threads import openblas_single_thread
-from ..validation import feedback_matrix, positive
+from ..validation import checked_arguments, feedback_matrix, positive
 from .results import LQRResult
 
 __all__ = ["lqr", "care", "METHODS", "DENSE_LQR_MAX_STATES", "choose_method"]
@@ -65,6 +65,7 @@ def _shifts(method: str, shifts):
     return p
 
 
+@checked_arguments
 def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "auto", tol: float = 1e-10,
         maxiter: int | None = None, shifts="penzl", backend: str | None = None, verbose: bool = False,
         on_failure: str = "raise", factor: bool = True, search_shifts=(), **options) -> LQRResult:
@@ -153,7 +154,9 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
     unknown = set(options) - set().union(*METHOD_OPTIONS.values())
     if unknown:
         known = sorted(set().union(*METHOD_OPTIONS.values()))
-        raise ControlArgument(f"unknown option(s) {sorted(unknown)}; the method options are {known}")
+        raise ControlArgument(f"lqr(): unknown option(s) {sorted(unknown)}; besides its arguments (sys, lam, K0, "
+                              f"method, tol, maxiter, shifts, backend, verbose, on_failure, factor, search_shifts) "
+                              f"it takes the method options {known}")
     foreign = set(options) - METHOD_OPTIONS[name]
     if foreign:
         chosen = f" (method='auto' chose {name!r} for this system)" if method == "auto" else ""
@@ -186,6 +189,7 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
         return newton_adi(sys, lam, K0=K0, **common, **options)
 
 
+@checked_arguments
 def care(sys, lam: float = 1.0, **kwargs):
     """Solve the projected GARE; returns ``(S, E, K)`` like ``control.care``'s ``(X, L, G)``.
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import ConvergenceError, StabilityError
 from ..spectrum import DENSE_EIG_MAX_STATES, unstable_eigenpairs
+from ..validation import checked_arguments
 
 __all__ = ["BernoulliResult", "bernoulli", "stabilize", "sign_function", "bernoulli_sign"]
 
@@ -141,6 +142,7 @@ EIGENVECTOR_COND_MAX = 1e10
 MAX_ROUNDS = 6
 
 
+@checked_arguments
 def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     """Solve (2.14) on the unstable eigenspace of ``sys`` and build ``K0``; check that it stabilises.
 
@@ -252,10 +254,11 @@ def check_reachable(sys, lam: np.ndarray, W: np.ndarray) -> None:
                                  f"{s.min() if s.size else 0.0:.1e}): the system is not stabilisable")
 
 
-def stabilize(sys, **kwargs) -> np.ndarray:
+@checked_arguments
+def stabilize(sys, *, search_shifts=(), k: int = 12) -> np.ndarray:
     """Initial stabilising feedback ``K0`` (zero if ``sys`` has no unstable finite eigenvalue).
 
-    Keyword arguments go to :func:`bernoulli`.
+    ``bernoulli(sys, search_shifts=search_shifts, k=k).K0``: see :func:`bernoulli` for the arguments.
 
     Example
     -------
@@ -263,4 +266,4 @@ def stabilize(sys, **kwargs) -> np.ndarray:
     >>> stabilize(random_ode(30, unstable=[0.4], seed=1)).shape
     (2, 30)
     """
-    return bernoulli(sys, **kwargs).K0
+    return bernoulli(sys, search_shifts=search_shifts, k=k).K0

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..linalg.threads import every_library_single_thread
+from ..validation import checked_arguments
 
 __all__ = ["lqr_dense", "lyap_dense", "verify", "Verification", "dense_riccati"]
 
@@ -24,6 +25,7 @@ def _slycot_method() -> str | None:
     return "slycot"
 
 
+@checked_arguments
 def lqr_dense(sys, lam: float = 1.0):
     """Dense LQR of the projected model: ``K`` (``n_r x n_v``), ``X̂`` and closed-loop eigenvalues.
 
@@ -66,6 +68,7 @@ class Verification:
     rel_error_vs_dense: float | None
 
 
+@checked_arguments
 def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -> Verification:
     """Recompute the relative Riccati residual (if ``S`` is given) and the closed-loop spectrum.
 

@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..validation import checked_arguments
+
 __all__ = ["lqe"]
 
 
+@checked_arguments
 def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
     """Observer gain of the index-2 system, in the style of ``control.lqe``.
 

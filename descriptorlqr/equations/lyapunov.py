@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import ConvergenceError
 from ..linalg.lowrank import LowRankFactor, projected_norm
+from ..validation import checked_arguments
 from .iteration import StallGuard
 
 __all__ = ["ADIResult", "lradi", "lyap"]
@@ -196,6 +197,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     return res
 
 
+@checked_arguments
 def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = None, shifts=None,
          tol: float = 1e-12, maxiter: int = 500, raise_on_failure: bool = True) -> LowRankFactor:
     """Low-rank solution of the projected Lyapunov equation ``𝒜 X M + M X 𝒜ᵀ = −Π W Wᵀ Πᵀ``.

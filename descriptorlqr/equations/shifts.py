@@ -19,6 +19,10 @@ __all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "
 
 log = logging.getLogger(__name__)
 
+#: Arnoldi steps on the operator and on its inverse (at ``q = 0``) whose Ritz values Penzl's
+#: heuristic chooses from: the outer and the inner part of the spectrum.
+RITZ_FORWARD_STEPS, RITZ_INVERSE_STEPS = 40, 30
+
 
 def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, inner=None) -> np.ndarray:
     n = v0.size
@@ -40,7 +44,8 @@ def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, inner=None) -> np.ndarray:
     return np.linalg.eigvals(Hm[:steps, :steps])
 
 
-def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = 30, km: int = 20, seed: int = 0) -> np.ndarray:
+def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = RITZ_FORWARD_STEPS, km: int = RITZ_INVERSE_STEPS,
+                seed: int = 0) -> np.ndarray:
     """Ritz values of the projected (closed-loop) operator: ``kp`` forward and ``km`` inverse steps."""
     sad = sys.operator
     B = sys.B if K is not None else None
@@ -163,8 +168,8 @@ def select_penzl(candidates: np.ndarray, num: int) -> np.ndarray:
     return normalize_shifts(np.array(P))
 
 
-def penzl_shifts(sys, *, K=None, transpose: bool = True, num: int = 20, kp: int = 40, km: int = 30,
-                 seed: int = 0) -> np.ndarray:
+def penzl_shifts(sys, *, K=None, transpose: bool = True, num: int = 20, kp: int = RITZ_FORWARD_STEPS,
+                 km: int = RITZ_INVERSE_STEPS, seed: int = 0) -> np.ndarray:
     """Penzl shifts for the projected closed-loop operator (see :func:`ritz_values`)."""
     r = ritz_values(sys, K=K, transpose=transpose, kp=kp, km=km, seed=seed)
     unstable = r[r.real >= 0]

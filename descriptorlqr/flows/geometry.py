@@ -8,22 +8,15 @@ The mesh is generated with gmsh's Python API and handed to scikit-fem in memory.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from skfem import MeshTri
 
-__all__ = ["ChannelGeometry", "LEVEL_SIZES", "PAPER_TABLE1", "geometry_for_level", "build_mesh"]
+from ..errors import ControlArgument
+from .paper import PAPER_TABLE1
 
-#: Free velocity / pressure unknowns of the paper's Table 1 (levels 1-6).
-PAPER_TABLE1: dict[int, tuple[int, int]] = {
-    1: (4796, 672),
-    2: (12292, 1650),
-    3: (28914, 3784),
-    4: (64634, 8318),
-    5: (140110, 17878),
-    6: (296888, 37601),
-}
+__all__ = ["ChannelGeometry", "LEVEL_SIZES", "PAPER_TABLE1", "geometry_for_level", "build_mesh"]
 
 #: Mesh sizes ``(h_far, h_wake, h_obstacle)`` per refinement level.  Level 0 is the coarse
 #: wake-resolving teaching mesh; levels 1-6 are calibrated to the unknown counts of Table 1.
@@ -146,10 +139,11 @@ def geometry_for_level(level: int, **overrides) -> ChannelGeometry:
         raise ValueError(f"level must be one of {sorted(LEVEL_SIZES)}, got {level!r}")
     h_far, h_wake, h_obs = LEVEL_SIZES[level]
     base = ChannelGeometry(h_far=h_far, h_wake=h_wake, h_obstacle=h_obs)
-    try:
-        return replace(base, **overrides)
-    except TypeError as exc:
-        raise TypeError(f"unknown geometry parameter: {exc}") from None
+    unknown = sorted(set(overrides) - {f.name for f in fields(ChannelGeometry)})
+    if unknown:
+        raise ControlArgument(f"unknown geometry parameter(s) {unknown}; ChannelGeometry has "
+                              f"{[f.name for f in fields(ChannelGeometry)]}")
+    return replace(base, **overrides)
 
 
 def build_mesh(geom: ChannelGeometry) -> MeshTri:

@@ -27,6 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..system import DescriptorSystem
+from ..validation import checked_arguments
 from .geometry import PAPER_TABLE1, ChannelGeometry, build_mesh, geometry_for_level
 from .steady import SteadyState, solve_steady
 from .taylor_hood import TaylorHood
@@ -39,6 +40,9 @@ DIRICHLET = ("inflow", "walls", "obstacle")
 #: Where the large-scale searches look for the unstable eigenvalues of the vortex street: its
 #: shedding modes have imaginary parts 2-6 at Re 50-500 (``sys.search_shifts`` of the model).
 SEARCH_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
+#: The shift-and-invert centre of the eigenvalue plots and ``descriptorlqr eigs``: the middle of
+#: those searches, nearest the unstable pair of the vortex street.
+SHEDDING_SHIFT = SEARCH_SHIFTS[1]
 
 
 def inflow_profile(x: np.ndarray) -> np.ndarray:
@@ -126,6 +130,7 @@ class VonKarmanModel:
                 f"n_r={self.sys.ninputs}, n_a={self.sys.noutputs}")
 
 
+@checked_arguments
 def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memory_budget: int | None = None,
                steady_tol: float = 1e-10, **geometry) -> VonKarmanModel:
     """Build the linearised von Kármán vortex street model.

@@ -32,6 +32,7 @@ import scipy.sparse as sp
 
 from ..equations.iteration import save_checkpoint
 from ..linalg.backends import factorize
+from ..validation import checked_arguments
 
 __all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator",
            "convective_step_limit"]
@@ -165,6 +166,7 @@ def _progress_bar(i, n, t0, stream):
     stream.flush()
 
 
+@checked_arguments
 def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray | None = None,
              record_every: int = 5, snapshot_times=(), checkpoint: str | Path | None = None,
              checkpoint_every: int = 500, progress: bool = False, backend: str = "auto") -> SimulationResult:
