@@ -13,8 +13,12 @@ of the flow includes the feedthrough of the boundary control (``y = C x + D u``,
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg as sla
 
+from .equations.api import lqr
+from .equations.filter import lqe
 from .errors import ControlDimension
+from .linalg.lowrank import compress_columns
 from .operators import feedback_update
 from .validation import checked_arguments
 
@@ -101,9 +105,6 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
     method : str
         Riccati solver for both equations.
     """
-    from .equations.api import lqr
-    from .equations.filter import lqe
-
     K = lqr(sys, lam=lam, method=method, **kwargs).K
     L = lqe(sys, Bw=Bw, qw=qw, rv=rv, method=method, **kwargs).K
     return LQGCompensator(sys, K, L, feedthrough=feedthrough, noise=noise, seed=seed)
@@ -136,8 +137,6 @@ class ReducedCompensator:
         return self.Cr @ self.xi
 
     def step(self, y: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        import scipy.linalg as sla
-
         y = np.asarray(y, dtype=float)
         if self.noise:
             y = y + self.noise * self.rng.standard_normal(y.shape)
@@ -164,8 +163,6 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
     so the pressure drops out); the reduced compensator is ``(W_rᵀ (A − BK − LC) V_r, W_rᵀ L,
     −K V_r)``.  Valid for unstable plants.
     """
-    from .linalg.lowrank import compress_columns
-
     ZX, ZP = compress_columns(ZX), compress_columns(ZP)
     Um, s, Vh = np.linalg.svd(ZX.T @ (sys.M @ ZP), full_matrices=False)
     if not 1 <= order <= s.size:

@@ -245,7 +245,7 @@ def polish_unstable(sys, lam: np.ndarray, H: np.ndarray, dist: np.ndarray | None
         if i > 0 and abs(li - np.conj(lam[i - 1])) <= 1e-6 * abs(li):  # the conjugate eigenpair
             lam[i], H[:, i], W[:, i] = np.conj(lam[i - 1]), H[:, i - 1].conj(), W[:, i - 1].conj()
             continue
-        H[:, i] = _inverse_iteration(sys, li, H[:, i], None, transpose=False)
+        H[:, i] = inverse_iteration(sys, li, H[:, i], None, transpose=False)
         W[:, i] = _left_eigenvector(sys, li, H[:, i], None)
         lam[i] = _rayleigh_quotient(sys, H[:, i], W[:, i], None)
     # two rough copies of one eigenvalue (further apart than the tolerance) polish to the same one
@@ -414,7 +414,7 @@ INVERSE_ITERATION_OFFSET = 1e-4
 INVERSE_ITERATION_REFINE_TOL = 1e-8
 
 
-def _inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, steps: int = 3) -> np.ndarray:
+def inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, steps: int = 3) -> np.ndarray:
     """``steps`` of inverse iteration next to ``lam`` from ``x`` (unit norm result).
 
     The shift is ``lam`` moved by :data:`INVERSE_ITERATION_OFFSET` (relative); the ARPACK
@@ -446,7 +446,7 @@ def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 5) -
     the right eigenvector (not close to ``ω`` for the non-normal flow operator).  ``ω`` is scaled
     so that ``ωᴴ M right = 1``.
     """
-    y = _inverse_iteration(sys, lam, sys.operator.solve_mass(sys.M @ right.conj()), K, transpose=True, steps=steps)
+    y = inverse_iteration(sys, lam, sys.operator.solve_mass(sys.M @ right.conj()), K, transpose=True, steps=steps)
     omega = y.conj()
     scale = omega.conj() @ (sys.M @ right)
     if abs(scale) < 1e-12 * np.linalg.norm(omega) * np.linalg.norm(sys.M @ right):

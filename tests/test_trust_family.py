@@ -204,7 +204,8 @@ def test_search_adds_what_the_first_round_missed(large_paths, monkeypatch):
             return np.zeros(0, complex), np.zeros((s.n_v, 0), complex)
         return real_search(s, K, k)
 
-    monkeypatch.setattr(spectrum, "rightmost_search", blind_once)
+    monkeypatch.setattr(spectrum, "rightmost_search", blind_once)  # the open-loop search inside spectrum
+    monkeypatch.setattr(bernoulli_module, "rightmost_search", blind_once)  # the closed-loop one of bernoulli
     b = sys.bernoulli()
     assert calls[0] and not calls[-1]  # the closed loop with the first K0 was searched
     assert b.eigenvalues.size == 2 and np.min(np.abs(b.eigenvalues - 60.0)) < 1e-8

@@ -14,6 +14,9 @@ import numpy as np
 from ..errors import ControlArgument
 from ..linalg.threads import openblas_single_thread
 from ..validation import checked_arguments, feedback_matrix, positive
+from .dense import dense_riccati
+from .newton import newton_adi
+from .radi import radi_lqr
 from .results import LQRResult
 
 __all__ = ["lqr", "care", "METHODS", "DENSE_LQR_MAX_STATES", "choose_method"]
@@ -174,14 +177,9 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
         sys = sys.with_backend(backend)  # a new operator: the caller's system keeps its own
     with openblas_single_thread():
         if name == "dense":
-            from .dense import dense_riccati
-
             if maxiter is not None:
                 raise ControlArgument("method='dense' takes no maxiter")
             return dense_riccati(sys, lam, tol=tol, on_failure=on_failure)
-        from .newton import newton_adi
-        from .radi import radi_lqr
-
         common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
                       on_failure=on_failure, factor=factor, search_shifts=search_shifts)
         if name == "radi":

@@ -14,9 +14,10 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 
 from ..errors import ConvergenceError, StabilityError
-from ..spectrum import DENSE_EIG_MAX_STATES, unstable_eigenpairs
+from ..spectrum import DENSE_EIG_MAX_STATES, inverse_iteration, polish_unstable, rightmost_search, unstable_eigenpairs
 from ..validation import checked_arguments
 
 __all__ = ["BernoulliResult", "bernoulli", "stabilize", "sign_function", "bernoulli_sign"]
@@ -72,8 +73,6 @@ def bernoulli_sign(A: np.ndarray, B: np.ndarray, E: np.ndarray | None = None) ->
 
 def _refine_bernoulli(A: np.ndarray, B: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """Newton–Kleinman steps on ``Aᴴ Y + Y A − Y B Bᴴ Y = 0`` from ``Y`` while the residual falls."""
-    import scipy.linalg as sla
-
     def residual(Y):
         K = B.conj().T @ Y
         scale = max(np.linalg.norm(K) ** 2, np.finfo(float).tiny)
@@ -177,8 +176,6 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     >>> b.eigenvalues.size, b.K0.shape
     (3, (2, 30))
     """
-    from ..spectrum import polish_unstable, rightmost_search
-
     lam, H, W = unstable_eigenpairs(sys, search_shifts=search_shifts, k=k)
     for _ in range(MAX_ROUNDS):
         result = _bernoulli_feedback(sys, lam, H, W)
@@ -201,11 +198,9 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
 
 def _right_eigenvector(sys, z: complex) -> np.ndarray:
     """Right eigenvector of the open loop at the eigenvalue ``z`` (an eigenvalue the search missed)."""
-    from ..spectrum import _inverse_iteration
-
     rng = np.random.default_rng(0)
     x = sys.operator.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(complex)
-    return _inverse_iteration(sys, z, x, None, transpose=False, steps=4)
+    return inverse_iteration(sys, z, x, None, transpose=False, steps=4)
 
 
 def _bernoulli_feedback(sys, lam, H, W) -> BernoulliResult:

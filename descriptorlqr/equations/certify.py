@@ -18,9 +18,11 @@ factor of ``r`` columns (measured in ``docs/benchmarks.md``); no dense ``n × n`
 
 from __future__ import annotations
 
+import inspect
 import time
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
@@ -350,9 +352,6 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
 
 def _caller_level() -> int:
     """``stacklevel`` that points a warning at the first frame outside this package (the user's call)."""
-    import inspect
-    from pathlib import Path
-
     package = str(Path(__file__).resolve().parents[1])
     for level, frame in enumerate(inspect.stack()[1:], start=1):
         if not str(Path(frame.filename).resolve()).startswith(package):

@@ -7,12 +7,19 @@ velocity; a low-rank ``X ≈ ZZᵀ`` maps to ``X̂ = TᵀM Z ZᵀM T``.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 
+from ..errors import ConvergenceError
 from ..linalg.threads import every_library_single_thread
+from ..spectrum import unstable_eigenpairs
 from ..validation import checked_arguments
+from .bernoulli import check_reachable
+from .certify import finish_lqr
+from .results import LQRHistory
 
 __all__ = ["lqr_dense", "lyap_dense", "verify", "Verification", "dense_riccati"]
 
@@ -125,17 +132,7 @@ def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str 
     >>> res.history.method, res.history.converged
     ('dense', True)
     """
-    import time
-
     import control
-    import scipy.linalg as sla
-
-    from ..errors import ConvergenceError
-    from ..spectrum import unstable_eigenpairs
-    from .bernoulli import check_reachable
-    from .certify import finish_lqr
-    from .results import LQRHistory
-
     t0 = time.perf_counter()
     lam_u, _, W = unstable_eigenpairs(sys)
     check_reachable(sys, lam_u, W)

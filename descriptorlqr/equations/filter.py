@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..validation import checked_arguments
+from .api import lqr
+from .results import LQRResult
 
 __all__ = ["lqe"]
 
@@ -45,9 +47,6 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **k
 
     The returned tuple also has ``.history`` (that of the dual Riccati solve).
     """
-    from .api import lqr
-    from .results import LQRResult
-
     dual = sys.dual(Bw, qw, rv)
     Kd, P, E = res = lqr(dual, lam=1.0, **kwargs)
     L = Kd.T / np.sqrt(rv)

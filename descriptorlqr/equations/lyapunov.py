@@ -19,10 +19,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConvergenceError
+from ..errors import ControlArgument, ConvergenceError
 from ..linalg.lowrank import LowRankFactor, projected_norm
-from ..validation import checked_arguments
+from ..validation import as_dense, checked_arguments, feedback_matrix, positive
+from .certify import lyapunov_residual
 from .iteration import StallGuard
+from .radi import solve_moving_shift
+from .shifts import keep_away, normalize_shifts, penzl_shifts, projection_shifts
 
 __all__ = ["ADIResult", "lradi", "lyap"]
 
@@ -113,9 +116,6 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         moved left (see :func:`~descriptorlqr.equations.radi.radi`).
     """
     t0 = time.perf_counter()
-    from .radi import solve_moving_shift
-    from .shifts import keep_away, normalize_shifts
-
     shifts = np.asarray(shifts, dtype=complex)
     if shifts.size == 0 or np.any(shifts.real >= 0):
         raise ValueError("ADI shifts must be non-empty and lie in the open left half-plane")
@@ -137,8 +137,6 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     cycle_start = 0
     while steps < maxiter:
         if renew_shifts and i >= shifts.size:
-            from .shifts import projection_shifts
-
             new = normalize_shifts(keep_away(projection_shifts(sys, np.hstack(blocks[cycle_start:]), K=K,
                                                                transpose=transpose), avoid))
             if new.size:
@@ -238,11 +236,6 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     >>> S.certificate.residual < 1e-12
     True
     """
-    from ..errors import ControlArgument
-    from ..validation import as_dense, feedback_matrix, positive
-    from .certify import lyapunov_residual
-    from .shifts import penzl_shifts
-
     W = as_dense("W", W, sys.n_v, rows=True)
     tol = positive("tol", tol, below_one=True)
     K = None if K is None else feedback_matrix(sys, K, "K")

@@ -25,6 +25,7 @@ from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
 from .iteration import StallGuard, load_checkpoint, progress, save_checkpoint
 from .line_search import SymmetricFactor
 from .results import LQRHistory, LQRResult
+from .shifts import keep_away, move_left, normalize_shifts
 from .start import initial_feedback, shift_setup, singular_shifts
 
 __all__ = ["radi", "radi_lqr", "hamiltonian_shifts", "solve_moving_shift"]
@@ -51,8 +52,6 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
     coupling = np.abs(np.sum(V[n:].conj() * (Ep @ V[:n]), 0))
     infl = np.linalg.norm(V[n:], axis=0) ** 2 / np.maximum(coupling, np.finfo(float).tiny)
     order = np.argsort(-infl)
-    from .shifts import normalize_shifts
-
     return normalize_shifts(w[order][:num])
 
 
@@ -108,8 +107,6 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         (``factor_head`` first; ``None`` without ``keep_factor``), residual factor, residual
         history relative to ``norm0``, number of steps.
     """
-    from .shifts import keep_away, normalize_shifts
-
     if state is not None and keep_factor:
         raise ValueError("a RADI state holds K and the residual factor only: resume with keep_factor=False")
     shifts = normalize_shifts(np.asarray(shifts, dtype=complex))
@@ -211,8 +208,6 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
     :data:`~descriptorlqr.equations.shifts.SHIFT_MOVE` of their modulus (up to
     :data:`MAX_SHIFT_MOVES` times) and the returned array holds the moved values.
     """
-    from .shifts import move_left
-
     for _ in range(MAX_SHIFT_MOVES):
         try:
             return sys.operator.solve(shifts[i], rhs, transpose=transpose,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import scipy.linalg as sla
 
 from ..operators import feedback_update
 
@@ -189,8 +190,6 @@ def projection_shifts(sys, V: np.ndarray, *, K=None, transpose: bool = True, max
     AQ = (sys.A.T @ Q if transpose else sys.A @ Q)
     if K is not None:
         AQ = AQ - (K.T @ (sys.B.T @ Q) if transpose else sys.B @ (K @ Q))
-    import scipy.linalg as sla
-
     theta = sla.eigvals(Q.T @ AQ, Q.T @ (sys.M @ Q))
     theta = theta[np.isfinite(theta)]
     theta = np.where(theta.real >= 0, -np.abs(theta.real) + 1j * theta.imag, theta)
