@@ -319,7 +319,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         last iterate reached by an exact full step (or ``K0``) and continues with exact,
         line-searched steps; a second such return drops the line search (classical Kleinman
         steps, which stabilise).  The default ``'quadratic'`` is the fastest measured on levels
-        1-2 (see the guide); on the large levels RADI or a coarse-level ``K0`` is faster.
+        1-2 (``docs/benchmarks.md``); on the large levels RADI or a coarse-level ``K0`` is faster.
     line_search : bool, optional
         Exact line search on the Newton step (:func:`~descriptorlqr.equations.line_search.line_search`,
         minimising ``‖R‖_F`` over ``ξ ∈ (0, 2]``).  Default: on for the forcing rules, off for a

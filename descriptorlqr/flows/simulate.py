@@ -136,7 +136,7 @@ def convective_step_limit(model) -> float:
     """Largest time step that resolves the convection in :func:`simulate`: ``CFL · h_min / max |w|``.
 
     ``h_min`` is the shortest mesh edge and ``w`` the steady velocity (:data:`CONVECTIVE_CFL`;
-    levels 0 and 1: 0.030 and 0.015, so the guide's ``dt = 0.01`` is inside).  Larger steps give
+    levels 0 and 1: 0.030 and 0.015, so ``dt = 0.01`` is inside).  Larger steps give
     a flow whose shedding the scheme's damping has changed or removed.
 
     Example
