@@ -91,7 +91,7 @@ class LQGCompensator:
 
 @checked_arguments
 def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, feedthrough=None,
-        noise: float = 0.0, seed: int = 0, method: str = "radi", **kwargs) -> LQGCompensator:
+        noise: float = 0.0, seed: int = 0, method: str = "auto", **kwargs) -> LQGCompensator:
     """LQG compensator: ``K`` from :func:`~descriptorlqr.lqr`, ``L`` from :func:`~descriptorlqr.lqe`.
 
     Parameters
@@ -103,7 +103,16 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
     feedthrough, noise, seed
         See :class:`LQGCompensator`.
     method : str
-        Riccati solver for both equations.
+        Riccati solver for both equations (as in :func:`~descriptorlqr.lqr`, default ``'auto'``).
+    **kwargs
+        Further options of :func:`~descriptorlqr.lqr`, passed to both solves.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> comp = lqg(random_ode(20, unstable=[0.3], seed=0), lam=1.0, rv=0.1)
+    >>> comp.order
+    20
     """
     K = lqr(sys, lam=lam, method=method, **kwargs).K
     L = lqe(sys, Bw=Bw, qw=qw, rv=rv, method=method, **kwargs).K

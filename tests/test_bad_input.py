@@ -230,3 +230,10 @@ def test_an_unknown_option_raises_control_argument_naming_it(small, name):
 def test_an_option_of_another_method_is_named_with_the_method(small):
     with pytest.raises(dl.ControlArgument, match=r"\['adi_tol'\] are not used by method='radi'"):
         small.lqr(method="radi", adi_tol="exact")
+
+
+def test_the_dense_method_takes_exactly_its_options(small):
+    with pytest.raises(dl.ControlArgument, match="search_shifts"):
+        small.lqr(method="dense", search_shifts=[1 + 1j])
+    res = small.lqr(method="dense", factor=False)  # honoured: no factor returned, still certified
+    assert res.S is None and res.history.converged and res.history.certified_residual <= 1e-10

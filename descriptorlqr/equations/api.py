@@ -98,15 +98,17 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
         Solve with this sparse direct solver (a copy of the system with a fresh operator;
         ``sys`` itself is not changed).
     verbose : bool
-        Print a progress line per Newton step (every 50 RADI steps).
+        Print a progress line per Newton step (every 50 RADI steps); the dense method prints none.
     on_failure : {'raise', 'warn'}
         A result whose certificate misses ``tol`` raises :class:`ConvergenceError` (with the
         history and the result) or is returned with a ``RuntimeWarning``.
     factor : bool
-        Return the factor ``S`` (else ``S`` is ``None`` and the certificate is an estimate).
+        Return the factor ``S`` (else ``S`` is ``None``; the iterative methods then keep no
+        factor and their certificate is an estimate, the dense one certifies its small factor).
     search_shifts : sequence of complex
         Where else to look for unstable eigenvalues (large systems; see
-        :func:`~descriptorlqr.spectrum.unstable_eigenpairs`) and closed-loop ones.
+        :func:`~descriptorlqr.spectrum.unstable_eigenpairs`) and closed-loop ones.  Not taken
+        by ``method='dense'``, which computes every eigenvalue (under ``'auto'`` they are not needed).
     **options
         Options of one method: Newton–ADI takes ``adi_tol``, ``kchange_tol``, ``line_search``,
         ``adi_maxiter``, ``adi_kchange_tol``, ``num_shifts``, ``checkpoint``
@@ -179,7 +181,10 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
         if name == "dense":
             if maxiter is not None:
                 raise ControlArgument("method='dense' takes no maxiter")
-            return dense_riccati(sys, lam, tol=tol, on_failure=on_failure)
+            if search_shifts and method == "dense":
+                raise ControlArgument("method='dense' computes every eigenvalue: it takes no search_shifts")
+            res = dense_riccati(sys, lam, tol=tol, on_failure=on_failure)
+            return res if factor else LQRResult(res.K, None, res.E, res.history)
         common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
                       on_failure=on_failure, factor=factor, search_shifts=search_shifts)
         if name == "radi":

@@ -43,7 +43,8 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **k
     P : LowRankFactor
         ``P ≈ P.Z P.Zᵀ``.
     E : ndarray
-        Finite eigenvalues of the observer pencil with ``A − L C`` nearest iR.
+        Finite eigenvalues of the observer pencil with ``A − L C``, sorted by decreasing real part
+        (all of them for small systems, the rightmost found for large ones, as in :func:`~descriptorlqr.lqr`).
 
     The returned tuple also has ``.history`` (that of the dual Riccati solve).
     """
