@@ -1,4 +1,5 @@
-"""Large-scale LQR against dense python-control on the projected level-0 model."""
+"""Large-scale LQR against dense python-control: the flow physics on the projected level-0 model, the
+machinery (cache, shifts, errors, factors) on small synthetic index-2 systems."""
 
 import logging
 
@@ -18,6 +19,7 @@ from descriptorlqr.linalg.lowrank import LowRankFactor
 from descriptorlqr.linalg.saddle import SaddlePointSolver
 from descriptorlqr.operators import feedback_update
 from descriptorlqr.spectrum import eigs_near, unstable_eigenpairs
+from descriptorlqr.synthetic import random_index2
 
 #: The Re x lam grid; lam = 1 in the fast suite (its dense references are shared by other tests:
 #: a dense level-0 LQR takes about 20 s), the rest with ``make test-slow``.
@@ -45,8 +47,8 @@ def test_newton_adi_matches_dense_care(model_factory, dense_factory, Re, lam):
     assert res.history.K0_source == ("zero" if Re < 250 else "bernoulli")
 
 
-def test_lyapunov_adi_matches_dense(model_factory):
-    sys = model_factory(100.0).sys
+def test_lyapunov_adi_matches_dense():
+    sys = random_index2(120, 25, seed=4)  # stable, index 2
     W = sys.C.T
     S = lyap(sys, W, tol=1e-13)
     T = sys.nullspace_basis()
@@ -59,8 +61,8 @@ def test_lyapunov_adi_matches_dense(model_factory):
     assert np.isrealobj(S.Z)
 
 
-def test_lyapunov_controllability_form(model_factory):
-    sys = model_factory(100.0).sys
+def test_lyapunov_controllability_form():
+    sys = random_index2(120, 25, seed=4)
     S = sys.lyap(sys.B, transpose=False, tol=1e-13)
     T = sys.nullspace_basis()
     ZT = T.T @ (sys.M @ S.Z)
@@ -272,8 +274,8 @@ def test_radi_converges_on_level4():
     assert h.solver["factorizations"] <= h.shift_memory["num_shifts"] + 10
 
 
-def test_factor_cache_reuses_and_respects_budget(model_factory, rng):
-    sys = model_factory(100.0).sys
+def test_factor_cache_reuses_and_respects_budget(rng):
+    sys = random_index2(120, 25, seed=4)
     sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="superlu")
     x = rng.standard_normal(sys.n_v)
     for q in (-1.0, -2.0, -1.0):
@@ -291,8 +293,8 @@ def test_factor_cache_reuses_and_respects_budget(model_factory, rng):
     assert sad.stats.misses == 3
 
 
-def test_shifts_are_stable_and_paired(model_factory):
-    sys = model_factory(100.0).sys
+def test_shifts_are_stable_and_paired():
+    sys = random_index2(120, 25, seed=4)
     p = penzl_shifts(sys, num=12)
     assert np.all(p.real < 0)
     i = 0
@@ -304,8 +306,8 @@ def test_shifts_are_stable_and_paired(model_factory):
             i += 1
 
 
-def test_bad_input_errors(model_factory):
-    sys = model_factory(300.0).sys
+def test_bad_input_errors():
+    sys = random_index2(80, 15, unstable=[0.4, 0.2 + 3j], seed=2)
     with pytest.raises(dl.ControlArgument, match="lam must be a positive"):
         sys.lqr(lam=0.0)
     with pytest.raises(dl.ControlArgument, match="lam must be a positive"):
@@ -320,8 +322,8 @@ def test_bad_input_errors(model_factory):
         sys.lqr(lam=1.0, K0=K0)
 
 
-def test_nonconvergence_carries_history(model_factory):
-    sys = model_factory(100.0).sys
+def test_nonconvergence_carries_history():
+    sys = random_index2(80, 15, unstable=[0.4, 0.2 + 3j], seed=2)
     with pytest.raises(dl.ConvergenceError) as info:
         sys.lqr(lam=1.0, method="newton-adi", maxiter=1)
     assert len(info.value.history.steps) == 1
@@ -345,9 +347,10 @@ def test_user_K0_and_kchange_criterion(model_factory, dense_factory):
     assert np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd) < 1e-6
 
 
-def test_care_and_lowrank_factor(model_factory):
-    sys = model_factory(100.0).sys
-    S, E, K = dl.care(sys, lam=1.0)
+@pytest.mark.parametrize("method", ["dense", "radi"])
+def test_care_and_lowrank_factor(method):
+    sys = random_index2(80, 15, unstable=[0.4, 0.2 + 3j], seed=2)
+    S, E, K = dl.care(sys, lam=1.0, method=method)
     assert S.Z.shape[0] == sys.n_v and S.rank == S.Z.shape[1]
     v = np.ones(sys.n_v)
     np.testing.assert_allclose(S @ v, S.Z @ (S.Z.T @ v))
