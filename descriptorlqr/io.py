@@ -145,7 +145,7 @@ def load_feedback(path: str | os.PathLike) -> np.ndarray:
 
 
 def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
-    """Store the five matrices (and extra arrays) in one compressed ``.npz``; returns the path written.
+    """Store the matrices ``M, A, G, B, C, D`` (and extra arrays) in one compressed ``.npz``; returns the path written.
 
     ``numpy.savez_compressed`` appends ``.npz`` to a name without it; the returned path has it.
 
@@ -165,7 +165,7 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
         m = sp.csr_matrix(getattr(sys, name))
         data.update({f"{name}_data": m.data, f"{name}_indices": m.indices, f"{name}_indptr": m.indptr,
                      f"{name}_shape": np.array(m.shape)})
-    data.update(B=sys.B, C=sys.C, **extra)
+    data.update(B=sys.B, C=sys.C, D=sys.D, **extra)
     np.savez_compressed(path, **data)
     return path
 
@@ -182,6 +182,7 @@ def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
             if missing:
                 raise ControlArgument(f"{path} lacks the arrays {missing}: not a file written by save_npz")
             arrays = {k: f[k] for k in keys}
+            D = f["D"] if "D" in f else None  # files written before systems carried D have none
     except ControlArgument:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
@@ -193,4 +194,4 @@ def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
                                       shape=tuple(int(d) for d in arrays[f"{n}_shape"])))
         except (TypeError, ValueError) as exc:
             raise ControlArgument(f"{path}: the arrays of {n} do not form a sparse matrix: {exc}") from None
-    return DescriptorSystem(*mats, arrays["B"], arrays["C"], **kwargs)
+    return DescriptorSystem(*mats, arrays["B"], arrays["C"], D=D, **kwargs)

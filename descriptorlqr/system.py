@@ -7,6 +7,7 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from .compensator import lqg
 from .equations.api import care, lqr
@@ -70,6 +71,11 @@ class DescriptorSystem:
         Where unstable eigenvalues of this system are expected (a flow model knows its
         shedding frequencies); the large-scale eigenvalue searches look there besides their own
         places (see :func:`~descriptorlqr.spectrum.unstable_eigenpairs`).
+    D : array_like, (n_a, n_r), optional
+        Feedthrough of the measured output, ``y = C z + D u`` (default zero).  A flow model under
+        boundary control has one (:attr:`~descriptorlqr.flows.model.VonKarmanModel.feedthrough`).
+        It is carried by :meth:`to_statespace` and the file formats; the LQR cost weighs
+        ``C z`` as in the paper, so the Riccati solvers do not use it.
 
     All matrices are copied: the system never shares or changes the caller's arrays.
 
@@ -91,7 +97,7 @@ class DescriptorSystem:
 
     @checked_arguments
     def __init__(self, M, A, G, B, C, *, backend: str = "auto", memory_budget: int | None = None,
-                 check_rank: bool = True, search_shifts=()):
+                 check_rank: bool = True, search_shifts=(), D=None):
         self.M = as_sparse("M", M)
         self.A = as_sparse("A", A)
         self.G = as_sparse("G", G)
@@ -106,6 +112,7 @@ class DescriptorSystem:
             raise ControlDimension(f"G must have fewer columns than rows (n_p < n_v), got shape {self.G.shape}")
         self._B = as_dense("B", B, n_v, rows=True)
         self._C = as_dense("C", C, n_v, rows=False)
+        self._D = self._checked_feedthrough(D)
         if memory_budget is not None and not (isinstance(memory_budget, numbers.Real) and memory_budget > 0):
             raise ControlArgument(f"memory_budget must be a positive number of bytes, got {memory_budget!r}")
         asym = abs(self.M - self.M.T).max() if self.M.nnz else 0.0
@@ -161,7 +168,9 @@ class DescriptorSystem:
 
     @B.setter
     def B(self, value) -> None:
-        self._B = as_dense("B", value, self.n_v, rows=True)
+        B = as_dense("B", value, self.n_v, rows=True)
+        self._D = self._resized_feedthrough(self.noutputs, B.shape[1])
+        self._B = B
         self._projected = None
 
     @property
@@ -171,8 +180,36 @@ class DescriptorSystem:
 
     @C.setter
     def C(self, value) -> None:
-        self._C = as_dense("C", value, self.n_v, rows=False)
+        C = as_dense("C", value, self.n_v, rows=False)
+        self._D = self._resized_feedthrough(C.shape[0], self.ninputs)
+        self._C = C
         self._projected = None
+
+    @property
+    def D(self) -> np.ndarray:
+        """Feedthrough ``(n_a, n_r)`` of ``y = C z + D u``; assigning validates it."""
+        return self._D
+
+    @D.setter
+    def D(self, value) -> None:
+        self._D = self._checked_feedthrough(value)
+
+    def _checked_feedthrough(self, D) -> np.ndarray:
+        if D is None:
+            return np.zeros((self.noutputs, self.ninputs))
+        if np.shape(D) != (self.noutputs, self.ninputs):
+            raise ControlDimension(f"D must have shape (n_a, n_r) = {(self.noutputs, self.ninputs)}, "
+                                   f"got {np.shape(D)}")
+        return as_dense("D", D, self.noutputs, rows=True)
+
+    def _resized_feedthrough(self, n_a: int, n_r: int) -> np.ndarray:
+        """A zero ``D`` follows new sizes of ``B`` or ``C``; a non-zero one must be reassigned first."""
+        if self._D.shape == (n_a, n_r):
+            return self._D
+        if np.any(self._D):
+            raise ControlDimension(f"the new B or C needs D of shape {(n_a, n_r)}, but D is a non-zero "
+                                   f"{self._D.shape}: assign sys.D first")
+        return np.zeros((n_a, n_r))
 
     # -- sizes --------------------------------------------------------------------------
     @property
@@ -256,17 +293,60 @@ class DescriptorSystem:
         return self._projected
 
     def to_statespace(self, max_states: int = 3000):
-        """Dense projected model as a ``control.StateSpace`` ``(TᵀAT, TᵀB, CT, 0)``.
+        """Dense projected model as a ``control.StateSpace`` ``(TᵀAT, TᵀB, CT, D)``.
 
         The basis is stored as ``sys.basis`` on the returned object (``z = T x̂``, ``x̂ = TᵀM z``);
         see :meth:`projected`.
+
+        Example
+        -------
+        >>> import control
+        >>> ss = control.rss(4, 2, 1, strictly_proper=False)
+        >>> back = DescriptorSystem.from_statespace(ss).to_statespace()
+        >>> bool(abs(control.evalfr(back, 1j) - control.evalfr(ss, 1j)).max() < 1e-10)
+        True
         """
         import control
 
         p = self.projected(max_states)
-        ss = control.StateSpace(p.A, p.B, p.C, np.zeros((self.noutputs, self.ninputs)))
+        ss = control.StateSpace(p.A, p.B, p.C, self.D)
         ss.basis = p.T
         return ss
+
+    @classmethod
+    def from_statespace(cls, ss, **options) -> DescriptorSystem:
+        """The plain ODE (``M = I``, no pressure) of a continuous-time python-control ``StateSpace``.
+
+        ``options`` are those of the constructor (``backend``, ``memory_budget``, ``search_shifts``).
+
+        Example
+        -------
+        >>> import control
+        >>> sys = DescriptorSystem.from_statespace(control.ss([[1.0]], [[1.0]], [[1.0]], [[0.5]]))
+        >>> sys.nstates, sys.D.tolist()
+        (1, [[0.5]])
+        """
+        missing = [name for name in ("A", "B", "C", "D") if not hasattr(ss, name)]
+        if missing:
+            raise ControlArgument(f"ss must be a python-control StateSpace, got {type(ss).__name__} "
+                                  f"without {missing}")
+        if getattr(ss, "dt", 0) not in (0, None):
+            raise ControlArgument(f"ss must be a continuous-time system (dt = 0), got dt = {ss.dt}")
+        return cls.from_arrays(ss.A, ss.B, ss.C, ss.D, **options)
+
+    @classmethod
+    def from_arrays(cls, A, B, C, D=None, *, M=None, **options) -> DescriptorSystem:
+        """The ODE ``M x' = A x + B u``, ``y = C x + D u`` from plain (dense or sparse) arrays; ``M = I`` by default.
+
+        Example
+        -------
+        >>> sys = DescriptorSystem.from_arrays([[0.5, 1.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 0.0]])
+        >>> sys.n_p, sys.nstates
+        (0, 2)
+        """
+        A = as_sparse("A", A)
+        M = sp.identity(A.shape[0], format="csr") if M is None else M
+        return cls(M, A, np.zeros((A.shape[0], 0)), B, C, D=D, **options)
 
     def nullspace_basis(self) -> np.ndarray:
         """Dense M-orthonormal basis ``T`` of ``ker Gᵀ`` (cached; small systems only)."""

@@ -100,3 +100,10 @@ class LQRResult(tuple):
         obj = super().__new__(cls, (K, S, E))
         obj.K, obj.S, obj.E, obj.history = K, S, E, history
         return obj
+
+    def __repr__(self) -> str:
+        h = self.history
+        factor = "None" if self.S is None else f"rank {self.S.rank}"
+        rightmost = f", max Re(E) {self.E.real.max():.3g}" if np.size(self.E) else ""
+        return (f"LQRResult(K {self.K.shape}, S {factor}, E {np.size(self.E)} eigenvalues{rightmost}; "
+                f"method {h.method!r}, converged {h.converged}, certified residual {h.certified_residual:.2e})")

@@ -122,6 +122,10 @@ class VonKarmanModel:
         return {"level": self.level, "n_v": self.sys.n_v, "n_p": self.sys.n_p,
                 "paper_n_v": paper[0], "paper_n_p": paper[1]}
 
+    def __repr__(self) -> str:
+        return (f"VonKarmanModel(level={self.level}, Re={self.Re:g}, n_v={self.sys.n_v}, n_p={self.sys.n_p}, "
+                f"n_r={self.sys.ninputs}, n_a={self.sys.noutputs})")
+
     def summary(self) -> str:
         """One line describing the model."""
         s = self.sizes()
@@ -212,6 +216,7 @@ def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memo
     B = -sys.project_dual(A @ V_div)
     sys.B = B
     feedthrough = C @ (lifting - V_div)
+    sys.D = feedthrough
     timings["linearisation"] = time.perf_counter() - t0
     model = VonKarmanModel(sys=sys, level=level, Re=float(Re), geometry=geom, fe=fe, free=free,
                            dirichlet=dirichlet, steady=steady, feed=feed, lifting=lifting,
