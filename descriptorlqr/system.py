@@ -160,6 +160,29 @@ class DescriptorSystem:
         other.operator = other._make_operator(backend, self.operator.memory_budget)
         return other
 
+    def with_io(self, B=None, C=None) -> DescriptorSystem:
+        """The same dynamics with other inputs ``B`` and/or outputs ``C`` (and a zero ``D``).
+
+        The copy shares this system's operator, so cached factorisations serve both; a dense
+        projected model, if made, keeps its basis.
+
+        Example
+        -------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(10, seed=0)
+        >>> other = sys.with_io(C=sys.C[:1])
+        >>> other.noutputs, other.operator is sys.operator
+        (1, True)
+        """
+        other = copy.copy(self)
+        other._B = self._B if B is None else as_dense("B", B, self.n_v, rows=True)
+        other._C = self._C if C is None else as_dense("C", C, self.n_v, rows=False)
+        other._D = np.zeros((other.noutputs, other.ninputs))
+        if self._projected is not None:
+            T = self._projected.T
+            other._projected = ProjectedModel(self._projected.A, T.T @ other._B, other._C @ T, T)
+        return other
+
     # -- inputs and outputs ---------------------------------------------------------------
     @property
     def B(self) -> np.ndarray:
@@ -371,9 +394,9 @@ class DescriptorSystem:
                                 check_rank=False, search_shifts=self.search_shifts)
 
     # -- control (thin wrappers) ---------------------------------------------------------
-    def lqr(self, lam: float = 1.0, **kwargs):
-        """Riccati feedback; see :func:`descriptorlqr.lqr`."""
-        return lqr(self, lam=lam, **kwargs)
+    def lqr(self, Q=None, R=None, **kwargs):
+        """Riccati feedback; see :func:`descriptorlqr.lqr` (``sys.lqr(lam=2)`` is the paper's weight)."""
+        return lqr(self, Q, R, **kwargs)
 
     def lqe(self, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
         """Observer (Kalman) gain; see :func:`descriptorlqr.lqe`."""
@@ -383,9 +406,9 @@ class DescriptorSystem:
         """LQG compensator (K and L); see :func:`descriptorlqr.compensator.lqg`."""
         return lqg(self, lam=lam, **kwargs)
 
-    def care(self, lam: float = 1.0, **kwargs):
+    def care(self, Q=None, R=None, **kwargs):
         """Solve the projected GARE; see :func:`descriptorlqr.care`."""
-        return care(self, lam=lam, **kwargs)
+        return care(self, Q, R, **kwargs)
 
     def lyap(self, W: np.ndarray, **kwargs):
         """Projected Lyapunov equation; see :func:`descriptorlqr.lyap`."""

@@ -11,13 +11,14 @@ import numbers
 
 import numpy as np
 
-from ..errors import ControlArgument
+from ..errors import ControlArgument, ConvergenceError
 from ..linalg.threads import openblas_single_thread
 from ..validation import checked_arguments, feedback_matrix, positive
 from .dense import dense_riccati
 from .newton import newton_adi
 from .radi import radi_lqr
 from .results import LQRResult
+from .weights import Weights, weights
 
 __all__ = ["lqr", "care", "METHODS", "DENSE_LQR_MAX_STATES", "choose_method"]
 
@@ -69,16 +70,28 @@ def _shifts(method: str, shifts):
 
 
 @checked_arguments
-def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "auto", tol: float = 1e-10,
-        maxiter: int | None = None, shifts="penzl", backend: str | None = None, verbose: bool = False,
-        on_failure: str = "raise", factor: bool = True, search_shifts=(), **options) -> LQRResult:
+def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray | None = None,
+        method: str = "auto", tol: float = 1e-10, maxiter: int | None = None, shifts="penzl",
+        backend: str | None = None, verbose: bool = False, on_failure: str = "raise", factor: bool = True,
+        search_shifts=(), **options) -> LQRResult:
     """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
+
+    The cost is ``½∫ yᵀ Q y + uᵀ R u dt``, by default the paper's ``½∫ λ‖y‖² + ‖u‖² dt``.
 
     Parameters
     ----------
     sys : DescriptorSystem
-    lam : float
-        Output weight ``λ > 0`` of the cost ``½∫ λ‖y‖² + ‖u‖² dt``.
+    Q : float or ndarray, optional
+        Output weight: an SPD ``n_a × n_a`` matrix (``yᵀ Q y``), or a factor ``F`` of a state
+        weight (``n_v × k``, ``k < n_v``: ``zᵀ F Fᵀ z``), or a number ``q`` (``q I`` on the
+        outputs, the same as ``lam=q``).  Either form keeps the equation's right-hand side low
+        rank (:mod:`descriptorlqr.equations.weights`).  Default ``λ I``.
+    R : ndarray, optional
+        SPD ``n_r × n_r`` input weight (default ``I``).
+    lam : float, optional
+        Output weight ``λ > 0`` of the paper's cost (default 1; not together with ``Q``).
+    N : None
+        A cross term is not supported (a clear error says why).
     K0 : ndarray, optional
         Initial stabilising feedback for Newton–ADI (default: computed from the Bernoulli
         equation when the open loop is unstable, see the history's ``K0_source``).
@@ -146,7 +159,7 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
     >>> res.history.method, bool(E.real.max() < 0), res.history.certified_residual < 1e-10
     ('dense', True, True)
     """
-    lam = positive("lam", lam)
+    weight = weights(sys, Q, R, lam, N)
     tol = positive("tol", tol, below_one=True)
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
@@ -159,8 +172,8 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
     unknown = set(options) - set().union(*METHOD_OPTIONS.values())
     if unknown:
         known = sorted(set().union(*METHOD_OPTIONS.values()))
-        raise ControlArgument(f"lqr(): unknown option(s) {sorted(unknown)}; besides its arguments (sys, lam, K0, "
-                              f"method, tol, maxiter, shifts, backend, verbose, on_failure, factor, search_shifts) "
+        raise ControlArgument(f"lqr(): unknown option(s) {sorted(unknown)}; besides its arguments (sys, Q, R, lam, N, "
+                              f"K0, method, tol, maxiter, shifts, backend, verbose, on_failure, factor, search_shifts) "
                               f"it takes the method options {known}")
     foreign = set(options) - METHOD_OPTIONS[name]
     if foreign:
@@ -175,25 +188,44 @@ def lqr(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, method: str = "a
         raise ControlArgument(f"search_shifts must be complex numbers, got {search_shifts!r}") from None
     if not all(np.isfinite(s) for s in search_shifts):
         raise ControlArgument(f"search_shifts must be finite, got {search_shifts}")
+    if name == "dense":
+        if maxiter is not None:
+            raise ControlArgument("method='dense' takes no maxiter")
+        if search_shifts and method == "dense":
+            raise ControlArgument("method='dense' computes every eigenvalue: it takes no search_shifts")
     if backend is not None:
         sys = sys.with_backend(backend)  # a new operator: the caller's system keeps its own
-    with openblas_single_thread():
-        if name == "dense":
-            if maxiter is not None:
-                raise ControlArgument("method='dense' takes no maxiter")
-            if search_shifts and method == "dense":
-                raise ControlArgument("method='dense' computes every eigenvalue: it takes no search_shifts")
-            res = dense_riccati(sys, lam, tol=tol, on_failure=on_failure)
-            return res if factor else LQRResult(res.K, None, res.E, res.history)
-        common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
-                      on_failure=on_failure, factor=factor, search_shifts=search_shifts)
-        if name == "radi":
-            return radi_lqr(sys, lam, **common, **options)
-        return newton_adi(sys, lam, K0=K0, **common, **options)
+    problem = weight.system(sys)  # the same operator, outputs and inputs carrying Q and R
+    try:
+        with openblas_single_thread():
+            if name == "dense":
+                res = dense_riccati(problem, weight.lam, tol=tol, on_failure=on_failure)
+                res = res if factor else LQRResult(res.K, None, res.E, res.history)
+            else:
+                common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
+                              on_failure=on_failure, factor=factor, search_shifts=search_shifts)
+                if name == "radi":
+                    res = radi_lqr(problem, weight.lam, **common, **options)
+                else:
+                    K0 = None if K0 is None else weight.scaled_feedback(K0)
+                    res = newton_adi(problem, weight.lam, K0=K0, **common, **options)
+    except ConvergenceError as exc:
+        if exc.result is not None:
+            exc.result = _unscaled(exc.result, weight)
+        raise
+    return _unscaled(res, weight)
+
+
+def _unscaled(res: LQRResult, weight: Weights) -> LQRResult:
+    """The result for the original inputs, with the weights in the history."""
+    res.history.weights = weight.describe()
+    if weight.input_factor is None:
+        return res
+    return LQRResult(weight.feedback(res.K), res.S, res.E, res.history)
 
 
 @checked_arguments
-def care(sys, lam: float = 1.0, **kwargs):
+def care(sys, Q=None, R=None, **kwargs):
     """Solve the projected GARE; returns ``(S, E, K)`` like ``control.care``'s ``(X, L, G)``.
 
     Arguments as in :func:`lqr`.
@@ -203,5 +235,5 @@ def care(sys, lam: float = 1.0, **kwargs):
     >>> from descriptorlqr.synthetic import random_ode
     >>> S, E, K = care(random_ode(20, unstable=[0.5], seed=0), lam=1.0)
     """
-    K, S, E = lqr(sys, lam, **kwargs)
+    K, S, E = lqr(sys, Q, R, **kwargs)
     return S, E, K

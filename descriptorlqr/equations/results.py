@@ -51,6 +51,9 @@ class LQRHistory:
         The iteration met its stopping rule **and** the certificate meets the tolerance.
     shift_memory : dict
         Bytes of one real factorisation, the cache budget and the number of shifts chosen to fit it.
+    weights : dict
+        The form of ``Q`` (``'lam'``, ``'output'``, ``'state factor'``), ``lam`` as solved, and
+        ``R`` (``'identity'`` or ``'matrix'``); see :mod:`descriptorlqr.equations.weights`.
     """
 
     method: str = ""
@@ -65,6 +68,7 @@ class LQRHistory:
     solver: dict = field(default_factory=dict)
     converged: bool = False
     shift_memory: dict = field(default_factory=dict)
+    weights: dict = field(default_factory=dict)
 
     @property
     def residuals(self) -> list[float]:
