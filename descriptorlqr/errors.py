@@ -1,10 +1,21 @@
-"""Exception classes.  Where python-control has a class with the same meaning, ours subclass it."""
+"""Exception classes.
+
+``ControlArgument`` and ``ControlDimension`` have the meaning and the base classes (``TypeError``,
+``ValueError``) of python-control's classes of the same names, but are not subclasses of them:
+importing python-control takes seconds, and only the dense methods need it.
+"""
 
 from __future__ import annotations
 
-from control.exception import ControlArgument, ControlDimension
-
 __all__ = ["ControlArgument", "ControlDimension", "ConvergenceError", "ShiftError", "SolverError", "StabilityError"]
+
+
+class ControlArgument(TypeError):
+    """An argument is invalid; the message names it (as python-control's ``ControlArgument``)."""
+
+
+class ControlDimension(ValueError):
+    """Matrix dimensions do not fit; the message names the matrix (as python-control's ``ControlDimension``)."""
 
 
 class SolverError(RuntimeError):

@@ -146,7 +146,7 @@ def checked_arguments(func):
     >>> solve(None, tolerance=1e-8)
     Traceback (most recent call last):
     ...
-    control.exception.ControlArgument: solve(): got an unexpected keyword argument 'tolerance' (it takes sys, tol)
+    descriptorlqr.errors.ControlArgument: solve(): got an unexpected keyword argument 'tolerance' (it takes sys, tol)
     """
     signature = inspect.signature(func)
 

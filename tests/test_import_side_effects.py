@@ -31,6 +31,14 @@ def test_importing_the_package_and_its_plotting_keeps_the_users_matplotlib_backe
     assert _run(code, MPLBACKEND="svg")["backend"] == "svg"
 
 
+def test_the_import_loads_no_python_control_matplotlib_or_gmsh():
+    """They cost seconds and only the dense methods, the plots and the mesh generator need them
+    (``benchmarks/import_time.py`` measures the import)."""
+    code = ("import json, sys, descriptorlqr\n"
+            "print(json.dumps({m: m in sys.modules for m in ('control', 'matplotlib', 'gmsh')}))")
+    assert _run(code) == {"control": False, "matplotlib": False, "gmsh": False}
+
+
 def test_solves_leave_the_openmp_environment_alone():
     """No ``OMP_WAIT_POLICY`` (or any OpenMP variable) is written to ``os.environ``, by the import
     or by a PARDISO solve."""
