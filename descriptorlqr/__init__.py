@@ -7,6 +7,7 @@ Public API (python-control style)::
     K, S, E = model.sys.lqr(lam=2)
 """
 
+from ._version import __version__ as __version__
 from .compensator import LQGCompensator, ReducedCompensator, lqg, reduce_lqg
 from .equations.api import care, lqr
 from .equations.bernoulli import bernoulli, stabilize
@@ -15,11 +16,9 @@ from .equations.filter import lqe
 from .equations.lyapunov import lyap
 from .errors import ControlArgument, ControlDimension, ConvergenceError, ShiftError, SolverError, StabilityError
 from .flows.model import VonKarmanModel, von_karman
-from .io import load_feedback, load_mtx, load_npz, save_feedback, save_mtx, save_npz
+from .io import load_feedback, load_mtx, load_npz, load_result, save_feedback, save_mtx, save_npz, save_result
 from .spectrum import finite_eigs, unstable_eigenpairs
 from .system import DescriptorSystem
-
-__version__ = "0.1.0"
 
 __all__ = [
     "bernoulli",
@@ -46,9 +45,11 @@ __all__ = [
     "load_feedback",
     "load_mtx",
     "load_npz",
+    "load_result",
     "save_feedback",
     "save_mtx",
     "save_npz",
+    "save_result",
     "unstable_eigenpairs",
     "von_karman",
 ]

@@ -49,7 +49,7 @@ def _writable(path: Path) -> Path:
 
 
 def cmd_lqr(args) -> int:
-    from .io import save_feedback
+    from .io import save_feedback, save_result
 
     output = _writable(args.output)
     model = _model(args)
@@ -63,7 +63,10 @@ def cmd_lqr(args) -> int:
           f"max Re(closed-loop eigenvalue) {res.E.real.max():.4f} ({hist.closed_loop['method']}); "
           f"{time.perf_counter() - t0:.2f} s")
     print("time per phase: " + ", ".join(f"{k} {v:.2f} s" for k, v in hist.timings.items()))
-    path = save_feedback(res.K, output)
+    if output.suffix == ".npz":  # the whole result, with what it was computed for
+        path = save_result(res, output, level=args.level, Re=args.re, tol=args.tol)
+    else:
+        path = save_feedback(res.K, output)
     print(f"wrote K ({res.K.shape[0]} x {res.K.shape[1]}) to {path}")
     return 0 if hist.converged else 1
 
@@ -77,10 +80,19 @@ def cmd_demo(args) -> int:
 def cmd_simulate(args) -> int:
     from .closed_loop import decay_rate, shedding_frequency
     from .flows.simulate import convective_step_limit, initial_perturbation, simulate
-    from .io import load_feedback
+    from .io import load_feedback, load_result
     from .plotting import plot_outputs, save
 
-    K = load_feedback(args.K) if args.K else None
+    K, computed_for = None, {}
+    if args.K and Path(args.K).suffix == ".npz":
+        saved = load_result(args.K)
+        K, computed_for = saved.K, saved.metadata
+    elif args.K:
+        K = load_feedback(args.K)
+    for key, here in (("level", args.level), ("Re", args.re)):
+        if key in computed_for and computed_for[key] != here:
+            print(f"warning: K in {args.K} was computed for {key} {computed_for[key]:g}, this run has {key} "
+                  f"{here:g}", file=sys.stderr)
     model = _model(args)
     if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
         raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
@@ -127,16 +139,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=0.0, help="measurement noise std for the LQG runs (default 0)")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("simulate", help="one nonlinear closed-loop run from a saved K (Matrix Market)")
+    p = sub.add_parser("simulate", help="one nonlinear closed-loop run from a saved K (.npz result or .mtx)")
     common(p, out="out/simulate")
-    p.add_argument("--K", default=None, help="feedback K.mtx (default: no feedback)")
+    p.add_argument("--K", default=None, help="feedback: a result K.npz of `lqr` (its level and Re are checked) or a "
+                   "Matrix Market K.mtx (default: no feedback)")
     p.add_argument("--T", type=float, default=40.0, help="simulated time (default 40)")
     p.add_argument("--dt", type=float, default=0.01, help="time step (default 0.01)")
     p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
     p.add_argument("--checkpoint", action="store_true", help="write/resume out/.../checkpoint.npz")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("lqr", help="compute the Riccati feedback K and write it as Matrix Market")
+    p = sub.add_parser("lqr", help="compute the Riccati feedback K and write it (.npz result or .mtx)")
     common(p)
     p.add_argument("--lam", type=float, default=1.0, help="output weight lambda (default 1)")
     p.add_argument("--method", default="auto", choices=["auto", "newton-adi", "radi", "dense"],
@@ -146,7 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Newton-ADI: inexact forcing rule with line search, or exact ADI (default quadratic)")
     p.add_argument("--shifts", default="penzl", choices=["penzl", "projection", "hamiltonian"],
                    help="ADI shift strategy (default penzl)")
-    p.add_argument("-o", "--output", default="out/K.mtx", help="Matrix Market file for K (default out/K.mtx)")
+    p.add_argument("-o", "--output", default="out/K.npz",
+                   help="result file: .npz keeps K, the factor, the history and level/Re/λ (default out/K.npz); "
+                        ".mtx writes K alone as Matrix Market")
     p.set_defaults(func=cmd_lqr)
 
     p = sub.add_parser("eigs", help="finite eigenvalues of the linearised flow near a shift")

@@ -8,14 +8,20 @@ from .flows.simulate import SimulationResult, initial_perturbation, simulate
 
 __all__ = ["run_closed_loop_experiment", "shedding_frequency", "decay_rate"]
 
+#: Fewest samples in the window from which :func:`shedding_frequency` reads a frequency.
+MIN_FREQUENCY_SAMPLES = 4
+
 
 def shedding_frequency(result: SimulationResult, probe: int = 3, window: float = 0.5) -> float:
     """Angular frequency of the output oscillation over the last ``window`` fraction of the run.
 
-    Estimated from the FFT peak of ``y_probe(t)`` refined by parabolic interpolation.
+    Estimated from the FFT peak of ``y_probe(t)`` refined by parabolic interpolation; NaN when the
+    window holds fewer than :data:`MIN_FREQUENCY_SAMPLES` samples (a run too short to tell).
     """
     t, y = result.t, result.y[:, probe]
     sel = t >= t[0] + (1 - window) * (t[-1] - t[0])
+    if sel.sum() < MIN_FREQUENCY_SAMPLES:
+        return float("nan")
     t, y = t[sel], y[sel] - y[sel].mean()
     dt = t[1] - t[0]
     n = 8 * len(y)

@@ -1,4 +1,4 @@
-"""Matrix Market and ``.npz`` storage of descriptor systems and feedbacks.
+"""Matrix Market and ``.npz`` storage of descriptor systems, feedbacks and LQR results.
 
 The Matrix Market layout is that of the paper's NAVIER matrices and M-M.E.S.S.:
 ``prefix + 'M.mtx'``, ``'A.mtx'``, ``'G.mtx'``, ``'B.mtx'``, ``'C.mtx'`` (and ``'K.mtx'``
@@ -7,7 +7,9 @@ for a feedback).  ``B`` may be stored dense (``n_v x n_r``) or sparse, ``C`` as 
 
 from __future__ import annotations
 
+import dataclasses
 import io
+import json
 import os
 import zipfile
 from pathlib import Path
@@ -16,10 +18,19 @@ import numpy as np
 import scipy.io
 import scipy.sparse as sp
 
+from ._version import __version__
+from .equations.results import LQRHistory, LQRResult
 from .errors import ControlArgument
+from .linalg.lowrank import LowRankFactor
 from .system import DescriptorSystem
 
-__all__ = ["save_mtx", "load_mtx", "save_npz", "load_npz", "save_feedback", "load_feedback"]
+__all__ = ["save_mtx", "load_mtx", "save_npz", "load_npz", "save_feedback", "load_feedback", "save_result",
+           "load_result"]
+
+#: Written into every result file; :func:`load_result` refuses other formats.
+RESULT_FORMAT = "descriptorlqr LQR result 1"
+#: History fields stored as arrays (complex), not in the JSON metadata.
+_HISTORY_ARRAYS = ("open_loop_unstable", "shifts")
 
 _NAMES = ("M", "A", "G", "B", "C")
 
@@ -195,3 +206,69 @@ def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
         except (TypeError, ValueError) as exc:
             raise ControlArgument(f"{path}: the arrays of {n} do not form a sparse matrix: {exc}") from None
     return DescriptorSystem(*mats, arrays["B"], arrays["C"], D=D, **kwargs)
+
+
+def _plain(value):
+    """JSON form of the numpy scalars and arrays in a history (floats stay exact: JSON keeps 17 digits)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"cannot store {type(value).__name__} in a result file")
+
+
+def save_result(res: LQRResult, path: str | os.PathLike, **metadata) -> Path:
+    """Store an LQR result in one ``.npz``: ``K``, the factor when kept, ``E``, the history, and what it is.
+
+    ``metadata`` (JSON-able: say ``level``, ``Re`` of a flow model) is stored beside the method, the
+    weights, the tolerance met, the certified residual and the package version; the command line's
+    ``simulate --K`` compares ``level`` and ``Re`` with its own.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> res = random_ode(10, unstable=[0.3], seed=0).lqr(lam=2.0)
+    >>> back = load_result(save_result(res, tempfile.mkdtemp() + "/K.npz", note="example"))
+    >>> bool((back.K == res.K).all()), back.metadata["weights"]["lam"], back.metadata["note"]
+    (True, 2.0, 'example')
+    """
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ControlArgument(f"path must end in .npz, got {path}")
+    h = res.history
+    fields = {f.name: getattr(h, f.name) for f in dataclasses.fields(h) if f.name not in _HISTORY_ARRAYS}
+    about = {"format": RESULT_FORMAT, "version": __version__, "method": h.method, "converged": h.converged,
+             "certified_residual": h.certified_residual, "weights": h.weights, **metadata}
+    arrays = {"K": res.K, "E": np.asarray(res.E), "metadata": np.array(json.dumps(about, default=_plain)),
+              "history": np.array(json.dumps(fields, default=_plain))}
+    arrays.update({f"history_{name}": np.asarray(getattr(h, name)) for name in _HISTORY_ARRAYS})
+    if res.S is not None:
+        arrays["Z"] = res.S.Z
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+def load_result(path: str | os.PathLike) -> LQRResult:
+    """Read a result written by :func:`save_result`; the metadata are in ``.metadata``."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"result file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ControlArgument(f"{path} is not a readable .npz file (truncated or corrupt?): {exc}") from None
+    try:
+        about = json.loads(str(data["metadata"]))
+        fields = json.loads(str(data["history"]))
+    except (KeyError, ValueError):
+        raise ControlArgument(f"{path} is not a result file written by save_result") from None
+    if about.get("format") != RESULT_FORMAT:
+        raise ControlArgument(f"{path} holds {about.get('format')!r}, not {RESULT_FORMAT!r}")
+    history = LQRHistory(**fields, **{name: data[f"history_{name}"] for name in _HISTORY_ARRAYS})
+    S = LowRankFactor(data["Z"]) if "Z" in data else None
+    res = LQRResult(data["K"], S, data["E"], history)
+    res.metadata = about
+    return res

@@ -1,0 +1,42 @@
+"""An LQR result file gives back exactly what was stored, and says what it was computed for."""
+
+import json
+
+import numpy as np
+import pytest
+
+import descriptorlqr as dl
+from descriptorlqr.synthetic import random_index2
+
+
+def _text(value) -> str:
+    return json.dumps(value, default=lambda v: v.item() if isinstance(v, np.generic) else v.tolist(), sort_keys=True)
+
+
+@pytest.mark.parametrize("factor", [True, False])
+def test_a_result_file_loads_back_exactly(tmp_path, factor):
+    sys = random_index2(60, 10, unstable=[0.3, 0.1 + 2j], seed=3)
+    res = sys.lqr(np.diag([1.0, 2.0, 3.0]), method="radi", factor=factor)
+    back = dl.load_result(dl.save_result(res, tmp_path / "r.npz", level=None, note="synthetic"))
+    np.testing.assert_array_equal(back.K, res.K)
+    np.testing.assert_array_equal(back.E, res.E)
+    if factor:
+        np.testing.assert_array_equal(back.S.Z, res.S.Z)
+    else:
+        assert back.S is None
+    for name in ("steps", "certificate", "closed_loop", "timings", "weights", "solver", "shift_memory"):
+        # as JSON text: equal floats print equal, and NaN (RADI's K change) equals NaN
+        assert _text(getattr(back.history, name)) == _text(getattr(res.history, name)), name
+    np.testing.assert_array_equal(back.history.shifts, res.history.shifts)
+    np.testing.assert_array_equal(back.history.open_loop_unstable, res.history.open_loop_unstable)
+    assert back.history.certified_residual == res.history.certified_residual
+    assert back.metadata["weights"] == {"Q": "output", "lam": 1.0, "R": "identity"}
+    assert back.metadata["note"] == "synthetic" and back.metadata["version"] == dl.__version__
+
+
+def test_other_files_are_refused_by_name(tmp_path):
+    np.savez(tmp_path / "other.npz", K=np.zeros((2, 3)))
+    with pytest.raises(dl.ControlArgument, match="not a result file"):
+        dl.load_result(tmp_path / "other.npz")
+    with pytest.raises(dl.ControlArgument, match="must end in .npz"):
+        dl.save_result(random_index2(30, 5, seed=0).lqr(), tmp_path / "K.mtx")
