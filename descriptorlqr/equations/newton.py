@@ -198,14 +198,14 @@ class NewtonKleinman:
         lyap_res = SymmetricFactor(adi.W, np.ones(adi.W.shape[1]), mass_solve(adi.W))
         dK_sq = SymmetricFactor(dK.T, np.ones(dK.shape[0]), mass_solve(dK.T))
         full = SymmetricFactor.combine([(1.0, lyap_res), (-1.0, dK_sq)]).compressed()
-        xi, candidate = 1.0, full
-        if self.policy.line_search and cur.residual is not None and full.norm() / self.normC >= self.tol:
+        xi, candidate, full_res = 1.0, full, full.norm() / self.normC
+        if self.policy.line_search and cur.residual is not None and full_res >= self.tol:
             xi, _, _ = line_search_step(cur.residual, lyap_res, dK_sq)
             if xi != 1.0:
                 candidate = SymmetricFactor.combine([(1.0 - xi, cur.residual), (xi, lyap_res),
                                                      (-xi**2, dK_sq)]).compressed()
         attempt.step_length, attempt.candidate, attempt.dK, attempt.full_step = xi, candidate, dK, full
-        attempt.res = candidate.norm() / self.normC
+        attempt.res = full_res if candidate is full else candidate.norm() / self.normC
         attempt.acceptable = not adi.stalled and xi >= MIN_STEP and (
             cur.residual is None or attempt.res <= (1.0 - ARMIJO * xi) * cur.res)
         return attempt

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import ControlArgument, ControlDimension
-from ..validation import positive
+from ..validation import as_dense, positive
 
 __all__ = ["Weights", "weights", "spd_factor"]
 
@@ -82,14 +82,9 @@ class Weights:
 
 def spd_factor(name: str, W, n: int) -> np.ndarray:
     """Lower Cholesky factor of the symmetric positive definite ``n × n`` weight ``W``."""
-    try:
-        W = np.array(W, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ControlArgument(f"{name} could not be converted to a real array: {exc}") from None
-    if W.shape != (n, n):
-        raise ControlDimension(f"{name} must be a {n} x {n} matrix, got shape {W.shape}")
-    if not np.all(np.isfinite(W)):
-        raise ControlArgument(f"{name} has non-finite entries")
+    if np.shape(W) != (n, n):
+        raise ControlDimension(f"{name} must be a {n} x {n} matrix, got shape {np.shape(W)}")
+    W = as_dense(name, W, n, rows=True)
     scale = np.abs(W).max()
     if np.abs(W - W.T).max() > SYMMETRY_TOL * max(scale, np.finfo(float).tiny):
         raise ControlArgument(f"{name} must be symmetric")
@@ -127,12 +122,7 @@ def weights(sys, Q=None, R=None, lam=None, N=None) -> Weights:
     if shape == (sys.noutputs, sys.noutputs):
         return Weights("output", 1.0, spd_factor("Q", Q, sys.noutputs).T, input_factor)
     if len(shape) == 2 and shape[0] == sys.n_v and 0 < shape[1] < sys.n_v:
-        try:
-            F = np.array(Q, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ControlArgument(f"Q could not be converted to a real array: {exc}") from None
-        if not np.all(np.isfinite(F)):
-            raise ControlArgument("Q has non-finite entries")
+        F = as_dense("Q", Q, sys.n_v, rows=True)
         return Weights("state factor", 1.0, np.ascontiguousarray(F.T), input_factor)
     raise ControlDimension(f"Q must be an output weight ({sys.noutputs} x {sys.noutputs}) or a factor of a state "
                            f"weight ({sys.n_v} rows, fewer than {sys.n_v} columns), got shape {shape}")
