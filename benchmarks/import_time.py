@@ -22,6 +22,8 @@ from lqr_levels import provenance  # noqa: E402
 STATEMENTS = {
     "numpy + scipy.sparse (floor)": "import numpy, scipy.sparse",
     "descriptorlqr": "import descriptorlqr",
+    "the solvers: from descriptorlqr import lqr": "from descriptorlqr import lqr",
+    "the flow model: from descriptorlqr import von_karman": "from descriptorlqr import von_karman",
     "descriptorlqr + control": "import descriptorlqr, control",
 }
 
@@ -42,7 +44,7 @@ def main(argv=None) -> int:
     for name, statement in STATEMENTS.items():
         runs = [seconds(statement) for _ in range(args.repeats)]
         rows[name] = {"median": statistics.median(runs), "runs": runs}
-        print(f"{name:32s} median {rows[name]['median']:.2f} s  runs {[round(r, 2) for r in runs]}", flush=True)
+        print(f"{name:52s} median {rows[name]['median']:.2f} s  runs {[round(r, 2) for r in runs]}", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows, **provenance()}, indent=2))

@@ -5,51 +5,66 @@ Public API (python-control style)::
     from descriptorlqr import von_karman
     model = von_karman(level=1, Re=300)
     K, S, E = model.sys.lqr(lam=2)
+
+The public names are loaded on first use (PEP 562 module ``__getattr__``): ``import descriptorlqr``
+costs a few milliseconds, ``descriptorlqr.lqr`` loads the solvers (NumPy and SciPy), and
+``descriptorlqr.von_karman`` the flow front end (scikit-fem; gmsh when a mesh is generated).
 """
 
-from ._version import __version__ as __version__
-from .compensator import LQGCompensator, ReducedCompensator, lqg, reduce_lqg
-from .equations.api import care, lqr
-from .equations.bernoulli import bernoulli, stabilize
-from .equations.dense import lqr_dense, verify
-from .equations.filter import lqe
-from .equations.lyapunov import lyap
-from .errors import ControlArgument, ControlDimension, ConvergenceError, ShiftError, SolverError, StabilityError
-from .flows.model import VonKarmanModel, von_karman
-from .io import load_feedback, load_mtx, load_npz, load_result, save_feedback, save_mtx, save_npz, save_result
-from .spectrum import finite_eigs, unstable_eigenpairs
-from .system import DescriptorSystem
+import importlib
+import logging
 
-__all__ = [
-    "bernoulli",
-    "care",
-    "LQGCompensator",
-    "ReducedCompensator",
-    "lqg",
-    "reduce_lqg",
-    "lqe",
-    "lqr",
-    "lqr_dense",
-    "lyap",
-    "stabilize",
-    "verify",
-    "ControlArgument",
-    "ControlDimension",
-    "ConvergenceError",
-    "DescriptorSystem",
-    "ShiftError",
-    "SolverError",
-    "StabilityError",
-    "VonKarmanModel",
-    "finite_eigs",
-    "load_feedback",
-    "load_mtx",
-    "load_npz",
-    "load_result",
-    "save_feedback",
-    "save_mtx",
-    "save_npz",
-    "save_result",
-    "unstable_eigenpairs",
-    "von_karman",
-]
+from ._version import __version__ as __version__
+
+# a library adds no handler of its own: its INFO lines reach the application's logging set-up, and
+# without one nothing reaches logging's last-resort handler (warnings for the user go through ``warnings``)
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+_HOME = {
+    "LQGCompensator": "compensator",
+    "ReducedCompensator": "compensator",
+    "lqg": "compensator",
+    "reduce_lqg": "compensator",
+    "care": "equations.api",
+    "lqr": "equations.api",
+    "bernoulli": "equations.bernoulli",
+    "stabilize": "equations.bernoulli",
+    "lqr_dense": "equations.dense",
+    "verify": "equations.dense",
+    "lqe": "equations.filter",
+    "lyap": "equations.lyapunov",
+    "ControlArgument": "errors",
+    "ControlDimension": "errors",
+    "ConvergenceError": "errors",
+    "ShiftError": "errors",
+    "SolverError": "errors",
+    "StabilityError": "errors",
+    "VonKarmanModel": "flows.model",
+    "von_karman": "flows.model",
+    "load_feedback": "io",
+    "load_mtx": "io",
+    "load_npz": "io",
+    "load_result": "io",
+    "save_feedback": "io",
+    "save_mtx": "io",
+    "save_npz": "io",
+    "save_result": "io",
+    "finite_eigs": "spectrum",
+    "unstable_eigenpairs": "spectrum",
+    "DescriptorSystem": "system",
+}
+
+__all__ = sorted(_HOME, key=str.lower)
+
+
+def __getattr__(name: str):
+    """Load a public name from the module that defines it, once."""
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOME))

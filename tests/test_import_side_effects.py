@@ -32,11 +32,28 @@ def test_importing_the_package_and_its_plotting_keeps_the_users_matplotlib_backe
 
 
 def test_the_import_loads_no_python_control_matplotlib_or_gmsh():
-    """They cost seconds and only the dense methods, the plots and the mesh generator need them
-    (``benchmarks/import_time.py`` measures the import)."""
+    """The public names load on first use; python-control, matplotlib and gmsh cost seconds and only
+    the dense methods, the plots and the mesh generator need them (``benchmarks/import_time.py``)."""
     code = ("import json, sys, descriptorlqr\n"
-            "print(json.dumps({m: m in sys.modules for m in ('control', 'matplotlib', 'gmsh')}))")
-    assert _run(code) == {"control": False, "matplotlib": False, "gmsh": False}
+            "print(json.dumps({m: m in sys.modules for m in ('control', 'matplotlib', 'gmsh', 'scipy', 'skfem')}))")
+    assert _run(code) == {"control": False, "matplotlib": False, "gmsh": False, "scipy": False, "skfem": False}
+
+
+def test_the_solvers_load_without_the_flow_front_end():
+    code = ("import json, sys\nfrom descriptorlqr import lqr, DescriptorSystem\n"
+            "print(json.dumps({m: m in sys.modules for m in ('control', 'matplotlib', 'gmsh', 'skfem')}))")
+    assert not any(_run(code).values())
+
+
+def test_every_public_name_loads_from_its_module():
+    import descriptorlqr
+
+    for name in descriptorlqr.__all__:
+        value = getattr(descriptorlqr, name)
+        assert value.__name__ == name and value.__module__.startswith("descriptorlqr.")
+    assert set(descriptorlqr.__all__) <= set(dir(descriptorlqr))
+    with pytest.raises(AttributeError, match="no attribute 'lqrr'"):
+        getattr(descriptorlqr, "lqrr")  # noqa: B009  (the attribute access is the test)
 
 
 def test_solves_leave_the_openmp_environment_alone():
