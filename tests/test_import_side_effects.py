@@ -1,7 +1,6 @@
 """Importing descriptorlqr leaves the user's process as it was; the PARDISO adapter's assumptions hold."""
 
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -87,7 +86,7 @@ def test_the_pypardiso_attributes_the_adapter_uses_are_there():
 
 
 @needs_pardiso
-def test_a_pypardiso_without_those_attributes_means_superlu(monkeypatch, caplog):
+def test_a_pypardiso_without_those_attributes_means_superlu(monkeypatch):
     import pypardiso
 
     class Renamed:  # a release whose private attributes moved
@@ -96,9 +95,8 @@ def test_a_pypardiso_without_those_attributes_means_superlu(monkeypatch, caplog)
     monkeypatch.setattr(pypardiso, "PyPardisoSolver", Renamed)
     pardiso.pardiso_entry.cache_clear()
     try:
-        with caplog.at_level(logging.WARNING):
+        with pytest.warns(RuntimeWarning, match="does not have the attributes"):
             assert pardiso.pardiso_entry() is None
-        assert "does not have the attributes" in caplog.text
     finally:
         monkeypatch.undo()
         pardiso.pardiso_entry.cache_clear()

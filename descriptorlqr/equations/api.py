@@ -72,8 +72,8 @@ def _shifts(method: str, shifts):
 @checked_arguments
 def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray | None = None,
         method: str = "auto", tol: float = 1e-10, maxiter: int | None = None, shifts="penzl",
-        backend: str | None = None, verbose: bool = False, on_failure: str = "raise", factor: bool = True,
-        search_shifts=(), **options) -> LQRResult:
+        backend: str | None = None, verbose: bool = False, progress: bool | None = None, on_failure: str = "raise",
+        factor: bool = True, search_shifts=(), **options) -> LQRResult:
     """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
 
     The cost is ``½∫ yᵀ Q y + uᵀ R u dt``, by default the paper's ``½∫ λ‖y‖² + ‖u‖² dt``.
@@ -111,7 +111,12 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
         Solve with this sparse direct solver (a copy of the system with a fresh operator;
         ``sys`` itself is not changed).
     verbose : bool
-        Print a progress line per Newton step (every 50 RADI steps); the dense method prints none.
+        Print a line per Newton step (every 50 RADI steps) instead of the progress bar; the dense
+        method prints none.  The lines go to ``logging`` (logger ``descriptorlqr``, INFO) either way.
+    progress : bool, optional
+        Progress bar of the iterative methods (residual digits gained): ``None`` (default) when
+        standard error is a terminal or in a Jupyter kernel, ``True`` always, ``False`` never
+        (:mod:`descriptorlqr.progress`).
     on_failure : {'raise', 'warn'}
         A result whose certificate misses ``tol`` raises :class:`ConvergenceError` (with the
         history and the result) or is returned with a ``RuntimeWarning``.
@@ -165,6 +170,8 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
     if not isinstance(factor, bool | np.bool_):
         raise ControlArgument(f"factor must be True or False, got {factor!r}")
+    if progress is not None and not isinstance(progress, bool | np.bool_):
+        raise ControlArgument(f"progress must be None, True or False, got {progress!r}")
     K0 = None if K0 is None else feedback_matrix(sys, K0)
     name = choose_method(sys, method, K0)
     if K0 is not None and name != "newton-adi":
@@ -173,8 +180,8 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     if unknown:
         known = sorted(set().union(*METHOD_OPTIONS.values()))
         raise ControlArgument(f"lqr(): unknown option(s) {sorted(unknown)}; besides its arguments (sys, Q, R, lam, N, "
-                              f"K0, method, tol, maxiter, shifts, backend, verbose, on_failure, factor, search_shifts) "
-                              f"it takes the method options {known}")
+                              "K0, method, tol, maxiter, shifts, backend, verbose, progress, on_failure, factor, "
+                              f"search_shifts) it takes the method options {known}")
     foreign = set(options) - METHOD_OPTIONS[name]
     if foreign:
         chosen = f" (method='auto' chose {name!r} for this system)" if method == "auto" else ""
@@ -203,7 +210,7 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
                 res = res if factor else LQRResult(res.K, None, res.E, res.history)
             else:
                 common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
-                              on_failure=on_failure, factor=factor, search_shifts=search_shifts)
+                              progress=progress, on_failure=on_failure, factor=factor, search_shifts=search_shifts)
                 if name == "radi":
                     res = radi_lqr(problem, weight.lam, **common, **options)
                 else:

@@ -1,13 +1,12 @@
-"""What the iterative drivers share: progress lines, the remaining-time estimate, checkpoints.
+"""What the iterative drivers share: the remaining-time estimate, checkpoints, the stall rule.
 
-Progress goes to the ``logging`` logger of the calling module's package (``descriptorlqr``), and
-with ``verbose`` also to standard output.  A checkpoint is an ``.npz`` written atomically (to a
-temporary file, then renamed), so that a killed run never leaves a half-written one.
+Their progress goes through :class:`descriptorlqr.progress.Progress`.  A checkpoint is an ``.npz``
+written atomically (to a temporary file, then renamed), so that a killed run never leaves a
+half-written one.
 """
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,15 +14,7 @@ import numpy as np
 
 from ..errors import ControlArgument
 
-__all__ = ["progress", "remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard"]
-
-log = logging.getLogger(__name__)
-
-
-def progress(msg: str, verbose: bool) -> None:
-    log.info(msg)
-    if verbose:
-        print(msg, flush=True)
+__all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard"]
 
 
 def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:

@@ -25,9 +25,10 @@ import numpy as np
 
 from ..errors import ControlArgument
 from ..linalg.lowrank import projected_norm
+from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import StallGuard, load_checkpoint, progress, remaining_steps, save_checkpoint
+from .iteration import StallGuard, load_checkpoint, remaining_steps, save_checkpoint
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
 from .lyapunov import ADIResult, lradi
@@ -128,12 +129,12 @@ class NewtonKleinman:
     """
 
     def __init__(self, sys, lam, *, K, hist, policy, exact_tol, tol, kchange_tol, shifts, mode, adi_maxiter,
-                 adi_kchange_tol, factor, verbose, checkpoint):
+                 adi_kchange_tol, factor, report, checkpoint):
         self.sys, self.lam, self.hist, self.policy = sys, lam, hist, policy
         self.exact_tol, self.tol, self.kchange_tol = exact_tol, tol, kchange_tol
         self.shifts, self.mode = shifts, mode
         self.adi_maxiter, self.adi_kchange_tol = adi_maxiter, adi_kchange_tol
-        self.factor, self.verbose, self.checkpoint = factor, verbose, checkpoint
+        self.factor, self.report, self.checkpoint = factor, report, checkpoint
         mass_solve = sys.operator.solve_plain_mass
         self.Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
         self.normC = projected_norm(self.Cp, np.ones(self.Cp.shape[1]), mass_solve(self.Cp))
@@ -170,17 +171,17 @@ class NewtonKleinman:
         if retried:
             why = "its ADI stalled" if attempt.adi.stalled else "it did not decrease the residual"
             length = "diverged" if attempt.adi.diverged else f"step length {attempt.step_length:.2e}"
-            progress(f"Newton {m:2d}: inexact step (ADI tol {attempt.step_tol:.1e}) failed ({why}, {length}); "
-                     f"recomputing with ADI tol {self.exact_tol:.1e}", self.verbose)
+            self.report.line(f"Newton {m:2d}: inexact step (ADI tol {attempt.step_tol:.1e}) failed ({why}, {length}); "
+                             f"recomputing with ADI tol {self.exact_tol:.1e}")
             attempt = self._solve(W, self.exact_tol)
         if not attempt.acceptable and not self.at_safe:
-            progress(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
-                     "for exact Newton steps (on large levels method='radi' avoids this)", self.verbose)
+            self.report.line(f"Newton {m:2d}: no acceptable step from this iterate; back to the last safe iterate "
+                             "for exact Newton steps (on large levels method='radi' avoids this)")
             self._back_to_safe(self.policy.after_backtrack(), m)
             return True
         if attempt.adi.diverged:
             self._record(m, attempt, ts, kchange=float("nan"), fallback=False, rank=0, diverged=True)
-            progress(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK", self.verbose)
+            self.report.line(f"Newton {m:2d}: ADI diverged, the current K does not stabilise A - BK")
             return False
         return self._accept(m, attempt, W.shape[1], ts, fallback=retried or self.backtracked)
 
@@ -223,9 +224,10 @@ class NewtonKleinman:
         step = self._record(m, attempt, ts, kchange=kchange, fallback=fallback, rank=adi.steps * width)
         cap = "" if adi.converged else " (ADI not converged)"
         eta = remaining_steps(self.hist.residuals, self.tol, step["seconds"])
-        progress(f"Newton {m:2d}: rel. residual {attempt.res:.3e}  rel. K change {kchange:.3e}  "
-                 f"ADI steps {adi.steps:4d}{cap}  step {xi:.3f}  rank {step['rank']:5d}  {step['seconds']:.2f} s"
-                 f"  (elapsed {time.perf_counter() - self.started:.1f} s{eta})", self.verbose)
+        self.report.line(f"Newton {m:2d}: rel. residual {attempt.res:.3e}  rel. K change {kchange:.3e}  "
+                         f"ADI steps {adi.steps:4d}{cap}  step {xi:.3f}  rank {step['rank']:5d}  "
+                         f"{step['seconds']:.2f} s  (elapsed {time.perf_counter() - self.started:.1f} s{eta})")
+        self.report.update(residual_digits(attempt.res), step=m, residual=f"{attempt.res:.1e}")
         self._save()
         if not np.isfinite(attempt.res):
             return False
@@ -235,9 +237,9 @@ class NewtonKleinman:
         if self.policy.line_search and self.guard.stalled(m, attempt.res):
             # damped steps that crawl (an unstable eigenvalue far out: step lengths 0.004): classical
             # Kleinman steps from the last safe iterate converge, monotonically after the first
-            progress(f"Newton {m:2d}: the line-searched steps stagnate (residual {attempt.res:.3e}, not below "
-                     f"{NEWTON_STALL_FACTOR} x {self.guard.reference:.3e} for {NEWTON_STALL_STEPS} steps); back to "
-                     "the last safe iterate for classical Kleinman steps", self.verbose)
+            self.report.line(f"Newton {m:2d}: the line-searched steps stagnate (residual {attempt.res:.3e}, not below "
+                             f"{NEWTON_STALL_FACTOR} x {self.guard.reference:.3e} for {NEWTON_STALL_STEPS} steps); "
+                             "back to the last safe iterate for classical Kleinman steps")
             self._back_to_safe(CLASSICAL, m)
         if self.mode == "projection":
             # start the next Newton step from the shifts of this step's last pass
@@ -281,7 +283,7 @@ class NewtonKleinman:
 def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
                kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str = "quadratic",
                line_search: bool | None = None, adi_maxiter: int = 2000, adi_kchange_tol: float | None = None,
-               shifts="penzl", num_shifts: int = 20, verbose: bool = False,
+               shifts="penzl", num_shifts: int = 20, verbose: bool = False, progress: bool | None = None,
                on_failure: str = "raise", search_shifts=(), checkpoint=None,
                factor: bool = True) -> LQRResult:
     """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2), exact or inexact.
@@ -368,24 +370,30 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     elif not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
         raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
     policy = NewtonPolicy(forcing, forcing is not None if line_search is None else bool(line_search))
-    hist = LQRHistory(method="newton-adi")
-    K, _ = initial_feedback(sys, K0, search_shifts, verbose, hist)
-    if resumed is not None:
-        hist.K0_source = "checkpoint"
-        hist.steps = json.loads(str(resumed["steps"]))
-        progress(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps", verbose)
-    p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
+    with Progress("Newton-ADI", residual_digits(tol), logger=log, show=progress, verbose=verbose,
+                  unit="digit") as report:
+        hist = LQRHistory(method="newton-adi")
+        K, _ = initial_feedback(sys, K0, search_shifts, report, hist)
+        if resumed is not None:
+            hist.K0_source = "checkpoint"
+            hist.steps = json.loads(str(resumed["steps"]))
+            report.line(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps")
+        report.phase("shifts")
+        p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
 
-    t0 = time.perf_counter()
-    run = NewtonKleinman(sys, lam, K=K, hist=hist, policy=policy,
-                         exact_tol=adi_tol if forcing is None else EXACT_ADI_FRACTION * tol, tol=tol,
-                         kchange_tol=kchange_tol, shifts=p, mode=mode, adi_maxiter=adi_maxiter,
-                         adi_kchange_tol=adi_kchange_tol, factor=factor, verbose=verbose, checkpoint=checkpoint)
-    if resumed is not None:
-        run.resume(resumed)
-    run.run(maxiter)
-    hist.converged = run.converged
-    hist.timings["newton"] = time.perf_counter() - t0
-    return finish_lqr(sys, run.current.K, run.Z if factor else None, hist, Cp=run.Cp, tol=tol,
-                      on_failure=on_failure, sketch=run.sketch, recurrence=run.full_step,
-                      check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="Newton-ADI")
+        t0 = time.perf_counter()
+        run = NewtonKleinman(sys, lam, K=K, hist=hist, policy=policy,
+                             exact_tol=adi_tol if forcing is None else EXACT_ADI_FRACTION * tol, tol=tol,
+                             kchange_tol=kchange_tol, shifts=p, mode=mode, adi_maxiter=adi_maxiter,
+                             adi_kchange_tol=adi_kchange_tol, factor=factor, report=report,
+                             checkpoint=checkpoint)
+        if resumed is not None:
+            run.resume(resumed)
+        report.phase("iteration")
+        run.run(maxiter)
+        hist.converged = run.converged
+        hist.timings["newton"] = time.perf_counter() - t0
+        report.phase("certificate")
+        return finish_lqr(sys, run.current.K, run.Z if factor else None, hist, Cp=run.Cp, tol=tol,
+                          on_failure=on_failure, sketch=run.sketch, recurrence=run.full_step,
+                          check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="Newton-ADI")

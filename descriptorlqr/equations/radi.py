@@ -20,9 +20,10 @@ import scipy.linalg as sla
 from ..errors import ControlArgument, ShiftError
 from ..linalg.lowrank import projected_norm
 from ..operators import feedback_update
+from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import StallGuard, load_checkpoint, progress, save_checkpoint
+from .iteration import StallGuard, load_checkpoint, save_checkpoint
 from .line_search import SymmetricFactor
 from .results import LQRHistory, LQRResult
 from .shifts import keep_away, move_left, normalize_shifts
@@ -241,8 +242,8 @@ def _inv_chol_t(Y: np.ndarray) -> np.ndarray:
 
 
 def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, shifts="penzl",
-             num_shifts: int = 20, verbose: bool = False, on_failure: str = "raise", search_shifts=(),
-             factor: bool = True, checkpoint=None) -> LQRResult:
+             num_shifts: int = 20, verbose: bool = False, progress: bool | None = None, on_failure: str = "raise",
+             search_shifts=(), factor: bool = True, checkpoint=None) -> LQRResult:
     """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); arguments as in :func:`descriptorlqr.lqr`.
 
     ``shifts='penzl'`` cycles Penzl shifts (cached factorisations); ``'hamiltonian'`` renews
@@ -259,52 +260,59 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
     """
     if checkpoint is not None and factor:
         raise ControlArgument("a RADI checkpoint keeps K and the residual factor only: pass factor=False with it")
-    hist = LQRHistory(method="radi")
-    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
-    state = load_checkpoint(checkpoint, sys, lam, "radi")
-    sketch = None if factor else ResidualSketch(sys)
-    bern = None
-    if state is None:
-        K, bern = initial_feedback(sys, None, search_shifts, verbose, hist)
-        p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
-        if sketch is not None:
-            sketch.add(bern.factor())
-    else:
-        K, p, mode = state["K"], state["shifts"], str(state["mode"])
-        hist.K0_source, hist.shifts = "checkpoint", p
-        hist.open_loop_unstable = state["open_loop_unstable"]
-        sketch.restore(state)
-        progress(f"resuming RADI from {checkpoint} after {int(state['steps'])} steps "
-                  f"(rel. residual {state['residuals'][-1]:.3e})", verbose)
+    with Progress("RADI", residual_digits(tol), logger=log, show=progress, verbose=verbose, unit="digit") as report:
+        hist = LQRHistory(method="radi")
+        Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+        state = load_checkpoint(checkpoint, sys, lam, "radi")
+        sketch = None if factor else ResidualSketch(sys)
+        bern = None
+        if state is None:
+            K, bern = initial_feedback(sys, None, search_shifts, report, hist)
+            report.phase("shifts")
+            p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
+            if sketch is not None:
+                sketch.add(bern.factor())
+        else:
+            K, p, mode = state["K"], state["shifts"], str(state["mode"])
+            hist.K0_source, hist.shifts = "checkpoint", p
+            hist.open_loop_unstable = state["open_loop_unstable"]
+            sketch.restore(state)
+            report.line(f"resuming RADI from {checkpoint} after {int(state['steps'])} steps "
+                        f"(rel. residual {state['residuals'][-1]:.3e})")
 
-    def save(st):
-        save_checkpoint(checkpoint, kind="radi", lam=lam, mode=mode, open_loop_unstable=hist.open_loop_unstable,
-                        **st, **sketch.state())
+        def save(st):
+            save_checkpoint(checkpoint, kind="radi", lam=lam, mode=mode, open_loop_unstable=hist.open_loop_unstable,
+                            **st, **sketch.state())
 
-    t0 = time.perf_counter()
-    last = [0, 1.0, 0.0]  # step, residual and time of the last report
+        t0 = time.perf_counter()
+        last = [0, 1.0, 0.0]  # step, residual and time of the last report
 
-    def report(step, res):
-        if verbose and step - last[0] >= 50:
-            now = time.perf_counter() - t0
-            rate = np.log(res / last[1]) / (step - last[0])  # log residual per step, < 0 when converging
-            eta = f", ~{np.log(tol / res) / rate * (now - last[2]) / (step - last[0]):.0f} s to go" if rate < 0 else ""
-            last[:] = [step, res, now]
-            progress(f"RADI step {step:5d}: rel. residual {res:.3e}  {now:.2f} s{eta}", True)
+        def on_step(step, res):
+            report.update(residual_digits(res), step=step, residual=f"{res:.1e}")
+            if step - last[0] >= 50:
+                now = time.perf_counter() - t0
+                rate = np.log(res / last[1]) / (step - last[0])  # log residual per step, < 0 when converging
+                seconds_per_step = (now - last[2]) / (step - last[0])
+                eta = f", ~{np.log(tol / res) / rate * seconds_per_step:.0f} s to go" if rate < 0 else ""
+                last[:] = [step, res, now]
+                report.line(f"RADI step {step:5d}: rel. residual {res:.3e}  {now:.2f} s{eta}")
 
-    head = bern.factor() if factor and bern is not None else None  # the Bernoulli part of the factor
-    K, Z, R, residuals, steps = radi(sys, Cp, K, p, tol=ITERATION_MARGIN * tol, maxiter=maxiter, keep_factor=factor,
-                                     factor_head=head, renew="hamiltonian" if mode == "hamiltonian" else None,
-                                     progress=report, avoid=singular_shifts(hist), sketch=sketch,
-                                     state=state, on_checkpoint=save if checkpoint is not None else None)
-    hist.timings["radi"] = time.perf_counter() - t0
-    rank = sum(b.shape[1] for b in Z) if factor else 0
-    hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
-                       "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,
-                       "rank": rank, "seconds": hist.timings["radi"], "shifts": len(p), "radi_residuals": residuals})
-    hist.converged = bool(residuals[-1] <= ITERATION_MARGIN * tol)
-    progress(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
-              f"{hist.timings['radi']:.2f} s", verbose)
-    recurrence = None if factor else SymmetricFactor(R, np.ones(R.shape[1]), sys.operator.solve_plain_mass(R))
-    return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, sketch=sketch, recurrence=recurrence,
-                      check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="RADI")
+        head = bern.factor() if factor and bern is not None else None  # the Bernoulli part of the factor
+        report.phase("iteration")
+        K, Z, R, residuals, steps = radi(sys, Cp, K, p, tol=ITERATION_MARGIN * tol, maxiter=maxiter, keep_factor=factor,
+                                         factor_head=head, renew="hamiltonian" if mode == "hamiltonian" else None,
+                                         progress=on_step, avoid=singular_shifts(hist), sketch=sketch,
+                                         state=state, on_checkpoint=save if checkpoint is not None else None)
+        hist.timings["radi"] = time.perf_counter() - t0
+        rank = sum(b.shape[1] for b in Z) if factor else 0
+        hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
+                           "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,
+                           "rank": rank, "seconds": hist.timings["radi"], "shifts": len(p),
+                           "radi_residuals": residuals})
+        hist.converged = bool(residuals[-1] <= ITERATION_MARGIN * tol)
+        report.line(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
+                    f"{hist.timings['radi']:.2f} s")
+        report.phase("certificate")
+        recurrence = None if factor else SymmetricFactor(R, np.ones(R.shape[1]), sys.operator.solve_plain_mass(R))
+        return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, sketch=sketch, recurrence=recurrence,
+                          check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="RADI")

@@ -10,7 +10,6 @@ import numpy as np
 from ..errors import ControlArgument, StabilityError
 from ..spectrum import closed_loop_spectrum
 from .bernoulli import bernoulli
-from .iteration import progress
 from .shifts import keep_away, normalize_shifts, penzl_shifts
 
 __all__ = ["initial_feedback", "shift_setup", "singular_shifts"]
@@ -22,18 +21,22 @@ log = logging.getLogger(__name__)
 CACHE_FILL = 0.9
 
 
-def initial_feedback(sys, K0, search_shifts, verbose, hist):
-    """``K0`` as given (checked to stabilise), or zero / Bernoulli; records the choice in ``hist``."""
+def initial_feedback(sys, K0, search_shifts, report, hist):
+    """``K0`` as given (checked to stabilise), or zero / Bernoulli; records the choice in ``hist``.
+
+    ``report`` is the run's :class:`~descriptorlqr.progress.Progress`.
+    """
     t0 = time.perf_counter()
     bern = None
+    report.phase("K0")
     if K0 is None:
         bern = bernoulli(sys, search_shifts=search_shifts)
         K = bern.K0
         hist.open_loop_unstable = bern.eigenvalues
         hist.K0_source = "bernoulli" if bern.eigenvalues.size else "zero"
         if bern.eigenvalues.size:
-            progress(f"open loop has {bern.eigenvalues.size} unstable eigenvalue(s) "
-                      f"{np.round(bern.eigenvalues, 4)}; K0 from the Bernoulli equation", verbose)
+            report.line(f"open loop has {bern.eigenvalues.size} unstable eigenvalue(s) "
+                        f"{np.round(bern.eigenvalues, 4)}; K0 from the Bernoulli equation")
     else:
         K = sys.project_dual(K0.T).T  # only the Leray part of K0 acts on ker Gᵀ
         hist.K0_source = "user"

@@ -26,10 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from ..progress import Progress
 from ..system import DescriptorSystem
 from ..validation import checked_arguments
 from .geometry import PAPER_TABLE1, ChannelGeometry, build_mesh, geometry_for_level
-from .steady import SteadyState, solve_steady
+from .steady import SteadyState, continuation_path, solve_steady
 from .taylor_hood import TaylorHood
 
 __all__ = ["VonKarmanModel", "von_karman", "inflow_profile"]
@@ -136,7 +137,7 @@ class VonKarmanModel:
 
 @checked_arguments
 def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memory_budget: int | None = None,
-               steady_tol: float = 1e-10, **geometry) -> VonKarmanModel:
+               steady_tol: float = 1e-10, progress: bool | None = None, **geometry) -> VonKarmanModel:
     """Build the linearised von Kármán vortex street model.
 
     Parameters
@@ -151,6 +152,11 @@ def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memo
         Factor-cache budget in bytes for the system's saddle-point solver.
     steady_tol : float
         Tolerance of the steady Newton solve.
+    progress : bool, optional
+        Progress bar over the phases (mesh, assembly, steady Newton per continuation step,
+        linearisation): ``None`` (default) on levels ≥ 2 when standard error is a terminal or in a
+        Jupyter kernel, ``True`` always, ``False`` never; the phases go to ``logging`` (INFO)
+        either way (:mod:`descriptorlqr.progress`).
     **geometry
         Overrides of :class:`~descriptorlqr.flows.geometry.ChannelGeometry` fields (e.g.
         ``length``, ``feed_angles``, ``h_far``, ``h_wake``, ``h_obstacle``, ``probes``).
@@ -160,69 +166,85 @@ def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memo
     VonKarmanModel
         See the module docstring for the relation between ``sys``'s state and ``v − w``.
     """
-    timings = {}
-    t0 = time.perf_counter()
-    geom = geometry_for_level(level, **geometry)
-    mesh = build_mesh(geom)
-    timings["mesh"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    fe = TaylorHood.assemble(mesh)
-    timings["assembly"] = time.perf_counter() - t0
+    show = (None if level >= 2 else False) if progress is None else progress  # levels 0-1 take seconds
+    with Progress(f"von_karman level {level}, Re {Re:g}", 4, logger=log, show=show, unit="phase") as report:
+        timings = {}
+        t0 = time.perf_counter()
+        geom = geometry_for_level(level, **geometry)
+        report.phase("mesh")
+        mesh = build_mesh(geom)
+        timings["mesh"] = time.perf_counter() - t0
+        report.update(1)
+        report.phase(f"assembly, {mesh.t.shape[1]} triangles")
+        t0 = time.perf_counter()
+        fe = TaylorHood.assemble(mesh)
+        timings["assembly"] = time.perf_counter() - t0
 
-    vb = fe.velocity
-    dirichlet = np.unique(vb.get_dofs(list(DIRICHLET)).all()).astype(np.int64)
-    free = np.setdiff1d(np.arange(vb.N), dirichlet)
-    locs = vb.doflocs
-    comps = fe.components
-    boundary_values = np.zeros(vb.N)
-    inflow = np.unique(vb.get_dofs("inflow").all())
-    prof = inflow_profile(locs[:, inflow])
-    for c in range(2):
-        mask = np.isin(inflow, comps[c])
-        boundary_values[inflow[mask]] = prof[c, mask]
-    walls = np.unique(vb.get_dofs("walls").all())
-    boundary_values[walls] = 0.0
-
-    feed = np.zeros((vb.N, 2))
-    obstacle = np.unique(vb.get_dofs("obstacle").all())
-    for i in range(2):
-        q = geom.feed_profile(locs[:, obstacle], i)
+        vb = fe.velocity
+        dirichlet = np.unique(vb.get_dofs(list(DIRICHLET)).all()).astype(np.int64)
+        free = np.setdiff1d(np.arange(vb.N), dirichlet)
+        locs = vb.doflocs
+        comps = fe.components
+        boundary_values = np.zeros(vb.N)
+        inflow = np.unique(vb.get_dofs("inflow").all())
+        prof = inflow_profile(locs[:, inflow])
         for c in range(2):
-            mask = np.isin(obstacle, comps[c])
-            feed[obstacle[mask], i] = q[c, mask]
+            mask = np.isin(inflow, comps[c])
+            boundary_values[inflow[mask]] = prof[c, mask]
+        walls = np.unique(vb.get_dofs("walls").all())
+        boundary_values[walls] = 0.0
 
-    t0 = time.perf_counter()
-    steady = solve_steady(fe, dirichlet, boundary_values, Re, tol=steady_tol, backend=backend)
-    timings["steady"] = time.perf_counter() - t0
+        feed = np.zeros((vb.N, 2))
+        obstacle = np.unique(vb.get_dofs("obstacle").all())
+        for i in range(2):
+            q = geom.feed_profile(locs[:, obstacle], i)
+            for c in range(2):
+                mask = np.isin(obstacle, comps[c])
+                feed[obstacle[mask], i] = q[c, mask]
 
-    t0 = time.perf_counter()
-    K, R = fe.convection_matrices(steady.w)
-    A_all = -(fe.S / Re + K + R)
-    A_all = sp.csr_matrix(A_all)
-    A = A_all[free][:, free]
-    M = fe.M[free][:, free]
-    G = fe.D[free]
-    probes = geom.probe_points()
-    C = _probe_matrix(fe, free, probes)
-    sysB = np.zeros((free.size, 2))
-    sys = DescriptorSystem(M, A, G, sysB, C, backend=backend, memory_budget=memory_budget, check_rank=False,
-                           search_shifts=SEARCH_SHIFTS)
+        report.update(2)
 
-    # stationary lifting: A V + A_fb q + G p = 0, Gᵀ V + G_bᵀ q = 0
-    rhs_mom = -(A_all[free] @ feed)
-    rhs_div = -(fe.D.T @ feed)
-    lifting = _stationary_solve(sys, rhs_mom, rhs_div, backend)
-    V_div = sys.project_velocity(lifting)
-    B = -sys.project_dual(A @ V_div)
-    sys.B = B
-    feedthrough = C @ (lifting - V_div)
-    sys.D = feedthrough
-    timings["linearisation"] = time.perf_counter() - t0
-    model = VonKarmanModel(sys=sys, level=level, Re=float(Re), geometry=geom, fe=fe, free=free,
-                           dirichlet=dirichlet, steady=steady, feed=feed, lifting=lifting,
-                           feedthrough=feedthrough, probes=probes, A_free_rows=A_all[free].tocsr(),
-                           timings=timings)
-    log.info(model.summary())
+        def on_newton_step(re, it, res):
+            report.phase(f"steady state, Re {re:g}, Newton {it}: {res:.1e}")
+            report.update(2 + path.index(re) / len(path))
+
+        path = continuation_path(Re)
+        t0 = time.perf_counter()
+        steady = solve_steady(fe, dirichlet, boundary_values, Re, tol=steady_tol, backend=backend, path=path,
+                              on_step=on_newton_step)
+        timings["steady"] = time.perf_counter() - t0
+
+        report.update(3)
+        report.phase("linearisation, B and C")
+        t0 = time.perf_counter()
+        K, R = fe.convection_matrices(steady.w)
+        A_all = -(fe.S / Re + K + R)
+        A_all = sp.csr_matrix(A_all)
+        A = A_all[free][:, free]
+        M = fe.M[free][:, free]
+        G = fe.D[free]
+        probes = geom.probe_points()
+        C = _probe_matrix(fe, free, probes)
+        sysB = np.zeros((free.size, 2))
+        sys = DescriptorSystem(M, A, G, sysB, C, backend=backend, memory_budget=memory_budget, check_rank=False,
+                               search_shifts=SEARCH_SHIFTS)
+
+        # stationary lifting: A V + A_fb q + G p = 0, Gᵀ V + G_bᵀ q = 0
+        rhs_mom = -(A_all[free] @ feed)
+        rhs_div = -(fe.D.T @ feed)
+        lifting = _stationary_solve(sys, rhs_mom, rhs_div, backend)
+        V_div = sys.project_velocity(lifting)
+        B = -sys.project_dual(A @ V_div)
+        sys.B = B
+        feedthrough = C @ (lifting - V_div)
+        sys.D = feedthrough
+        timings["linearisation"] = time.perf_counter() - t0
+        report.update(4)
+        model = VonKarmanModel(sys=sys, level=level, Re=float(Re), geometry=geom, fe=fe, free=free,
+                               dirichlet=dirichlet, steady=steady, feed=feed, lifting=lifting,
+                               feedthrough=feedthrough, probes=probes, A_free_rows=A_all[free].tocsr(),
+                               timings=timings)
+    report.line(model.summary())
     return model
 
 

@@ -44,7 +44,7 @@ def continuation_path(Re: float, start: float = 25.0) -> list[float]:
 
 def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndarray, Re: float, *,
                  tol: float = 1e-10, maxiter: int = 20, backend: str = "auto",
-                 path: list[float] | None = None) -> SteadyState:
+                 path: list[float] | None = None, on_step=None) -> SteadyState:
     """Solve ``(1/Re) S w + (w·∇)w − D chi = 0``, ``Dᵀ w = 0`` with Dirichlet data.
 
     Parameters
@@ -62,6 +62,8 @@ def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndar
         is below ``tol``.
     path : list of float, optional
         Continuation Reynolds numbers (default :func:`continuation_path`).
+    on_step : callable, optional
+        Called as ``on_step(Re, iteration, residual)`` after each residual evaluation (progress).
 
     Raises
     ------
@@ -98,6 +100,8 @@ def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndar
             res = np.abs(F).max() / scale
             history.append({"Re": re, "iteration": it, "residual": float(res)})
             log.info("steady Newton Re=%g it=%d residual=%.3e", re, it, res)
+            if on_step is not None:
+                on_step(re, it, res)
             if not np.isfinite(res):
                 break
             if res < tol:

@@ -17,6 +17,7 @@ import ctypes
 import functools
 import logging
 import platform
+import warnings
 from importlib import metadata
 
 import numpy as np
@@ -66,8 +67,9 @@ def pardiso_entry():
         return None
     function, handle_type = getattr(solver, "_mkl_pardiso", None), getattr(solver, "_pt_type", None)
     if not callable(function) or not (isinstance(handle_type, tuple) and len(handle_type) == 2):
-        log.warning("pypardiso %s does not have the attributes this PARDISO adapter uses (_mkl_pardiso, _pt_type): "
-                    "using SuperLU", ".".join(map(str, version)))
+        # a warning, not a log line: every sparse solve becomes several times slower
+        warnings.warn(f"pypardiso {'.'.join(map(str, version))} does not have the attributes this PARDISO adapter "
+                      "uses (_mkl_pardiso, _pt_type): using SuperLU", RuntimeWarning, stacklevel=2)
         return None
     low, high = PYPARDISO_TESTED
     if not low <= version < high:
