@@ -1,12 +1,21 @@
-"""The ``descriptorlqr`` command."""
+"""The ``descriptorlqr`` command: ``demo``, ``lqr``, ``simulate``, ``eigs``.
+
+Every command writes into its ``--out`` folder (default ``out/<command>/``) and says what it wrote;
+``descriptorlqr COMMAND -h`` describes each with examples.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+import textwrap
 import time
 from pathlib import Path
+
+import numpy as np
+
+from ._version import __version__
 
 __all__ = ["main"]
 
@@ -24,15 +33,16 @@ def cmd_eigs(args) -> int:
     from .flows.model import SHEDDING_SHIFT
     from .plotting import plot_spectrum, save
 
+    out = Path(args.out)
     model = _model(args)
     sigma = SHEDDING_SHIFT if args.sigma is None else args.sigma
     lam = model.sys.eigs(k=args.k, sigma=sigma)
     print(f"{args.k} finite eigenvalues nearest {sigma}:")
     for z in lam:
         print(f"  {z.real:+.6f} {z.imag:+.6f}j")
-    out = Path(args.out)
-    save(plot_spectrum({f"Re={args.re:g}": lam}), out / "spectrum.png")
-    print(f"wrote {out / 'spectrum.png'}")
+    title = f"Finite eigenvalues nearest {sigma:g}, level {args.level}, Re {args.re:g}"
+    path = save(plot_spectrum({f"Re={args.re:g}": lam}, title=title), out / "spectrum.png")
+    print(f"wrote {path}")
     return 0
 
 
@@ -51,19 +61,19 @@ def _writable(path: Path) -> Path:
 def cmd_lqr(args) -> int:
     from .io import save_feedback, save_result
 
-    output = _writable(args.output)
+    output = _writable(Path(args.out) / f"K.{args.format}")
     model = _model(args)
     t0 = time.perf_counter()
     extra = {"adi_tol": args.adi_tol} if args.method == "newton-adi" else {}
-    res = model.sys.lqr(lam=args.lam, method=args.method, tol=args.tol, shifts=args.shifts, verbose=True,
-                        on_failure="warn", **extra)
+    res = model.sys.lqr(lam=args.lam, method=args.method, tol=args.tol, shifts=args.shifts, on_failure="warn",
+                        **extra)
     hist = res.history
     print(hist.table())
     print(f"method {hist.method}; K0: {hist.K0_source}; certified relative residual {hist.certified_residual:.3e}; "
           f"max Re(closed-loop eigenvalue) {res.E.real.max():.4f} ({hist.closed_loop['method']}); "
           f"{time.perf_counter() - t0:.2f} s")
     print("time per phase: " + ", ".join(f"{k} {v:.2f} s" for k, v in hist.timings.items()))
-    if output.suffix == ".npz":  # the whole result, with what it was computed for
+    if args.format == "npz":  # the whole result, with what it was computed for
         path = save_result(res, output, level=args.level, Re=args.re, tol=args.tol)
     else:
         path = save_feedback(res.K, output)
@@ -77,22 +87,32 @@ def cmd_demo(args) -> int:
     return run_demo(args)
 
 
+def _saved_feedback(args) -> tuple[np.ndarray | None, dict]:
+    """``--K``: the feedback and what it was computed for (level, Re, weights; empty for ``.mtx``)."""
+    from .io import load_feedback, load_result
+
+    if not args.K:
+        return None, {}
+    if Path(args.K).suffix == ".npz":
+        saved = load_result(args.K)
+        return saved.K, saved.metadata
+    return load_feedback(args.K), {}
+
+
 def cmd_simulate(args) -> int:
     from .closed_loop import decay_rate, shedding_frequency
+    from .flows.export import write_fields, write_time_series
     from .flows.simulate import convective_step_limit, initial_perturbation, simulate
-    from .io import load_feedback, load_result
     from .plotting import plot_outputs, save
 
-    K, computed_for = None, {}
-    if args.K and Path(args.K).suffix == ".npz":
-        saved = load_result(args.K)
-        K, computed_for = saved.K, saved.metadata
-    elif args.K:
-        K = load_feedback(args.K)
+    out = Path(args.out)
+    K, computed_for = _saved_feedback(args)
     for key, here in (("level", args.level), ("Re", args.re)):
         if key in computed_for and computed_for[key] != here:
             print(f"warning: K in {args.K} was computed for {key} {computed_for[key]:g}, this run has {key} "
                   f"{here:g}", file=sys.stderr)
+    if args.vtk and not args.vtk_every > 0:
+        raise ValueError(f"--vtk-every must be positive, got {args.vtk_every:g}")
     model = _model(args)
     if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
         raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
@@ -101,37 +121,88 @@ def cmd_simulate(args) -> int:
         raise ValueError(f"--dt {args.dt:g} exceeds the step that resolves the convection on this mesh, about "
                          f"{limit:.3g} (Courant number 2): choose a smaller --dt")
     z0 = initial_perturbation(model, amplitude=args.amplitude)
-    res = simulate(model, K, T=args.T, dt=args.dt, z0=z0, progress=True,
-                   checkpoint=Path(args.out) / "checkpoint.npz" if args.checkpoint else None)
-    out = Path(args.out)
-    res.save(out / "simulation.npz")
-    save(plot_outputs({"K" if K is not None else "no feedback": res}), out / "simulation.png")
-    d = res.decay()
-    print(f"final/peak ‖y‖ = {d['y_final_over_peak']:.3e}, final/peak ‖v-w‖ = {d['state_final_over_peak']:.3e}, "
-          f"decay rate {decay_rate(res):.3f}, dominant angular frequency {shedding_frequency(res):.3f}")
-    print(f"wrote {out / 'simulation.npz'} and {out / 'simulation.png'}")
+    snapshot_times = np.arange(0.0, args.T + 0.5 * args.dt, args.vtk_every) if args.vtk else ()
+    label = "no feedback" if K is None else "K"
+    feedbacks = {label: K} if K is None or args.no_reference else {"K": K, "no feedback": None}
+    runs = {}
+    for name, gain in feedbacks.items():
+        print(f"simulating '{name}' to T = {args.T:g} (dt {args.dt:g})", flush=True)
+        checkpoint = out / "checkpoint.npz" if args.checkpoint and name == label else None
+        runs[name] = simulate(model, gain, T=args.T, dt=args.dt, z0=z0, snapshot_times=snapshot_times,
+                              checkpoint=checkpoint)
+    written = [runs[label].save(out / "simulation.npz")]
+    lam = computed_for.get("weights", {}).get("lam")
+    title = f"Nonlinear run, level {args.level}, Re {args.re:g}" + (f", K for λ = {lam:g}" if lam else "")
+    written.append(save(plot_outputs(runs, title=title), out / "simulation.png"))
+    if args.vtk:
+        written.append(write_fields(out / "steady.vtu", model, {"w": model.w_full}, {"pressure": model.steady.chi}))
+        for name, run in runs.items():
+            written.append(write_time_series(out / ("flow.xdmf" if name == label else "flow_no_feedback.xdmf"),
+                                             model, run))
+    for name, run in runs.items():
+        d = run.decay()
+        print(f"{name}: final/peak ‖y‖ = {d['y_final_over_peak']:.3e}, final/peak ‖v-w‖ = "
+              f"{d['state_final_over_peak']:.3e}, decay rate {decay_rate(run):.3f}, dominant angular frequency "
+              f"{shedding_frequency(run):.3f}")
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="descriptorlqr", description=__doc__)
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress of every phase")
-    sub = parser.add_subparsers(dest="command", required=True)
+EXAMPLES = {
+    "demo": "descriptorlqr demo                      # level 1, Re 300, λ 2: report in out/demo/report.md\n"
+            "descriptorlqr demo --level 0 --T 20     # the coarse teaching mesh, in well under a minute",
+    "lqr": "descriptorlqr lqr --level 1 --re 300 --lam 1          # writes out/lqr/K.npz\n"
+           "descriptorlqr lqr --level 2 --method newton-adi --format mtx",
+    "simulate": "descriptorlqr simulate --level 1 --re 300 --K out/lqr/K.npz --vtk   # and the run without K\n"
+                "descriptorlqr simulate --level 0 --re 100 --T 5                    # no feedback",
+    "eigs": "descriptorlqr eigs --level 1 --re 300 --k 10            # out/eigs/spectrum.png\n"
+            "descriptorlqr eigs --level 2 --re 60 --sigma 0.1+2j",
+}
 
-    def common(p, level=1, re=300.0, out="out"):
+DESCRIPTIONS = {
+    "demo": "The paper's chain on one model: the spectrum, the Bernoulli K0, Newton-ADI for K, and three "
+            "nonlinear closed-loop runs (no feedback, K0, K) with figures, a GIF, ParaView files and report.md.",
+    "lqr": "Compute the Riccati feedback K of the linearised flow (certified: its residual is recomputed from the "
+           "factor and its closed loop checked) and write it with level, Re, lambda, tolerance and history.",
+    "simulate": "One nonlinear run of the Navier-Stokes equations from the steady state plus a perturbation, with "
+                "the feedback u = -K (v - w) of a saved K; with K the uncontrolled run is shown beside it.",
+    "eigs": "Finite eigenvalues of the linearised flow nearest a shift (shift-and-invert on the saddle-point "
+            "pencil), printed and plotted with their complex conjugates.",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="descriptorlqr", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=textwrap.fill("Riccati-based boundary feedback for the von Karman vortex street (Baensch, "
+                                  "Benner, Saak, Weichelt 2015): Taylor-Hood models, LQR by RADI or Newton-ADI, "
+                                  "nonlinear closed loops.", 88),
+        epilog="Every command writes to --out (default out/<command>/).  `descriptorlqr COMMAND -h` has examples.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress of every phase")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name, help, level=1, re=300.0):
+        examples = textwrap.indent(EXAMPLES[name], "  ")
+        p = sub.add_parser(name, help=help, description=textwrap.fill(DESCRIPTIONS[name], 88),
+                           epilog=f"examples:\n{examples}", formatter_class=argparse.RawDescriptionHelpFormatter)
         p.add_argument("--level", type=int, default=level, help=f"refinement level 0-6 (default {level})")
         p.add_argument("--re", type=float, default=re, help=f"Reynolds number (default {re:g})")
         p.add_argument("--backend", default="auto", choices=["auto", "pardiso", "superlu"],
                        help="sparse direct solver (default auto)")
-        p.add_argument("--out", default=out, help=f"output folder (default {out})")
+        p.add_argument("--out", default=f"out/{name}", help=f"output folder (default out/{name})")
+        return p
 
-    p = sub.add_parser("demo", help="the main job on its defaults: level 1, Re 300, lambda 2, three closed-loop runs")
-    common(p, out="out/demo")
+    def run_options(p, T):
+        p.add_argument("--T", type=float, default=T, help=f"simulated time (default {T:g})")
+        p.add_argument("--dt", type=float, default=0.01, help="time step (default 0.01; the command refuses one "
+                       "beyond the convective limit of the mesh)")
+        p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
+
+    p = command("demo", "the main job on its defaults: level 1, Re 300, lambda 2, three closed-loop runs")
     p.add_argument("--k", type=int, default=12, help="eigenvalues to compute (default 12)")
     p.add_argument("--lam", type=float, default=2.0, help="output weight lambda (default 2, section 4.5)")
-    p.add_argument("--T", type=float, default=60.0, help="simulated time (default 60)")
-    p.add_argument("--dt", type=float, default=0.01, help="time step (default 0.01)")
-    p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
+    run_options(p, 60.0)
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--output-feedback", action="store_true",
                    help="also run LQG from the model's probes: full-order and reduced compensators")
@@ -139,18 +210,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=0.0, help="measurement noise std for the LQG runs (default 0)")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("simulate", help="one nonlinear closed-loop run from a saved K (.npz result or .mtx)")
-    common(p, out="out/simulate")
+    p = command("simulate", "one nonlinear closed-loop run from a saved K (.npz result or .mtx)")
     p.add_argument("--K", default=None, help="feedback: a result K.npz of `lqr` (its level and Re are checked) or a "
                    "Matrix Market K.mtx (default: no feedback)")
-    p.add_argument("--T", type=float, default=40.0, help="simulated time (default 40)")
-    p.add_argument("--dt", type=float, default=0.01, help="time step (default 0.01)")
-    p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
-    p.add_argument("--checkpoint", action="store_true", help="write/resume out/.../checkpoint.npz")
+    run_options(p, 40.0)
+    p.add_argument("--no-reference", action="store_true", help="with --K: skip the run without feedback")
+    p.add_argument("--vtk", action="store_true", help="also write ParaView files: flow.xdmf (+ .h5, snapshots "
+                   "every --vtk-every) and steady.vtu")
+    p.add_argument("--vtk-every", type=float, default=0.5, help="time between ParaView snapshots (default 0.5)")
+    p.add_argument("--checkpoint", action="store_true", help="write/resume OUT/checkpoint.npz")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("lqr", help="compute the Riccati feedback K and write it (.npz result or .mtx)")
-    common(p)
+    p = command("lqr", "compute the Riccati feedback K and write it (OUT/K.npz, or K.mtx)")
     p.add_argument("--lam", type=float, default=1.0, help="output weight lambda (default 1)")
     p.add_argument("--method", default="auto", choices=["auto", "newton-adi", "radi", "dense"],
                    help="algorithm (default auto: dense for small systems, else RADI)")
@@ -159,13 +230,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Newton-ADI: inexact forcing rule with line search, or exact ADI (default quadratic)")
     p.add_argument("--shifts", default="penzl", choices=["penzl", "projection", "hamiltonian"],
                    help="ADI shift strategy (default penzl)")
-    p.add_argument("-o", "--output", default="out/K.npz",
-                   help="result file: .npz keeps K, the factor, the history and level/Re/λ (default out/K.npz); "
-                        ".mtx writes K alone as Matrix Market")
+    p.add_argument("--format", default="npz", choices=["npz", "mtx"],
+                   help="npz (default): K, the factor, the history and level/Re/lambda/tol, for `simulate --K`; "
+                        "mtx: K alone as Matrix Market")
     p.set_defaults(func=cmd_lqr)
 
-    p = sub.add_parser("eigs", help="finite eigenvalues of the linearised flow near a shift")
-    common(p)
+    p = command("eigs", "finite eigenvalues of the linearised flow near a shift")
     p.add_argument("--k", type=int, default=10, help="number of eigenvalues (default 10)")
     p.add_argument("--sigma", type=complex, default=None,
                    help="shift-and-invert centre (default: flows.model.SHEDDING_SHIFT, near the shedding pair)")

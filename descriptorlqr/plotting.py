@@ -15,7 +15,8 @@ import matplotlib.pyplot as plt
 import matplotlib.tri
 import numpy as np
 
-__all__ = ["plot_spectrum", "plot_newton", "plot_outputs", "plot_snapshots", "animate", "save", "FIG13_CMAP"]
+__all__ = ["plot_spectrum", "plot_newton", "plot_outputs", "plot_snapshots", "animate", "save", "vertical_velocity",
+           "FIG13_CMAP"]
 
 
 def save(fig, path: str | Path) -> Path:
@@ -28,12 +29,29 @@ def save(fig, path: str | Path) -> Path:
 
 
 def plot_spectrum(spectra: dict, title: str = "Finite eigenvalues near iR"):
-    """Scatter plot of eigenvalue sets ``{label: eigenvalues}`` (Figure 2 style)."""
+    """Scatter plot of eigenvalue sets ``{label: eigenvalues}`` (Figure 2 style).
+
+    The spectra are real matrices' spectra: each set is drawn with its complex conjugates (once),
+    and the real axis always shows both sides of the imaginary axis, the stable and the unstable
+    half-plane.
+
+    Example
+    -------
+    >>> fig = plot_spectrum({"open loop": [0.1 + 3j, -1.0]})
+    >>> sorted(fig.axes[0].lines[0].get_ydata())
+    [np.float64(-3.0), np.float64(0.0), np.float64(3.0)]
+    """
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     markers = "os^vDxP*"
+    reach = 0.0
     for k, (label, lam) in enumerate(spectra.items()):
-        lam = np.asarray(lam)
+        lam = np.asarray(lam, dtype=complex).ravel()
+        lam = np.unique(np.round(np.concatenate([lam, lam.conj()]), 12))
         ax.plot(lam.real, lam.imag, markers[k % len(markers)], mfc="none", label=str(label))
+        reach = max(reach, float(np.abs(lam.real).max(initial=0.0)))
+    reach = 1.1 * reach or 1.0
+    ax.set_xlim(min(ax.get_xlim()[0], -0.25 * reach), max(ax.get_xlim()[1], 0.25 * reach))
+    ax.axvspan(0.0, ax.get_xlim()[1], color="tab:red", alpha=0.06, lw=0, label="unstable half-plane")
     ax.axvline(0.0, color="k", lw=0.8)
     ax.set_xlabel("Re λ")
     ax.set_ylabel("Im λ")
@@ -85,9 +103,23 @@ def plot_outputs(results: dict, title: str = "Closed-loop outputs and controls")
     axes[2].set_xlabel("t")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper right")
+        if ax.get_legend_handles_labels()[0]:  # no controls drawn without feedback
+            ax.legend(fontsize=8, loc="upper right")
     fig.suptitle(title)
     return fig
+
+
+def vertical_velocity(model, v: np.ndarray) -> np.ndarray:
+    """The vertical component of a velocity on all DOFs (a snapshot) at the mesh vertices.
+
+    Example
+    -------
+    >>> import descriptorlqr as dl
+    >>> model = dl.von_karman(level=0, Re=60)
+    >>> vertical_velocity(model, model.w_full).shape == (model.fe.mesh.p.shape[1],)
+    True
+    """
+    return np.asarray(v)[model.fe.velocity.nodal_dofs[1]]
 
 
 def _snapshot_axes(ax, model, values, vmax, label):
@@ -110,7 +142,7 @@ def _snapshot_axes(ax, model, values, vmax, label):
 
 def plot_snapshots(model, results: dict, time: float, vmax: float | None = None):
     """Vertical velocity at ``time`` for each run, stacked (Figure 13 layout and colours)."""
-    fields = {k: r.snapshots[time] for k, r in results.items() if time in r.snapshots}
+    fields = {k: vertical_velocity(model, r.snapshots[time]) for k, r in results.items() if time in r.snapshots}
     if vmax is None:
         vmax = max(np.abs(v).max() for v in fields.values())
     fig, axes = plt.subplots(len(fields), 1, figsize=(9, 2.1 * len(fields)), squeeze=False)
@@ -125,13 +157,14 @@ def animate(model, result, path: str | Path, vmax: float | None = None, fps: int
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     times = sorted(result.snapshots)
+    frames = [vertical_velocity(model, result.snapshots[t]) for t in times]
     if vmax is None:
-        vmax = max(np.abs(result.snapshots[t]).max() for t in times)
+        vmax = max(np.abs(f).max() for f in frames)
     fig, ax = plt.subplots(figsize=(9, 2.2))
 
     def frame(i):
         ax.clear()
-        _snapshot_axes(ax, model, result.snapshots[times[i]], vmax, f"t = {times[i]:.1f}")
+        _snapshot_axes(ax, model, frames[i], vmax, f"t = {times[i]:.1f}")
 
     anim = FuncAnimation(fig, frame, frames=len(times))
     path = Path(path)

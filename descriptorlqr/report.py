@@ -63,14 +63,14 @@ def run_demo(args) -> int:
     snap_times = sorted({t_snap, *gif_times})
     t0 = time.perf_counter()
     runs = run_closed_loop_experiment(model, {"no feedback": None, "K0": K0, "K": res.K}, T=args.T, dt=args.dt,
-                                      amplitude=args.amplitude, snapshot_times=snap_times, progress=True,
-                                      out_dir=out)
+                                      amplitude=args.amplitude, snapshot_times=snap_times, out_dir=out)
     times["simulations"] = time.perf_counter() - t0
     save(plot_outputs(runs, title=f"Nonlinear closed loop, level {args.level}, Re={args.re:g}, λ={args.lam:g}"),
          out / "outputs.png")
     save(plot_snapshots(model, runs, t_snap), out / "snapshots_t25.png")
     if not args.no_gif:
         animate(model, runs["K"], out / "controlled.gif")
+    paraview = _paraview_files(model, runs, t_snap, out / "paraview")
 
     lqg_numbers = _output_feedback(model, res, args, out, runs) if args.output_feedback else None
     omega = shedding_frequency(runs["no feedback"])
@@ -87,6 +87,7 @@ def run_demo(args) -> int:
         "runs": {k: {**r.decay(), "decay_rate": decay_rate(r), "u_max": float(np.abs(r.u).max()),
                      "y_peak": float(np.linalg.norm(r.y, axis=1).max())} for k, r in runs.items()},
         "seconds": times, "solver": hist.solver, "output_feedback": lqg_numbers,
+        "paraview_files": [str(f.relative_to(out)) for f in paraview],
     }
     (out / "numbers.json").write_text(json.dumps(numbers, indent=2))
     (out / "report.md").write_text(_report(numbers, args, hist) + (_lqg_report(lqg_numbers) if lqg_numbers else ""))
@@ -97,6 +98,18 @@ def run_demo(args) -> int:
               f"{r['state_final_over_peak']:.2e}, decay rate {r['decay_rate']:.3f}")
     print(f"wrote {out / 'report.md'} (figures and data beside it)")
     return 0
+
+
+def _paraview_files(model, runs: dict, t_snap: float, folder: Path) -> list[Path]:
+    """The steady state, the rightmost eigenvectors, the Figure-13 fields of every run, the controlled run."""
+    from .flows.export import write_fields, write_model, write_time_series
+
+    files = write_model(folder, model)
+    snapshots = {label.replace(" ", "_"): r.snapshots[t_snap] for label, r in runs.items() if t_snap in r.snapshots}
+    files.append(write_fields(folder / f"snapshots_t{t_snap:g}.vtu", model, snapshots))
+    if len(runs["K"].snapshots) > 1:
+        files.append(write_time_series(folder / "controlled.xdmf", model, runs["K"]))
+    return files
 
 
 def _output_feedback(model, res, args, out, runs) -> dict:
@@ -118,7 +131,7 @@ def _output_feedback(model, res, args, out, runs) -> dict:
     lqg_runs = {"state feedback K": runs["K"]}
     for label, comp in ((f"LQG full order ({full.order})", full), (f"LQG reduced (order {reduced.order})", reduced)):
         print(f"  simulating '{label}'", flush=True)
-        lqg_runs[label] = simulate(model, comp, T=args.T, dt=args.dt, z0=z0, progress=True)
+        lqg_runs[label] = simulate(model, comp, T=args.T, dt=args.dt, z0=z0)
     save(plot_outputs(lqg_runs, title=f"State feedback vs LQG from the probes (noise {args.noise:g})"),
          out / "output_feedback.png")
     return {"observer_seconds": t_lqe, "full_order": full.order, "reduced_order": reduced.order,
@@ -186,4 +199,8 @@ Vertical velocity at t = {min(25.0, args.T):g} (red: downward, yellow: zero, whi
 ![snapshots](snapshots_t25.png)
 
 Animation of the controlled run: `controlled.gif`.
+
+ParaView files (open the `.vtu`, or the `.xdmf` as a time series): {", ".join(f"`{f}`" for f in n["paraview_files"])}
+— the steady velocity and pressure, the rightmost eigenvectors (real and imaginary parts), the fields
+of this figure for every run, and the controlled run over time.
 """

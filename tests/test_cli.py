@@ -1,7 +1,10 @@
 import re
 
+import meshio
 import numpy as np
+import pytest
 
+import descriptorlqr
 from descriptorlqr import von_karman
 from descriptorlqr.cli import main
 from descriptorlqr.io import load_result
@@ -9,7 +12,7 @@ from descriptorlqr.io import load_result
 
 def test_lqr_command_writes_K(tmp_path, capsys):
     path = tmp_path / "K.npz"
-    rc = main(["lqr", "--level", "0", "--re", "500", "--lam", "1", "--method", "radi", "-o", str(path)])
+    rc = main(["lqr", "--level", "0", "--re", "500", "--lam", "1", "--method", "radi", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0
     summary = re.search(r"K0: (\w+); certified relative residual ([0-9.e+-]+); "
@@ -28,6 +31,49 @@ def test_lqr_command_writes_K(tmp_path, capsys):
     rc = main(["simulate", "--level", "0", "--re", "300", "--K", str(path), "--T", "0.05", "--out", str(tmp_path)])
     assert rc == 0
     assert "was computed for Re 500, this run has Re 300" in capsys.readouterr().err
+
+
+def test_simulate_shows_the_uncontrolled_run_beside_K_and_writes_paraview_files(tmp_path, capsys):
+    from descriptorlqr.io import save_feedback
+
+    model = von_karman(level=0, Re=100.0)
+    save_feedback(np.zeros((model.sys.ninputs, model.sys.n_v)), tmp_path / "K.mtx")
+    rc = main(["simulate", "--level", "0", "--re", "100", "--K", str(tmp_path / "K.mtx"), "--T", "0.1", "--vtk",
+               "--vtk-every", "0.05", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "simulating 'K'" in out and "simulating 'no feedback'" in out
+    # K = 0: the two runs are the same run, and both are in the figure's data and the ParaView series
+    for name in ("flow.xdmf", "flow.h5", "flow_no_feedback.xdmf", "steady.vtu", "simulation.png"):
+        assert (tmp_path / name).exists(), name
+    with meshio.xdmf.TimeSeriesReader(tmp_path / "flow.xdmf") as a, \
+            meshio.xdmf.TimeSeriesReader(tmp_path / "flow_no_feedback.xdmf") as b:
+        a.read_points_cells()
+        b.read_points_cells()
+        assert a.num_steps == b.num_steps == 3  # t = 0, 0.05, 0.1
+        assert np.array_equal(a.read_data(2)[1]["velocity"], b.read_data(2)[1]["velocity"])
+    assert {"w", "pressure"} <= set(meshio.read(tmp_path / "steady.vtu").point_data)
+
+
+def test_every_command_writes_under_out_command_by_default(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["eigs", "--level", "0", "--re", "100", "--k", "4"]) == 0
+    assert (tmp_path / "out" / "eigs" / "spectrum.png").exists()
+    assert main(["lqr", "--level", "0", "--re", "100", "--format", "mtx"]) == 0
+    assert (tmp_path / "out" / "lqr" / "K.mtx").exists()
+    assert main(["simulate", "--level", "0", "--re", "100", "--T", "0.02"]) == 0
+    assert (tmp_path / "out" / "simulate" / "simulation.npz").exists()
+    assert "wrote out/simulate/simulation.npz, out/simulate/simulation.png" in capsys.readouterr().out
+
+
+def test_version_and_help_with_examples(capsys):
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.strip() == f"descriptorlqr {descriptorlqr.__version__}"
+    for command in ("demo", "lqr", "simulate", "eigs"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = capsys.readouterr().out
+        assert "examples:" in text and f"descriptorlqr {command}" in text and f"default out/{command}" in text
 
 
 def test_simulate_command_and_bad_K(tmp_path, capsys):

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ import scipy.sparse as sp
 
 from ..equations.iteration import save_checkpoint
 from ..linalg.backends import factorize
+from ..progress import Progress
 from ..validation import checked_arguments
 
 __all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator",
@@ -89,7 +89,8 @@ class SimulationResult:
     energy : ndarray
         ``½ (v − w)ᵀ M (v − w)`` on the free DOFs.
     snapshots : dict
-        Time → vertical velocity of ``v`` at the mesh vertices.
+        Time → velocity ``v`` on all velocity DOFs (both components, P2; ParaView export:
+        :func:`descriptorlqr.flows.export.write_time_series`).
     meta : dict
         Step size, Reynolds number, wall time, perturbation, feedback norm, ...
     """
@@ -153,23 +154,10 @@ def convective_step_limit(model) -> float:
     return CONVECTIVE_CFL * h_min / max(speed, np.finfo(float).tiny)
 
 
-def _progress_bar(i, n, t0, stream):
-    frac = i / n
-    tty = stream.isatty()
-    if not tty and round(100 * frac) % 10 != 0:
-        return
-    el = time.perf_counter() - t0
-    eta = el / frac - el if frac > 0 else float("nan")
-    bar = "#" * int(30 * frac)
-    stream.write(f"{chr(13) if tty else ''}  [{bar:<30}] {100 * frac:5.1f}%  {el:6.1f} s elapsed, "
-                 f"ETA {eta:6.1f} s{'' if tty else chr(10)}")
-    stream.flush()
-
-
 @checked_arguments
 def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray | None = None,
              record_every: int = 5, snapshot_times=(), checkpoint: str | Path | None = None,
-             checkpoint_every: int = 500, progress: bool = False, backend: str = "auto") -> SimulationResult:
+             checkpoint_every: int = 500, progress: bool | None = None, backend: str = "auto") -> SimulationResult:
     """Simulate the nonlinear flow from ``v(0) = w + z0`` with the feedback ``u = −K (v − w)``.
 
     Parameters
@@ -193,8 +181,10 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
         ``.npz`` file for resumable checkpoints; an existing compatible checkpoint is resumed.
     checkpoint_every : int
         Steps between checkpoints.
-    progress : bool
-        Print a progress bar to stderr.
+    progress : bool, optional
+        Progress bar (simulated time, ``‖y‖``): ``None`` (default) when standard error is a
+        terminal or in a Jupyter kernel, ``True`` always, ``False`` never; a line per tenth of
+        the run goes to ``logging`` (INFO) either way (:mod:`descriptorlqr.progress`).
 
     Raises
     ------
@@ -247,7 +237,6 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
                 log.info("resuming from checkpoint %s at step %d", checkpoint, state["step"])
     snaps = {}
     snapshot_times = sorted(float(s) for s in snapshot_times)
-    ycomp = fe.velocity.nodal_dofs[1]
     C = model.sys.C
     Mf = M_all[free][:, free]
 
@@ -256,44 +245,47 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
 
     if state["step"] == 0:
         record(0, state["z"], state["u"])
+        if snapshot_times and abs(snapshot_times[0]) <= 0.5 * dt:
+            snaps[snapshot_times[0]] = model.w_full + model.full_velocity(state["z"], state["u"])
     t0 = time.perf_counter()
     z, z_old, u, u_old = state["z"], state["z_old"], state["u"], state["u_old"]
-    for step in range(state["step"] + 1, nsteps + 1):
-        zf_full_n = model.full_velocity(z, u)
-        if step == 1:  # BDF1 start (its own factorisation, once)
-            fac, Phi1, zstar, hist_term = start_fac, start_Phi, zf_full_n, M_all[free] @ zf_full_n / dt
-        else:
-            zf_full_o = model.full_velocity(z_old, u_old)
-            fac, Phi1 = bdf2_fac, bdf2_Phi
-            zstar = 2.0 * zf_full_n - zf_full_o
-            hist_term = M_all[free] @ (2.0 * zf_full_n - 0.5 * zf_full_o) / dt
-        rhs = np.concatenate([hist_term - conv(zstar)[free], np.zeros(npr)])
-        a = fac.solve(rhs)[:n]
-        if K is not None:
-            unew = -np.linalg.solve(np.eye(K.shape[0]) + K @ Phi1, K @ a)
-        elif controller is not None:
-            unew = controller.step(C @ z, u, dt)  # measured output of the current state
-        else:
-            unew = np.zeros(feed.shape[1])
-        znew = a + Phi1 @ unew
-        if not np.all(np.isfinite(znew)):
-            raise SimulationError(f"the state became non-finite at t = {step * dt:.4g} (step {step}); "
-                                  "reduce dt or the feedback gain")
-        z_old, z, u_old, u = z, znew, u, unew
-        if step % record_every == 0 or step == nsteps:
-            record(step, z, u)
-        tnow = step * dt
-        for ts in snapshot_times:
-            if abs(tnow - ts) <= 0.5 * dt + 1e-12 and ts not in snaps:
-                vfull = model.w_full + model.full_velocity(z, u)
-                snaps[ts] = vfull[ycomp]
-        if progress and (step % max(1, nsteps // 100) == 0 or step == nsteps):
-            _progress_bar(step - state["step"], nsteps - state["step"], t0, sys.stderr)
-        if checkpoint is not None and step % checkpoint_every == 0:
-            save_checkpoint(checkpoint, n=n, dt=dt, step=step, z=z, z_old=z_old, u=u, u_old=u_old,
-                            rec=np.array(state["rec"]))
-    if progress:
-        sys.stderr.write("\n")
+    with Progress(f"simulate level {model.level}, Re {model.Re:g}", nsteps, logger=log, show=progress) as report:
+        report.update(state["step"])
+        for step in range(state["step"] + 1, nsteps + 1):
+            zf_full_n = model.full_velocity(z, u)
+            if step == 1:  # BDF1 start (its own factorisation, once)
+                fac, Phi1, zstar, hist_term = start_fac, start_Phi, zf_full_n, M_all[free] @ zf_full_n / dt
+            else:
+                zf_full_o = model.full_velocity(z_old, u_old)
+                fac, Phi1 = bdf2_fac, bdf2_Phi
+                zstar = 2.0 * zf_full_n - zf_full_o
+                hist_term = M_all[free] @ (2.0 * zf_full_n - 0.5 * zf_full_o) / dt
+            rhs = np.concatenate([hist_term - conv(zstar)[free], np.zeros(npr)])
+            a = fac.solve(rhs)[:n]
+            if K is not None:
+                unew = -np.linalg.solve(np.eye(K.shape[0]) + K @ Phi1, K @ a)
+            elif controller is not None:
+                unew = controller.step(C @ z, u, dt)  # measured output of the current state
+            else:
+                unew = np.zeros(feed.shape[1])
+            znew = a + Phi1 @ unew
+            if not np.all(np.isfinite(znew)):
+                raise SimulationError(f"the state became non-finite at t = {step * dt:.4g} (step {step}); "
+                                      "reduce dt or the feedback gain")
+            z_old, z, u_old, u = z, znew, u, unew
+            if step % record_every == 0 or step == nsteps:
+                record(step, z, u)
+            tnow = step * dt
+            for ts in snapshot_times:
+                if abs(tnow - ts) <= 0.5 * dt + 1e-12 and ts not in snaps:
+                    snaps[ts] = model.w_full + model.full_velocity(z, u)
+            report.update(step, t=f"{tnow:.2f}", y=f"{np.linalg.norm(C @ z):.2e}")
+            if step % max(1, nsteps // 10) == 0:
+                report.line(f"simulate: t = {tnow:.2f} of {T:g}, |y| = {np.linalg.norm(C @ z):.3e}, "
+                            f"{time.perf_counter() - t0:.1f} s")
+            if checkpoint is not None and step % checkpoint_every == 0:
+                save_checkpoint(checkpoint, n=n, dt=dt, step=step, z=z, z_old=z_old, u=u, u_old=u_old,
+                                rec=np.array(state["rec"]))
     rec = np.array(state["rec"])
     na, nr = C.shape[0], feed.shape[1]
     meta = {"Re": model.Re, "level": model.level, "dt": dt, "T": T, "wall_seconds": time.perf_counter() - t0,
