@@ -1,8 +1,10 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# the docs tools are installed by their own stamp, so `make test` neither needs nor reinstalls them
+DOCS_STAMP := $(VENV)/.installed-docs
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow lint bench docs clean
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -11,6 +13,11 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
+
+$(DOCS_STAMP): pyproject.toml | $(PY)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[docs]'
+	touch $(DOCS_STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/descriptorlqr demo
@@ -27,5 +34,11 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/lqr_levels.py
 
+# API reference and guide as HTML: out/docs/html/index.html.  The autosummary pages are made
+# anew each time (docs/generated is not tracked), so a removed name leaves no stale page.
+docs: $(DOCS_STAMP)
+	rm -rf docs/generated
+	$(VENV)/bin/sphinx-build -W --keep-going -b html docs out/docs/html
+
 clean:
-	rm -rf out .pytest_cache
+	rm -rf out .pytest_cache docs/generated
