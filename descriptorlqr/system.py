@@ -45,7 +45,8 @@ class DescriptorSystem:
 
     ``M z' = A z + G p + B u``, ``0 = Gᵀ z``, ``y = C z`` with ``z`` the velocity
     (``n_v`` unknowns) and ``p`` the pressure (``n_p`` unknowns).  With ``n_p = 0`` (``G`` with
-    no columns) it is the ODE ``M z' = A z + B u``.
+    no columns) it is the ODE ``M z' = A z + B u``.  All matrices are copied: the system never
+    shares or changes the caller's arrays.
 
     Parameters
     ----------
@@ -77,7 +78,20 @@ class DescriptorSystem:
         It is carried by :meth:`to_statespace` and the file formats; the LQR cost weighs
         ``C z`` as in the paper, so the Riccati solvers do not use it.
 
-    All matrices are copied: the system never shares or changes the caller's arrays.
+    Attributes
+    ----------
+    M, A, G : scipy.sparse.csr_matrix
+        The (copied) matrices.
+    B, C, D : ndarray
+        Input, output and feedthrough matrices; assigning one validates it like the constructor.
+    n_v, n_p : int
+        Velocity and pressure unknowns.
+    nstates, ninputs, noutputs : int
+        ``n_v − n_p`` (the dimension of ``ker Gᵀ``), ``n_r`` and ``n_a``.
+    operator : SaddlePointSolver
+        The cached shifted solves of the saddle-point layer.
+    search_shifts : tuple of complex
+        Where the large-scale eigenvalue searches look besides their own places.
 
     Raises
     ------
@@ -87,8 +101,8 @@ class DescriptorSystem:
         If an entry is complex or not finite, ``M`` is not symmetric positive definite, ``G``
         is rank deficient, or ``backend`` / ``memory_budget`` are invalid.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import numpy as np, scipy.sparse as sp
     >>> sys = DescriptorSystem(sp.eye(3), -np.eye(3), np.zeros((3, 0)), np.ones((3, 1)), np.ones((1, 3)))
     >>> sys.nstates, sys.ninputs, sys.noutputs
@@ -149,8 +163,23 @@ class DescriptorSystem:
     def with_backend(self, backend: str) -> DescriptorSystem:
         """The same system with a fresh operator on another sparse direct solver (``self`` is unchanged).
 
-        Example
+        Parameters
+        ----------
+        backend : {'auto', 'pardiso', 'superlu'}
+            Sparse direct solver of the new operator.
+
+        Returns
         -------
+        DescriptorSystem
+            A shallow copy that shares the matrices and owns a new operator.
+
+        Raises
+        ------
+        ControlArgument
+            If ``backend`` is unknown or not installed here.
+
+        Examples
+        --------
         >>> from descriptorlqr.synthetic import random_ode
         >>> random_ode(10, seed=0).with_backend("superlu").operator.backend
         'superlu'
@@ -166,8 +195,27 @@ class DescriptorSystem:
         The copy shares this system's operator, so cached factorisations serve both; a dense
         projected model, if made, keeps its basis.
 
-        Example
+        Parameters
+        ----------
+        B : array_like, (n_v, n_r), optional
+            New input matrix (default: this system's).
+        C : array_like, (n_a, n_v), optional
+            New output matrix (default: this system's).
+
+        Returns
         -------
+        DescriptorSystem
+            The copy with the new inputs and outputs.
+
+        Raises
+        ------
+        ControlDimension
+            If ``B`` or ``C`` does not have ``n_v`` rows or columns, or is empty.
+        ControlArgument
+            If an entry is complex or not finite.
+
+        Examples
+        --------
         >>> from descriptorlqr.synthetic import random_ode
         >>> sys = random_ode(10, seed=0)
         >>> other = sys.with_io(C=sys.C[:1])
@@ -266,11 +314,67 @@ class DescriptorSystem:
 
     # -- projections --------------------------------------------------------------------
     def project_velocity(self, v: np.ndarray) -> np.ndarray:
-        """Discrete Leray projection ``Πᵀ v`` (one saddle-point solve per column)."""
+        """Discrete Leray projection ``Πᵀ v`` (one saddle-point solve per column).
+
+        Parameters
+        ----------
+        v : ndarray, (n_v,) or (n_v, k)
+            Velocities.
+
+        Returns
+        -------
+        ndarray
+            ``Πᵀ v``, of the shape of ``v``, in ``ker Gᵀ``.
+
+        Raises
+        ------
+        ControlDimension
+            If ``v`` does not have ``n_v`` rows.
+        ControlArgument
+            If ``v`` has non-finite entries.
+        SolverError
+            If the saddle-point matrix cannot be factorised.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_index2
+        >>> sys = random_index2(30, 5)
+        >>> z = sys.project_velocity(np.ones(30))
+        >>> bool(np.abs(sys.G.T @ z).max() < 1e-12)
+        True
+        """
         return self.operator.project_velocity(self._check_rows("v", v))
 
     def project_dual(self, f: np.ndarray) -> np.ndarray:
-        """Dual projection ``Π f`` of right-hand sides (one saddle-point solve per column)."""
+        """Dual projection ``Π f`` of right-hand sides (one saddle-point solve per column).
+
+        Parameters
+        ----------
+        f : ndarray, (n_v,) or (n_v, k)
+            Forces (right-hand sides of the momentum equation).
+
+        Returns
+        -------
+        ndarray
+            ``Π f``, of the shape of ``f``.
+
+        Raises
+        ------
+        ControlDimension
+            If ``f`` does not have ``n_v`` rows.
+        ControlArgument
+            If ``f`` has non-finite entries.
+        SolverError
+            If the saddle-point matrix cannot be factorised.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_index2
+        >>> sys = random_index2(30, 5)
+        >>> f = sys.project_dual(sys.B)
+        >>> bool(np.allclose(sys.project_dual(f), f))  # a projection
+        True
+        """
         return self.operator.project_dual(self._check_rows("f", f))
 
     def _check_rows(self, name, x):
@@ -286,7 +390,41 @@ class DescriptorSystem:
              vectors: bool = False):
         """Finite eigenvalues of the pencil (2.5) nearest ``sigma``.
 
-        See :func:`descriptorlqr.spectrum.finite_eigs`; ``K`` gives the closed loop (2.12).
+        See :func:`~descriptorlqr.finite_eigs`; ``K`` gives the closed loop (2.12).
+
+        Parameters
+        ----------
+        k : int
+            Number of eigenvalues (``1 <= k < n_v − n_p − 1``).
+        sigma : complex
+            Shift; the eigenvalues nearest it are returned.
+        K : ndarray, (n_r, n_v), optional
+            Feedback: eigenvalues of the closed-loop pencil with ``A − BK``.
+        vectors : bool
+            Also return the velocity parts of the right eigenvectors.
+
+        Returns
+        -------
+        lam : ndarray
+            Eigenvalues sorted by decreasing real part.
+        V : ndarray
+            Eigenvectors (columns), if ``vectors``.
+
+        Raises
+        ------
+        ControlArgument
+            If ``k`` is out of range or ``K`` has the wrong shape.
+        SolverError
+            If ``A − σM`` is singular on ``ker Gᵀ`` (``sigma`` is an eigenvalue).
+        ConvergenceError
+            If ARPACK does not converge.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_index2
+        >>> lam = random_index2(60, 10, unstable=[0.5]).eigs(k=3, sigma=0.5)
+        >>> complex(np.round(lam[0], 6))
+        (0.5+0j)
         """
         return finite_eigs(self, k=k, sigma=sigma, K=K, vectors=vectors)
 
@@ -294,13 +432,23 @@ class DescriptorSystem:
     def projected(self, max_states: int = 3000) -> ProjectedModel:
         """Dense projected model (cached) on an M-orthonormal basis ``T`` of ``ker Gᵀ``.
 
+        Parameters
+        ----------
+        max_states : int
+            Refuse systems with more states than this.
+
+        Returns
+        -------
+        ProjectedModel
+            ``(Â, B̂, Ĉ, T)`` with ``Â = TᵀAT``, ``B̂ = TᵀB``, ``Ĉ = CT`` and ``TᵀMT = I``.
+
         Raises
         ------
         ControlDimension
             If ``n_v − n_p`` exceeds ``max_states`` (it costs dense ``O(n_v³)`` work).
 
-        Example
-        -------
+        Examples
+        --------
         >>> from descriptorlqr.synthetic import random_index2
         >>> random_index2(30, 5).projected().A.shape
         (25, 25)
@@ -321,8 +469,23 @@ class DescriptorSystem:
         The basis is stored as ``sys.basis`` on the returned object (``z = T x̂``, ``x̂ = TᵀM z``);
         see :meth:`projected`.
 
-        Example
+        Parameters
+        ----------
+        max_states : int
+            Refuse systems with more states than this.
+
+        Returns
         -------
+        control.StateSpace
+            The projected model, with the basis ``T`` as ``.basis``.
+
+        Raises
+        ------
+        ControlDimension
+            If ``n_v − n_p`` exceeds ``max_states``.
+
+        Examples
+        --------
         >>> import control
         >>> ss = control.rss(4, 2, 1, strictly_proper=False)
         >>> back = DescriptorSystem.from_statespace(ss).to_statespace()
@@ -340,10 +503,28 @@ class DescriptorSystem:
     def from_statespace(cls, ss, **options) -> DescriptorSystem:
         """The plain ODE (``M = I``, no pressure) of a continuous-time python-control ``StateSpace``.
 
-        ``options`` are those of the constructor (``backend``, ``memory_budget``, ``search_shifts``).
+        Parameters
+        ----------
+        ss : control.StateSpace
+            A continuous-time system (``dt = 0``).
+        **options
+            Options of the constructor (``backend``, ``memory_budget``, ``search_shifts``).
 
-        Example
+        Returns
         -------
+        DescriptorSystem
+            ``M = I``, ``A, B, C, D`` of ``ss`` and no pressure.
+
+        Raises
+        ------
+        ControlArgument
+            If ``ss`` is not a python-control ``StateSpace``, is discrete-time, has complex or
+            non-finite entries, or an option is invalid.
+        ControlDimension
+            If ``ss`` has no input or no output.
+
+        Examples
+        --------
         >>> import control
         >>> sys = DescriptorSystem.from_statespace(control.ss([[1.0]], [[1.0]], [[1.0]], [[0.5]]))
         >>> sys.nstates, sys.D.tolist()
@@ -361,8 +542,36 @@ class DescriptorSystem:
     def from_arrays(cls, A, B, C, D=None, *, M=None, **options) -> DescriptorSystem:
         """The ODE ``M x' = A x + B u``, ``y = C x + D u`` from plain (dense or sparse) arrays; ``M = I`` by default.
 
-        Example
+        Parameters
+        ----------
+        A : sparse or array_like, (n, n)
+            System matrix.
+        B : array_like, (n, n_r)
+            Input matrix.
+        C : array_like, (n_a, n)
+            Output matrix.
+        D : array_like, (n_a, n_r), optional
+            Feedthrough (default zero).
+        M : sparse or array_like, (n, n), optional
+            Symmetric positive definite mass matrix (default the identity).
+        **options
+            Options of the constructor (``backend``, ``memory_budget``, ``search_shifts``).
+
+        Returns
         -------
+        DescriptorSystem
+            The ODE, with ``G`` of no columns.
+
+        Raises
+        ------
+        ControlDimension
+            If the shapes do not fit.
+        ControlArgument
+            If an entry is complex or not finite, ``M`` is not symmetric positive definite, or an
+            option is invalid.
+
+        Examples
+        --------
         >>> sys = DescriptorSystem.from_arrays([[0.5, 1.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 0.0]])
         >>> sys.n_p, sys.nstates
         (0, 2)
@@ -372,7 +581,26 @@ class DescriptorSystem:
         return cls(M, A, np.zeros((A.shape[0], 0)), B, C, D=D, **options)
 
     def nullspace_basis(self) -> np.ndarray:
-        """Dense M-orthonormal basis ``T`` of ``ker Gᵀ`` (cached; small systems only)."""
+        """Dense M-orthonormal basis ``T`` of ``ker Gᵀ`` (cached; small systems only).
+
+        Returns
+        -------
+        ndarray, (n_v, n_v − n_p)
+            ``T`` with ``TᵀMT = I`` and ``GᵀT = 0``.
+
+        Raises
+        ------
+        ControlDimension
+            If the system has more than 3000 states (see :meth:`projected`).
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_index2
+        >>> sys = random_index2(30, 5)
+        >>> T = sys.nullspace_basis()
+        >>> bool(np.allclose(T.T @ (sys.M @ T), np.eye(25)) and np.abs(sys.G.T @ T).max() < 1e-12)
+        True
+        """
         return self.projected().T
 
     # -- the dual system ------------------------------------------------------------------
@@ -381,8 +609,27 @@ class DescriptorSystem:
 
         Its solves are the non-transposed ones of this system, on an operator of the same backend.
 
-        Example
+        Parameters
+        ----------
+        Bw : ndarray, (n_v, k), optional
+            Process-noise input (default ``B``).
+        qw, rv : float
+            Process- and measurement-noise intensities (positive).
+
+        Returns
         -------
+        DescriptorSystem
+            The dual system.
+
+        Raises
+        ------
+        ControlArgument
+            If ``qw`` or ``rv`` is not a positive number, or ``Bw`` has complex or non-finite entries.
+        ControlDimension
+            If ``Bw`` does not have ``n_v`` rows or has no column.
+
+        Examples
+        --------
         >>> from descriptorlqr.synthetic import random_ode
         >>> random_ode(10, seed=0).dual(rv=0.5).ninputs
         3
@@ -395,29 +642,232 @@ class DescriptorSystem:
 
     # -- control (thin wrappers) ---------------------------------------------------------
     def lqr(self, Q=None, R=None, **kwargs):
-        """Riccati feedback; see :func:`descriptorlqr.lqr` (``sys.lqr(lam=2)`` is the paper's weight)."""
+        """Riccati feedback; see :func:`descriptorlqr.lqr` (``sys.lqr(lam=2)`` is the paper's weight).
+
+        Parameters
+        ----------
+        Q : float or ndarray, optional
+            Output or state weight (see :func:`~descriptorlqr.lqr`).
+        R : ndarray, optional
+            Input weight.
+        **kwargs
+            The other arguments of :func:`~descriptorlqr.lqr` (``lam``, ``method``, ``tol``, ...).
+
+        Returns
+        -------
+        LQRResult
+            ``(K, S, E)`` with ``.history``.
+
+        Raises
+        ------
+        ControlArgument, ControlDimension
+            For invalid arguments (named in the message).
+        ConvergenceError
+            If the certified residual misses ``tol`` (``on_failure='raise'``).
+        StabilityError
+            If the system is not stabilisable, ``K0`` does not stabilise, or the result does not.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> random_ode(20, unstable=[0.5], seed=0).lqr(lam=2.0).K.shape
+        (2, 20)
+        """
         return lqr(self, Q, R, **kwargs)
 
     def lqe(self, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
-        """Observer (Kalman) gain; see :func:`descriptorlqr.lqe`."""
+        """Observer (Kalman) gain; see :func:`descriptorlqr.lqe`.
+
+        Parameters
+        ----------
+        Bw : ndarray, (n_v, k), optional
+            Process-noise input (default ``B``).
+        qw, rv : float
+            Process- and measurement-noise intensities.
+        **kwargs
+            The other arguments of :func:`~descriptorlqr.lqe` (``QN``, ``RN``, ``method``, ...).
+
+        Returns
+        -------
+        LQRResult
+            ``(L, P, E)`` with ``.history``.
+
+        Raises
+        ------
+        ControlArgument, ControlDimension
+            For invalid arguments (named in the message).
+        ConvergenceError
+            If the dual Riccati solve misses its tolerance.
+        StabilityError
+            If the system is not detectable from ``C`` (the dual is not stabilisable).
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> random_ode(20, unstable=[0.5], seed=0).lqe(rv=0.1).K.shape
+        (20, 3)
+        """
         return lqe(self, Bw, qw, rv, **kwargs)
 
     def lqg(self, lam: float = 1.0, **kwargs):
-        """LQG compensator (K and L); see :func:`descriptorlqr.compensator.lqg`."""
+        """LQG compensator (K and L); see :func:`descriptorlqr.lqg`.
+
+        Parameters
+        ----------
+        lam : float
+            Output weight of the regulator.
+        **kwargs
+            The other arguments of :func:`~descriptorlqr.lqg` (``qw``, ``rv``, ``method``, ...).
+
+        Returns
+        -------
+        LQGCompensator
+            The full-order observer-based compensator.
+
+        Raises
+        ------
+        ControlArgument, ControlDimension
+            For invalid arguments (named in the message).
+        ConvergenceError
+            If one of the two Riccati solves misses its tolerance.
+        StabilityError
+            If the system is not stabilisable or not detectable.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> random_ode(20, unstable=[0.5], seed=0).lqg(lam=1.0, rv=0.1).order
+        20
+        """
         return lqg(self, lam=lam, **kwargs)
 
     def care(self, Q=None, R=None, **kwargs):
-        """Solve the projected GARE; see :func:`descriptorlqr.care`."""
+        """Solve the projected GARE; see :func:`descriptorlqr.care`.
+
+        Parameters
+        ----------
+        Q : float or ndarray, optional
+            Output or state weight (see :func:`~descriptorlqr.lqr`).
+        R : ndarray, optional
+            Input weight.
+        **kwargs
+            The other arguments of :func:`~descriptorlqr.lqr`.
+
+        Returns
+        -------
+        S : LowRankFactor or None
+            ``X ≈ S.Z S.Zᵀ``.
+        E : ndarray
+            Closed-loop finite eigenvalues.
+        K : ndarray, (n_r, n_v)
+            The feedback.
+
+        Raises
+        ------
+        ControlArgument, ControlDimension
+            For invalid arguments (named in the message).
+        ConvergenceError
+            If the certified residual misses ``tol``.
+        StabilityError
+            If the system is not stabilisable or the result does not stabilise.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> S, E, K = random_ode(20, unstable=[0.5], seed=0).care(lam=1.0)
+        >>> bool(E.real.max() < 0)
+        True
+        """
         return care(self, Q, R, **kwargs)
 
     def lyap(self, W: np.ndarray, **kwargs):
-        """Projected Lyapunov equation; see :func:`descriptorlqr.lyap`."""
+        """Projected Lyapunov equation; see :func:`descriptorlqr.lyap`.
+
+        Parameters
+        ----------
+        W : ndarray, (n_v, w)
+            Right-hand side factor.
+        **kwargs
+            The other arguments of :func:`~descriptorlqr.lyap` (``transpose``, ``K``, ``tol``, ...).
+
+        Returns
+        -------
+        LowRankFactor
+            ``X ≈ S.Z S.Zᵀ`` with its certificate.
+
+        Raises
+        ------
+        ControlArgument, ControlDimension
+            For invalid arguments (named in the message).
+        ConvergenceError
+            If the ADI or its certificate misses the tolerance.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, seed=0)
+        >>> sys.lyap(sys.C.T).Z.shape[0]
+        20
+        """
         return lyap(self, W, **kwargs)
 
     def bernoulli(self, **kwargs):
-        """Projected Bernoulli equation on the unstable eigenspace; see :func:`descriptorlqr.bernoulli`."""
+        """Projected Bernoulli equation on the unstable eigenspace; see :func:`descriptorlqr.bernoulli`.
+
+        Parameters
+        ----------
+        **kwargs
+            The arguments of :func:`~descriptorlqr.bernoulli` (``search_shifts``, ``k``).
+
+        Returns
+        -------
+        BernoulliResult
+            The unstable eigenpairs, the small Bernoulli solution and ``K0``.
+
+        Raises
+        ------
+        ControlArgument
+            If an argument is unknown.
+        StabilityError
+            If an unstable eigenvalue cannot be reached from ``B``.
+        ConvergenceError
+            If the unstable eigenvectors are nearly dependent or an eigenvalue search fails.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1).bernoulli().eigenvalues.size
+        3
+        """
         return bernoulli(self, **kwargs)
 
     def stabilize(self, **kwargs) -> np.ndarray:
-        """Initial stabilising feedback ``K0``; see :func:`descriptorlqr.stabilize`."""
+        """Initial stabilising feedback ``K0``; see :func:`descriptorlqr.stabilize`.
+
+        Parameters
+        ----------
+        **kwargs
+            The arguments of :func:`~descriptorlqr.stabilize` (``search_shifts``, ``k``).
+
+        Returns
+        -------
+        ndarray, (n_r, n_v)
+            ``K0`` (zero for a stable system).
+
+        Raises
+        ------
+        ControlArgument
+            If an argument is unknown.
+        StabilityError
+            If an unstable eigenvalue cannot be reached from ``B``.
+        ConvergenceError
+            If the unstable eigenvectors are nearly dependent or an eigenvalue search fails.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> K0 = random_ode(30, unstable=[0.4], seed=1).stabilize()
+        >>> K0.shape
+        (2, 30)
+        """
         return stabilize(self, **kwargs)
