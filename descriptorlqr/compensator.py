@@ -31,6 +31,7 @@ class LQGCompensator:
     Parameters
     ----------
     sys : DescriptorSystem
+        The plant.
     K : ndarray, (n_r, n_v)
         State feedback.
     L : ndarray, (n_v, n_a)
@@ -41,6 +42,26 @@ class LQGCompensator:
         Standard deviation of additive measurement noise in :meth:`step` (0: none).
     seed : int
         Seed of the measurement noise.
+
+    Attributes
+    ----------
+    order : int
+        State dimension of the compensator (``n_v − n_p`` on ``ker Gᵀ``).
+    xhat : ndarray, (n_v,)
+        The observer state.
+
+    Raises
+    ------
+    ControlDimension
+        If ``K`` or ``L`` has the wrong shape.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, unstable=[0.3], seed=0)
+    >>> comp = LQGCompensator(sys, sys.lqr(lam=1.0).K, sys.lqe(rv=0.1).K)
+    >>> comp.order, comp.control().shape
+    (20, (2,))
     """
 
     def __init__(self, sys, K: np.ndarray, L: np.ndarray, feedthrough: np.ndarray | None = None,
@@ -63,18 +84,83 @@ class LQGCompensator:
         return self.sys.nstates
 
     def reset(self) -> None:
-        """Zero observer state and restart the noise sequence."""
+        """Zero observer state and restart the noise sequence.
+
+        Raises
+        ------
+        None
+            It only resets two attributes.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> comp = LQGCompensator(sys, sys.lqr(lam=1.0).K, sys.lqe(rv=0.1).K)
+        >>> _ = comp.step(np.ones(3), np.zeros(2), dt=0.01)
+        >>> comp.reset()
+        >>> float(np.abs(comp.xhat).max())
+        0.0
+        """
         self.xhat = np.zeros(self.sys.n_v)
         self.rng = np.random.default_rng(self.seed)
 
     def control(self) -> np.ndarray:
-        """Current control ``u = −K x̂``."""
+        """Current control ``u = −K x̂``.
+
+        Returns
+        -------
+        ndarray, (n_r,)
+            The control of the current observer state.
+
+        Raises
+        ------
+        None
+            It is one matrix-vector product.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> comp = LQGCompensator(sys, sys.lqr(lam=1.0).K, sys.lqe(rv=0.1).K)
+        >>> bool(np.all(comp.control() == 0))  # the observer starts at rest
+        True
+        """
         return -self.K @ self.xhat
 
     def step(self, y: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """Advance the observer by ``dt`` with the measured ``y`` (noise added here) and applied ``u``.
 
-        Returns the next control ``u = −K x̂``.
+        One implicit Euler step of ``M x̂' = (A − BK − LC) x̂ + G p + L (y − D u)``.
+
+        Parameters
+        ----------
+        y : ndarray, (n_a,)
+            Measured output.
+        u : ndarray, (n_r,)
+            The control applied during the step (its feedthrough ``D u`` is removed from ``y``).
+        dt : float
+            Step size.
+
+        Returns
+        -------
+        ndarray, (n_r,)
+            The next control ``u = −K x̂``.
+
+        Raises
+        ------
+        SolverError
+            If the shifted saddle-point matrix cannot be factorised, or (:class:`ShiftError`)
+            the low-rank update makes the step's matrix singular.
+        ValueError
+            If ``y`` or ``u`` has the wrong length (from numpy's matrix products).
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> comp = LQGCompensator(sys, sys.lqr(lam=1.0).K, sys.lqe(rv=0.1).K)
+        >>> comp.step(np.ones(3), np.zeros(2), dt=0.01).shape
+        (2,)
         """
         y = np.asarray(y, dtype=float)
         if self.noise:
@@ -96,19 +182,41 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
 
     Parameters
     ----------
+    sys : DescriptorSystem
+        The plant.
     lam : float
         Output weight of the regulator.
-    qw, rv, Bw
-        Noise model of the filter (see :func:`~descriptorlqr.lqe`).
-    feedthrough, noise, seed
-        See :class:`LQGCompensator`.
+    qw, rv : float
+        Process- and measurement-noise intensities of the filter (see :func:`~descriptorlqr.lqe`).
+    Bw : ndarray, (n_v, k), optional
+        Process-noise input of the filter (default ``sys.B``).
+    feedthrough : ndarray, (n_a, n_r), optional
+        ``D`` in ``y = C x + D u`` (see :class:`LQGCompensator`).
+    noise : float
+        Standard deviation of the measurement noise added in :meth:`LQGCompensator.step`.
+    seed : int
+        Seed of that noise.
     method : str
         Riccati solver for both equations (as in :func:`~descriptorlqr.lqr`, default ``'auto'``).
     **kwargs
         Further options of :func:`~descriptorlqr.lqr`, passed to both solves.
 
-    Example
+    Returns
     -------
+    LQGCompensator
+        The compensator with ``K`` and ``L``.
+
+    Raises
+    ------
+    ControlArgument, ControlDimension
+        For invalid arguments (named in the message).
+    ConvergenceError
+        If one of the two Riccati solves misses its tolerance.
+    StabilityError
+        If the system is not stabilisable from ``B`` or not detectable from ``C``.
+
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> comp = lqg(random_ode(20, unstable=[0.3], seed=0), lam=1.0, rv=0.1)
     >>> comp.order
@@ -123,6 +231,41 @@ class ReducedCompensator:
     """Dense reduced-order compensator ``ξ' = Ar ξ + Br (y − D u)``, ``u = Cr ξ``.
 
     Built by :func:`reduce_lqg`; stepped by implicit Euler with one dense LU per step size.
+
+    Parameters
+    ----------
+    Ar : ndarray, (r, r)
+        State matrix.
+    Br : ndarray, (r, n_a)
+        Input matrix (driven by ``y − D u``).
+    Cr : ndarray, (n_r, r)
+        Output matrix (the control).
+    feedthrough : ndarray, (n_a, n_r), optional
+        ``D`` of the plant's measured output (default zero).
+    hsv : ndarray, optional
+        The LQG characteristic values of the truncation (kept as ``.hsv``).
+    noise : float
+        Standard deviation of the measurement noise added in :meth:`step`.
+    seed : int
+        Seed of that noise.
+
+    Attributes
+    ----------
+    order : int
+        The reduced order ``r``.
+    xi : ndarray, (r,)
+        The compensator state.
+
+    Raises
+    ------
+    None
+        The constructor only stores the matrices; shapes are checked by their use in :meth:`step`.
+
+    Examples
+    --------
+    >>> comp = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2)))
+    >>> comp.order, comp.step(np.ones(3), np.zeros(1), dt=0.1).round(4)
+    (2, array([0.5455]))
     """
 
     def __init__(self, Ar, Br, Cr, feedthrough=None, hsv=None, noise: float = 0.0, seed: int = 0):
@@ -139,13 +282,72 @@ class ReducedCompensator:
         return self.Ar.shape[0]
 
     def reset(self) -> None:
+        """Zero the compensator state and restart the noise sequence.
+
+        Raises
+        ------
+        None
+            It only resets two attributes.
+
+        Examples
+        --------
+        >>> comp = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2)))
+        >>> _ = comp.step(np.ones(3), np.zeros(1), dt=0.1)
+        >>> comp.reset()
+        >>> comp.xi
+        array([0., 0.])
+        """
         self.xi = np.zeros(self.order)
         self.rng = np.random.default_rng(self.seed)
 
     def control(self) -> np.ndarray:
+        """Current control ``u = Cr ξ``.
+
+        Returns
+        -------
+        ndarray, (n_r,)
+            The control of the current state.
+
+        Raises
+        ------
+        None
+            It is one matrix-vector product.
+
+        Examples
+        --------
+        >>> ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2))).control()
+        array([0.])
+        """
         return self.Cr @ self.xi
 
     def step(self, y: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """Advance ``ξ`` by one implicit Euler step with the measured ``y`` (noise added here) and applied ``u``.
+
+        Parameters
+        ----------
+        y : ndarray, (n_a,)
+            Measured output.
+        u : ndarray, (n_r,)
+            The control applied during the step (its feedthrough ``D u`` is removed from ``y``).
+        dt : float
+            Step size (one LU factorisation per distinct ``dt``, cached).
+
+        Returns
+        -------
+        ndarray, (n_r,)
+            The next control ``u = Cr ξ``.
+
+        Raises
+        ------
+        ValueError
+            If ``y`` or ``u`` has the wrong length (from numpy's matrix products).
+
+        Examples
+        --------
+        >>> comp = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2)))
+        >>> comp.step(np.ones(3), np.zeros(1), dt=0.1).round(4)
+        array([0.5455])
+        """
         y = np.asarray(y, dtype=float)
         if self.noise:
             y = y + self.noise * self.rng.standard_normal(y.shape)
@@ -155,7 +357,23 @@ class ReducedCompensator:
         return self.control()
 
     def statespace(self):
-        """The compensator as a ``control.StateSpace`` (input ``y − D u``, output ``u``)."""
+        """The compensator as a ``control.StateSpace`` (input ``y − D u``, output ``u``).
+
+        Returns
+        -------
+        control.StateSpace
+            ``(Ar, Br, Cr, 0)``.
+
+        Raises
+        ------
+        None
+            python-control checks the shapes, which :func:`reduce_lqg` makes consistent.
+
+        Examples
+        --------
+        >>> ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2))).statespace().nstates
+        2
+        """
         import control
 
         return control.StateSpace(self.Ar, self.Br, self.Cr, np.zeros((self.Cr.shape[0], self.Br.shape[1])))
@@ -171,6 +389,49 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
     ``V_r = ZP V₁ Σ₁^{-1/2}``, ``W_r = ZX U₁ Σ₁^{-1/2}`` (``W_rᵀ M V_r = I``; both in ``ker Gᵀ``,
     so the pressure drops out); the reduced compensator is ``(W_rᵀ (A − BK − LC) V_r, W_rᵀ L,
     −K V_r)``.  Valid for unstable plants.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        The plant.
+    K : ndarray, (n_r, n_v)
+        Regulator feedback.
+    L : ndarray, (n_v, n_a)
+        Observer gain.
+    ZX : ndarray, (n_v, k)
+        Low-rank factor of the regulator Riccati solution (``lqr(...).S.Z``).
+    ZP : ndarray, (n_v, l)
+        Low-rank factor of the filter Riccati solution (``lqe(...).S.Z``).
+    order : int
+        Reduced order ``r``, at most the number of non-zero characteristic values.
+    feedthrough : ndarray, (n_a, n_r), optional
+        ``D`` of the plant's measured output.
+    noise : float
+        Standard deviation of the measurement noise added in :meth:`ReducedCompensator.step`.
+    seed : int
+        Seed of that noise.
+
+    Returns
+    -------
+    ReducedCompensator
+        The reduced compensator, with the characteristic values ``Σ`` as ``.hsv``.
+
+    Raises
+    ------
+    ValueError
+        If ``order`` is not in ``[1, number of characteristic values]``.
+    ControlArgument
+        If an argument is unknown.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, unstable=[0.3], seed=0)
+    >>> K, S, _ = sys.lqr(lam=1.0)
+    >>> L, P, _ = sys.lqe(rv=0.1)
+    >>> red = reduce_lqg(sys, K, L, S.Z, P.Z, order=4)
+    >>> red.order, bool(np.all(np.diff(red.hsv) <= 0))
+    (4, True)
     """
     ZX, ZP = compress_columns(ZX), compress_columns(ZP)
     Um, s, Vh = np.linalg.svd(ZX.T @ (sys.M @ ZP), full_matrices=False)

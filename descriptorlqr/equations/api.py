@@ -77,10 +77,14 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
 
     The cost is ``½∫ yᵀ Q y + uᵀ R u dt``, by default the paper's ``½∫ λ‖y‖² + ‖u‖² dt``.
+    The returned tuple also has ``.history``
+    (:class:`~descriptorlqr.equations.results.LQRHistory`): the method, the iteration's and the
+    certified residual, the closed-loop check, timings.
 
     Parameters
     ----------
     sys : DescriptorSystem
+        The system.
     Q : float or ndarray, optional
         Output weight: an SPD ``n_a × n_a`` matrix (``yᵀ Q y``), or a factor ``F`` of a state
         weight (``n_v × k``, ``k < n_v``: ``zᵀ F Fᵀ z``), or a number ``q`` (``q I`` on the
@@ -139,20 +143,23 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
         at most :data:`~descriptorlqr.spectrum.DENSE_EIG_MAX_STATES` states, else the
         :data:`~descriptorlqr.spectrum.CLOSED_LOOP_COUNT` rightmost found.
 
-    The returned tuple also has ``.history`` (:class:`~descriptorlqr.equations.results.LQRHistory`):
-    the method, the iteration's and the certified residual, the closed-loop check, timings.
-
     Raises
     ------
     ControlArgument, ControlDimension
         For invalid arguments (named in the message).
     ConvergenceError
-        If the certified residual misses ``tol`` (``on_failure='raise'``).
+        If the certified residual misses ``tol`` (``on_failure='raise'``), or the Bernoulli
+        start or an eigenvalue search fails.
     StabilityError
         If the system is not stabilisable, ``K0`` does not stabilise, or the result does not.
+    SolverError
+        If a saddle-point matrix cannot be factorised, or (:class:`ShiftError`) a feedback solve
+        stays inaccurate at every shift it is moved to.
+    ValueError
+        If no ADI shifts can be chosen (the pencil has no stable Ritz values).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> sys = random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1)
     >>> K, S, E = res = lqr(sys, lam=2.0)
@@ -228,12 +235,43 @@ def _unscaled(res: LQRResult, weight: Weights) -> LQRResult:
 def care(sys, Q=None, R=None, **kwargs):
     """Solve the projected GARE; returns ``(S, E, K)`` like ``control.care``'s ``(X, L, G)``.
 
-    Arguments as in :func:`lqr`.
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        The system.
+    Q : float or ndarray, optional
+        Output or state weight, as in :func:`lqr`.
+    R : ndarray, optional
+        Input weight, as in :func:`lqr`.
+    **kwargs
+        The other arguments of :func:`lqr` (``lam``, ``method``, ``tol``, ...).
 
-    Example
+    Returns
     -------
+    S : LowRankFactor or None
+        ``X ≈ S.Z S.Zᵀ``.
+    E : ndarray
+        Closed-loop finite eigenvalues, sorted by decreasing real part.
+    K : ndarray, (n_r, n_v)
+        The feedback ``Bᵀ X M``.
+
+    Raises
+    ------
+    ControlArgument, ControlDimension
+        For invalid arguments (named in the message).
+    ConvergenceError
+        If the certified residual misses ``tol``.
+    StabilityError
+        If the system is not stabilisable or the result does not stabilise.
+    SolverError
+        If a saddle-point matrix cannot be factorised.
+
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> S, E, K = care(random_ode(20, unstable=[0.5], seed=0), lam=1.0)
+    >>> K.shape, bool(E.real.max() < 0)
+    ((2, 20), True)
     """
     K, S, E = lqr(sys, Q, R, **kwargs)
     return S, E, K

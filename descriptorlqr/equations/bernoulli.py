@@ -148,6 +148,7 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     Parameters
     ----------
     sys : DescriptorSystem
+        The system.
     search_shifts : sequence of complex
         Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``
         (large systems; small ones are analysed densely, see
@@ -155,11 +156,26 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     k : int
         Eigenvalues per shift-and-invert search to begin with.
 
+    Returns
+    -------
+    BernoulliResult
+        The unstable eigenvalues and eigenvectors, the small matrices ``M̃, Ã, B̃``, the
+        solution ``X0`` of (2.14) and the real feedback ``K0`` (``(n_r, n_v)``, zero when the
+        open loop is stable).
+
     Raises
     ------
+    ControlArgument
+        If an argument is unknown (the message lists those it takes).
     StabilityError
         If an unstable eigenvalue cannot be reached from ``B`` (the system is not stabilisable),
         or ``K0`` leaves an unstable closed-loop eigenvalue that no search round removes.
+    ConvergenceError
+        If the unstable eigenvectors are nearly dependent (or an eigenvalue defective), ``K0``
+        comes out complex (an incomplete set of eigenpairs), the sign-function iteration or an
+        ARPACK search does not converge.
+    SolverError
+        If a shifted saddle-point matrix of a search cannot be factorised.
 
     Notes
     -----
@@ -169,8 +185,8 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     eigenvector of such an eigenvalue is the same for the open and the closed loop (``K0``
     acts only on the found left eigenspace), so it is polished on the open loop.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> b = bernoulli(random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1))
     >>> b.eigenvalues.size, b.K0.shape
@@ -253,10 +269,35 @@ def check_reachable(sys, lam: np.ndarray, W: np.ndarray) -> None:
 def stabilize(sys, *, search_shifts=(), k: int = 12) -> np.ndarray:
     """Initial stabilising feedback ``K0`` (zero if ``sys`` has no unstable finite eigenvalue).
 
-    ``bernoulli(sys, search_shifts=search_shifts, k=k).K0``: see :func:`bernoulli` for the arguments.
+    ``bernoulli(sys, search_shifts=search_shifts, k=k).K0``.
 
-    Example
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        The system.
+    search_shifts : sequence of complex
+        Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``.
+    k : int
+        Eigenvalues per shift-and-invert search to begin with.
+
+    Returns
     -------
+    ndarray, (n_r, n_v)
+        ``K0``: ``A − BK0`` has no unstable finite eigenvalue.
+
+    Raises
+    ------
+    ControlArgument
+        If an argument is unknown.
+    StabilityError
+        If an unstable eigenvalue cannot be reached from ``B``, or ``K0`` does not stabilise.
+    ConvergenceError
+        As for :func:`bernoulli` (dependent eigenvectors, a failed sign-function or ARPACK iteration).
+    SolverError
+        If a shifted saddle-point matrix of a search cannot be factorised.
+
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> stabilize(random_ode(30, unstable=[0.4], seed=1)).shape
     (2, 30)

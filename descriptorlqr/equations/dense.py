@@ -37,7 +37,41 @@ def lqr_dense(sys, lam: float = 1.0):
     """Dense LQR of the projected model: ``K`` (``n_r x n_v``), ``X̂`` and closed-loop eigenvalues.
 
     Uses ``control.lqr`` (slycot when present) with ``Q = λ ĈᵀĈ`` symmetrised, ``R = I``,
-    with BLAS pinned to one thread.
+    with BLAS pinned to one thread.  It is the uncertified reference that :func:`verify` compares
+    with; ``lqr(method='dense')`` is the certified dense method.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        A small system (at most 3000 states).
+    lam : float
+        Output weight ``λ``.
+
+    Returns
+    -------
+    K : ndarray, (n_r, n_v)
+        The feedback on the velocity, ``K̂ TᵀM``.
+    X : ndarray, (n_v − n_p, n_v − n_p)
+        Stabilising solution of the projected dense CARE.
+    E : ndarray
+        Closed-loop eigenvalues of the projected model.
+
+    Raises
+    ------
+    ControlArgument
+        If an argument is unknown.
+    ControlDimension
+        If the system has more than 3000 states.
+    ArithmeticError
+        slycot's ``SlycotArithmeticError`` (unwrapped), if the Schur method finds no
+        stabilising solution, e.g. for a system that is not stabilisable.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> K, X, E = lqr_dense(random_ode(20, unstable=[0.5], seed=0), lam=1.0)
+    >>> K.shape, X.shape, bool(E.real.max() < 0)
+    ((2, 20), (20, 20), True)
     """
     import control
 
@@ -82,12 +116,37 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
     Parameters
     ----------
     sys : DescriptorSystem
+        A small system (at most 3000 states).
     K : ndarray, (n_r, n_v)
+        The feedback to check.
     lam : float
+        Output weight ``λ`` of the Riccati equation.
     S : LowRankFactor, optional
         ``X ≈ S.Z S.Zᵀ``; gives ``‖R̂(X̂)‖₂ / ‖λ ĈᵀĈ‖₂``.
     compare : bool
         Also compute ``‖K − K_dense‖ / ‖K_dense‖``.
+
+    Returns
+    -------
+    Verification
+        ``residual`` (``None`` without ``S``), ``closed_loop`` (all eigenvalues of the projected
+        ``Â − B̂K̂``), ``stable`` and ``rel_error_vs_dense`` (``None`` without ``compare``).
+
+    Raises
+    ------
+    ControlArgument
+        If an argument is unknown.
+    ControlDimension
+        If the system has more than 3000 states.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, unstable=[0.5], seed=0)
+    >>> K, S, E = sys.lqr(lam=1.0)
+    >>> v = verify(sys, K, lam=1.0, S=S)
+    >>> v.stable, v.residual < 1e-10, v.rel_error_vs_dense < 1e-8
+    (True, True, True)
     """
     ss = sys.to_statespace()
     T = ss.basis
@@ -125,8 +184,8 @@ def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str 
     takes it for small systems.  An unstable mode that ``B`` cannot reach raises
     :class:`~descriptorlqr.errors.StabilityError` first (the PBH test on the dense eigenvectors).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> res = dense_riccati(random_ode(20, unstable=[0.5], seed=0))
     >>> res.history.method, res.history.converged

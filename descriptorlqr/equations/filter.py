@@ -28,9 +28,12 @@ __all__ = ["lqe"]
 def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, *, QN=None, RN=None, **kwargs):
     """Observer gain of the index-2 system, in the style of ``control.lqe``.
 
+    The returned tuple also has ``.history`` (that of the dual Riccati solve).
+
     Parameters
     ----------
     sys : DescriptorSystem
+        The system.
     Bw : ndarray, (n_v, k), optional
         Process-noise input (default ``sys.B``: disturbances enter like the actuation).
     qw, rv : float
@@ -52,10 +55,20 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, *, 
         Finite eigenvalues of the observer pencil with ``A − L C``, sorted by decreasing real part
         (all of them for small systems, the rightmost found for large ones, as in :func:`~descriptorlqr.lqr`).
 
-    The returned tuple also has ``.history`` (that of the dual Riccati solve).
+    Raises
+    ------
+    ControlArgument
+        If the process noise is given both as ``qw`` and ``QN`` (or the measurement noise as
+        ``rv`` and ``RN``), or an argument is invalid (named in the message).
+    ControlDimension
+        If ``Bw``, ``QN`` or ``RN`` has the wrong shape.
+    ConvergenceError
+        If the dual Riccati solve misses its tolerance.
+    StabilityError
+        If the system is not detectable from ``C`` (its dual is not stabilisable).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> sys = random_ode(20, unstable=[0.3], seed=0)
     >>> L, P, E = lqe(sys, QN=np.diag([1.0, 2.0]), RN=0.1 * np.eye(3))

@@ -203,6 +203,7 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     Parameters
     ----------
     sys : DescriptorSystem
+        The system.
     W : ndarray, (n_v, w)
         Right-hand side factor (projected here).
     transpose : bool
@@ -216,6 +217,9 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
         Relative residual tolerance in (0, 1), met by the certified residual.
     maxiter : int
         ADI steps at most.
+    raise_on_failure : bool
+        Raise :class:`~descriptorlqr.ConvergenceError` when the tolerance is missed (else return
+        the factor; ``S.adi.converged`` and ``S.certificate`` tell).
 
     Returns
     -------
@@ -225,11 +229,21 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
 
     Raises
     ------
+    ControlArgument
+        If ``tol`` or ``maxiter`` is out of range, ``W`` or ``K`` has complex or non-finite
+        entries, or an argument is unknown.
+    ControlDimension
+        If ``W`` or ``K`` has the wrong shape.
     ConvergenceError
         If the ADI or its certificate misses the tolerance (``raise_on_failure``).
+    ValueError
+        If given ``shifts`` are empty or not in the open left half-plane, or no Penzl shifts
+        can be chosen.
+    SolverError
+        If a shifted saddle-point matrix cannot be factorised.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> sys = random_ode(20, seed=0)
     >>> S = lyap(sys, sys.C.T)
