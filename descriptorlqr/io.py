@@ -40,7 +40,32 @@ def _path(prefix, name) -> Path:
 
 
 def save_mtx(sys: DescriptorSystem, prefix: str | os.PathLike) -> list[Path]:
-    """Write ``M, A, G`` (sparse) and ``B, C`` (dense) as Matrix Market files ``prefix + 'X.mtx'``."""
+    """Write ``M, A, G`` (sparse) and ``B, C`` (dense) as Matrix Market files ``prefix + 'X.mtx'``.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        The system (its ``D`` is not written: the layout has no file for it).
+    prefix : str or path
+        Path prefix of the five files (folders are created).
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order ``M, A, G, B, C``.
+
+    Raises
+    ------
+    OSError
+        If a folder cannot be created or a file cannot be written.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from descriptorlqr.synthetic import random_index2
+    >>> [p.name for p in save_mtx(random_index2(20, 4), tempfile.mkdtemp() + "/sys_")]
+    ['sys_M.mtx', 'sys_A.mtx', 'sys_G.mtx', 'sys_B.mtx', 'sys_C.mtx']
+    """
     paths = []
     for name in _NAMES:
         path = _path(prefix, name)
@@ -128,7 +153,39 @@ def _read(path: Path, name: str):
 def load_mtx(prefix: str | os.PathLike, **kwargs) -> DescriptorSystem:
     """Read ``prefix + 'M.mtx'``, ... ``'C.mtx'`` into a :class:`DescriptorSystem`.
 
-    Keyword arguments go to the :class:`DescriptorSystem` constructor.
+    Every file is checked completely before SciPy's reader sees it (a truncated file is refused,
+    not read in part).
+
+    Parameters
+    ----------
+    prefix : str or path
+        Path prefix of the five files (as given to :func:`save_mtx`).
+    **kwargs
+        Options of the :class:`DescriptorSystem` constructor (``backend``, ``search_shifts``, ...).
+
+    Returns
+    -------
+    DescriptorSystem
+        The system, with a zero ``D``.
+
+    Raises
+    ------
+    FileNotFoundError
+        If one of the five files is missing.
+    ControlArgument
+        If a file is not a valid Matrix Market file, or the matrices fail the constructor's
+        checks (complex or non-finite entries, ``M`` not SPD, ``G`` rank deficient).
+    ControlDimension
+        If the shapes of the matrices do not fit together.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from descriptorlqr.synthetic import random_index2
+    >>> prefix = tempfile.mkdtemp() + "/sys_"
+    >>> _ = save_mtx(random_index2(20, 4), prefix)
+    >>> load_mtx(prefix)
+    DescriptorSystem(n_v=20, n_p=4, ninputs=2, noutputs=3, backend='superlu')
     """
     mats = {name: _read(_path(prefix, name), name) for name in _NAMES}
     for name in ("B", "C"):
@@ -138,7 +195,33 @@ def load_mtx(prefix: str | os.PathLike, **kwargs) -> DescriptorSystem:
 
 
 def save_feedback(K: np.ndarray, path: str | os.PathLike) -> Path:
-    """Write a feedback ``K`` (``n_r x n_v``) as a dense Matrix Market file."""
+    """Write a feedback ``K`` (``n_r x n_v``) as a dense Matrix Market file.
+
+    Parameters
+    ----------
+    K : ndarray, (n_r, n_v)
+        The feedback.
+    path : str or path
+        The file (folders are created).
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    OSError
+        If the folder cannot be created or the file cannot be written.
+    ValueError, TypeError
+        If ``K`` cannot be converted to a real array (numpy's errors).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> save_feedback(np.ones((2, 5)), tempfile.mkdtemp() + "/K.mtx").name
+    'K.mtx'
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     scipy.io.mmwrite(str(path), np.asarray(K, dtype=float), precision=17)
@@ -146,7 +229,33 @@ def save_feedback(K: np.ndarray, path: str | os.PathLike) -> Path:
 
 
 def load_feedback(path: str | os.PathLike) -> np.ndarray:
-    """Read a feedback ``K`` written by :func:`save_feedback` (or NAVIER / M-M.E.S.S.)."""
+    """Read a feedback ``K`` written by :func:`save_feedback` (or NAVIER / M-M.E.S.S.).
+
+    Parameters
+    ----------
+    path : str or path
+        A Matrix Market file (dense or sparse).
+
+    Returns
+    -------
+    ndarray
+        The feedback as a real dense array.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file does not exist.
+    ControlArgument
+        If it is not a valid Matrix Market file, or holds a complex matrix.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = save_feedback(np.arange(6.0).reshape(2, 3), tempfile.mkdtemp() + "/K.mtx")
+    >>> load_feedback(path)
+    array([[0., 1., 2.],
+           [3., 4., 5.]])
+    """
     path = Path(path)
     mat = _read(path, "K")
     K = mat.toarray() if sp.issparse(mat) else np.asarray(mat)
@@ -160,8 +269,27 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
 
     ``numpy.savez_compressed`` appends ``.npz`` to a name without it; the returned path has it.
 
-    Example
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        The system.
+    path : str or path
+        The file (folders are created).
+    **extra
+        Further arrays stored under their names.
+
+    Returns
     -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    OSError
+        If the folder cannot be created or the file cannot be written.
+
+    Examples
+    --------
     >>> import tempfile
     >>> from descriptorlqr.synthetic import random_ode
     >>> save_npz(random_ode(5), tempfile.mkdtemp() + "/ode").suffix
@@ -182,7 +310,39 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
 
 
 def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
-    """Read a system written by :func:`save_npz`."""
+    """Read a system written by :func:`save_npz`.
+
+    Parameters
+    ----------
+    path : str or path
+        The ``.npz`` file.
+    **kwargs
+        Options of the :class:`DescriptorSystem` constructor (``backend``, ``search_shifts``, ...).
+
+    Returns
+    -------
+    DescriptorSystem
+        The system with its ``D`` (zero for files written before systems carried one).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file does not exist.
+    ControlArgument
+        If the file is truncated, corrupt or not written by :func:`save_npz`, or the matrices
+        fail the constructor's checks.
+    ControlDimension
+        If the shapes of the matrices do not fit together.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(5, seed=0)
+    >>> back = load_npz(save_npz(sys, tempfile.mkdtemp() + "/ode"))
+    >>> bool((back.A != sys.A).nnz == 0 and np.array_equal(back.B, sys.B))
+    True
+    """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"npz file not found: {path}")
@@ -224,8 +384,31 @@ def save_result(res: LQRResult, path: str | os.PathLike, **metadata) -> Path:
     weights, the tolerance met, the certified residual and the package version; the command line's
     ``simulate --K`` compares ``level`` and ``Re`` with its own.
 
-    Example
+    Parameters
+    ----------
+    res : LQRResult
+        The result of :func:`~descriptorlqr.lqr` (or :func:`~descriptorlqr.lqe`).
+    path : str or path
+        The file; it must end in ``.npz`` (folders are created).
+    **metadata
+        JSON-able values stored with the result (numpy scalars and arrays are converted).
+
+    Returns
     -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ControlArgument
+        If ``path`` does not end in ``.npz``.
+    TypeError
+        If a metadata value cannot be stored as JSON.
+    OSError
+        If the folder cannot be created or the file cannot be written.
+
+    Examples
+    --------
     >>> import tempfile
     >>> from descriptorlqr.synthetic import random_ode
     >>> res = random_ode(10, unstable=[0.3], seed=0).lqr(lam=2.0)
@@ -251,7 +434,37 @@ def save_result(res: LQRResult, path: str | os.PathLike, **metadata) -> Path:
 
 
 def load_result(path: str | os.PathLike) -> LQRResult:
-    """Read a result written by :func:`save_result`; the metadata are in ``.metadata``."""
+    """Read a result written by :func:`save_result`; the metadata are in ``.metadata``.
+
+    Parameters
+    ----------
+    path : str or path
+        The ``.npz`` file.
+
+    Returns
+    -------
+    LQRResult
+        ``(K, S, E)`` with its ``.history``, and ``.metadata`` (method, weights, tolerance met,
+        certified residual, package version and the caller's metadata).  ``S`` is ``None`` when
+        the factor was not kept.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file does not exist.
+    ControlArgument
+        If the file is truncated or corrupt, not written by :func:`save_result`, or of another
+        result format.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> res = random_ode(10, unstable=[0.3], seed=0).lqr(lam=2.0)
+    >>> back = load_result(save_result(res, tempfile.mkdtemp() + "/K.npz"))
+    >>> back.history.method, back.S.Z.shape == res.S.Z.shape
+    ('dense', True)
+    """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"result file not found: {path}")

@@ -101,6 +101,7 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     Parameters
     ----------
     sys : DescriptorSystem
+        The system.
     k : int
         Number of eigenvalues (``1 <= k < n_v − n_p − 1``).
     sigma : complex
@@ -123,6 +124,22 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
         Eigenvalues sorted by decreasing real part.
     V : ndarray, optional
         Eigenvectors, if ``vectors``.
+
+    Raises
+    ------
+    ControlArgument
+        If ``k`` is out of range, ``K`` has the wrong shape, or an argument is unknown.
+    SolverError
+        If ``A − σM`` (or ``A − BK − σM``) is singular on ``ker Gᵀ``: ``sigma`` is an eigenvalue.
+    ConvergenceError
+        If ARPACK does not converge (``.history['converged']`` holds what it found).
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> lam = finite_eigs(random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1), k=1, sigma=2j)
+    >>> np.round(lam, 6)
+    array([0.1+2.j])
     """
     n_fin = sys.nstates
     if not 1 <= k < n_fin - 1:
@@ -161,8 +178,8 @@ def eigs_near(sys, shifts=None, k: int = 12, *, K: np.ndarray | None = None,
     ``transpose=True`` works on the transposed pencil (same eigenvalues), whose shifted
     factorisations are the ones the Riccati iterations cache.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_index2
     >>> lam = eigs_near(random_index2(60, 10, unstable=[0.5]), shifts=[0.0], k=4)
     """
@@ -193,6 +210,17 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
     at 1e-12 needed 1600 refined solves).  Whether the set is complete is checked on the closed
     loop by :func:`~descriptorlqr.equations.bernoulli.bernoulli`.
 
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        The system.
+    search_shifts : sequence of complex
+        Where to search besides the origin and ``sys.search_shifts`` (large systems only).
+    k : int
+        Eigenvalues per search to begin with.
+    tol : float
+        ARPACK tolerance of the searches.
+
     Returns
     -------
     lam : ndarray
@@ -201,8 +229,18 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
         Right and left eigenvectors (velocity parts, in ``ker Gᵀ``), ``Wᴴ A = Λ Wᴴ M`` on
         ``ker Gᵀ``, scaled so that ``diag(Wᴴ M H) = 1``; column ``i`` belongs to ``lam[i]``.
 
-    Example
-    -------
+    Raises
+    ------
+    ControlArgument
+        If an argument is unknown.
+    ConvergenceError
+        If the left and right eigenvectors of an unstable eigenvalue are M-orthogonal (a
+        defective eigenvalue), or an ARPACK search does not converge.
+    SolverError
+        If a search shift stays singular after it has been moved three times.
+
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> lam, H, W = unstable_eigenpairs(random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1))
     >>> np.round(lam, 6)
@@ -375,8 +413,8 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
     the rightmost-eigenvalue search on ``Πᵀ M⁻¹ (A − BK)``; none of them depends on the
     flow-tuned ``sys.search_shifts``, which only say where the open loop's instabilities are.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from descriptorlqr.synthetic import random_ode
     >>> sys = random_ode(20, unstable=[0.5], seed=0)
     >>> spec = closed_loop_spectrum(sys, sys.lqr(lam=1.0).K)

@@ -13,7 +13,9 @@ __all__ = ["LQRHistory", "LQRResult"]
 class LQRHistory:
     """Evidence of an LQR (or LQE) run, whatever the method.
 
-    Attributes
+    The solvers fill it in; each field is kept as the attribute of its name.
+
+    Parameters
     ----------
     method : str
         ``'newton-adi'``, ``'radi'`` or ``'dense'`` (the one ``method='auto'`` chose, too).
@@ -54,6 +56,20 @@ class LQRHistory:
     weights : dict
         The form of ``Q`` (``'lam'``, ``'output'``, ``'state factor'``), ``lam`` as solved, and
         ``R`` (``'identity'`` or ``'matrix'``); see :mod:`descriptorlqr.equations.weights`.
+
+    Attributes
+    ----------
+    residuals : list of float
+        Relative Riccati residual after each step, from the iteration.
+    final_residual : float
+        The iteration's last relative residual (NaN without steps).
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> h = random_ode(20, unstable=[0.5], seed=0).lqr(lam=1.0, method="radi").history
+    >>> h.method, h.converged, h.certified_residual < 1e-10, h.K0_source
+    ('radi', True, True, 'bernoulli')
     """
 
     method: str = ""
@@ -81,7 +97,26 @@ class LQRHistory:
         return self.steps[-1]["residual"] if self.steps else float("nan")
 
     def table(self) -> str:
-        """The convergence table as text, with the certificate below it."""
+        """The convergence table as text, with the certificate below it.
+
+        Returns
+        -------
+        str
+            One line per step (residual, change of ``K``, ADI steps, rank, seconds), then the
+            certified residual and the method.
+
+        Raises
+        ------
+        None
+            The steps of every solver carry the columns printed.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> h = random_ode(20, unstable=[0.5], seed=0).lqr(lam=1.0, method="dense").history
+        >>> print(h.table().splitlines()[0])
+         step   rel. residual   rel. K change   ADI steps   rank   time [s]
+        """
         lines = [" step   rel. residual   rel. K change   ADI steps   rank   time [s]"]
         for i, s in enumerate(self.steps, 1):
             lines.append(f"{i:5d}   {s['residual']:13.3e}   {s['kchange']:13.3e}   {s['adi_steps']:9d}   "
@@ -97,7 +132,26 @@ class LQRResult(tuple):
 
     ``E`` holds all finite closed-loop eigenvalues for small systems and the
     :data:`~descriptorlqr.spectrum.CLOSED_LOOP_COUNT` rightmost found for large ones, sorted by
-    decreasing real part.
+    decreasing real part.  :func:`~descriptorlqr.lqe` returns one too, with ``(L, P, E)``.
+
+    Parameters
+    ----------
+    K : ndarray, (n_r, n_v)
+        The feedback (the observer gain ``(n_v, n_a)`` for :func:`~descriptorlqr.lqe`).
+    S : LowRankFactor or None
+        ``X ≈ S.Z S.Zᵀ``, or ``None`` when the factor was not kept (``factor=False``).
+    E : ndarray
+        Closed-loop finite eigenvalues.
+    history : LQRHistory
+        The evidence of the run.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> res = random_ode(20, unstable=[0.5], seed=0).lqr(lam=1.0)
+    >>> K, S, E = res
+    >>> K is res.K, res.history.method
+    (True, 'dense')
     """
 
     def __new__(cls, K, S, E, history):
