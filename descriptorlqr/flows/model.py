@@ -54,20 +54,26 @@ def inflow_profile(x: np.ndarray) -> np.ndarray:
 class VonKarmanModel:
     """The linearised flow model and everything the closed-loop simulation needs.
 
-    Attributes
+    Built by :func:`von_karman`; each field is kept as the attribute of its name.  The examples
+    of the methods are not run by the doctests (building a model takes about 2 s; the example
+    of :func:`von_karman` runs).
+
+    Parameters
     ----------
     sys : DescriptorSystem
         ``M, A = −(S/Re + K + R), G, B, C`` on the free velocity DOFs.
-    level, Re : int, float
+    level : int or None
+        Refinement level.
+    Re : float
+        Reynolds number.
     geometry : ChannelGeometry
+        The channel and obstacle.
     fe : TaylorHood
         Mesh, bases and constant matrices on all DOFs.
     free, dirichlet : ndarray of int
         Free and Dirichlet velocity DOFs (``sys`` lives on ``free``).
     steady : SteadyState
         Steady flow on all DOFs (``w_full``) with its Newton history.
-    w : ndarray
-        Steady velocity at the free DOFs.
     feed : ndarray, (n_all, n_r)
         Feedback profiles ``q_i`` on all velocity DOFs (non-zero only on Γ_feed,i).
     lifting : ndarray, (n_v, n_r)
@@ -81,6 +87,20 @@ class VonKarmanModel:
         of the feedback boundaries; ``sys.A`` is its free-column part).
     timings : dict
         Seconds spent per build phase.
+
+    Attributes
+    ----------
+    w : ndarray
+        Steady velocity at the free DOFs.
+    w_full : ndarray
+        Steady velocity on all DOFs.
+
+    Examples
+    --------
+    >>> import descriptorlqr as dl
+    >>> model = dl.von_karman(level=0, Re=100)  # doctest: +SKIP
+    >>> model  # doctest: +SKIP
+    VonKarmanModel(level=0, Re=100, n_v=1066, n_p=173, n_r=2, n_a=7)
     """
 
     sys: DescriptorSystem
@@ -109,7 +129,33 @@ class VonKarmanModel:
         return self.steady.w
 
     def full_velocity(self, z_free: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
-        """Perturbation on all DOFs from free values and the boundary control ``u``."""
+        """Perturbation on all DOFs from free values and the boundary control ``u``.
+
+        Parameters
+        ----------
+        z_free : ndarray, (n_v,)
+            The perturbation at the free DOFs.
+        u : ndarray, (n_r,), optional
+            Boundary control: adds ``Σ uᵢ qᵢ`` on the feedback boundaries.
+
+        Returns
+        -------
+        ndarray
+            The perturbation on all velocity DOFs (zero on the other Dirichlet boundaries).
+
+        Raises
+        ------
+        ValueError
+            If ``z_free`` or ``u`` has the wrong length (from numpy's assignment and product).
+
+        Examples
+        --------
+        >>> import descriptorlqr as dl
+        >>> model = dl.von_karman(level=0, Re=100)  # doctest: +SKIP
+        >>> z = model.full_velocity(np.zeros(model.sys.n_v), u=[1.0, 0.0])  # doctest: +SKIP
+        >>> z.shape, np.count_nonzero(z)  # doctest: +SKIP
+        ((1276,), 12)
+        """
         out = np.zeros(self.fe.velocity.N)
         out[self.free] = z_free
         if u is not None:
@@ -117,7 +163,25 @@ class VonKarmanModel:
         return out
 
     def sizes(self) -> dict:
-        """Unknown counts with the paper's Table 1 numbers for this level."""
+        """Unknown counts with the paper's Table 1 numbers for this level.
+
+        Returns
+        -------
+        dict
+            ``level``, ``n_v``, ``n_p`` and the paper's ``paper_n_v``, ``paper_n_p`` (``None``
+            for level 0, which is not in Table 1).
+
+        Raises
+        ------
+        None
+            It reads the sizes.
+
+        Examples
+        --------
+        >>> import descriptorlqr as dl
+        >>> dl.von_karman(level=0, Re=100).sizes()  # doctest: +SKIP
+        {'level': 0, 'n_v': 1066, 'n_p': 173, 'paper_n_v': None, 'paper_n_p': None}
+        """
         paper = PAPER_TABLE1.get(self.level, (None, None))
         return {"level": self.level, "n_v": self.sys.n_v, "n_p": self.sys.n_p,
                 "paper_n_v": paper[0], "paper_n_p": paper[1]}
@@ -127,7 +191,24 @@ class VonKarmanModel:
                 f"n_r={self.sys.ninputs}, n_a={self.sys.noutputs})")
 
     def summary(self) -> str:
-        """One line describing the model."""
+        """One line describing the model.
+
+        Returns
+        -------
+        str
+            Level, Reynolds number, sizes (with the paper's for levels 1-6), inputs and outputs.
+
+        Raises
+        ------
+        None
+            It formats the sizes.
+
+        Examples
+        --------
+        >>> import descriptorlqr as dl
+        >>> dl.von_karman(level=0, Re=100).summary()  # doctest: +SKIP
+        'von Karman level 0, Re=100: n_v=1066, n_p=173, n_r=2, n_a=7'
+        """
         s = self.sizes()
         paper = f" (paper: {s['paper_n_v']}/{s['paper_n_p']})" if s["paper_n_v"] else ""
         return (f"von Karman level {self.level}, Re={self.Re:g}: n_v={s['n_v']}, n_p={s['n_p']}{paper}, "
@@ -159,6 +240,27 @@ def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memo
     -------
     VonKarmanModel
         See the module docstring for the relation between ``sys``'s state and ``v − w``.
+
+    Raises
+    ------
+    ValueError
+        If ``level`` is not a known level, ``Re`` is not positive, a geometry value is invalid,
+        a probe is not a mesh vertex or lies on a Dirichlet boundary, or ``backend`` is unknown.
+    ControlArgument
+        If a geometry override is not a field of ``ChannelGeometry``, or ``memory_budget`` is
+        not positive.
+    ConvergenceError
+        If the steady Newton solve does not reach ``steady_tol``.
+    SolverError
+        If a sparse factorisation fails.
+
+    Examples
+    --------
+    The level-0 teaching mesh builds in about 2 s:
+
+    >>> model = von_karman(level=0, Re=100)
+    >>> model.summary()
+    'von Karman level 0, Re=100: n_v=1066, n_p=173, n_r=2, n_a=7'
     """
     timings = {}
     t0 = time.perf_counter()
