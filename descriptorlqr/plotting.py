@@ -19,7 +19,31 @@ __all__ = ["plot_spectrum", "plot_newton", "plot_outputs", "plot_snapshots", "an
 
 
 def save(fig, path: str | Path) -> Path:
-    """Save ``fig`` as PNG (creating folders) and close it."""
+    """Save ``fig`` as PNG (creating folders) and close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or path
+        The file (130 dpi, tight bounding box).
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    OSError
+        If the folder cannot be created or the file cannot be written.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> save(plot_spectrum({"open loop": [0.5, -1 + 2j, -1 - 2j]}), tempfile.mkdtemp() + "/spectrum.png").suffix
+    '.png'
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130, bbox_inches="tight")
@@ -28,7 +52,35 @@ def save(fig, path: str | Path) -> Path:
 
 
 def plot_spectrum(spectra: dict, title: str = "Finite eigenvalues near iR"):
-    """Scatter plot of eigenvalue sets ``{label: eigenvalues}`` (Figure 2 style)."""
+    """Scatter plot of eigenvalue sets ``{label: eigenvalues}`` (Figure 2 style).
+
+    Parameters
+    ----------
+    spectra : dict
+        ``{label: eigenvalues}``, one marker per set.
+    title : str
+        Title of the axes.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure (not shown or closed: see :func:`save`).
+
+    Raises
+    ------
+    None
+        Any sets of complex numbers can be plotted.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, unstable=[0.5], seed=0)
+    >>> K = sys.stabilize()
+    >>> fig = plot_spectrum({"closed loop": np.linalg.eigvals(sys.A.toarray() - sys.B @ K),
+    ...                      "open loop": np.linalg.eigvals(sys.A.toarray())})
+    >>> [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    ['closed loop', 'open loop']
+    """
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     markers = "os^vDxP*"
     for k, (label, lam) in enumerate(spectra.items()):
@@ -44,7 +96,32 @@ def plot_spectrum(spectra: dict, title: str = "Finite eigenvalues near iR"):
 
 
 def plot_newton(histories: dict, title: str = "Newton–ADI convergence"):
-    """Relative residual per Newton step and ADI steps per Newton step (Figures 6-7 style)."""
+    """Relative residual per Newton step and ADI steps per Newton step (Figures 6-7 style).
+
+    Parameters
+    ----------
+    histories : dict
+        ``{label: LQRHistory}`` (any method: RADI and dense runs have one step).
+    title : str
+        Title of the figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two panels: residuals (log scale) and ADI steps (bars).
+
+    Raises
+    ------
+    KeyError
+        If a history's steps lack ``residual`` or ``adi_steps`` (not a solver's history).
+
+    Examples
+    --------
+    >>> from descriptorlqr.equations.results import LQRHistory
+    >>> steps = [{"residual": r, "adi_steps": a} for r, a in [(1e-2, 20), (1e-6, 34), (1e-11, 40)]]
+    >>> len(plot_newton({"newton-adi": LQRHistory(method="newton-adi", steps=steps)}).axes)
+    2
+    """
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     width = 0.8 / max(len(histories), 1)
     for k, (label, hist) in enumerate(histories.items()):
@@ -70,7 +147,34 @@ FIG13_CMAP = matplotlib.colors.LinearSegmentedColormap.from_list("fig13", ["#b00
 
 
 def plot_outputs(results: dict, title: str = "Closed-loop outputs and controls"):
-    """‖y(t)‖, one probe's y(t) and the controls u(t) for each run (log and linear panels)."""
+    """‖y(t)‖, one probe's y(t) and the controls u(t) for each run (log and linear panels).
+
+    Parameters
+    ----------
+    results : dict
+        ``{label: SimulationResult}``.
+    title : str
+        Title of the figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three panels sharing the time axis.
+
+    Raises
+    ------
+    None
+        Every :class:`~descriptorlqr.flows.simulate.SimulationResult` can be plotted.
+
+    Examples
+    --------
+    >>> from descriptorlqr.flows.simulate import SimulationResult
+    >>> t = np.linspace(0.0, 10.0, 101)
+    >>> decay = np.exp(-0.5 * t)[:, None]
+    >>> run = SimulationResult(t, decay * np.ones(7), -0.1 * decay * np.ones(2), np.zeros(101))
+    >>> len(plot_outputs({"K": run}).axes)
+    3
+    """
     fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True)
     for label, r in results.items():
         ny = np.linalg.norm(r.y, axis=1)
@@ -109,7 +213,40 @@ def _snapshot_axes(ax, model, values, vmax, label):
 
 
 def plot_snapshots(model, results: dict, time: float, vmax: float | None = None):
-    """Vertical velocity at ``time`` for each run, stacked (Figure 13 layout and colours)."""
+    """Vertical velocity at ``time`` for each run, stacked (Figure 13 layout and colours).
+
+    Parameters
+    ----------
+    model : VonKarmanModel
+        The flow whose mesh the snapshots live on.
+    results : dict
+        ``{label: SimulationResult}``; runs without a snapshot at ``time`` are left out.
+    time : float
+        A snapshot time of the runs (``snapshot_times`` of the simulation).
+    vmax : float, optional
+        Colour range ``[−vmax, vmax]`` (default: the largest magnitude shown).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per run, with a common colour bar.
+
+    Raises
+    ------
+    ValueError
+        If no run has a snapshot at ``time``.
+
+    Examples
+    --------
+    Not run by the doctests (a model and a run take some seconds):
+
+    >>> import descriptorlqr as dl
+    >>> from descriptorlqr.flows.simulate import simulate
+    >>> model = dl.von_karman(level=0, Re=100)  # doctest: +SKIP
+    >>> run = simulate(model, T=1.0, snapshot_times=[1.0])  # doctest: +SKIP
+    >>> len(plot_snapshots(model, {"no feedback": run}, 1.0).axes)  # doctest: +SKIP
+    2
+    """
     fields = {k: r.snapshots[time] for k, r in results.items() if time in r.snapshots}
     if vmax is None:
         vmax = max(np.abs(v).max() for v in fields.values())
@@ -121,7 +258,45 @@ def plot_snapshots(model, results: dict, time: float, vmax: float | None = None)
 
 
 def animate(model, result, path: str | Path, vmax: float | None = None, fps: int = 8) -> Path:
-    """GIF of the vertical velocity over the stored snapshot times of one run."""
+    """GIF of the vertical velocity over the stored snapshot times of one run.
+
+    Parameters
+    ----------
+    model : VonKarmanModel
+        The flow whose mesh the snapshots live on.
+    result : SimulationResult
+        A run with snapshots (one frame each, in time order).
+    path : str or path
+        The GIF file (folders are created).
+    vmax : float, optional
+        Colour range ``[−vmax, vmax]`` (default: the largest magnitude of the snapshots).
+    fps : int
+        Frames per second.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ValueError
+        If the run has no snapshots.
+    OSError
+        If the folder cannot be created or the file cannot be written.
+
+    Examples
+    --------
+    Not run by the doctests (a model and a run take some seconds):
+
+    >>> import tempfile
+    >>> import descriptorlqr as dl
+    >>> from descriptorlqr.flows.simulate import simulate
+    >>> model = dl.von_karman(level=0, Re=100)  # doctest: +SKIP
+    >>> run = simulate(model, T=1.0, snapshot_times=[0.25, 0.5, 0.75, 1.0])  # doctest: +SKIP
+    >>> animate(model, run, tempfile.mkdtemp() + "/run.gif").suffix  # doctest: +SKIP
+    '.gif'
+    """
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     times = sorted(result.snapshots)

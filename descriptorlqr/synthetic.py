@@ -34,9 +34,32 @@ def gaussian_ode(n: int, shift: float, *, inputs: int = 2, outputs: int = 3, see
     Drawn in that order from ``numpy.random.default_rng(seed)``; for ``shift`` below about 1
     a few eigenvalues of the circular law's disc of radius 1 lie right of the imaginary axis.
 
-    Example
+    Parameters
+    ----------
+    n : int
+        Order.
+    shift : float
+        Moves the spectrum left.
+    inputs, outputs : int
+        Columns of ``B`` and rows of ``C``.
+    seed : int
+        Seed of the random matrices.
+
+    Returns
     -------
-    >>> sys = gaussian_ode(40, 0.7, seed=0)    # three unstable eigenvalues
+    DescriptorSystem
+        The ODE (``G`` with no columns).
+
+    Raises
+    ------
+    ControlDimension
+        If ``inputs`` or ``outputs`` is 0.
+
+    Examples
+    --------
+    >>> sys = gaussian_ode(40, 0.7, seed=0)
+    >>> int((np.linalg.eigvals(sys.A.toarray()).real > 0).sum())
+    3
     """
     rng = np.random.default_rng(seed)
     A = rng.standard_normal((n, n)) / np.sqrt(n) - shift * np.eye(n)
@@ -103,10 +126,26 @@ def random_ode(n: int, unstable=(), *, inputs: int = 2, outputs: int = 3, mass: 
     mass : {'identity', 'spd'}
         ``M = I`` or a random sparse SPD ``M``; ``A = M V D V⁻¹`` keeps the spectrum.
     seed : int
+        Seed of the random stable eigenvalues, eigenbasis, ``M``, ``B`` and ``C``.
 
-    Example
+    Returns
     -------
+    DescriptorSystem
+        The ODE (``G`` with no columns).
+
+    Raises
+    ------
+    ControlArgument
+        If a member of ``unstable`` has a negative imaginary part, ``unstable`` holds more
+        than ``n`` eigenvalues, or ``mass`` is unknown.
+    ControlDimension
+        If ``inputs`` or ``outputs`` is 0.
+
+    Examples
+    --------
     >>> sys = random_ode(50, unstable=[30.0, 1e-3 + 2j], mass="spd", seed=3)
+    >>> np.round(sys.bernoulli().eigenvalues, 6)
+    array([3.e+01+0.j, 1.e-03+2.j, 1.e-03-2.j])
     """
     rng = np.random.default_rng(seed)
     D = _spectrum(n, unstable, rng)
@@ -129,9 +168,30 @@ def unstabilizable_ode(n: int = 20, *, unreachable: float = 0.5, seed: int = 0) 
     ``A = [[A₁₁, a₁₂], [0, unreachable]]`` and the last row of ``B`` is zero, so the left
     eigenvector ``e_n`` of ``unreachable`` is orthogonal to ``B``.
 
-    Example
+    Parameters
+    ----------
+    n : int
+        Order (at least 3: ``A₁₁`` has an unstable pair ``0.3 ± i``).
+    unreachable : float
+        The unstable eigenvalue that ``B`` cannot reach.
+    seed : int
+        Seed of the random parts.
+
+    Returns
     -------
+    DescriptorSystem
+        The ODE, two inputs and two outputs.
+
+    Raises
+    ------
+    ControlArgument
+        If ``n`` is below 3.
+
+    Examples
+    --------
     >>> sys = unstabilizable_ode(20, unreachable=0.5)
+    >>> float(sys.A[19, 19]), float(np.abs(sys.B[19]).max())  # the last mode, and B's last row
+    (0.5, 0.0)
     """
     rng = np.random.default_rng(seed)
     A = np.zeros((n, n))
@@ -153,8 +213,33 @@ def random_index2(n_v: int, n_p: int, unstable=(), *, inputs: int = 2, outputs: 
     real with the eigenvalues ``unstable`` and random stable ones, and random ``R₁, R₂``
     (invisible on ``ker Gᵀ``: they only make ``A`` a general matrix).
 
-    Example
+    Parameters
+    ----------
+    n_v, n_p : int
+        Velocity and pressure unknowns, ``0 < n_p < n_v``.
+    unstable : sequence of complex
+        Unstable eigenvalues of the projected pencil; a complex pair is given once, by its
+        member with ``Im > 0``.
+    inputs, outputs : int
+        Columns of ``B`` and rows of ``C`` (Gaussian).
+    seed : int
+        Seed of all random parts.
+
+    Returns
     -------
+    DescriptorSystem
+        The index-2 system, ``n_v − n_p`` states.
+
+    Raises
+    ------
+    ControlArgument
+        If not ``0 < n_p < n_v``, a member of ``unstable`` has a negative imaginary part, or
+        ``unstable`` holds more than ``n_v − n_p`` eigenvalues.
+    ControlDimension
+        If ``inputs`` or ``outputs`` is 0.
+
+    Examples
+    --------
     >>> sys = random_index2(80, 15, unstable=[0.4, 0.2 + 3j], seed=2)
     >>> sys.nstates
     65
@@ -190,8 +275,35 @@ def oseen_square(refine: int = 1, *, viscosity: float = 0.02, wind=(0.15, 0.1), 
     One pressure degree of freedom is removed (the pressure is determined up to a constant).
     ``B`` holds smooth random body forces (mass-weighted), ``C`` random velocity samples.
 
-    Example
+    Parameters
+    ----------
+    refine : int
+        Refinements of the symmetric 8-triangle mesh of the square.
+    viscosity : float
+        ``ν``.
+    wind : tuple of float
+        The constant convecting velocity ``b``.
+    growth : float
+        Multiple of ``M`` added to the operator.
+    inputs, outputs : int
+        Columns of ``B`` and rows of ``C``.
+    seed : int
+        Seed of the force amplitudes and of ``C``.
+
+    Returns
     -------
+    DescriptorSystem
+        The index-2 Oseen system.
+
+    Raises
+    ------
+    ValueError
+        If ``wind`` does not have two components, or ``inputs`` is 0.
+    ControlDimension
+        If ``outputs`` is 0.
+
+    Examples
+    --------
     >>> sys = oseen_square(1)
     >>> sys.n_v, sys.n_p
     (98, 24)
@@ -222,8 +334,27 @@ def oseen_square(refine: int = 1, *, viscosity: float = 0.02, wind=(0.15, 0.1), 
 def far_diagonal_ode(n: int = 40, *, unstable: float = 30.0, seed: int = 0) -> DescriptorSystem:
     """Diagonal ODE with one unstable eigenvalue ``unstable`` far from the origin and from any search shift.
 
-    Example
+    Parameters
+    ----------
+    n : int
+        Order; the stable eigenvalues are ``n − 1`` points of ``[−4, −0.3]``.
+    unstable : float
+        The unstable eigenvalue.
+    seed : int
+        Seed of ``B`` (two inputs) and ``C`` (three outputs).
+
+    Returns
     -------
+    DescriptorSystem
+        The ODE with ``M = I``.
+
+    Raises
+    ------
+    None
+        Any ``n >= 1`` gives a valid system.
+
+    Examples
+    --------
     >>> far_diagonal_ode().nstates
     40
     """
@@ -243,8 +374,18 @@ def family() -> dict:
     structured random index-2 systems with two and nine unstable modes.  ``tests/test_trust_family.py``
     runs each through every method against a dense CARE; ``benchmarks/trust_family.py`` tabulates it.
 
-    Example
+    Returns
     -------
+    dict
+        ``{name: (DescriptorSystem, lam)}``, eleven members.
+
+    Raises
+    ------
+    None
+        The members are fixed.
+
+    Examples
+    --------
     >>> sorted(family())[:2]
     ['index2-nine-unstable', 'index2-random']
     """
