@@ -21,11 +21,14 @@ import pytest
 
 import descriptorlqr
 
-#: The public API of the reference (``docs/api.rst``): the top level, the result classes the
-#: solvers and the simulation return, and the public modules (each with its ``__all__``).
-RESULT_CLASSES = ("descriptorlqr.equations.results.LQRResult", "descriptorlqr.equations.results.LQRHistory",
-                  "descriptorlqr.flows.simulate.SimulationResult")
-MODULES = ("descriptorlqr.synthetic", "descriptorlqr.closed_loop", "descriptorlqr.plotting", "descriptorlqr.io")
+#: The public API of the reference (``docs/api.rst``): the top level, the result classes and the
+#: simulation functions listed one by one, and the public modules (each with its ``__all__``).
+MEMBERS = ("descriptorlqr.equations.results.LQRResult", "descriptorlqr.equations.results.LQRHistory",
+                  "descriptorlqr.flows.simulate.SimulationResult", "descriptorlqr.flows.simulate.simulate",
+                  "descriptorlqr.flows.simulate.initial_perturbation",
+                  "descriptorlqr.flows.simulate.convective_step_limit")
+MODULES = ("descriptorlqr.synthetic", "descriptorlqr.closed_loop", "descriptorlqr.plotting", "descriptorlqr.io",
+           "descriptorlqr.flows.export")
 API_RST = Path(__file__).resolve().parents[1] / "docs" / "api.rst"
 
 
@@ -37,7 +40,7 @@ def _resolve(dotted: str):
 def _public_objects() -> dict:
     """``{qualified name: object}`` of every documented function and class."""
     objects = {f"descriptorlqr.{name}": getattr(descriptorlqr, name) for name in descriptorlqr.__all__}
-    objects.update({dotted: _resolve(dotted) for dotted in RESULT_CLASSES})
+    objects.update({dotted: _resolve(dotted) for dotted in MEMBERS})
     for module in MODULES:
         mod = importlib.import_module(module)
         objects.update({f"{module}.{name}": getattr(mod, name) for name in mod.__all__})
@@ -127,7 +130,7 @@ def test_the_reference_lists_every_public_name():
     text = API_RST.read_text()
     listed = {line.strip().lstrip("~") for line in text.splitlines()}
     missing = [name for name in descriptorlqr.__all__ if name not in listed]
-    missing += [dotted for dotted in RESULT_CLASSES if dotted.removeprefix("descriptorlqr.") not in listed]
+    missing += [dotted for dotted in MEMBERS if dotted.removeprefix("descriptorlqr.") not in listed]
     missing += [module for module in MODULES if module.removeprefix("descriptorlqr.") not in listed]
     assert not missing, f"docs/api.rst does not list {missing}"
 

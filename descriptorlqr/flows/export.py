@@ -31,8 +31,25 @@ __all__ = ["p2_mesh", "point_fields", "write_fields", "write_time_series", "writ
 def p2_mesh(model) -> tuple[np.ndarray, np.ndarray]:
     """Points (vertices, then edge midpoints; ``(n, 3)``) and ``triangle6`` cells of the model's mesh.
 
-    Example
+    Parameters
+    ----------
+    model : VonKarmanModel
+        The flow whose Taylor–Hood mesh is written.
+
+    Returns
     -------
+    points : ndarray, shape (n, 3)
+        The P2 nodes, ``z = 0``; one per pair of velocity DOFs.
+    cells : ndarray of int, shape (n_triangles, 6)
+        Counter-clockwise quadratic triangles in VTK's node order.
+
+    Raises
+    ------
+    None
+        It only reads the mesh.
+
+    Examples
+    --------
     >>> import descriptorlqr as dl
     >>> model = dl.von_karman(level=0, Re=60)
     >>> points, cells = p2_mesh(model)
@@ -82,8 +99,27 @@ def point_fields(model, velocities: dict | None = None, pressures: dict | None =
 
     A complex field (an eigenvector) gives ``name_real`` and ``name_imag``.
 
-    Example
+    Parameters
+    ----------
+    model : VonKarmanModel
+        The flow whose mesh the fields live on.
+    velocities : dict, optional
+        Name → velocity on all velocity DOFs, or a perturbation on the free DOFs.
+    pressures : dict, optional
+        Name → P1 pressure on all pressure DOFs.
+
+    Returns
     -------
+    dict
+        Name → values at the points of :func:`p2_mesh` (``(n, 3)`` velocities, ``(n,)`` scalars).
+
+    Raises
+    ------
+    ControlDimension
+        If a field has the wrong length.
+
+    Examples
+    --------
     >>> import descriptorlqr as dl
     >>> model = dl.von_karman(level=0, Re=60)
     >>> sorted(point_fields(model, {"w": model.w_full}, {"p": model.steady.chi}))
@@ -130,8 +166,8 @@ def write_fields(path: str | Path, model, velocities: dict | None = None, pressu
     ControlDimension
         If a field has the wrong length.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import tempfile, meshio, descriptorlqr as dl
     >>> model = dl.von_karman(level=0, Re=60)
     >>> path = write_fields(tempfile.mkdtemp() + "/steady.vtu", model, {"w": model.w_full})
@@ -194,8 +230,8 @@ def write_time_series(path: str | Path, model, result, *, name: str = "velocity"
     ControlArgument
         If ``path`` is not an ``.xdmf`` file or the result has no snapshots.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import tempfile, meshio, descriptorlqr as dl
     >>> from descriptorlqr.flows.simulate import simulate
     >>> model = dl.von_karman(level=0, Re=60)
@@ -244,8 +280,8 @@ def write_model(folder: str | Path, model, *, unstable: int = 2) -> list[Path]:
     ControlArgument
         If ``unstable`` is not a positive integer.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import tempfile, descriptorlqr as dl
     >>> [p.name for p in write_model(tempfile.mkdtemp(), dl.von_karman(level=0, Re=60))]
     ['steady.vtu', 'eigenvectors.vtu']

@@ -67,6 +67,35 @@ def initial_perturbation(model, amplitude: float = 1e-3, center=(1.5, 0.5), radi
     """Divergence-free perturbation at the free DOFs: a projected Gaussian bump of vertical velocity.
 
     ``Πᵀ`` of ``amplitude · exp(−|x − center|² / radius²) e_y``; reproducible (no randomness).
+
+    Parameters
+    ----------
+    model : VonKarmanModel
+        The flow.
+    amplitude : float
+        Peak of the bump before the projection.
+    center : tuple of float
+        Its centre ``(x, y)`` (default in the wake, behind the obstacle).
+    radius : float
+        Its width.
+
+    Returns
+    -------
+    ndarray
+        The perturbation ``z0`` on the free velocity DOFs, with ``Gᵀ z0 = 0``.
+
+    Raises
+    ------
+    SolverError
+        If the projection's saddle-point solve fails.
+
+    Examples
+    --------
+    >>> import numpy as np, descriptorlqr as dl
+    >>> model = dl.von_karman(level=0, Re=60)
+    >>> z0 = initial_perturbation(model, amplitude=1e-2)
+    >>> bool(np.abs(model.sys.G.T @ z0).max() < 1e-12)
+    True
     """
     locs = model.fe.velocity.doflocs[:, model.free]
     ycomp = np.isin(model.free, model.fe.components[1])
@@ -225,8 +254,23 @@ def convective_step_limit(model) -> float:
     levels 0 and 1: 0.030 and 0.015, so ``dt = 0.01`` is inside).  Larger steps give
     a flow whose shedding the scheme's damping has changed or removed.
 
-    Example
+    Parameters
+    ----------
+    model : VonKarmanModel
+        The flow.
+
+    Returns
     -------
+    float
+        The step limit.
+
+    Raises
+    ------
+    None
+        It only measures the mesh and the steady velocity.
+
+    Examples
+    --------
     >>> import descriptorlqr as dl
     >>> convective_step_limit(dl.von_karman(level=0, Re=100)) > 0.01
     True
@@ -261,7 +305,8 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
     record_every : int
         Record outputs every that many steps.
     snapshot_times : iterable of float
-        Times at which the vertical velocity field is stored.
+        Times at which the velocity field is stored (``result.snapshots``; ParaView files:
+        :func:`~descriptorlqr.flows.export.write_time_series`).
     checkpoint : path, optional
         ``.npz`` file for resumable checkpoints; an existing compatible checkpoint is resumed.
     checkpoint_every : int
@@ -270,11 +315,28 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
         Progress bar (simulated time, ``‖y‖``): ``None`` (default) when standard error is a
         terminal or in a Jupyter kernel, ``True`` always, ``False`` never; a line per tenth of
         the run goes to ``logging`` (INFO) either way (:mod:`descriptorlqr.progress`).
+    backend : {'auto', 'pardiso', 'superlu'}
+        Sparse direct solver of the time-stepping matrices.
+
+    Returns
+    -------
+    SimulationResult
+        Outputs, controls and energy over time, the snapshots, and the run's parameters.
 
     Raises
     ------
+    ValueError
+        If ``T`` or ``dt`` is not positive and finite, or ``K`` has the wrong shape.
     SimulationError
         If the state becomes non-finite; the message gives the time.
+
+    Examples
+    --------
+    >>> import numpy as np, descriptorlqr as dl
+    >>> model = dl.von_karman(level=0, Re=60)
+    >>> run = simulate(model, T=0.1, dt=0.01, snapshot_times=[0.1])
+    >>> run.y.shape[1] == model.sys.C.shape[0], sorted(run.snapshots)
+    (True, [0.1])
     """
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
