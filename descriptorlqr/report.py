@@ -46,9 +46,10 @@ def run_demo(args) -> int:
 
     print(f"Newton–ADI, λ = {args.lam:g}:", flush=True)
     t0 = time.perf_counter()
-    res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, method="newton-adi", verbose=True)
+    res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, method="newton-adi")
     times["K"] = time.perf_counter() - t0
     hist = res.history
+    print(hist.table(), flush=True)
     lam_k0 = model.sys.eigs(k=args.k, sigma=SHEDDING_SHIFT, K=K0)
     lam_k = res.E
     save(plot_spectrum({"open loop": lam_ol, "K0": np.concatenate([lam_k0, lam_k0.conj()]), "K": lam_k},
@@ -132,7 +133,8 @@ def _output_feedback(model, res, args, out, runs) -> dict:
     for label, comp in ((f"LQG full order ({full.order})", full), (f"LQG reduced (order {reduced.order})", reduced)):
         print(f"  simulating '{label}'", flush=True)
         lqg_runs[label] = simulate(model, comp, T=args.T, dt=args.dt, z0=z0)
-    save(plot_outputs(lqg_runs, title=f"State feedback vs LQG from the probes (noise {args.noise:g})"),
+    save(plot_outputs(lqg_runs, title=f"State feedback vs LQG from the probes, level {args.level}, Re={args.re:g}, "
+                                      f"λ={args.lam:g} (noise {args.noise:g})"),
          out / "output_feedback.png")
     return {"observer_seconds": t_lqe, "full_order": full.order, "reduced_order": reduced.order,
             "lqg_characteristic_values": reduced.hsv[: max(args.order, 10)].tolist(),

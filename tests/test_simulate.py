@@ -128,3 +128,12 @@ def test_demo_pipeline_on_level0(tmp_path):
     numbers = json.loads((tmp_path / "numbers.json").read_text())
     assert numbers["final_residual"] < 1e-10 and numbers["certified_residual"] < 1e-10
     assert numbers["runs"]["K"]["y_final_over_peak"] < 1e-2
+    import meshio
+
+    assert numbers["paraview_files"] == ["paraview/steady.vtu", "paraview/eigenvectors.vtu",
+                                         "paraview/snapshots_t20.vtu", "paraview/controlled.xdmf"]
+    fields = meshio.read(tmp_path / "paraview" / "snapshots_t20.vtu").point_data
+    assert {"no_feedback", "K0", "K"} <= set(fields)
+    # the controlled flow at t = 20 is closer to the steady state than the uncontrolled one
+    steady = meshio.read(tmp_path / "paraview" / "steady.vtu").point_data["w"]
+    assert np.abs(fields["K"] - steady).max() < np.abs(fields["no_feedback"] - steady).max()
