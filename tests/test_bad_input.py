@@ -174,10 +174,10 @@ def test_malformed_system_files_name_the_file(tmp_path, small):
 
 
 def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
-    rc = main(["lqr", "--level", "0", "-o", "/dev/null/K.mtx"])  # checked before the model is built
+    rc = main(["lqr", "--level", "0", "--out", "/dev/null/lqr"])  # checked before the model is built
     err = capsys.readouterr().err
-    assert rc == 2 and err.count("\n") == 1 and "cannot write the output file /dev/null/K.mtx" in err
-    rc = main(["lqr", "--level", "0", "--lam", "-1", "-o", str(tmp_path / "K.mtx")])  # python-control's TypeError
+    assert rc == 2 and err.count("\n") == 1 and "cannot write the output file /dev/null/lqr/K.npz" in err
+    rc = main(["lqr", "--level", "0", "--lam", "-1", "--out", str(tmp_path)])  # python-control's TypeError
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "lam must be a positive finite number" in err
     bad = tmp_path / "bad.mtx"
