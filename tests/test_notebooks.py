@@ -27,6 +27,7 @@ CELL_TIMEOUT = 600
 #: Every notebook, with the marks of its test (``slow``: measured above ~20 s on the 2-core machine).
 CASES = {
     "01_from_control_lqr.ipynb": (),
+    "02_vortex_street.ipynb": (pytest.mark.slow,),  # the dense CARE of the 893-state cross-check: ~20 s alone
 }
 
 
