@@ -28,6 +28,7 @@ CELL_TIMEOUT = 600
 CASES = {
     "01_from_control_lqr.ipynb": (),
     "02_vortex_street.ipynb": (pytest.mark.slow,),  # the dense CARE of the 893-state cross-check: ~20 s alone
+    "03_closed_loop_lqg.ipynb": (pytest.mark.slow,),  # two Riccati solves and four nonlinear runs: ~45 s
 }
 
 
