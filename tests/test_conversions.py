@@ -90,3 +90,15 @@ def test_models_and_results_print_in_one_line(model_factory):
     res = random_ode(20, unstable=[0.3], seed=0).lqr()
     text = repr(res)
     assert "method 'dense'" in text and "converged True" in text and "\n" not in text and len(text) < 200
+
+
+def test_lqr_dense_returns_the_closed_loop_spectrum_in_double_precision():
+    """python-control's eigenvalues come back as complex64 with slycot; ``lqr_dense`` recomputes them."""
+    from descriptorlqr.equations.dense import lqr_dense
+    from descriptorlqr.synthetic import random_ode
+
+    sys = random_ode(20, unstable=[0.5], seed=0)
+    K, _, E = lqr_dense(sys, lam=1.0)
+    assert E.dtype == np.complex128
+    exact = np.linalg.eigvals(sys.A.toarray() - sys.B @ K)  # M = I: the ODE's own closed loop
+    assert np.allclose(np.sort_complex(E), np.sort_complex(exact), rtol=1e-12, atol=1e-12)

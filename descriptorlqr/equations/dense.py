@@ -81,9 +81,11 @@ def lqr_dense(sys, lam: float = 1.0):
     Q = lam * (C.T @ C)
     Q = 0.5 * (Q + Q.T)
     with every_library_single_thread():
-        Khat, X, E = control.lqr(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=_slycot_method())
-    K = np.asarray(Khat) @ (T.T @ sys.M)
-    return K, np.asarray(X), np.asarray(E)
+        Khat, X, _ = control.lqr(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=_slycot_method())
+    Khat = np.asarray(Khat)
+    # python-control's eigenvalues come back in single precision (complex64) with slycot
+    E = np.linalg.eigvals(A - B @ Khat)
+    return Khat @ (T.T @ sys.M), np.asarray(X), E
 
 
 def lyap_dense(sys, W: np.ndarray, transpose: bool = True) -> np.ndarray:
