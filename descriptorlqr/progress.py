@@ -35,8 +35,10 @@ def watched() -> bool:
     >>> watched() in (True, False)
     True
     """
-    if getattr(sys.stderr, "isatty", lambda: False)():
-        return True
+    return bool(getattr(sys.stderr, "isatty", lambda: False)()) or _in_jupyter_kernel()
+
+
+def _in_jupyter_kernel() -> bool:
     shell = getattr(sys.modules.get("IPython"), "get_ipython", lambda: None)()
     return type(shell).__name__ == "ZMQInteractiveShell"
 
@@ -53,8 +55,7 @@ def residual_digits(residual: float) -> float:
 
 
 def _bar_class():
-    shell = getattr(sys.modules.get("IPython"), "get_ipython", lambda: None)()
-    if type(shell).__name__ == "ZMQInteractiveShell":
+    if _in_jupyter_kernel():
         try:
             import ipywidgets  # noqa: F401  (tqdm.notebook draws with it)
             from tqdm.notebook import tqdm
