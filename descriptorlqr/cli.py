@@ -21,7 +21,7 @@ __all__ = ["main"]
 
 
 def _model(args):
-    from .flows.model import von_karman
+    from .flows.von_karman import von_karman
 
     t0 = time.perf_counter()
     model = von_karman(level=args.level, Re=args.re, backend=args.backend)
@@ -30,12 +30,11 @@ def _model(args):
 
 
 def cmd_eigs(args) -> int:
-    from .flows.model import SHEDDING_SHIFT
     from .plotting import plot_spectrum, save
 
     out = Path(args.out)
     model = _model(args)
-    sigma = SHEDDING_SHIFT if args.sigma is None else args.sigma
+    sigma = model.eig_shift if args.sigma is None else args.sigma
     lam = model.sys.eigs(k=args.k, sigma=sigma)
     print(f"{args.k} finite eigenvalues nearest {sigma}:")
     for z in lam:
@@ -238,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("eigs", "finite eigenvalues of the linearised flow near a shift")
     p.add_argument("--k", type=int, default=10, help="number of eigenvalues (default 10)")
     p.add_argument("--sigma", type=complex, default=None,
-                   help="shift-and-invert centre (default: flows.model.SHEDDING_SHIFT, near the shedding pair)")
+                   help="shift-and-invert centre (default: the model's eig_shift, near the shedding pair)")
     p.set_defaults(func=cmd_eigs)
     return parser
 

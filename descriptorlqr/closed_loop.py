@@ -110,7 +110,7 @@ def run_closed_loop_experiment(model, feedbacks: dict, *, T: float = 40.0, dt: f
 
     Parameters
     ----------
-    model : VonKarmanModel
+    model : FlowModel
         The flow.
     feedbacks : dict
         ``{label: K}``, each ``K`` a state feedback ``(n_r, n_v)``, a compensator (see

@@ -214,7 +214,7 @@ def vertical_velocity(model, v: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    model : VonKarmanModel
+    model : FlowModel
         The flow whose mesh the velocity lives on.
     v : ndarray
         A velocity on all velocity DOFs (``model.w_full``, a ``SimulationResult`` snapshot).
@@ -262,7 +262,7 @@ def plot_snapshots(model, results: dict, time: float, vmax: float | None = None)
 
     Parameters
     ----------
-    model : VonKarmanModel
+    model : FlowModel
         The flow whose mesh the snapshots live on.
     results : dict
         ``{label: SimulationResult}``; runs without a snapshot at ``time`` are left out.
@@ -307,7 +307,7 @@ def animate(model, result, path: str | Path, vmax: float | None = None, fps: int
 
     Parameters
     ----------
-    model : VonKarmanModel
+    model : FlowModel
         The flow whose mesh the snapshots live on.
     result : SimulationResult
         A run with snapshots (one frame each, in time order).

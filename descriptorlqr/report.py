@@ -18,7 +18,7 @@ def _fmt(z: complex) -> str:
 def run_demo(args) -> int:
     """Run the main job (see ``descriptorlqr demo --help``) and write ``<out>/report.md``."""
     from .closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
-    from .flows.model import SHEDDING_SHIFT, von_karman
+    from .flows.von_karman import von_karman
     from .io import save_feedback
     from .plotting import animate, plot_newton, plot_outputs, plot_snapshots, plot_spectrum, save
 
@@ -32,7 +32,7 @@ def run_demo(args) -> int:
     print(f"{model.summary()}  [{times['model']:.1f} s]", flush=True)
 
     t0 = time.perf_counter()
-    lam_ol = model.sys.eigs(k=args.k, sigma=SHEDDING_SHIFT)
+    lam_ol = model.sys.eigs(k=args.k, sigma=model.eig_shift)
     lam_ol = np.concatenate([lam_ol, lam_ol.conj()[lam_ol.imag != 0]])
     unstable = lam_ol[lam_ol.real > 0]
     times["spectrum"] = time.perf_counter() - t0
@@ -50,7 +50,7 @@ def run_demo(args) -> int:
     times["K"] = time.perf_counter() - t0
     hist = res.history
     print(hist.table(), flush=True)
-    lam_k0 = model.sys.eigs(k=args.k, sigma=SHEDDING_SHIFT, K=K0)
+    lam_k0 = model.sys.eigs(k=args.k, sigma=model.eig_shift, K=K0)
     lam_k = res.E
     save(plot_spectrum({"open loop": lam_ol, "K0": np.concatenate([lam_k0, lam_k0.conj()]), "K": lam_k},
                        title=f"Finite eigenvalues, level {args.level}, Re={args.re:g}"), out / "spectrum.png")

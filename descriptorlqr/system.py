@@ -74,7 +74,7 @@ class DescriptorSystem:
         places (see :func:`~descriptorlqr.spectrum.unstable_eigenpairs`).
     D : array_like, (n_a, n_r), optional
         Feedthrough of the measured output, ``y = C z + D u`` (default zero).  A flow model under
-        boundary control has one (:attr:`~descriptorlqr.flows.model.VonKarmanModel.feedthrough`).
+        boundary control has one (:attr:`~descriptorlqr.flows.model.FlowModel.feedthrough`).
         It is carried by :meth:`to_statespace` and the file formats; the LQR cost weighs
         ``C z`` as in the paper, so the Riccati solvers do not use it.
 

@@ -86,7 +86,7 @@ def test_the_flow_model_carries_its_feedthrough(model_factory):
 
 def test_models_and_results_print_in_one_line(model_factory):
     model = model_factory(300.0)
-    assert repr(model).startswith("VonKarmanModel(level=0, Re=300") and len(repr(model)) < 120
+    assert repr(model).startswith("FlowModel('von Karman', level=0, Re=300") and len(repr(model)) < 120
     res = random_ode(20, unstable=[0.3], seed=0).lqr()
     text = repr(res)
     assert "method 'dense'" in text and "converged True" in text and "\n" not in text and len(text) < 200

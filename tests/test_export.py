@@ -53,7 +53,7 @@ def test_eigenvectors_are_written_as_real_and_imaginary_parts(model, tmp_path):
     back = meshio.read(modes)
     names = sorted(k for k in back.point_data if not k.endswith("magnitude"))
     assert len(names) == 4 and names[0].startswith("mode0_") and names[0].endswith("_imag")
-    lam, V = model.sys.eigs(k=2, sigma=dl.flows.model.SHEDDING_SHIFT, vectors=True)
+    lam, V = model.sys.eigs(k=2, sigma=model.eig_shift, vectors=True)
     j = int(np.argmax(lam.real))
     full = model.full_velocity(V[:, j].real)
     vb = model.fe.velocity

@@ -2,9 +2,15 @@ import numpy as np
 import pytest
 
 from descriptorlqr import ControlArgument
-from descriptorlqr.flows.geometry import PAPER_TABLE1, build_mesh, geometry_for_level
-from descriptorlqr.flows.model import DIRICHLET
+from descriptorlqr.flows.geometry import PAPER_TABLE1, channel_source, geometry_for_level
+from descriptorlqr.flows.mesh import mesh_from_gmsh
 from descriptorlqr.flows.taylor_hood import TaylorHood
+
+DIRICHLET = ("inflow", "walls", "obstacle")
+
+
+def build_mesh(geom):
+    return mesh_from_gmsh(channel_source(geom)).mesh
 
 
 def _counts(level):

@@ -23,7 +23,6 @@ import numpy as np
 
 from ..errors import ControlArgument, ControlDimension
 from ..validation import checked_arguments
-from .model import SHEDDING_SHIFT
 
 __all__ = ["p2_mesh", "point_fields", "write_fields", "write_time_series", "write_model"]
 
@@ -33,7 +32,7 @@ def p2_mesh(model) -> tuple[np.ndarray, np.ndarray]:
 
     Parameters
     ----------
-    model : VonKarmanModel
+    model : FlowModel
         The flow whose Taylor–Hood mesh is written.
 
     Returns
@@ -101,7 +100,7 @@ def point_fields(model, velocities: dict | None = None, pressures: dict | None =
 
     Parameters
     ----------
-    model : VonKarmanModel
+    model : FlowModel
         The flow whose mesh the fields live on.
     velocities : dict, optional
         Name → velocity on all velocity DOFs, or a perturbation on the free DOFs.
@@ -145,7 +144,7 @@ def write_fields(path: str | Path, model, velocities: dict | None = None, pressu
     ----------
     path : str or Path
         The file (``.vtu``; folders are created).
-    model : VonKarmanModel
+    model : FlowModel
         The model whose mesh the fields live on.
     velocities : dict, optional
         Name → velocity on all velocity DOFs (``model.w_full``) or a perturbation on the free
@@ -212,7 +211,7 @@ def write_time_series(path: str | Path, model, result, *, name: str = "velocity"
     ----------
     path : str or Path
         The ``.xdmf`` file; the heavy data go to the ``.h5`` file beside it.
-    model : VonKarmanModel
+    model : FlowModel
         The simulated model.
     result : SimulationResult
         A run of :func:`~descriptorlqr.flows.simulate.simulate` with ``snapshot_times``; each
@@ -265,7 +264,7 @@ def write_model(folder: str | Path, model, *, unstable: int = 2) -> list[Path]:
     ----------
     folder : str or Path
         Where ``steady.vtu`` and ``eigenvectors.vtu`` go.
-    model : VonKarmanModel
+    model : FlowModel
         The model.
     unstable : int
         Eigenvectors of this many rightmost finite eigenvalues (near the shedding pair).
@@ -290,7 +289,7 @@ def write_model(folder: str | Path, model, *, unstable: int = 2) -> list[Path]:
         raise ControlArgument(f"unstable must be a positive integer, got {unstable!r}")
     folder = Path(folder)
     steady = write_fields(folder / "steady.vtu", model, {"w": model.w_full}, {"pressure": model.steady.chi})
-    lam, V = model.sys.eigs(k=max(unstable, 2), sigma=SHEDDING_SHIFT, vectors=True)
+    lam, V = model.sys.eigs(k=max(unstable, 2), sigma=model.eig_shift, vectors=True)
     order = np.argsort(-lam.real)[:unstable]
     modes = {f"mode{i}_{lam[j].real:+.4f}{lam[j].imag:+.4f}j": V[:, j] for i, j in enumerate(order)}
     return [steady, write_fields(folder / "eigenvectors.vtu", model, modes)]

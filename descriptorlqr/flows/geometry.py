@@ -3,20 +3,31 @@
 The domain is the channel ``(0, L) x (0, 1)`` with an ellipse centred at ``(1, 0.5)``,
 ``1/5`` wide and ``1/3`` high (section 4 of Bänsch, Benner, Saak, Weichelt 2015).
 Two feedback boundaries are arcs on the rear of the ellipse, symmetric about ``y = 0.5``.
-The mesh is generated with gmsh's Python API and handed to scikit-fem in memory.
+The geometry is drawn with gmsh's Python API, its boundaries named by physical groups
+(:func:`channel_source`); :mod:`descriptorlqr.flows.builder` meshes it and builds the model.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
+from functools import partial
 
 import numpy as np
-from skfem import MeshTri
 
 from ..errors import ControlArgument
+from .drawing import (
+    background_mesh_only,
+    box_size,
+    channel_sides,
+    distance_threshold,
+    line_probes,
+    name_groups,
+    surface_with_hole,
+)
 from .paper import PAPER_TABLE1
 
-__all__ = ["ChannelGeometry", "LEVEL_SIZES", "PAPER_TABLE1", "geometry_for_level", "build_mesh"]
+__all__ = ["ChannelGeometry", "LEVEL_SIZES", "PAPER_TABLE1", "geometry_for_level", "channel_source"]
 
 #: Mesh sizes ``(h_far, h_wake, h_obstacle)`` per refinement level.  Level 0 is the coarse
 #: wake-resolving teaching mesh; levels 1-6 are calibrated to the unknown counts of Table 1.
@@ -88,15 +99,7 @@ class ChannelGeometry:
 
     def probe_points(self) -> np.ndarray:
         """Observation points as an ``(n, 2)`` array."""
-        if isinstance(self.probes, (int, np.integer)):
-            if self.probes < 1:
-                raise ValueError(f"probes must be at least 1, got {self.probes}")
-            x = np.linspace(*self.probe_range, int(self.probes))
-            return np.column_stack([x, np.full_like(x, self.center[1])])
-        pts = np.asarray(self.probes, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2:
-            raise ValueError(f"probes must be an int or an (n, 2) array, got shape {pts.shape}")
-        return pts
+        return line_probes(self.probes, self.probe_range, self.center[1])
 
     def obstacle_angle(self, x: np.ndarray) -> np.ndarray:
         """Angle in degrees of points ``x`` (shape ``(2, n)``) in the ellipse's parametrisation."""
@@ -146,117 +149,55 @@ def geometry_for_level(level: int, **overrides) -> ChannelGeometry:
     return replace(base, **overrides)
 
 
-def build_mesh(geom: ChannelGeometry) -> MeshTri:
-    """Mesh the channel with gmsh and return a scikit-fem ``MeshTri`` with named boundaries.
+def channel_source(geom: ChannelGeometry) -> Callable[[], None]:
+    """The gmsh geometry of the channel as a function for :func:`~descriptorlqr.flows.mesh.mesh_from_gmsh`.
 
-    Boundaries: ``inflow`` (x = 0), ``outflow`` (x = L), ``walls`` (y = 0, 1), ``obstacle``
-    (whole ellipse), ``feed1`` (upper rear arc) and ``feed2`` (lower rear arc).
+    Parameters
+    ----------
+    geom : ChannelGeometry
+        The channel, obstacle, feedback arcs, probes and mesh sizes.
+
+    Returns
+    -------
+    callable
+        Draws the geometry into the current gmsh model: physical groups ``inflow`` (x = 0),
+        ``outflow`` (x = L), ``walls`` (y = 0, 1), ``obstacle`` (the whole ellipse), ``feed1``
+        (upper rear arc), ``feed2`` (lower rear arc), the surface ``fluid`` and the points
+        ``probes``; with the mesh-size fields of the level.
+
+    Raises
+    ------
+    None
+        It only defines the function.
+
+    Examples
+    --------
+    >>> from descriptorlqr.flows.mesh import mesh_from_gmsh
+    >>> gm = mesh_from_gmsh(channel_source(geometry_for_level(0)))
+    >>> sorted(gm.mesh.boundaries)
+    ['feed1', 'feed2', 'inflow', 'obstacle', 'outflow', 'walls']
     """
+    return partial(_draw_channel, geom)
+
+
+def _draw_channel(geom: ChannelGeometry) -> None:
     import gmsh
 
     cx, cy = geom.center
     a, b = geom.semi_axes
-    L = geom.length
     a0, a1 = geom.feed_angles
-    own = not gmsh.isInitialized()
-    if own:
-        gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("von_karman")
-        geo = gmsh.model.geo
-        corners = [geo.addPoint(0, 0, 0), geo.addPoint(L, 0, 0), geo.addPoint(L, 1, 0), geo.addPoint(0, 1, 0)]
-        outer = [geo.addLine(corners[k], corners[(k + 1) % 4]) for k in range(4)]
-        centre = geo.addPoint(cx, cy, 0)
-        major = geo.addPoint(cx, cy + b, 0)  # the major axis is vertical (b > a)
-        angles = [0.0, a0, a1, 90.0, 180.0, 270.0, 360.0 - a1, 360.0 - a0]
-        pts = [geo.addPoint(cx + a * np.cos(np.radians(t)), cy + b * np.sin(np.radians(t)), 0) for t in angles]
-        arcs = [geo.addEllipseArc(pts[k], centre, major, pts[(k + 1) % len(pts)]) for k in range(len(pts))]
-        loop_out = geo.addCurveLoop(outer)
-        loop_obs = geo.addCurveLoop(arcs)
-        surf = geo.addPlaneSurface([loop_out, loop_obs])
-        probe_tags = [geo.addPoint(px, py, 0) for px, py in geom.probe_points()]
-        geo.synchronize()
-        gmsh.model.mesh.embed(0, probe_tags, 2, surf)
-
-        fields = gmsh.model.mesh.field
-        dist = fields.add("Distance")
-        fields.setNumbers(dist, "CurvesList", arcs)
-        fields.setNumber(dist, "Sampling", 200)
-        near = fields.add("Threshold")
-        fields.setNumber(near, "InField", dist)
-        fields.setNumber(near, "SizeMin", geom.h_obstacle)
-        fields.setNumber(near, "SizeMax", geom.h_far)
-        fields.setNumber(near, "DistMin", 0.02)
-        fields.setNumber(near, "DistMax", 0.6)
-        feed_dist = fields.add("Distance")
-        fields.setNumbers(feed_dist, "CurvesList", [arcs[1], arcs[6]])
-        fields.setNumber(feed_dist, "Sampling", 100)
-        feed = fields.add("Threshold")
-        fields.setNumber(feed, "InField", feed_dist)
-        fields.setNumber(feed, "SizeMin", 0.6 * geom.h_obstacle)
-        fields.setNumber(feed, "SizeMax", geom.h_far)
-        fields.setNumber(feed, "DistMin", 0.01)
-        fields.setNumber(feed, "DistMax", 0.3)
-        box = fields.add("Box")
-        x0, x1, y0, y1 = geom.wake_box
-        for key, val in (("VIn", geom.h_wake), ("VOut", geom.h_far), ("XMin", x0), ("XMax", x1),
-                         ("YMin", y0), ("YMax", y1), ("Thickness", 0.3)):
-            fields.setNumber(box, key, val)
-        total = fields.add("Min")
-        fields.setNumbers(total, "FieldsList", [near, feed, box])
-        fields.setAsBackgroundMesh(total)
-        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-        gmsh.option.setNumber("Mesh.Algorithm", 6)
-        gmsh.model.mesh.generate(2)
-
-        tags, coords, _ = gmsh.model.mesh.getNodes()
-        etypes, _, enodes = gmsh.model.mesh.getElements(2)
-        tri = np.asarray(enodes[list(etypes).index(2)], dtype=np.int64).reshape(-1, 3)
-        gmsh.model.remove()
-    finally:
-        if own:
-            gmsh.finalize()
-    index = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
-    used = np.unique(tri)
-    index[used] = np.arange(used.size)
-    lookup = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
-    lookup[tags.astype(np.int64)] = np.arange(tags.size)
-    p = coords.reshape(-1, 3)[lookup[used], :2].T
-    t = index[tri].T
-    mesh = MeshTri(np.ascontiguousarray(p), np.ascontiguousarray(t))
-    return tag_boundaries(mesh, geom)
-
-
-def tag_boundaries(mesh: MeshTri, geom: ChannelGeometry) -> MeshTri:
-    """Attach named boundary facets to ``mesh`` by geometric tests on facet midpoints."""
-    tol = 1e-8
-    L = geom.length
-
-    def obstacle(x):
-        return geom.on_obstacle(x, tol=0.05) & (x[0] > tol) & (x[0] < L - tol) & (x[1] > tol) & (x[1] < 1 - tol)
-
-    def feed(i):
-        def mask(x):
-            return obstacle(x) & ~np.isnan(geom.feed_parameter(x, i)) & _strictly_inside_arc(geom, x, i)
-        return mask
-
-    return mesh.with_boundaries(
-        {
-            "inflow": lambda x: np.abs(x[0]) < tol,
-            "outflow": lambda x: np.abs(x[0] - L) < tol,
-            "walls": lambda x: (np.abs(x[1]) < tol) | (np.abs(x[1] - 1) < tol),
-            "obstacle": obstacle,
-            "feed1": feed(0),
-            "feed2": feed(1),
-        },
-        boundaries_only=True,
-    )
-
-
-def _strictly_inside_arc(geom: ChannelGeometry, x: np.ndarray, i: int) -> np.ndarray:
-    a0, a1 = geom.feed_angles
-    ang = geom.obstacle_angle(x) * (1 if i == 0 else -1)
-    return (ang > a0) & (ang < a1)
+    gmsh.model.add("von_karman")
+    geo = gmsh.model.geo
+    sides = channel_sides(geom.length, 1.0)
+    centre = geo.addPoint(cx, cy, 0)
+    major = geo.addPoint(cx, cy + b, 0)  # the major axis is vertical (b > a)
+    angles = [0.0, a0, a1, 90.0, 180.0, 270.0, 360.0 - a1, 360.0 - a0]
+    pts = [geo.addPoint(cx + a * np.cos(np.radians(t)), cy + b * np.sin(np.radians(t)), 0) for t in angles]
+    arcs = [geo.addEllipseArc(pts[k], centre, major, pts[(k + 1) % len(pts)]) for k in range(len(pts))]
+    surface, probes = surface_with_hole(sides, arcs, geom.probe_points())
+    name_groups([(1, [sides[3]], "inflow"), (1, [sides[1]], "outflow"), (1, [sides[0], sides[2]], "walls"),
+                 (1, arcs, "obstacle"), (1, [arcs[1]], "feed1"), (1, [arcs[6]], "feed2"),
+                 (2, [surface], "fluid"), (0, probes, "probes")])
+    near = distance_threshold(arcs, geom.h_obstacle, geom.h_far, 0.02, 0.6, 200)
+    feed = distance_threshold([arcs[1], arcs[6]], 0.6 * geom.h_obstacle, geom.h_far, 0.01, 0.3, 100)
+    background_mesh_only([near, feed, box_size(geom.wake_box, geom.h_wake, geom.h_far, 0.3)])

@@ -1,4 +1,8 @@
-"""The linearised von Kármán vortex street as a ``DescriptorSystem``.
+"""The linearised flow model: a ``DescriptorSystem`` and what the nonlinear simulation needs.
+
+Built by :func:`~descriptorlqr.flows.builder.build_flow_model` for any 2D geometry (the vortex
+street of :func:`~descriptorlqr.flows.von_karman.von_karman`, the DFG cylinder of
+:func:`~descriptorlqr.flows.cylinder.cylinder`).
 
 State relation under boundary control
 -------------------------------------
@@ -19,64 +23,54 @@ vertical velocity far downstream), and since every Riccati feedback satisfies ``
 
 from __future__ import annotations
 
-import logging
-import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..progress import Progress
 from ..system import DescriptorSystem
-from ..validation import checked_arguments
-from .geometry import PAPER_TABLE1, ChannelGeometry, build_mesh, geometry_for_level
-from .steady import SteadyState, continuation_path, solve_steady
+from .steady import SteadyState
 from .taylor_hood import TaylorHood
 
-__all__ = ["VonKarmanModel", "von_karman", "inflow_profile"]
-
-log = logging.getLogger(__name__)
-
-DIRICHLET = ("inflow", "walls", "obstacle")
-#: Where the large-scale searches look for the unstable eigenvalues of the vortex street: its
-#: shedding modes have imaginary parts 2-6 at Re 50-500 (``sys.search_shifts`` of the model).
-SEARCH_SHIFTS = (0.5, 0.5 + 3j, 0.5 + 6j)
-#: The shift-and-invert centre of the eigenvalue plots and ``descriptorlqr eigs``: the middle of
-#: those searches, nearest the unstable pair of the vortex street.
-SHEDDING_SHIFT = SEARCH_SHIFTS[1]
-
-
-def inflow_profile(x: np.ndarray) -> np.ndarray:
-    """Parabolic inflow ``(4 (1 − y) y, 0)`` at points ``x`` of shape ``(2, n)``."""
-    return np.vstack([4.0 * (1.0 - x[1]) * x[1], np.zeros_like(x[1])])
+__all__ = ["FlowModel"]
 
 
 @dataclass
-class VonKarmanModel:
+class FlowModel:
     """The linearised flow model and everything the closed-loop simulation needs.
 
-    Built by :func:`von_karman`; each field is kept as the attribute of its name.  The examples
-    of the methods are not run by the doctests (building a model takes about 2 s; the example
-    of :func:`von_karman` runs).
+    Built by :func:`~descriptorlqr.flows.builder.build_flow_model` (and so by
+    :func:`~descriptorlqr.flows.von_karman.von_karman` and
+    :func:`~descriptorlqr.flows.cylinder.cylinder`); each field is kept as the attribute of its
+    name.  The examples of the methods are not run by the doctests (building a model takes seconds;
+    the examples of the builders run).
 
     Parameters
     ----------
     sys : DescriptorSystem
-        ``M, A = −(S/Re + K + R), G, B, C`` on the free velocity DOFs.
+        ``M, A = −(ν S + K + R), G, B, C, D`` on the free velocity DOFs.
+    name : str
+        The flow's name (``'von Karman'``, ``'DFG cylinder'``, ...).
     level : int or None
         Refinement level.
     Re : float
-        Reynolds number.
-    geometry : ChannelGeometry
-        The channel and obstacle.
+        Reynolds number ``U L / ν`` of the setup's reference length and velocity.
+    viscosity : float
+        The kinematic viscosity ``ν`` of the equations.
+    velocity_scale : float
+        The characteristic velocity ``U`` at this Reynolds number (the profiles' scale times the
+        setup's reference velocity); forces are made coefficients with it.
+    setup : FlowSetup
+        The geometry and the meaning of its boundaries.
     fe : TaylorHood
         Mesh, bases and constant matrices on all DOFs.
     free, dirichlet : ndarray of int
         Free and Dirichlet velocity DOFs (``sys`` lives on ``free``).
     steady : SteadyState
-        Steady flow on all DOFs (``w_full``) with its Newton history.
+        Steady flow on all DOFs (``w_full``, pressure ``chi``) with its Newton history.
     feed : ndarray, (n_all, n_r)
-        Feedback profiles ``q_i`` on all velocity DOFs (non-zero only on Γ_feed,i).
+        Control profiles ``q_i`` on all velocity DOFs (non-zero only on their boundaries).
     lifting : ndarray, (n_v, n_r)
         Stationary lifting ``V`` (free DOFs).
     feedthrough : ndarray, (n_a, n_r)
@@ -84,10 +78,13 @@ class VonKarmanModel:
     probes : ndarray, (n_a, 2)
         Observation points.
     A_free_rows : scipy.sparse.csr_matrix
-        ``−(S/Re + K + R)`` restricted to the free rows, all columns (couples the Dirichlet data
-        of the feedback boundaries; ``sys.A`` is its free-column part).
+        ``−(ν S + K + R)`` restricted to the free rows, all columns (couples the Dirichlet data
+        of the control boundaries; ``sys.A`` is its free-column part).
     timings : dict
         Seconds spent per build phase.
+    geometry : object, optional
+        The parameters the geometry was drawn from (e.g. a
+        :class:`~descriptorlqr.flows.geometry.ChannelGeometry`).
 
     Attributes
     ----------
@@ -101,13 +98,16 @@ class VonKarmanModel:
     >>> import descriptorlqr as dl
     >>> model = dl.von_karman(level=0, Re=100)  # doctest: +SKIP
     >>> model  # doctest: +SKIP
-    VonKarmanModel(level=0, Re=100, n_v=1066, n_p=173, n_r=2, n_a=7)
+    FlowModel('von Karman', level=0, Re=100, n_v=1066, n_p=173, n_r=2, n_a=7)
     """
 
     sys: DescriptorSystem
+    name: str
     level: int | None
     Re: float
-    geometry: ChannelGeometry
+    viscosity: float
+    velocity_scale: float
+    setup: Any
     fe: TaylorHood
     free: np.ndarray
     dirichlet: np.ndarray
@@ -118,6 +118,7 @@ class VonKarmanModel:
     probes: np.ndarray
     A_free_rows: sp.csr_matrix
     timings: dict = field(default_factory=dict)
+    geometry: Any = None
 
     @property
     def w(self) -> np.ndarray:
@@ -129,6 +130,12 @@ class VonKarmanModel:
         """Steady velocity on all DOFs."""
         return self.steady.w
 
+    @property
+    def eig_shift(self) -> complex:
+        """Shift-and-invert centre of the eigenvalue plots: the middle search shift of the setup."""
+        shifts = self.sys.search_shifts
+        return shifts[len(shifts) // 2]
+
     def full_velocity(self, z_free: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
         """Perturbation on all DOFs from free values and the boundary control ``u``.
 
@@ -137,7 +144,7 @@ class VonKarmanModel:
         z_free : ndarray, (n_v,)
             The perturbation at the free DOFs.
         u : ndarray, (n_r,), optional
-            Boundary control: adds ``Σ uᵢ qᵢ`` on the feedback boundaries.
+            Boundary control: adds ``Σ uᵢ qᵢ`` on the control boundaries.
 
         Returns
         -------
@@ -163,14 +170,126 @@ class VonKarmanModel:
             out += self.feed @ np.asarray(u)
         return out
 
+    def force(self, v: np.ndarray | None = None, p: np.ndarray | None = None,
+              dvdt: np.ndarray | None = None) -> np.ndarray:
+        """Force of the fluid on the obstacle, ``(F_x, F_y)``, by the volume (residual) formula.
+
+        ``F·e = −[(v', φ) + ν (∇v, ∇φ) + ((v·∇)v, φ) − (p, div φ)]`` with the finite-element
+        function ``φ`` equal to ``e`` at the obstacle's velocity DOFs and zero at all others: the
+        discrete momentum residual on the obstacle.  It converges faster than the boundary
+        integral of the stress and needs no normals.
+
+        Parameters
+        ----------
+        v, p : ndarray, optional
+            Velocity on all velocity DOFs and pressure on all pressure DOFs; default the steady
+            flow ``w`` and its pressure.
+        dvdt : ndarray, optional
+            Time derivative of ``v`` (all DOFs) for an unsteady flow; default zero.
+
+        Returns
+        -------
+        ndarray, (2,)
+            The drag and lift forces (density 1).
+
+        Raises
+        ------
+        ValueError
+            If the setup names no ``obstacle`` group.
+
+        Examples
+        --------
+        >>> import descriptorlqr as dl
+        >>> dl.cylinder(level=0, Re=20).force().round(4)  # doctest: +SKIP
+        array([0.1125, 0.0002])
+        """
+        if not self.setup.obstacle:
+            raise ValueError(f"the setup of {self.name!r} names no obstacle group: set FlowSetup.obstacle")
+        v = self.w_full if v is None else np.asarray(v, dtype=float)
+        p = self.steady.chi if p is None else np.asarray(p, dtype=float)
+        K, _ = self.fe.convection_matrices(v)
+        residual = self.viscosity * (self.fe.S @ v) + K @ v - self.fe.D @ p
+        if dvdt is not None:
+            residual += self.fe.M @ np.asarray(dvdt, dtype=float)
+        body = np.unique(self.fe.velocity.get_dofs(list(self.setup.obstacle)).all())
+        return np.array([-residual[np.intersect1d(body, comp)].sum() for comp in self.fe.components])
+
+    def forces(self, v: np.ndarray | None = None, p: np.ndarray | None = None,
+               dvdt: np.ndarray | None = None) -> tuple[float, float]:
+        """Drag and lift coefficients ``2 F / (U² L)`` of the steady flow (or of a given state).
+
+        Parameters
+        ----------
+        v, p, dvdt : ndarray, optional
+            As for :meth:`force`; default the steady flow.
+
+        Returns
+        -------
+        tuple of float
+            ``(drag_coefficient, lift_coefficient)`` with the reference length ``L`` of the
+            setup and the model's ``velocity_scale`` ``U`` (the mean inflow for the DFG cylinder).
+
+        Raises
+        ------
+        ValueError
+            If the setup names no ``obstacle`` group.
+
+        Examples
+        --------
+        >>> import descriptorlqr as dl
+        >>> cd, cl = dl.cylinder(level=2, Re=20).forces()  # doctest: +SKIP
+        >>> round(cd, 2)  # doctest: +SKIP
+        5.58
+        """
+        F = self.force(v, p, dvdt)
+        c = 2.0 / (self.velocity_scale**2 * self.setup.reference_length)
+        return float(c * F[0]), float(c * F[1])
+
+    def pressure_difference(self, p: np.ndarray | None = None) -> float:
+        """Pressure difference between the setup's two ``pressure_points`` (mesh vertices).
+
+        Parameters
+        ----------
+        p : ndarray, optional
+            Pressure on all pressure DOFs; default the steady pressure.
+
+        Returns
+        -------
+        float
+            ``p(a) − p(b)`` in the model's units (density 1).
+
+        Raises
+        ------
+        ValueError
+            If the setup has no ``pressure_points`` or one is not a mesh vertex.
+
+        Examples
+        --------
+        >>> import descriptorlqr as dl
+        >>> round(dl.cylinder(level=2, Re=20).pressure_difference(), 3)  # doctest: +SKIP
+        0.117
+        """
+        if self.setup.pressure_points is None:
+            raise ValueError(f"the setup of {self.name!r} has no pressure_points")
+        p = self.steady.chi if p is None else np.asarray(p, dtype=float)
+        mesh = self.fe.mesh
+        values = []
+        for point in self.setup.pressure_points:
+            dist = np.hypot(mesh.p[0] - point[0], mesh.p[1] - point[1])
+            vertex = int(np.argmin(dist))
+            if dist[vertex] > 1e-8:
+                raise ValueError(f"pressure point {tuple(point)} is not a mesh vertex (nearest at {dist[vertex]:.2e})")
+            values.append(p[self.fe.pressure.nodal_dofs[0, vertex]])
+        return float(values[0] - values[1])
+
     def sizes(self) -> dict:
-        """Unknown counts with the paper's Table 1 numbers for this level.
+        """Unknown counts, with those of the setup's reference publication for this level.
 
         Returns
         -------
         dict
-            ``level``, ``n_v``, ``n_p`` and the paper's ``paper_n_v``, ``paper_n_p`` (``None``
-            for level 0, which is not in Table 1).
+            ``level``, ``n_v``, ``n_p`` and the published ``paper_n_v``, ``paper_n_p`` (``None``
+            where the publication has no such level, e.g. level 0 of the paper's Table 1).
 
         Raises
         ------
@@ -183,13 +302,13 @@ class VonKarmanModel:
         >>> dl.von_karman(level=0, Re=100).sizes()  # doctest: +SKIP
         {'level': 0, 'n_v': 1066, 'n_p': 173, 'paper_n_v': None, 'paper_n_p': None}
         """
-        paper = PAPER_TABLE1.get(self.level, (None, None))
+        paper = self.setup.published_sizes.get(self.level, (None, None))
         return {"level": self.level, "n_v": self.sys.n_v, "n_p": self.sys.n_p,
                 "paper_n_v": paper[0], "paper_n_p": paper[1]}
 
     def __repr__(self) -> str:
-        return (f"VonKarmanModel(level={self.level}, Re={self.Re:g}, n_v={self.sys.n_v}, n_p={self.sys.n_p}, "
-                f"n_r={self.sys.ninputs}, n_a={self.sys.noutputs})")
+        return (f"FlowModel({self.name!r}, level={self.level}, Re={self.Re:g}, n_v={self.sys.n_v}, "
+                f"n_p={self.sys.n_p}, n_r={self.sys.ninputs}, n_a={self.sys.noutputs})")
 
     def summary(self) -> str:
         """One line describing the model.
@@ -197,7 +316,8 @@ class VonKarmanModel:
         Returns
         -------
         str
-            Level, Reynolds number, sizes (with the paper's for levels 1-6), inputs and outputs.
+            Name, level, Reynolds number, sizes (with the published ones where known), inputs and
+            outputs.
 
         Raises
         ------
@@ -212,165 +332,6 @@ class VonKarmanModel:
         """
         s = self.sizes()
         paper = f" (paper: {s['paper_n_v']}/{s['paper_n_p']})" if s["paper_n_v"] else ""
-        return (f"von Karman level {self.level}, Re={self.Re:g}: n_v={s['n_v']}, n_p={s['n_p']}{paper}, "
+        level = f" level {self.level}" if self.level is not None else ""
+        return (f"{self.name}{level}, Re={self.Re:g}: n_v={s['n_v']}, n_p={s['n_p']}{paper}, "
                 f"n_r={self.sys.ninputs}, n_a={self.sys.noutputs}")
-
-
-@checked_arguments
-def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memory_budget: int | None = None,
-               steady_tol: float = 1e-10, progress: bool | None = None, **geometry) -> VonKarmanModel:
-    """Build the linearised von Kármán vortex street model.
-
-    Parameters
-    ----------
-    level : int
-        Refinement level: 0 (coarse teaching mesh) or 1-6 (Table 1 of the paper).
-    Re : float
-        Reynolds number (reference velocity 1, channel width 1).
-    backend : {'auto', 'pardiso', 'superlu'}
-        Sparse direct solver for the steady solve and the saddle-point layer.
-    memory_budget : int, optional
-        Factor-cache budget in bytes for the system's saddle-point solver.
-    steady_tol : float
-        Tolerance of the steady Newton solve.
-    progress : bool, optional
-        Progress bar over the phases (mesh, assembly, steady Newton per continuation step,
-        linearisation): ``None`` (default) on levels ≥ 2 when standard error is a terminal or in a
-        Jupyter kernel, ``True`` always, ``False`` never; the phases go to ``logging`` (INFO)
-        either way (:mod:`descriptorlqr.progress`).
-    **geometry
-        Overrides of :class:`~descriptorlqr.flows.geometry.ChannelGeometry` fields (e.g.
-        ``length``, ``feed_angles``, ``h_far``, ``h_wake``, ``h_obstacle``, ``probes``).
-
-    Returns
-    -------
-    VonKarmanModel
-        See the module docstring for the relation between ``sys``'s state and ``v − w``.
-
-    Raises
-    ------
-    ValueError
-        If ``level`` is not a known level, ``Re`` is not positive, a geometry value is invalid,
-        a probe is not a mesh vertex or lies on a Dirichlet boundary, or ``backend`` is unknown.
-    ControlArgument
-        If a geometry override is not a field of ``ChannelGeometry``, or ``memory_budget`` is
-        not positive.
-    ConvergenceError
-        If the steady Newton solve does not reach ``steady_tol``.
-    SolverError
-        If a sparse factorisation fails.
-
-    Examples
-    --------
-    The level-0 teaching mesh builds in about 2 s:
-
-    >>> model = von_karman(level=0, Re=100)
-    >>> model.summary()
-    'von Karman level 0, Re=100: n_v=1066, n_p=173, n_r=2, n_a=7'
-    """
-    show = (None if level >= 2 else False) if progress is None else progress  # levels 0-1 take seconds
-    with Progress(f"von_karman level {level}, Re {Re:g}", 4, logger=log, show=show, unit="phase") as report:
-        timings = {}
-        t0 = time.perf_counter()
-        geom = geometry_for_level(level, **geometry)
-        report.phase("mesh")
-        mesh = build_mesh(geom)
-        timings["mesh"] = time.perf_counter() - t0
-        report.update(1)
-        report.phase(f"assembly, {mesh.t.shape[1]} triangles")
-        t0 = time.perf_counter()
-        fe = TaylorHood.assemble(mesh)
-        timings["assembly"] = time.perf_counter() - t0
-
-        vb = fe.velocity
-        dirichlet = np.unique(vb.get_dofs(list(DIRICHLET)).all()).astype(np.int64)
-        free = np.setdiff1d(np.arange(vb.N), dirichlet)
-        locs = vb.doflocs
-        comps = fe.components
-        boundary_values = np.zeros(vb.N)
-        inflow = np.unique(vb.get_dofs("inflow").all())
-        prof = inflow_profile(locs[:, inflow])
-        for c in range(2):
-            mask = np.isin(inflow, comps[c])
-            boundary_values[inflow[mask]] = prof[c, mask]
-        walls = np.unique(vb.get_dofs("walls").all())
-        boundary_values[walls] = 0.0
-
-        feed = np.zeros((vb.N, 2))
-        obstacle = np.unique(vb.get_dofs("obstacle").all())
-        for i in range(2):
-            q = geom.feed_profile(locs[:, obstacle], i)
-            for c in range(2):
-                mask = np.isin(obstacle, comps[c])
-                feed[obstacle[mask], i] = q[c, mask]
-
-        report.update(2)
-
-        def on_newton_step(re, it, res):
-            report.phase(f"steady state, Re {re:g}, Newton {it}: {res:.1e}")
-            report.update(2 + path.index(re) / len(path))
-
-        path = continuation_path(Re)
-        t0 = time.perf_counter()
-        steady = solve_steady(fe, dirichlet, boundary_values, Re, tol=steady_tol, backend=backend, path=path,
-                              on_step=on_newton_step)
-        timings["steady"] = time.perf_counter() - t0
-
-        report.update(3)
-        report.phase("linearisation, B and C")
-        t0 = time.perf_counter()
-        K, R = fe.convection_matrices(steady.w)
-        A_all = -(fe.S / Re + K + R)
-        A_all = sp.csr_matrix(A_all)
-        A = A_all[free][:, free]
-        M = fe.M[free][:, free]
-        G = fe.D[free]
-        probes = geom.probe_points()
-        C = _probe_matrix(fe, free, probes)
-        sysB = np.zeros((free.size, 2))
-        sys = DescriptorSystem(M, A, G, sysB, C, backend=backend, memory_budget=memory_budget, check_rank=False,
-                               search_shifts=SEARCH_SHIFTS)
-
-        # stationary lifting: A V + A_fb q + G p = 0, Gᵀ V + G_bᵀ q = 0
-        rhs_mom = -(A_all[free] @ feed)
-        rhs_div = -(fe.D.T @ feed)
-        lifting = _stationary_solve(sys, rhs_mom, rhs_div, backend)
-        V_div = sys.project_velocity(lifting)
-        B = -sys.project_dual(A @ V_div)
-        sys.B = B
-        feedthrough = C @ (lifting - V_div)
-        sys.D = feedthrough
-        timings["linearisation"] = time.perf_counter() - t0
-        report.update(4)
-        model = VonKarmanModel(sys=sys, level=level, Re=float(Re), geometry=geom, fe=fe, free=free,
-                               dirichlet=dirichlet, steady=steady, feed=feed, lifting=lifting,
-                               feedthrough=feedthrough, probes=probes, A_free_rows=A_all[free].tocsr(),
-                               timings=timings)
-    report.line(model.summary())
-    return model
-
-
-def _stationary_solve(sys, rhs_mom, rhs_div, backend):
-    from ..linalg.backends import factorize
-
-    F = sp.bmat([[sys.A, sys.G], [sys.G.T, None]], format="csr")
-    sol = factorize(F, backend).solve(np.vstack([rhs_mom, rhs_div]))
-    return sol[: sys.n_v]
-
-
-def _probe_matrix(fe: TaylorHood, free: np.ndarray, probes: np.ndarray) -> np.ndarray:
-    """Rows selecting the vertical velocity at mesh vertices closest to the probe points."""
-    p = fe.mesh.p
-    ydofs = fe.velocity.nodal_dofs[1]
-    pos = np.full(fe.velocity.N, -1)
-    pos[free] = np.arange(free.size)
-    C = np.zeros((len(probes), free.size))
-    for k, pt in enumerate(probes):
-        vtx = int(np.argmin(np.hypot(p[0] - pt[0], p[1] - pt[1])))
-        if np.hypot(*(p[:, vtx] - pt)) > 1e-8:
-            raise ValueError(f"probe {pt} is not a mesh vertex (nearest at distance {np.hypot(*(p[:, vtx] - pt)):.2e})")
-        col = pos[ydofs[vtx]]
-        if col < 0:
-            raise ValueError(f"probe {pt} lies on a Dirichlet boundary")
-        C[k, col] = 1.0
-    return C

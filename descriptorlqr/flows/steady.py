@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,8 +45,9 @@ def continuation_path(Re: float, start: float = 25.0) -> list[float]:
 
 def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndarray, Re: float, *,
                  tol: float = 1e-10, maxiter: int = 20, backend: str = "auto",
-                 path: list[float] | None = None, on_step=None) -> SteadyState:
-    """Solve ``(1/Re) S w + (w·∇)w − D chi = 0``, ``Dᵀ w = 0`` with Dirichlet data.
+                 path: list[float] | None = None, on_step=None,
+                 scales: Callable[[float], tuple[float, float]] | None = None) -> SteadyState:
+    """Solve ``ν S w + (w·∇)w − D chi = 0``, ``Dᵀ w = 0`` with Dirichlet data.
 
     Parameters
     ----------
@@ -64,6 +66,10 @@ def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndar
         Continuation Reynolds numbers (default :func:`continuation_path`).
     on_step : callable, optional
         Called as ``on_step(Re, iteration, residual)`` after each residual evaluation (progress).
+    scales : callable, optional
+        ``scales(Re) -> (ν, s)``: the viscosity and the factor of ``boundary_values`` at a
+        Reynolds number (:meth:`~descriptorlqr.flows.builder.FlowSetup.scales`); default
+        ``(1 / Re, 1)``.
 
     Raises
     ------
@@ -76,27 +82,32 @@ def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndar
     free = np.setdiff1d(np.arange(nu), dirichlet)
     unknown = np.concatenate([free, nu + np.arange(npr)])
     Dm = th.D
+    scales = scales if scales is not None else (lambda re: (1.0 / re, 1.0))
     x = np.zeros(nu + npr)
-    x[dirichlet] = boundary_values[dirichlet]
 
-    def residual(x, re, K=None):
+    def residual(x, nu_re, K):
         w, chi = x[:nu], x[nu:]
-        if K is None:
-            K, _ = th.convection_matrices(w)
-        mom = th.S @ w / re + K @ w - Dm @ chi
+        mom = nu_re * (th.S @ w) + K @ w - Dm @ chi
         return np.concatenate([mom, -(Dm.T @ w)])
 
     # Stokes initial guess at the first Reynolds number
     path = list(path) if path is not None else continuation_path(Re)
-    stokes = sp.bmat([[th.S / path[0], -Dm], [-Dm.T, None]], format="csr")
+    viscosity, data_scale = scales(path[0])
+    x[dirichlet] = data_scale * boundary_values[dirichlet]
+    stokes = sp.bmat([[viscosity * th.S, -Dm], [-Dm.T, None]], format="csr")
     rhs = -(stokes @ x)
     x[unknown] = factorize(stokes[unknown][:, unknown], backend).solve(rhs[unknown])
     scale = max(np.abs(rhs[unknown]).max(), 1.0)
     history = []
     for re in path:
+        previous_scale = data_scale
+        viscosity, data_scale = scales(re)
+        x[:nu] *= data_scale / previous_scale  # the similar flow at the new velocity scale: velocity × r,
+        x[nu:] *= (data_scale / previous_scale) ** 2  # pressure × r²
+        x[dirichlet] = data_scale * boundary_values[dirichlet]
         for it in range(maxiter + 1):
             K, R = th.convection_matrices(x[:nu])
-            F = residual(x, re, K)[unknown]
+            F = residual(x, viscosity, K)[unknown]
             res = np.abs(F).max() / scale
             history.append({"Re": re, "iteration": it, "residual": float(res)})
             log.info("steady Newton Re=%g it=%d residual=%.3e", re, it, res)
@@ -108,7 +119,7 @@ def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndar
                 break
             if it == maxiter:
                 break
-            J = sp.bmat([[th.S / re + K + R, -Dm], [-Dm.T, None]], format="csr")
+            J = sp.bmat([[viscosity * th.S + K + R, -Dm], [-Dm.T, None]], format="csr")
             x[unknown] -= factorize(J[unknown][:, unknown], backend).solve(F)
         if not res < tol:
             raise ConvergenceError(
