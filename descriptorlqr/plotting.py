@@ -243,14 +243,14 @@ def _snapshot_axes(ax, model, values, vmax, label):
     mesh = model.fe.mesh
     tri = matplotlib.tri.Triangulation(mesh.p[0], mesh.p[1], mesh.t.T)
     im = ax.tripcolor(tri, values, shading="gouraud", cmap=FIG13_CMAP, vmin=-vmax, vmax=vmax)
-    L = model.geometry.length
-    for k in range(1, 5):
-        ax.axvline(k * L / 5, color="k", lw=0.4, alpha=0.6)
-        ax.axhline(k / 5, color="k", lw=0.4, alpha=0.6)
+    (x0, y0), (x1, y1) = mesh.p.min(axis=1), mesh.p.max(axis=1)
+    for k in range(1, 5):  # the grid of Figure 13: fifths of the domain's bounding box
+        ax.axvline(x0 + k * (x1 - x0) / 5, color="k", lw=0.4, alpha=0.6)
+        ax.axhline(y0 + k * (y1 - y0) / 5, color="k", lw=0.4, alpha=0.6)
     ax.plot(model.probes[:, 0], model.probes[:, 1], "k.", ms=3)
     ax.set_aspect("equal")
-    ax.set_xlim(0, L)
-    ax.set_ylim(0, 1)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_title(label, fontsize=9)
     ax.set_xticks([])
     ax.set_yticks([])
