@@ -102,7 +102,7 @@ def test_blow_up_is_reported_with_time(model_factory):
     m = model_factory(500.0)
     with pytest.raises(SimulationError, match=r"non-finite at t ="), \
             pytest.warns(RuntimeWarning, match="exceeds the step that resolves the convection"):
-        simulate(m, None, T=50.0, dt=0.25, z0=initial_perturbation(m, 5.0))
+        simulate(m, None, T=50.0, dt=0.25, z0=initial_perturbation(m, 5.0), scheme="imex")
 
 
 def test_bad_arguments(model_factory):

@@ -5,16 +5,36 @@ The perturbation ``z = v − w`` of the steady flow obeys, on the model's Taylor
     M z' = A z + D p − N(z),   Dᵀ z = 0,   z = Σ uᵢ qᵢ on Γ_feed,i (zero on the other Dirichlet parts),
 
 with ``A = −(S/Re + K(w) + R(w))`` and ``N(z) = ∫ (z·∇)z · φ`` — exactly the Navier–Stokes
-equations (4.1) rewritten around ``w``.  Time stepping is BDF2 with the linear part implicit
-and ``N`` extrapolated (``2zⁿ − zⁿ⁻¹``), so one constant saddle-point matrix is factorised once.
-``N`` is explicit, so ``dt`` is bounded by a convective CFL condition on the perturbation:
-``dt = 0.01`` is stable on levels 0-1 with fully developed shedding, ``dt = 0.02`` is not on
-level 1; :func:`convective_step_limit` gives the bound of each mesh, and :func:`simulate` warns
-above it.
+equations (4.1) rewritten around ``w``.  Time stepping is BDF2 (BDF1 for the first step) with
+the Oseen operator about ``w`` implicit; two treatments of ``N`` are selectable:
+
+``scheme='semi-implicit'`` (default)
+    Linearly implicit: the convection of the perturbation is linearised about the extrapolation
+    ``z* = 2zⁿ − zⁿ⁻¹``, ``N ≈ (z*·∇) zⁿ⁺¹``, which differs from ``N(zⁿ⁺¹)`` by ``O(dt²)``, so
+    the scheme stays second order and solves the same discrete Navier–Stokes equations as the
+    IMEX one, without its convective step limit.  The step matrix ``F0 + E(z*)`` changes every
+    step; it is not factorised but solved by flexible GMRES right-preconditioned by the one
+    factorisation of the step matrix ``F0`` about ``w`` (:class:`FrozenConvection` applies
+    ``E(z*)`` matrix-free).  When a step needs more than :data:`REFACTOR_ITERATIONS`
+    iterations, the step matrix is factorised anew about ``w + z*`` of the next step and used
+    as the preconditioner from then on; ``result.meta`` counts the iterations and
+    refactorisations.  The dt is limited by accuracy (``docs/benchmarks.md``: the shedding of
+    level 1 at Re 300 is within 1 % of a dt = 0.0025 reference up to dt = 0.05).
+``scheme='imex'``
+    ``N`` extrapolated explicitly (``N(2zⁿ − zⁿ⁻¹)``): one constant saddle-point matrix is
+    factorised once and each step is one solve, but ``dt`` is bounded by a convective CFL
+    condition on the perturbation: ``dt = 0.01`` resolves the flow on levels 0-1 with fully
+    developed shedding, ``dt = 0.02`` not on level 1; :func:`convective_step_limit` gives the
+    bound of each mesh, and :func:`simulate` warns above it.
+
 The feedback ``u = −K z_free`` (``z_free`` the free velocity DOFs, i.e. ``u = −K (v − w)``,
 exact for Riccati feedbacks since ``K Πᵀ = K``, see :mod:`descriptorlqr.flows.model`) is
-applied implicitly: the response of a step to unit boundary data is precomputed, so each
-step costs one solve and a 2x2 system.
+implicit in both schemes: the control is an unknown of the step's linear system
+(``[[F, g], [K, I]]`` with ``g`` the coupling of the boundary data), solved exactly by the
+factorisation, the precomputed response ``Phi`` to unit boundary data and a 2x2 system — the
+preconditioner of the semi-implicit GMRES is that same solve, so the control is part of the
+iteration.  Output-feedback controllers set the control of the next step from the measured
+output of the current one.
 """
 
 from __future__ import annotations
@@ -23,21 +43,35 @@ import json
 import logging
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import solve_triangular
+from skfem import asm
 
 from ..equations.iteration import save_checkpoint
 from ..linalg.backends import factorize
 from ..progress import Progress
 from ..validation import checked_arguments
+from .taylor_hood import convection
 
 __all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator",
-           "convective_step_limit"]
+           "FrozenConvection", "convective_step_limit", "SCHEMES"]
 
 log = logging.getLogger(__name__)
+
+#: The time-stepping schemes of :func:`simulate` (the first is the default).
+SCHEMES = ("semi-implicit", "imex")
+#: Relative residual ``‖b − F x‖ / ‖b‖`` at which the semi-implicit GMRES stops (1e-10 changed
+#: ``y(T)`` of the level-0 runs by 1e-7 of the time-stepping error and took 35 % more iterations).
+GMRES_RTOL = 1e-8
+#: Iterations after which GMRES gives up on a step: the step matrix is factorised and the step solved exactly.
+GMRES_MAXITER = 30
+#: A step that needs more iterations than this makes the next step refactorise its preconditioner.
+REFACTOR_ITERATIONS = 8
 
 
 class SimulationError(RuntimeError):
@@ -45,7 +79,21 @@ class SimulationError(RuntimeError):
 
 
 class ConvectionEvaluator:
-    """Fast ``∫ (z·∇)z · φ_i`` for all test functions: basis values cached at quadrature points."""
+    """Fast ``∫ (z·∇)z · φ_i`` for all test functions: basis values cached at quadrature points.
+
+    Parameters
+    ----------
+    basis : skfem.Basis
+        The velocity basis (``model.fe.velocity``).
+
+    Examples
+    --------
+    >>> import numpy as np, descriptorlqr as dl
+    >>> model = dl.von_karman(level=0, Re=100)
+    >>> N = ConvectionEvaluator(model.fe.velocity)
+    >>> bool(np.allclose(N(model.w_full), model.fe.nonlinear_term(model.w_full)))
+    True
+    """
 
     def __init__(self, basis):
         self.dofs = basis.element_dofs  # (nloc, nel)
@@ -53,14 +101,154 @@ class ConvectionEvaluator:
         self.phi = np.array([np.asarray(b[0]) for b in basis.basis])  # (nloc, 2, nel, nq)
         self.dphi = np.array([b[0].grad for b in basis.basis])  # (nloc, 2, 2, nel, nq)
         self.dx = basis.dx  # (nel, nq)
+        self.phi_dx = self.phi * self.dx  # test functions times quadrature weights
+        # element-major copies for the linear map of FrozenConvection (contiguous per element)
+        nloc, _, nel, nq = self.phi.shape
+        self.dofs_e = np.ascontiguousarray(self.dofs.T)  # (nel, nloc)
+        self.phi_e = np.ascontiguousarray(self.phi.transpose(2, 0, 1, 3))  # (nel, nloc, 2, nq)
+        self.dphi_e = np.ascontiguousarray(self.dphi.transpose(3, 0, 1, 2, 4))  # (nel, nloc, 2, 2, nq)
+        self.phi_dx_e = np.ascontiguousarray(self.phi_dx.transpose(2, 0, 1, 3).reshape(nel, nloc, 2 * nq))
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
         ze = z[self.dofs]  # (nloc, nel)
         zq = np.einsum("je,jceq->ceq", ze, self.phi)
         gz = np.einsum("je,jcdeq->cdeq", ze, self.dphi)
         conv = np.einsum("cdeq,deq->ceq", gz, zq)
-        local = np.einsum("ceq,jceq,eq->je", conv, self.phi, self.dx)
+        local = np.einsum("ceq,jceq->je", conv, self.phi_dx)
         return np.bincount(self.dofs.ravel(), weights=local.ravel(), minlength=self.N)
+
+
+class FrozenConvection:
+    """The linear map ``v ↦ ∫ (z*·∇)v · φ_i`` for a fixed advecting velocity ``z*``, matrix-free.
+
+    The convection matrix ``K(z*)`` of :meth:`~descriptorlqr.flows.taylor_hood.TaylorHood.convection_matrices`
+    applied without assembling it: the derivative of every local basis function along ``z*`` is
+    cached at the quadrature points once, so an application costs two small contractions per
+    element and a scatter.
+
+    Parameters
+    ----------
+    evaluator : ConvectionEvaluator
+        Supplies the cached basis values (shared, not copied).
+    zstar : ndarray
+        The advecting velocity on all velocity DOFs.
+
+    Examples
+    --------
+    >>> import numpy as np, descriptorlqr as dl
+    >>> model = dl.von_karman(level=0, Re=100)
+    >>> E = FrozenConvection(ConvectionEvaluator(model.fe.velocity), model.w_full)
+    >>> K, _ = model.fe.convection_matrices(model.w_full)
+    >>> v = np.cos(np.arange(model.fe.velocity.N))
+    >>> bool(np.allclose(E(v), K @ v))
+    True
+    """
+
+    def __init__(self, evaluator: ConvectionEvaluator, zstar: np.ndarray):
+        self.evaluator = ev = evaluator
+        zq = np.einsum("ej,ejdq->edq", zstar[ev.dofs_e], ev.phi_e)  # z* at the quadrature points
+        nel, nloc = ev.dofs_e.shape
+        self.advected = np.einsum("ejcdq,edq->ejcq", ev.dphi_e, zq).reshape(nel, nloc, -1)  # (z*·∇) φ_j
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        ev = self.evaluator
+        conv = np.einsum("ej,ejk->ek", v[ev.dofs_e], self.advected)  # (z*·∇)v at the quadrature points
+        local = np.einsum("ejk,ek->ej", ev.phi_dx_e, conv)
+        return np.bincount(ev.dofs_e.ravel(), weights=local.ravel(), minlength=ev.N)
+
+
+def _fgmres(op: Callable, precond: Callable, b: np.ndarray, rtol: float, maxiter: int,
+            x0: np.ndarray | None = None):
+    """Flexible GMRES (right preconditioning, no restart) for ``op(x) = b`` from ``x0`` (default 0).
+
+    Returns ``(x, iterations, converged)``; ``converged`` when the residual estimate
+    ``‖b − op(x)‖ ≤ rtol ‖b‖``.  Classical Gram–Schmidt with one reorthogonalisation.
+    """
+    bnorm = float(np.linalg.norm(b))
+    if x0 is None:
+        x0, r0 = np.zeros_like(b), b
+    else:
+        r0 = b - op(x0)
+    beta = float(np.linalg.norm(r0))
+    if beta <= rtol * bnorm:
+        return x0, 0, True
+    rtol = rtol * bnorm / beta  # relative to ‖r0‖ below
+    V = np.zeros((maxiter + 1, b.size))
+    Z = np.zeros((maxiter, b.size))
+    H = np.zeros((maxiter + 1, maxiter))
+    cs, sn = np.zeros(maxiter), np.zeros(maxiter)
+    g = np.zeros(maxiter + 1)
+    g[0] = beta
+    V[0] = r0 / beta
+    k = 0
+    for k in range(maxiter):
+        Z[k] = precond(V[k])
+        w = op(Z[k])
+        h = V[:k + 1] @ w
+        w -= V[:k + 1].T @ h
+        h2 = V[:k + 1] @ w
+        w -= V[:k + 1].T @ h2
+        h += h2
+        hk1 = float(np.linalg.norm(w))
+        for i in range(k):  # earlier rotations
+            h[i], h[i + 1] = cs[i] * h[i] + sn[i] * h[i + 1], -sn[i] * h[i] + cs[i] * h[i + 1]
+        r = np.hypot(h[k], hk1)
+        cs[k], sn[k] = (h[k] / r, hk1 / r) if r > 0 else (1.0, 0.0)
+        H[:k + 1, k] = h
+        H[k, k] = r
+        g[k + 1] = -sn[k] * g[k]
+        g[k] = cs[k] * g[k]
+        if abs(g[k + 1]) <= rtol * beta or hk1 == 0.0:
+            break
+        V[k + 1] = w / hk1
+    m = k + 1
+    y = solve_triangular(H[:m, :m], g[:m])
+    return x0 + Z[:m].T @ y, m, bool(abs(g[m]) <= rtol * beta or hk1 == 0.0)
+
+
+class _StepMatrix:
+    """A BDF step ``[[c M − A + K(z_ref), −D, g], [−Dᵀ, 0, d], [K, 0, I]]`` in ``(z_free, p, u)``.
+
+    Factorised for ``z_ref`` (``None``: the Oseen operator about ``w`` alone); ``g``, ``d`` couple
+    the boundary data ``Σ uᵢ qᵢ`` and the last row is the state feedback ``u = −K z`` (or
+    ``u = r`` for a prescribed control).  :meth:`solve` is exact for this matrix: the
+    factorisation, the response ``Phi`` to unit boundary data and an ``n_r x n_r`` system.
+    """
+
+    def __init__(self, c: float, ctx: dict, zref: np.ndarray | None = None):
+        self.c, self.ctx = c, ctx
+        self.rows0 = (c * ctx["M_rows"] - ctx["A_rows"]).tocsr()  # free rows, all velocity columns
+        self.refactor(zref)
+
+    def refactor(self, zref: np.ndarray | None) -> None:
+        ctx = self.ctx
+        free, Df, feed = ctx["free"], ctx["Df"], ctx["feed"]
+        rows = self.rows0
+        if zref is not None:
+            basis = ctx["basis"]
+            rows = (rows + asm(convection, basis, w=basis.interpolate(zref)).tocsr()[free]).tocsr()
+        self.fac = factorize(sp.bmat([[rows[:, free], -Df], [-Df.T, None]], format="csr"), ctx["backend"])
+        self.Phi = self.fac.solve(np.vstack([-(rows @ feed), ctx["D"].T @ feed]))  # (n + n_p, n_r)
+        self.zref = zref
+        K = ctx["K"]
+        self.coupling = None if K is None else np.linalg.inv(np.eye(K.shape[0]) + K @ self.Phi[:ctx["n"]])
+
+    def solve(self, r: np.ndarray) -> np.ndarray:
+        n, m, K = self.ctx["n"], self.ctx["m"], self.ctx["K"]
+        a = self.fac.solve(r[:m])
+        u = r[m:] if K is None else self.coupling @ (r[m:] - K @ a[:n])
+        return np.concatenate([a + self.Phi @ u, u])
+
+    def apply(self, x: np.ndarray, frozen: FrozenConvection) -> np.ndarray:
+        """The step matrix with the convection ``K(z*)`` of ``frozen`` in place of ``K(z_ref)``, times ``x``."""
+        ctx = self.ctx
+        n, m, K = ctx["n"], ctx["m"], ctx["K"]
+        v = np.zeros(ctx["basis"].N)
+        v[ctx["free"]] = x[:n]
+        v += ctx["feed"] @ x[m:]
+        mom = self.rows0 @ v + frozen(v)[ctx["free"]] - ctx["Df"] @ x[n:m]
+        feedback = x[m:] if K is None else x[m:] + K @ x[:n]
+        return np.concatenate([mom, -(ctx["D"].T @ v), feedback])
 
 
 def initial_perturbation(model, amplitude: float = 1e-3, center=(1.5, 0.5), radius: float = 0.1) -> np.ndarray:
@@ -123,7 +311,11 @@ class SimulationResult:
         Time → velocity ``v`` on all velocity DOFs (both components, P2; ParaView export:
         :func:`descriptorlqr.flows.export.write_time_series`).
     meta : dict
-        Step size, Reynolds number, wall time, perturbation, feedback norm, ...
+        Step size, Reynolds number, wall time, perturbation, feedback norm, scheme and (for the
+        semi-implicit scheme) the GMRES iterations and refactorisations, ...
+    observed : ndarray, (nt, k), optional
+        What the ``observe`` hook of :func:`simulate` returned at each output time (default
+        ``(nt, 0)``: no hook).
 
     Examples
     --------
@@ -141,6 +333,11 @@ class SimulationResult:
     energy: np.ndarray
     snapshots: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    observed: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.observed is None:
+            self.observed = np.zeros((len(self.t), 0))
 
     def save(self, path: str | Path) -> Path:
         """Write a compressed ``.npz``.
@@ -174,7 +371,7 @@ class SimulationResult:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         snaps = {f"snap_{k:.6g}": v for k, v in self.snapshots.items()}
-        np.savez_compressed(path, t=self.t, y=self.y, u=self.u, energy=self.energy,
+        np.savez_compressed(path, t=self.t, y=self.y, u=self.u, energy=self.energy, observed=self.observed,
                             meta=json.dumps(self.meta), **snaps)
         return path
 
@@ -199,7 +396,8 @@ class SimulationResult:
         ValueError
             If it is not an ``.npz`` file (numpy's error).
         KeyError
-            If it lacks an array of a result (``t``, ``y``, ``u``, ``energy``, ``meta``).
+            If it lacks an array of a result (``t``, ``y``, ``u``, ``energy``, ``meta``; a file
+            without ``observed``, written before the hook existed, loads with none).
 
         Examples
         --------
@@ -211,7 +409,8 @@ class SimulationResult:
         """
         with np.load(path) as f:
             snaps = {float(k[5:]): f[k] for k in f.files if k.startswith("snap_")}
-            return cls(f["t"], f["y"], f["u"], f["energy"], snaps, json.loads(str(f["meta"])))
+            observed = f["observed"] if "observed" in f.files else None
+            return cls(f["t"], f["y"], f["u"], f["energy"], snaps, json.loads(str(f["meta"])), observed)
 
     def decay(self) -> dict:
         """Final / peak ratios of ``‖y‖`` and of ``‖v − w‖_M``.
@@ -239,20 +438,23 @@ class SimulationResult:
                 "state_final_over_peak": float(ne[-1] / max(ne.max(), np.finfo(float).tiny))}
 
 
-#: Courant number ``dt · max|w| / h_min`` up to which :func:`simulate` resolves the flow.  The
-#: extrapolated (explicit) convection of the IMEX BDF2 scheme did not blow up in the runs
-#: measured (level 1, Re 300, uncontrolled, T = 20: Courant numbers 2.7, 5.4, 11), but it damps
-#: what it does not resolve: the shedding amplitude at T = 20 was 0.16, 0.12 and 0.05, and on
-#: level 0 at dt = 0.25 (Courant 17) the perturbation decayed to 4e-7 instead of shedding.
+#: Courant number ``dt · max|w| / h_min`` up to which the IMEX scheme of :func:`simulate` resolves
+#: the flow.  The extrapolated (explicit) convection of the IMEX BDF2 scheme did not blow up in the
+#: runs measured (level 1, Re 300, uncontrolled, T = 20: Courant numbers 2.7, 5.4, 11), but it
+#: damps what it does not resolve: the shedding amplitude at T = 20 was 0.16, 0.12 and 0.05, and
+#: on level 0 at dt = 0.25 (Courant 17) the perturbation decayed to 4e-7 instead of shedding.
+#: The semi-implicit scheme has no such limit.
 CONVECTIVE_CFL = 2.0
 
 
 def convective_step_limit(model) -> float:
-    """Largest time step that resolves the convection in :func:`simulate`: ``CFL · h_min / max |w|``.
+    """Largest step that resolves the convection in the IMEX scheme of :func:`simulate`: ``CFL · h_min / max |w|``.
 
     ``h_min`` is the shortest mesh edge and ``w`` the steady velocity (:data:`CONVECTIVE_CFL`;
-    levels 0 and 1: 0.030 and 0.015, so ``dt = 0.01`` is inside).  Larger steps give
-    a flow whose shedding the scheme's damping has changed or removed.
+    levels 0 and 1: 0.030 and 0.015, so ``dt = 0.01`` is inside).  Larger steps of
+    ``scheme='imex'`` give a flow whose shedding the scheme's damping has changed or removed.
+    The default ``scheme='semi-implicit'`` treats the convection implicitly and is not bound by
+    it (its step is limited by accuracy).
 
     Parameters
     ----------
@@ -262,7 +464,7 @@ def convective_step_limit(model) -> float:
     Returns
     -------
     float
-        The step limit.
+        The step limit of the IMEX scheme.
 
     Raises
     ------
@@ -283,10 +485,24 @@ def convective_step_limit(model) -> float:
     return CONVECTIVE_CFL * h_min / max(speed, np.finfo(float).tiny)
 
 
+def _initial_rates(model, ctx: dict, v0: np.ndarray, conv: ConvectionEvaluator) -> tuple[np.ndarray, np.ndarray]:
+    """``z'(0)`` on all velocity DOFs and the perturbation pressure ``p'(0)`` from ``M z' = A z + D p' − N(z)``.
+
+    The boundary data are taken constant at ``t = 0``; zero for ``z(0) = 0``.
+    """
+    free, Df, n = ctx["free"], ctx["Df"], ctx["n"]
+    if not np.any(v0):
+        return np.zeros(v0.size), np.zeros(Df.shape[1])
+    fac = factorize(sp.bmat([[ctx["M_rows"][:, free], -Df], [-Df.T, None]], format="csr"), ctx["backend"])
+    x = fac.solve(np.concatenate([ctx["A_rows"] @ v0 - conv(v0)[free], np.zeros(Df.shape[1])]))
+    return model.full_velocity(x[:n]), x[n:]
+
+
 @checked_arguments
 def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray | None = None,
-             record_every: int = 5, snapshot_times=(), checkpoint: str | Path | None = None,
-             checkpoint_every: int = 500, progress: bool | None = None, backend: str = "auto") -> SimulationResult:
+             record_every: int | None = None, snapshot_times=(), checkpoint: str | Path | None = None,
+             checkpoint_every: int = 500, progress: bool | None = None, backend: str = "auto",
+             scheme: str = "semi-implicit", observe: Callable | None = None) -> SimulationResult:
     """Simulate the nonlinear flow from ``v(0) = w + z0`` with the feedback ``u = −K (v − w)``.
 
     Parameters
@@ -302,13 +518,15 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
         End time and step size.
     z0 : ndarray, optional
         Initial perturbation at the free DOFs (default :func:`initial_perturbation`).
-    record_every : int
-        Record outputs every that many steps.
+    record_every : int, optional
+        Record outputs every that many steps (default: every ``0.05`` of simulated time, at
+        least every step; 5 steps for ``dt = 0.01``).
     snapshot_times : iterable of float
         Times at which the velocity field is stored (``result.snapshots``; ParaView files:
         :func:`~descriptorlqr.flows.export.write_time_series`).
     checkpoint : path, optional
-        ``.npz`` file for resumable checkpoints; an existing compatible checkpoint is resumed.
+        ``.npz`` file for resumable checkpoints; an existing compatible checkpoint (same
+        number of unknowns, ``dt`` and scheme) is resumed.
     checkpoint_every : int
         Steps between checkpoints.
     progress : bool, optional
@@ -317,16 +535,34 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
         the run goes to ``logging`` (INFO) either way (:mod:`descriptorlqr.progress`).
     backend : {'auto', 'pardiso', 'superlu'}
         Sparse direct solver of the time-stepping matrices.
+    scheme : {'semi-implicit', 'imex'}
+        ``'semi-implicit'`` (default): the convection of the perturbation linearised about its
+        extrapolation and implicit, solved by GMRES preconditioned with the factorised Oseen
+        step (``dt`` limited by accuracy); ``'imex'``: the quadratic term explicit, one
+        factorisation and one solve per step (``dt`` bounded by :func:`convective_step_limit`,
+        a warning above it).  See the module docstring.
+    observe : callable, optional
+        ``observe(t, v, p, dvdt) -> 1-D array``, called at every recorded time with the total
+        velocity ``v = w + z`` on all velocity DOFs, the total pressure ``p = χ + p'`` on all
+        pressure DOFs (``model.steady.chi`` plus the perturbation pressure of the step, so that
+        ``M v' + S v / Re + N(v) − D p = 0``) and the scheme's time derivative ``dvdt`` (the BDF
+        difference; at ``t = 0`` the consistent ``v'(0)`` and ``p(0)`` of the semi-discrete
+        equations with constant boundary data, which are ``0`` and ``χ`` for ``z0 = 0``).  The
+        values go to ``result.observed`` (e.g. drag and lift from the momentum residual on the
+        obstacle).
 
     Returns
     -------
     SimulationResult
-        Outputs, controls and energy over time, the snapshots, and the run's parameters.
+        Outputs, controls, energy and observed values over time, the snapshots, and the run's
+        parameters (``meta``: ``scheme``; ``gmres_iterations``, ``gmres_max_iterations``,
+        ``refactorisations`` and ``exact_steps`` of the semi-implicit scheme).
 
     Raises
     ------
     ValueError
-        If ``T`` or ``dt`` is not positive and finite, or ``K`` has the wrong shape.
+        If ``T`` or ``dt`` is not positive and finite, ``K`` has the wrong shape, ``scheme`` is
+        not one of :data:`SCHEMES`, or ``observe`` is not callable.
     SimulationError
         If the state becomes non-finite; the message gives the time.
 
@@ -335,16 +571,30 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
     >>> import numpy as np, descriptorlqr as dl
     >>> model = dl.von_karman(level=0, Re=60)
     >>> run = simulate(model, T=0.1, dt=0.01, snapshot_times=[0.1])
-    >>> run.y.shape[1] == model.sys.C.shape[0], sorted(run.snapshots)
-    (True, [0.1])
+    >>> run.y.shape[1] == model.sys.C.shape[0], sorted(run.snapshots), run.meta["scheme"]
+    (True, [0.1], 'semi-implicit')
+
+    The hook records any function of the flow, here the pressure at one point:
+
+    >>> run = simulate(model, T=0.1, dt=0.05, observe=lambda t, v, p, dvdt: p[:1])
+    >>> run.observed.shape
+    (3, 1)
     """
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
-    limit = convective_step_limit(model)
-    if dt > limit:
-        warnings.warn(f"dt = {dt:g} exceeds the step that resolves the convection on this mesh, about {limit:.3g} "
-                      f"(Courant number {CONVECTIVE_CFL:g}): the scheme's damping changes the flow", RuntimeWarning,
-                      stacklevel=2)
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {', '.join(repr(s) for s in SCHEMES)}, got {scheme!r}")
+    if observe is not None and not callable(observe):
+        raise ValueError(f"observe must be callable observe(t, v, p, dvdt), got {type(observe).__name__}")
+    implicit = scheme == "semi-implicit"
+    if not implicit:
+        limit = convective_step_limit(model)
+        if dt > limit:
+            warnings.warn(f"dt = {dt:g} exceeds the step that resolves the convection of the IMEX scheme on this "
+                          f"mesh, about {limit:.3g} (Courant number {CONVECTIVE_CFL:g}): the scheme's damping changes "
+                          "the flow; scheme='semi-implicit' has no such limit", RuntimeWarning, stacklevel=2)
+    if record_every is None:
+        record_every = max(1, int(round(0.05 / dt)))
     fe, free = model.fe, model.free
     npr = fe.pressure.N
     n = free.size
@@ -356,72 +606,113 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
         K = np.asarray(K, dtype=float)
         if K.shape != (model.sys.ninputs, n):
             raise ValueError(f"K must have shape {(model.sys.ninputs, n)}, got {K.shape}")
-    A_rows = model.A_free_rows  # assembled once by the model
     M_all = fe.M.tocsr()
     D = fe.D.tocsr()
     conv = ConvectionEvaluator(fe.velocity)
     feed = model.feed  # (nv_all, n_r)
-    Mff, Aff, Df = M_all[free][:, free], model.sys.A, D[free]
-
-    def stepper(c):
-        """Factorisation of ``[[cM − A, −D], [−Dᵀ, 0]]`` and its response to unit boundary data."""
-        fac = factorize(sp.bmat([[c * Mff - Aff, -Df], [-Df.T, None]], format="csr"), backend)
-        rhs = np.vstack([-(c * M_all[free] @ feed) + A_rows @ feed, D.T @ feed])
-        return fac, fac.solve(rhs)[:n]
-
-    bdf2_fac, bdf2_Phi = stepper(1.5 / dt)
-    start_fac, start_Phi = stepper(1.0 / dt)
+    nr = feed.shape[1]
+    ctx = {"free": free, "n": n, "m": n + npr, "M_rows": M_all[free], "A_rows": model.A_free_rows, "D": D,
+           "Df": D[free], "feed": feed, "K": K, "basis": fe.velocity, "backend": backend}
+    bdf2 = _StepMatrix(1.5 / dt, ctx)
+    start = _StepMatrix(1.0 / dt, ctx)
+    M_rows, m = ctx["M_rows"], ctx["m"]
 
     z0 = initial_perturbation(model) if z0 is None else np.asarray(z0, dtype=float)
     nsteps = int(round(T / dt))
-    state = {"step": 0, "z": z0.copy(), "z_old": z0.copy(), "u": np.zeros(feed.shape[1]),
-             "u_old": np.zeros(feed.shape[1]), "rec": []}
+    state = {"step": 0, "z": z0.copy(), "z_old": z0.copy(), "u": np.zeros(nr), "u_old": np.zeros(nr), "rec": [],
+             "obs": []}
+    resumed_guess = []
     if checkpoint is not None and Path(checkpoint).exists():
         with np.load(checkpoint) as ck:
-            if int(ck["n"]) == n and float(ck["dt"]) == dt:
+            ck_scheme = str(ck["scheme"]) if "scheme" in ck.files else "imex"
+            if int(ck["n"]) == n and float(ck["dt"]) == dt and ck_scheme == scheme:
                 state = {"step": int(ck["step"]), "z": ck["z"], "z_old": ck["z_old"], "u": ck["u"],
-                         "u_old": ck["u_old"], "rec": list(ck["rec"])}
+                         "u_old": ck["u_old"], "rec": list(ck["rec"]),
+                         "obs": list(ck["obs"]) if "obs" in ck.files else []}
+                if "zref" in ck.files and ck["zref"].size:
+                    bdf2.refactor(ck["zref"])
+                resumed_guess = list(ck["guess"]) if "guess" in ck.files else []
                 log.info("resuming from checkpoint %s at step %d", checkpoint, state["step"])
     snaps = {}
     snapshot_times = sorted(float(s) for s in snapshot_times)
     C = model.sys.C
     Mf = M_all[free][:, free]
+    chi = model.steady.chi
 
-    def record(step, z, u):
+    def record(step, z, u, p, dvdt):
         state["rec"].append(np.concatenate([[step * dt], C @ z, u, [0.5 * z @ (Mf @ z)]]))
+        if observe is not None:
+            v = model.w_full + model.full_velocity(z, u)
+            values = np.atleast_1d(np.asarray(observe(step * dt, v, chi + p, dvdt), dtype=float))
+            if values.ndim != 1:
+                raise ValueError(f"observe must return a 1-D array, got shape {values.shape}")
+            state["obs"].append(values)
 
     if state["step"] == 0:
-        record(0, state["z"], state["u"])
+        if observe is not None:
+            dvdt0, p0 = _initial_rates(model, ctx, model.full_velocity(state["z"], state["u"]), conv)
+            record(0, state["z"], state["u"], p0, dvdt0)
+        else:
+            record(0, state["z"], state["u"], None, None)
         if snapshot_times and abs(snapshot_times[0]) <= 0.5 * dt:
             snaps[snapshot_times[0]] = model.w_full + model.full_velocity(state["z"], state["u"])
+    counts = {"gmres_iterations": 0, "gmres_max_iterations": 0, "refactorisations": 0, "exact_steps": 0}
+    refactor_next = False
+    solutions = resumed_guess  # the last two (z, p', u) of the semi-implicit steps: initial guess of GMRES
     t0 = time.perf_counter()
     z, z_old, u, u_old = state["z"], state["z_old"], state["u"], state["u_old"]
     with Progress(f"simulate level {model.level}, Re {model.Re:g}", nsteps, logger=log, show=progress) as report:
         report.update(state["step"])
         for step in range(state["step"] + 1, nsteps + 1):
-            zf_full_n = model.full_velocity(z, u)
+            v_n = model.full_velocity(z, u)
             if step == 1:  # BDF1 start (its own factorisation, once)
-                fac, Phi1, zstar, hist_term = start_fac, start_Phi, zf_full_n, M_all[free] @ zf_full_n / dt
+                st, zstar, hist_term, v_o = start, v_n, M_rows @ v_n / dt, None
             else:
-                zf_full_o = model.full_velocity(z_old, u_old)
-                fac, Phi1 = bdf2_fac, bdf2_Phi
-                zstar = 2.0 * zf_full_n - zf_full_o
-                hist_term = M_all[free] @ (2.0 * zf_full_n - 0.5 * zf_full_o) / dt
-            rhs = np.concatenate([hist_term - conv(zstar)[free], np.zeros(npr)])
-            a = fac.solve(rhs)[:n]
+                v_o = model.full_velocity(z_old, u_old)
+                st, zstar = bdf2, 2.0 * v_n - v_o
+                hist_term = M_rows @ (2.0 * v_n - 0.5 * v_o) / dt
             if K is not None:
-                unew = -np.linalg.solve(np.eye(K.shape[0]) + K @ Phi1, K @ a)
+                r_u = np.zeros(nr)  # u + K z = 0
             elif controller is not None:
-                unew = controller.step(C @ z, u, dt)  # measured output of the current state
+                r_u = np.asarray(controller.step(C @ z, u, dt), dtype=float)  # measured output of the current state
             else:
-                unew = np.zeros(feed.shape[1])
-            znew = a + Phi1 @ unew
+                r_u = np.zeros(nr)
+            if implicit:
+                if refactor_next and st is bdf2:
+                    st.refactor(zstar)
+                    counts["refactorisations"] += 1
+                    refactor_next = False
+                b = np.concatenate([hist_term, np.zeros(npr), r_u])
+                frozen = FrozenConvection(conv, zstar)
+                guess = (2.0 * solutions[1] - solutions[0] if len(solutions) == 2 else
+                         solutions[0] if solutions else None)
+                x, its, ok = _fgmres(lambda y, st=st, frozen=frozen: st.apply(y, frozen), st.solve, b,
+                                     GMRES_RTOL, GMRES_MAXITER, guess)
+                if not ok:  # the preconditioner is too far off: factorise this step's matrix and solve exactly
+                    st.refactor(zstar)
+                    counts["refactorisations"] += 1
+                    counts["exact_steps"] += 1
+                    x, more, ok = _fgmres(lambda y, st=st, frozen=frozen: st.apply(y, frozen), st.solve, b,
+                                          GMRES_RTOL, GMRES_MAXITER)
+                    its += more
+                elif its > REFACTOR_ITERATIONS and st is bdf2:
+                    refactor_next = True
+                solutions = [*solutions[-1:], x]
+                counts["gmres_iterations"] += its
+                counts["gmres_max_iterations"] = max(counts["gmres_max_iterations"], its)
+            else:
+                x = st.solve(np.concatenate([hist_term - conv(zstar)[free], np.zeros(npr), r_u]))
+            znew, pnew, unew = x[:n], x[n:m], x[m:]
             if not np.all(np.isfinite(znew)):
                 raise SimulationError(f"the state became non-finite at t = {step * dt:.4g} (step {step}); "
                                       "reduce dt or the feedback gain")
             z_old, z, u_old, u = z, znew, u, unew
             if step % record_every == 0 or step == nsteps:
-                record(step, z, u)
+                dvdt = None
+                if observe is not None:
+                    v_new = model.full_velocity(z, u)
+                    dvdt = (v_new - v_n) / dt if v_o is None else (1.5 * v_new - 2.0 * v_n + 0.5 * v_o) / dt
+                record(step, z, u, pnew, dvdt)
             tnow = step * dt
             for ts in snapshot_times:
                 if abs(tnow - ts) <= 0.5 * dt + 1e-12 and ts not in snaps:
@@ -432,11 +723,17 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
                             f"{time.perf_counter() - t0:.1f} s")
             if checkpoint is not None and step % checkpoint_every == 0:
                 save_checkpoint(checkpoint, n=n, dt=dt, step=step, z=z, z_old=z_old, u=u, u_old=u_old,
-                                rec=np.array(state["rec"]))
+                                rec=np.array(state["rec"]), obs=np.array(state["obs"]), scheme=scheme,
+                                zref=bdf2.zref if bdf2.zref is not None else np.zeros(0),
+                                guess=np.array(solutions).reshape(len(solutions), -1))
     rec = np.array(state["rec"])
-    na, nr = C.shape[0], feed.shape[1]
+    na = C.shape[0]
+    observed = np.array(state["obs"]) if observe is not None else np.zeros((len(rec), 0))
     meta = {"Re": model.Re, "level": model.level, "dt": dt, "T": T, "wall_seconds": time.perf_counter() - t0,
             "K_norm": float(np.linalg.norm(K)) if K is not None else 0.0, "perturbation": "projected Gaussian bump",
             "controller": "state feedback" if K is not None else ("output feedback" if controller else "none"),
-            "z0_norm": float(np.sqrt(z0 @ (Mf @ z0)))}
-    return SimulationResult(rec[:, 0], rec[:, 1:1 + na], rec[:, 1 + na:1 + na + nr], rec[:, -1], snaps, meta)
+            "z0_norm": float(np.sqrt(z0 @ (Mf @ z0))), "scheme": scheme}
+    if implicit:
+        meta.update(counts)
+    return SimulationResult(rec[:, 0], rec[:, 1:1 + na], rec[:, 1 + na:1 + na + nr], rec[:, -1], snaps, meta,
+                            observed)
