@@ -1,17 +1,29 @@
 """Nonlinear closed-loop simulation on level 0 (and level 1, slow)."""
 
+import functools
+import warnings
+
 import numpy as np
 import pytest
 
 from descriptorlqr import von_karman
 from descriptorlqr.closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
 from descriptorlqr.flows.simulate import (
+    SCHEMES,
     ConvectionEvaluator,
+    FrozenConvection,
     SimulationError,
     SimulationResult,
+    convective_step_limit,
     initial_perturbation,
     simulate,
 )
+
+
+@functools.cache
+def _k0(model):
+    """The Bernoulli feedback of a level-0 model, computed once for the tests that need a stabilising K."""
+    return model.sys.stabilize()
 
 
 def test_convection_evaluator_matches_assembly(model_factory, rng):
@@ -19,6 +31,15 @@ def test_convection_evaluator_matches_assembly(model_factory, rng):
     z = 0.1 * rng.standard_normal(m.fe.velocity.N)
     ref = m.fe.nonlinear_term(z)
     assert np.abs(ConvectionEvaluator(m.fe.velocity)(z) - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
+def test_frozen_convection_matches_assembly(model_factory, rng):
+    m = model_factory(300.0)
+    zstar, v = 0.1 * rng.standard_normal((2, m.fe.velocity.N))
+    K, _ = m.fe.convection_matrices(zstar)
+    ref = K @ v
+    E = FrozenConvection(ConvectionEvaluator(m.fe.velocity), zstar)
+    assert np.abs(E(v) - ref).max() <= 1e-12 * np.abs(ref).max()
 
 
 def test_initial_perturbation_is_divergence_free(model_factory):
@@ -33,7 +54,7 @@ def test_uncontrolled_shedding_frequency_level0(model_factory):
     m = model_factory(500.0)
     lam = m.sys.eigs(k=4, sigma=0.5 + 3j)
     im = abs(lam[0].imag)
-    r = simulate(m, None, T=50.0, dt=0.01, z0=initial_perturbation(m, 1e-2))
+    r = simulate(m, None, T=50.0, dt=0.05, z0=initial_perturbation(m, 1e-2))
     ny = np.linalg.norm(r.y, axis=1)
     omega = shedding_frequency(r)
     print(f"level 0 Re 500: saturated ‖y‖ ~ {ny[-500:].max():.3f}, omega {omega:.3f} vs Im λ {im:.3f}")
@@ -57,7 +78,7 @@ def test_riccati_feedback_suppresses_perturbation(model_factory, Re):
     m = model_factory(Re)
     K = m.sys.lqr(lam=2.0, method="radi").K
     K0 = m.sys.stabilize()
-    runs = run_closed_loop_experiment(m, {"no feedback": None, "K0": K0, "K": K}, T=30.0, dt=0.01, amplitude=1e-2)
+    runs = run_closed_loop_experiment(m, {"no feedback": None, "K0": K0, "K": K}, T=30.0, dt=0.05, amplitude=1e-2)
     d = {k: r.decay() for k, r in runs.items()}
     for k, v in d.items():
         print(f"Re {Re:g} {k}: final/peak y {v['y_final_over_peak']:.2e}, state {v['state_final_over_peak']:.2e}, "
@@ -67,21 +88,89 @@ def test_riccati_feedback_suppresses_perturbation(model_factory, Re):
     assert d["no feedback"]["state_final_over_peak"] > 0.5  # the uncontrolled perturbation does not decay
 
 
-def test_time_step_convergence(model_factory):
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_time_step_convergence(model_factory, scheme):
+    """Both schemes second order: halving dt divides the change of y(T) by about 4 (amplitude 0.1: N matters)."""
     m = model_factory(500.0)
-    z0 = initial_perturbation(m, 1e-2)
-    y = {dt: simulate(m, None, T=4.0, dt=dt, z0=z0).y[-1] for dt in (0.02, 0.01, 0.005)}
-    d1 = np.linalg.norm(y[0.02] - y[0.01])
-    d2 = np.linalg.norm(y[0.01] - y[0.005])
-    rel = d2 / np.linalg.norm(y[0.005])
-    print(f"|y(T; dt) - y(T; dt/2)|: {d1:.2e} -> {d2:.2e} (ratio {d1 / d2:.2f}), relative {rel:.2e}")
-    assert d1 / d2 > 3.0  # second order
-    assert rel < 1e-2  # halving dt = 0.01 changes y(T) by less than 1 %
+    z0 = initial_perturbation(m, 1e-1)
+    y = {dt: simulate(m, None, T=2.0, dt=dt, z0=z0, scheme=scheme).y[-1] for dt in (0.04, 0.02, 0.01)}
+    d1 = np.linalg.norm(y[0.04] - y[0.02])
+    d2 = np.linalg.norm(y[0.02] - y[0.01])
+    rel = d2 / np.linalg.norm(y[0.01])
+    print(f"{scheme}: |y(T; dt) - y(T; dt/2)|: {d1:.2e} -> {d2:.2e} (ratio {d1 / d2:.2f}), relative {rel:.2e}")
+    assert 3.0 < d1 / d2 < 5.5  # second order (4 in the limit)
+    assert rel < 5e-2
+
+
+def test_semi_implicit_agrees_with_imex_at_small_dt(model_factory):
+    """The schemes differ by O(dt²) in how N is evaluated: at dt = 0.01 the outputs agree to 1e-3."""
+    m = model_factory(500.0)
+    z0 = initial_perturbation(m, 1e-1)
+    runs = {s: simulate(m, None, T=2.0, dt=0.01, z0=z0, scheme=s) for s in SCHEMES}
+    diff = np.abs(runs["semi-implicit"].y - runs["imex"].y).max() / np.abs(runs["imex"].y).max()
+    print(f"max |y_semi-implicit - y_imex| / max |y| = {diff:.2e}, GMRES {runs['semi-implicit'].meta}")
+    assert diff < 1e-3
+    assert runs["semi-implicit"].meta["gmres_iterations"] > 0 and "gmres_iterations" not in runs["imex"].meta
+
+
+def test_semi_implicit_is_stable_beyond_the_imex_limit(model_factory):
+    """dt = 0.25, 8x the IMEX limit of level 0, from a strong perturbation: the IMEX run blows up (see below)."""
+    m = model_factory(500.0)
+    assert convective_step_limit(m) < 0.25 / 8
+    z0 = initial_perturbation(m, 5.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no convective-limit warning for this scheme
+        r = simulate(m, None, T=20.0, dt=0.25, z0=z0)
+    assert np.all(np.isfinite(r.y)) and r.energy.max() < 2 * r.energy[0]
+    assert r.meta["refactorisations"] > 0  # the strong perturbation needed new preconditioners
+    with pytest.raises(SimulationError), pytest.warns(RuntimeWarning):
+        simulate(m, None, T=20.0, dt=0.25, z0=z0, scheme="imex")
+
+
+def test_state_feedback_is_exactly_implicit(model_factory):
+    """u = −K z of the same step to rounding (the control is eliminated in the step matrix), at dt = 0.1."""
+    m = model_factory(500.0)
+    K = _k0(m)
+    z0 = initial_perturbation(m, 1e-1)
+    r = simulate(m, K, T=10.0, dt=0.1, z0=z0, observe=lambda t, v, p, dvdt: (v - m.w_full)[m.free])
+    z = r.observed
+    assert np.abs(r.u[1:] + z[1:] @ K.T).max() < 1e-12 * np.abs(r.u).max()
+    free = simulate(m, None, T=10.0, dt=0.1, z0=z0)
+    print(f"final/peak state: K0 {r.decay()['state_final_over_peak']:.2e}, none "
+          f"{free.decay()['state_final_over_peak']:.2e}")
+    assert r.energy[-1] < 0.1 * free.energy[-1]
+
+
+def test_observe_gets_the_total_pressure(model_factory, tmp_path):
+    """A steady run observes p = χ, v = w, v' = 0; a perturbed one satisfies M v' + S v / Re + N(v) − D p ≈ 0."""
+    m = model_factory(500.0)
+    fe = m.fe
+    steady = simulate(m, None, T=0.1, dt=0.05, z0=np.zeros(m.sys.n_v),
+                      observe=lambda t, v, p, dvdt: np.concatenate([v, p, dvdt]))
+    nv, npr = fe.velocity.N, fe.pressure.N
+    assert steady.observed.shape == (3, 2 * nv + npr)
+    for row in steady.observed:
+        np.testing.assert_allclose(row[nv:nv + npr], m.steady.chi, rtol=0, atol=1e-10 * np.abs(m.steady.chi).max())
+        np.testing.assert_allclose(row[:nv], m.w_full, rtol=0, atol=1e-12)
+        assert np.abs(row[nv + npr:]).max() < 1e-10
+    N = ConvectionEvaluator(fe.velocity)
+
+    def residual(t, v, p, dvdt):
+        r = (fe.M @ dvdt + fe.S @ v / m.Re + N(v) - fe.D @ p)[m.free]
+        return [np.linalg.norm(r) / np.linalg.norm((fe.M @ dvdt)[m.free])]
+
+    for scheme in SCHEMES:
+        run = simulate(m, None, T=0.5, dt=0.005, z0=initial_perturbation(m, 1e-1), observe=residual, scheme=scheme)
+        print(f"{scheme}: relative momentum residual {run.observed[:, 0].max():.1e}")
+        assert run.observed[:, 0].max() < 1e-3
+    back = SimulationResult.load(run.save(tmp_path / "run.npz"))
+    assert np.array_equal(back.observed, run.observed)
+    assert SimulationResult.load(simulate(m, None, T=0.1, dt=0.05).save(tmp_path / "b.npz")).observed.shape == (3, 0)
 
 
 def test_checkpoint_resume_matches_direct_run(model_factory, tmp_path):
     m = model_factory(500.0)
-    K = m.sys.stabilize()
+    K = _k0(m)
     direct = simulate(m, K, T=2.0, dt=0.02, record_every=5)
     ck = tmp_path / "ck.npz"
     simulate(m, K, T=1.0, dt=0.02, checkpoint=ck, checkpoint_every=50, record_every=5)
@@ -111,6 +200,10 @@ def test_bad_arguments(model_factory):
         simulate(m, None, T=1.0, dt=0.0)
     with pytest.raises(ValueError, match="K must have shape"):
         simulate(m, np.zeros((3, 3)), T=1.0, dt=0.01)
+    with pytest.raises(ValueError, match="scheme must be one of 'semi-implicit', 'imex', got 'implicit'"):
+        simulate(m, None, T=1.0, dt=0.01, scheme="implicit")
+    with pytest.raises(ValueError, match="observe must be callable"):
+        simulate(m, None, T=1.0, dt=0.01, observe=[1.0])
 
 
 def test_demo_pipeline_on_level0(tmp_path):

@@ -70,8 +70,11 @@ SCHEMES = ("semi-implicit", "imex")
 GMRES_RTOL = 1e-8
 #: Iterations after which GMRES gives up on a step: the step matrix is factorised and the step solved exactly.
 GMRES_MAXITER = 30
-#: A step that needs more iterations than this makes the next step refactorise its preconditioner.
-REFACTOR_ITERATIONS = 8
+#: A step that needs at most this many iterations never makes the next one refactorise its preconditioner.
+REFACTOR_ITERATIONS = 4
+#: What a factorisation of the step matrix (assembly, factorisation, response to the boundary data)
+#: costs in GMRES iterations: 0.17 s against 8 ms per iteration on level 1 (one thread).
+FACTORISATION_COST = 20
 
 
 class SimulationError(RuntimeError):
@@ -207,12 +210,14 @@ def _fgmres(op: Callable, precond: Callable, b: np.ndarray, rtol: float, maxiter
 
 
 class _StepMatrix:
-    """A BDF step ``[[c M − A + K(z_ref), −D, g], [−Dᵀ, 0, d], [K, 0, I]]`` in ``(z_free, p, u)``.
+    """A BDF step ``[[c M − A + K(z_ref), −D], [−Dᵀ, 0]]`` in ``(z_free, p')`` with the boundary control eliminated.
 
-    Factorised for ``z_ref`` (``None``: the Oseen operator about ``w`` alone); ``g``, ``d`` couple
-    the boundary data ``Σ uᵢ qᵢ`` and the last row is the state feedback ``u = −K z`` (or
-    ``u = r`` for a prescribed control).  :meth:`solve` is exact for this matrix: the
-    factorisation, the response ``Phi`` to unit boundary data and an ``n_r x n_r`` system.
+    Factorised for ``z_ref`` (``None``: the Oseen operator about ``w`` alone).  Under state
+    feedback the boundary data ``Σ uᵢ qᵢ`` with ``u = −K z_free`` are part of the matrix (a rank
+    ``n_r`` coupling), so ``u`` is exactly ``−K z`` of the same step; otherwise the (prescribed)
+    control goes to the right-hand side (:meth:`boundary`).  :meth:`solve` is exact for this
+    matrix: the factorisation, the response ``Phi`` to unit boundary data and an ``n_r x n_r``
+    system (Woodbury).
     """
 
     def __init__(self, c: float, ctx: dict, zref: np.ndarray | None = None):
@@ -234,21 +239,32 @@ class _StepMatrix:
         self.coupling = None if K is None else np.linalg.inv(np.eye(K.shape[0]) + K @ self.Phi[:ctx["n"]])
 
     def solve(self, r: np.ndarray) -> np.ndarray:
-        n, m, K = self.ctx["n"], self.ctx["m"], self.ctx["K"]
-        a = self.fac.solve(r[:m])
-        u = r[m:] if K is None else self.coupling @ (r[m:] - K @ a[:n])
-        return np.concatenate([a + self.Phi @ u, u])
+        a = self.fac.solve(r)
+        K = self.ctx["K"]
+        if K is None:
+            return a
+        return a - self.Phi @ (self.coupling @ (K @ a[:self.ctx["n"]]))
+
+    def _rows(self, v: np.ndarray, frozen: FrozenConvection | None) -> np.ndarray:
+        mom = self.rows0 @ v
+        if frozen is not None:
+            mom += frozen(v)[self.ctx["free"]]
+        return mom
+
+    def boundary(self, u: np.ndarray, frozen: FrozenConvection | None) -> np.ndarray:
+        """The step matrix (with the convection of ``frozen``, if any) times the boundary data ``Σ uᵢ qᵢ``."""
+        v = self.ctx["feed"] @ u
+        return np.concatenate([self._rows(v, frozen), -(self.ctx["D"].T @ v)])
 
     def apply(self, x: np.ndarray, frozen: FrozenConvection) -> np.ndarray:
         """The step matrix with the convection ``K(z*)`` of ``frozen`` in place of ``K(z_ref)``, times ``x``."""
         ctx = self.ctx
-        n, m, K = ctx["n"], ctx["m"], ctx["K"]
+        n, K = ctx["n"], ctx["K"]
         v = np.zeros(ctx["basis"].N)
         v[ctx["free"]] = x[:n]
-        v += ctx["feed"] @ x[m:]
-        mom = self.rows0 @ v + frozen(v)[ctx["free"]] - ctx["Df"] @ x[n:m]
-        feedback = x[m:] if K is None else x[m:] + K @ x[:n]
-        return np.concatenate([mom, -(ctx["D"].T @ v), feedback])
+        if K is not None:
+            v -= ctx["feed"] @ (K @ x[:n])
+        return np.concatenate([self._rows(v, frozen) - ctx["Df"] @ x[n:], -(ctx["D"].T @ v)])
 
 
 def initial_perturbation(model, amplitude: float = 1e-3, center=(1.5, 0.5), radius: float = 0.1) -> np.ndarray:
@@ -611,11 +627,11 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
     conv = ConvectionEvaluator(fe.velocity)
     feed = model.feed  # (nv_all, n_r)
     nr = feed.shape[1]
-    ctx = {"free": free, "n": n, "m": n + npr, "M_rows": M_all[free], "A_rows": model.A_free_rows, "D": D,
+    ctx = {"free": free, "n": n, "M_rows": M_all[free], "A_rows": model.A_free_rows, "D": D,
            "Df": D[free], "feed": feed, "K": K, "basis": fe.velocity, "backend": backend}
     bdf2 = _StepMatrix(1.5 / dt, ctx)
     start = _StepMatrix(1.0 / dt, ctx)
-    M_rows, m = ctx["M_rows"], ctx["m"]
+    M_rows = ctx["M_rows"]
 
     z0 = initial_perturbation(model) if z0 is None else np.asarray(z0, dtype=float)
     nsteps = int(round(T / dt))
@@ -658,6 +674,7 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
             snaps[snapshot_times[0]] = model.w_full + model.full_velocity(state["z"], state["u"])
     counts = {"gmres_iterations": 0, "gmres_max_iterations": 0, "refactorisations": 0, "exact_steps": 0}
     refactor_next = False
+    cycle = [0, 0]  # BDF2 steps and GMRES iterations since the last factorisation
     solutions = resumed_guess  # the last two (z, p', u) of the semi-implicit steps: initial guess of GMRES
     t0 = time.perf_counter()
     z, z_old, u, u_old = state["z"], state["z_old"], state["u"], state["u_old"]
@@ -671,19 +688,20 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
                 v_o = model.full_velocity(z_old, u_old)
                 st, zstar = bdf2, 2.0 * v_n - v_o
                 hist_term = M_rows @ (2.0 * v_n - 0.5 * v_o) / dt
-            if K is not None:
-                r_u = np.zeros(nr)  # u + K z = 0
-            elif controller is not None:
+            if controller is not None:
                 r_u = np.asarray(controller.step(C @ z, u, dt), dtype=float)  # measured output of the current state
             else:
-                r_u = np.zeros(nr)
+                r_u = np.zeros(nr)  # no control, or state feedback (part of the step matrix)
             if implicit:
                 if refactor_next and st is bdf2:
                     st.refactor(zstar)
                     counts["refactorisations"] += 1
+                    cycle = [0, 0]
                     refactor_next = False
-                b = np.concatenate([hist_term, np.zeros(npr), r_u])
                 frozen = FrozenConvection(conv, zstar)
+                b = np.concatenate([hist_term, np.zeros(npr)])
+                if controller is not None:
+                    b -= st.boundary(r_u, frozen)
                 guess = (2.0 * solutions[1] - solutions[0] if len(solutions) == 2 else
                          solutions[0] if solutions else None)
                 x, its, ok = _fgmres(lambda y, st=st, frozen=frozen: st.apply(y, frozen), st.solve, b,
@@ -692,17 +710,25 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
                     st.refactor(zstar)
                     counts["refactorisations"] += 1
                     counts["exact_steps"] += 1
+                    cycle = [0, 0] if st is bdf2 else cycle
                     x, more, ok = _fgmres(lambda y, st=st, frozen=frozen: st.apply(y, frozen), st.solve, b,
                                           GMRES_RTOL, GMRES_MAXITER)
                     its += more
-                elif its > REFACTOR_ITERATIONS and st is bdf2:
-                    refactor_next = True
+                elif st is bdf2:
+                    # refactorise when this step's iterations exceed the mean cost per step since the last
+                    # factorisation (counted as FACTORISATION_COST iterations): minimises the mean cost per step
+                    cycle = [cycle[0] + 1, cycle[1] + its]
+                    refactor_next = its > max(REFACTOR_ITERATIONS, (FACTORISATION_COST + cycle[1]) / cycle[0])
                 solutions = [*solutions[-1:], x]
                 counts["gmres_iterations"] += its
                 counts["gmres_max_iterations"] = max(counts["gmres_max_iterations"], its)
             else:
-                x = st.solve(np.concatenate([hist_term - conv(zstar)[free], np.zeros(npr), r_u]))
-            znew, pnew, unew = x[:n], x[n:m], x[m:]
+                b = np.concatenate([hist_term - conv(zstar)[free], np.zeros(npr)])
+                if controller is not None:
+                    b -= st.boundary(r_u, None)
+                x = st.solve(b)
+            znew, pnew = x[:n], x[n:]
+            unew = -(K @ znew) if K is not None else r_u
             if not np.all(np.isfinite(znew)):
                 raise SimulationError(f"the state became non-finite at t = {step * dt:.4g} (step {step}); "
                                       "reduce dt or the feedback gain")
