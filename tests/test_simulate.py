@@ -1,6 +1,5 @@
 """Nonlinear closed-loop simulation on level 0 (and level 1, slow)."""
 
-import functools
 import warnings
 
 import numpy as np
@@ -19,11 +18,14 @@ from descriptorlqr.flows.simulate import (
     simulate,
 )
 
+_K0 = {}
 
-@functools.cache
+
 def _k0(model):
-    """The Bernoulli feedback of a level-0 model, computed once for the tests that need a stabilising K."""
-    return model.sys.stabilize()
+    """The Bernoulli feedback of a level-0 model (per Re), computed once for the tests that need a stabilising K."""
+    if model.Re not in _K0:
+        _K0[model.Re] = model.sys.stabilize()
+    return _K0[model.Re]
 
 
 def test_convection_evaluator_matches_assembly(model_factory, rng):
