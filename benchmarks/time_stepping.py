@@ -137,6 +137,85 @@ def largest(level: int, T: float = 12.0, window: float = 6.0, ref_dt: float = 0.
     return out
 
 
+def order(level: int, T: float = 2.0, amplitude: float = 0.3, ref_dt: float = 0.0025,
+          dts=(0.04, 0.02, 0.01, 0.005)) -> dict:
+    """(1) Error of y(T) and of the state at T against a small-dt reference, from a strong initial perturbation."""
+    from descriptorlqr.flows.simulate import initial_perturbation
+
+    model = _model(level)
+    z0 = initial_perturbation(model, amplitude)
+    ref, sec = _run(model, "semi-implicit", ref_dt, T, z0)
+    zref = _final_state(model, ref)
+    M = model.sys.M
+
+    def mnorm(x):
+        return float(np.sqrt(x @ (M @ x)))
+
+    print(f"reference semi-implicit dt {ref_dt:g}: ‖y(T)‖ {np.linalg.norm(ref.y[-1]):.4f}, {sec:.1f} s", flush=True)
+    rows = []
+    for scheme in ("imex", "semi-implicit"):
+        prev = None
+        for dt in dts:
+            res, sec = _run(model, scheme, dt, T, z0)
+            row = {"scheme": scheme, "dt": dt, "seconds": sec, "finite": res is not None}
+            if res is not None:
+                row["y_error"] = float(np.linalg.norm(res.y[-1] - ref.y[-1]) / np.linalg.norm(ref.y[-1]))
+                row["state_error"] = mnorm(_final_state(model, res) - zref) / mnorm(zref)
+                row.update(_counts(res))
+                if prev is not None and prev.get("y_error"):
+                    row["order_y"] = float(np.log2(prev["y_error"] / row["y_error"]))
+                    row["order_state"] = float(np.log2(prev["state_error"] / row["state_error"]))
+                print(f"  {scheme:13s} dt {dt:<7g} y error {row['y_error']:.2e}, state error {row['state_error']:.2e}"
+                      f" (orders {row.get('order_y', float('nan')):.2f}, {row.get('order_state', float('nan')):.2f}),"
+                      f" {sec:.1f} s {_counts(res)}", flush=True)
+            rows.append(row)
+            prev = row
+    out = {"level": level, "Re": RE, "T": T, "amplitude": amplitude, "reference_dt": ref_dt,
+           "errors": "relative: |y(T) - y_ref(T)| / |y_ref(T)| and ‖z(T) - z_ref(T)‖_M / ‖z_ref(T)‖_M",
+           "runs": rows, "machine": machine()}
+    _write(f"time_stepping_order_L{level}.json", out)
+    return out
+
+
+def demo(level: int, T: float = 20.0, semi_dt: float | None = None) -> dict:
+    """(3) The demo's closed-loop part (:func:`run_closed_loop_experiment`, three runs) with each scheme."""
+    from descriptorlqr.closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
+    from descriptorlqr.flows.schemes import default_step
+
+    model = _model(level)
+    path = OUT / f"time_stepping_K_L{level}.npz"
+    if path.exists():
+        with np.load(path) as f:
+            K0, K = f["K0"], f["K"]
+    else:
+        t0 = time.perf_counter()
+        K0 = model.sys.bernoulli().K0
+        K = model.sys.lqr(lam=2.0, K0=K0, method="newton-adi").K
+        print(f"K0 and K (lambda 2) in {time.perf_counter() - t0:.1f} s", flush=True)
+        OUT.mkdir(parents=True, exist_ok=True)
+        np.savez(path, K0=K0, K=K)
+    gif_times = [float(t) for t in np.arange(0.0, min(T, 30.0) + 1e-9, 0.25)]
+    snaps = sorted({min(25.0, T), *gif_times})  # as the demo
+    rows = {}
+    for scheme, dt in (("imex", default_step("imex")), ("semi-implicit", semi_dt or default_step("semi-implicit"))):
+        t0 = time.perf_counter()
+        runs = run_closed_loop_experiment(model, {"no feedback": None, "K0": K0, "K": K}, T=T, dt=dt,
+                                          amplitude=1e-2, snapshot_times=snaps, scheme=scheme)
+        sec = time.perf_counter() - t0
+        rows[scheme] = {"dt": dt, "seconds": sec,
+                        "runs": {k: {**r.decay(), "decay_rate": decay_rate(r), "omega": shedding_frequency(r),
+                                     "wall_seconds": r.meta["wall_seconds"], **_counts(r)} for k, r in runs.items()}}
+        print(f"  {scheme:13s} dt {dt:g}: {sec:.1f} s; " + ", ".join(
+            f"{k}: final/peak {v['state_final_over_peak']:.2e}, decay {v['decay_rate']:.3f}"
+            for k, v in rows[scheme]["runs"].items()), flush=True)
+    ratio = rows["imex"]["seconds"] / rows["semi-implicit"]["seconds"]
+    out = {"level": level, "Re": RE, "T": T, "amplitude": 1e-2, "schemes": rows, "imex_over_semi_implicit": ratio,
+           "machine": machine()}
+    print(f"run time imex / semi-implicit: {ratio:.2f}", flush=True)
+    _write(f"time_stepping_demo_L{level}.json", out)
+    return out
+
+
 def _write(name: str, data: dict) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / name).write_text(json.dumps(data, indent=2))
@@ -157,6 +236,10 @@ def main() -> int:
         developed(args.level)
     elif args.what == "largest":
         largest(args.level)
+    elif args.what == "order":
+        order(args.level)
+    else:
+        demo(args.level)
     return 0
 
 

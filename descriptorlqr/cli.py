@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .flows.schemes import DEFAULT_STEP, SCHEMES
 
 __all__ = ["main"]
 
@@ -102,6 +103,7 @@ def _saved_feedback(args) -> tuple[np.ndarray | None, dict]:
 def cmd_simulate(args) -> int:
     from .closed_loop import decay_rate, shedding_frequency
     from .flows.export import write_fields, write_time_series
+    from .flows.schemes import default_step
     from .flows.simulate import convective_step_limit, initial_perturbation, simulate
     from .plotting import plot_outputs, save
 
@@ -116,20 +118,22 @@ def cmd_simulate(args) -> int:
     model = _model(args)
     if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
         raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
+    args.dt = default_step(args.scheme) if args.dt is None else args.dt
     limit = convective_step_limit(model)
-    if args.dt > limit:
-        raise ValueError(f"--dt {args.dt:g} exceeds the step that resolves the convection on this mesh, about "
-                         f"{limit:.3g} (Courant number 2): choose a smaller --dt")
+    if args.scheme == "imex" and args.dt > limit:
+        raise ValueError(f"--dt {args.dt:g} exceeds the step that resolves the convection of the IMEX scheme on this "
+                         f"mesh, about {limit:.3g} (Courant number 2): choose a smaller --dt or --scheme "
+                         "semi-implicit")
     z0 = initial_perturbation(model, amplitude=args.amplitude)
     snapshot_times = np.arange(0.0, args.T + 0.5 * args.dt, args.vtk_every) if args.vtk else ()
     label = "no feedback" if K is None else "K"
     feedbacks = {label: K} if K is None or args.no_reference else {"K": K, "no feedback": None}
     runs = {}
     for name, gain in feedbacks.items():
-        print(f"simulating '{name}' to T = {args.T:g} (dt {args.dt:g})", flush=True)
+        print(f"simulating '{name}' to T = {args.T:g} (dt {args.dt:g}, {args.scheme})", flush=True)
         checkpoint = out / "checkpoint.npz" if args.checkpoint and name == label else None
         runs[name] = simulate(model, gain, T=args.T, dt=args.dt, z0=z0, snapshot_times=snapshot_times,
-                              checkpoint=checkpoint)
+                              checkpoint=checkpoint, scheme=args.scheme)
     written = [runs[label].save(out / "simulation.npz")]
     lam = computed_for.get("weights", {}).get("lam")
     title = f"Nonlinear run, level {args.level}, Re {args.re:g}" + (f", K for λ = {lam:g}" if lam else "")
@@ -195,8 +199,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     def run_options(p, T):
         p.add_argument("--T", type=float, default=T, help=f"simulated time (default {T:g})")
-        p.add_argument("--dt", type=float, default=0.01, help="time step (default 0.01; the command refuses one "
-                       "beyond the convective limit of the mesh)")
+        p.add_argument("--scheme", default=SCHEMES[0], choices=SCHEMES,
+                       help="time stepping (default semi-implicit: convection implicit, dt limited by accuracy; "
+                            "imex: convection explicit, dt limited by the mesh's convective step limit)")
+        p.add_argument("--dt", type=float, default=None,
+                       help=f"time step (default {DEFAULT_STEP['semi-implicit']:g} semi-implicit, "
+                            f"{DEFAULT_STEP['imex']:g} imex; with --scheme imex the command refuses one beyond the "
+                            "convective limit of the mesh)")
         p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
 
     p = command("demo", "the main job on its defaults: level 1, Re 300, lambda 2, three closed-loop runs")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .flows.schemes import default_step
 from .flows.simulate import SimulationResult, initial_perturbation, simulate
 
 __all__ = ["run_closed_loop_experiment", "shedding_frequency", "decay_rate"]
@@ -100,9 +101,9 @@ def decay_rate(result: SimulationResult, start_fraction: float = 0.3) -> float:
     return float(-slope)
 
 
-def run_closed_loop_experiment(model, feedbacks: dict, *, T: float = 40.0, dt: float = 0.01,
+def run_closed_loop_experiment(model, feedbacks: dict, *, T: float = 40.0, dt: float | None = None,
                                amplitude: float = 1e-3, snapshot_times=(25.0,), progress: bool = False,
-                               out_dir=None) -> dict:
+                               out_dir=None, scheme: str = "semi-implicit") -> dict:
     """Run the nonlinear flow once per feedback (``{'no feedback': None, 'K0': K0, 'K': K}``).
 
     All runs start from ``v(0) = w + z0`` with the same :func:`initial_perturbation` of the
@@ -115,8 +116,10 @@ def run_closed_loop_experiment(model, feedbacks: dict, *, T: float = 40.0, dt: f
     feedbacks : dict
         ``{label: K}``, each ``K`` a state feedback ``(n_r, n_v)``, a compensator (see
         :func:`~descriptorlqr.flows.simulate.simulate`) or ``None`` for the uncontrolled flow.
-    T, dt : float
-        End time and step size of each run.
+    T : float
+        End time of each run.
+    dt : float, optional
+        Step size (default: the scheme's, :data:`~descriptorlqr.flows.schemes.DEFAULT_STEP`).
     amplitude : float
         Amplitude of the initial perturbation.
     snapshot_times : iterable of float
@@ -125,6 +128,8 @@ def run_closed_loop_experiment(model, feedbacks: dict, *, T: float = 40.0, dt: f
         Print a line per run and a progress bar.
     out_dir : str or path, optional
         Save each result as ``<out_dir>/<label>.npz`` (spaces in the label become ``_``).
+    scheme : {'semi-implicit', 'imex'}
+        Time stepping of :func:`~descriptorlqr.flows.simulate.simulate`.
 
     Returns
     -------
@@ -136,7 +141,7 @@ def run_closed_loop_experiment(model, feedbacks: dict, *, T: float = 40.0, dt: f
     SimulationError
         If a run blows up (its state becomes non-finite).
     ValueError
-        If ``T`` or ``dt`` is not positive, or a feedback has the wrong shape.
+        If ``T`` or ``dt`` is not positive, a feedback has the wrong shape, or ``scheme`` is unknown.
     OSError
         If a result cannot be written to ``out_dir``.
 
@@ -151,12 +156,13 @@ def run_closed_loop_experiment(model, feedbacks: dict, *, T: float = 40.0, dt: f
     >>> sorted(runs)  # doctest: +SKIP
     ['K', 'no feedback']
     """
+    dt = default_step(scheme) if dt is None else dt
     z0 = initial_perturbation(model, amplitude=amplitude)
     results = {}
     for label, K in feedbacks.items():
         if progress:
-            print(f"  simulating '{label}' to T={T:g} (dt={dt:g})", flush=True)
-        res = simulate(model, K, T=T, dt=dt, z0=z0, snapshot_times=snapshot_times, progress=progress)
+            print(f"  simulating '{label}' to T={T:g} (dt={dt:g}, {scheme})", flush=True)
+        res = simulate(model, K, T=T, dt=dt, z0=z0, snapshot_times=snapshot_times, progress=progress, scheme=scheme)
         res.meta["amplitude"] = amplitude
         results[label] = res
         if out_dir is not None:

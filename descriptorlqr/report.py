@@ -19,11 +19,13 @@ def run_demo(args) -> int:
     """Run the main job (see ``descriptorlqr demo --help``) and write ``<out>/report.md``."""
     from .closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
     from .flows.model import SHEDDING_SHIFT, von_karman
+    from .flows.schemes import default_step
     from .io import save_feedback
     from .plotting import animate, plot_newton, plot_outputs, plot_snapshots, plot_spectrum, save
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    args.dt = default_step(args.scheme) if args.dt is None else args.dt
     times = {}
     t0 = time.perf_counter()
     model = von_karman(level=args.level, Re=args.re, backend=args.backend)
@@ -64,7 +66,8 @@ def run_demo(args) -> int:
     snap_times = sorted({t_snap, *gif_times})
     t0 = time.perf_counter()
     runs = run_closed_loop_experiment(model, {"no feedback": None, "K0": K0, "K": res.K}, T=args.T, dt=args.dt,
-                                      amplitude=args.amplitude, snapshot_times=snap_times, out_dir=out)
+                                      amplitude=args.amplitude, snapshot_times=snap_times, out_dir=out,
+                                      scheme=args.scheme)
     times["simulations"] = time.perf_counter() - t0
     save(plot_outputs(runs, title=f"Nonlinear closed loop, level {args.level}, Re={args.re:g}, λ={args.lam:g}"),
          out / "outputs.png")
@@ -132,7 +135,7 @@ def _output_feedback(model, res, args, out, runs) -> dict:
     lqg_runs = {"state feedback K": runs["K"]}
     for label, comp in ((f"LQG full order ({full.order})", full), (f"LQG reduced (order {reduced.order})", reduced)):
         print(f"  simulating '{label}'", flush=True)
-        lqg_runs[label] = simulate(model, comp, T=args.T, dt=args.dt, z0=z0)
+        lqg_runs[label] = simulate(model, comp, T=args.T, dt=args.dt, z0=z0, scheme=args.scheme)
     save(plot_outputs(lqg_runs, title=f"State feedback vs LQG from the probes, level {args.level}, Re={args.re:g}, "
                                       f"λ={args.lam:g} (noise {args.noise:g})"),
          out / "output_feedback.png")
@@ -188,7 +191,7 @@ def _report(n: dict, args, hist) -> str:
 
 ![spectrum](spectrum.png)
 
-## Nonlinear closed loop (T = {args.T:g}, dt = {args.dt:g}, initial perturbation amplitude {args.amplitude:g})
+## Nonlinear closed loop (T = {args.T:g}, dt = {args.dt:g} {args.scheme}, initial perturbation {args.amplitude:g})
 
 | run | peak ‖y‖ | final/peak ‖y‖ | final/peak ‖v − w‖ | decay rate of ‖y‖ | max \\|u\\| |
 |---|---|---|---|---|---|

@@ -56,15 +56,14 @@ from ..equations.iteration import save_checkpoint
 from ..linalg.backends import factorize
 from ..progress import Progress
 from ..validation import checked_arguments
+from .schemes import DEFAULT_STEP, SCHEMES, default_step
 from .taylor_hood import convection
 
 __all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbation", "ConvectionEvaluator",
-           "FrozenConvection", "convective_step_limit", "SCHEMES"]
+           "FrozenConvection", "convective_step_limit", "SCHEMES", "DEFAULT_STEP", "default_step"]
 
 log = logging.getLogger(__name__)
 
-#: The time-stepping schemes of :func:`simulate` (the first is the default).
-SCHEMES = ("semi-implicit", "imex")
 #: Relative residual ``‖b − F x‖ / ‖b‖`` at which the semi-implicit GMRES stops (1e-10 changed
 #: ``y(T)`` of the level-0 runs by 1e-7 of the time-stepping error and took 35 % more iterations).
 GMRES_RTOL = 1e-8
@@ -515,7 +514,7 @@ def _initial_rates(model, ctx: dict, v0: np.ndarray, conv: ConvectionEvaluator) 
 
 
 @checked_arguments
-def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray | None = None,
+def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.ndarray | None = None,
              record_every: int | None = None, snapshot_times=(), checkpoint: str | Path | None = None,
              checkpoint_every: int = 500, progress: bool | None = None, backend: str = "auto",
              scheme: str = "semi-implicit", observe: Callable | None = None) -> SimulationResult:
@@ -530,8 +529,10 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
         :class:`~descriptorlqr.compensator.LQGCompensator`), which sees only the measured
         ``y = C (v − w)`` and sets the control of the next step; ``None`` runs the
         uncontrolled flow.
-    T, dt : float
-        End time and step size.
+    T : float
+        End time.
+    dt : float, optional
+        Step size (default :data:`DEFAULT_STEP` of the scheme: 0.02 semi-implicit, 0.01 IMEX).
     z0 : ndarray, optional
         Initial perturbation at the free DOFs (default :func:`initial_perturbation`).
     record_every : int, optional
@@ -596,10 +597,9 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float = 0.01, z0: np.ndarray
     >>> run.observed.shape
     (3, 1)
     """
+    dt = default_step(scheme) if dt is None else dt  # ValueError naming the argument for an unknown scheme
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme must be one of {', '.join(repr(s) for s in SCHEMES)}, got {scheme!r}")
     if observe is not None and not callable(observe):
         raise ValueError(f"observe must be callable observe(t, v, p, dvdt), got {type(observe).__name__}")
     implicit = scheme == "semi-implicit"
