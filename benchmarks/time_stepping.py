@@ -67,15 +67,15 @@ def _counts(res) -> dict:
             if k in res.meta}
 
 
-def developed(level: int, model=None):
-    """The cached developed state ``z`` (free DOFs) of the level, made on first use."""
+def developed(level: int, model=None, T: float = 40.0):
+    """The cached developed state ``z`` (free DOFs) of the level, made on first use (``T`` from amplitude 0.5)."""
     from descriptorlqr.flows.simulate import initial_perturbation
 
     path = OUT / f"time_stepping_developed_L{level}.npz"
     if path.exists():
         return np.load(path)["z"]
     model = model or _model(level)
-    T, dt = 40.0, 0.04
+    dt = 0.04
     res, sec = _run(model, "semi-implicit", dt, T, initial_perturbation(model, 0.5))
     z = _final_state(model, res)
     ny = np.linalg.norm(res.y, axis=1)
@@ -97,15 +97,15 @@ def _shedding(res, window: float) -> dict:
 
 
 def largest(level: int, T: float = 12.0, window: float = 6.0, ref_dt: float = 0.005,
-            dts: dict | None = None, tol: float = 0.05) -> dict:
+            dts: dict | None = None, tol: float = 0.05, develop_T: float = 40.0) -> dict:
     """(2) Largest dt whose run from the developed state stays finite with the shedding amplitude within ``tol``."""
     model = _model(level)
-    z = developed(level, model)
+    z = developed(level, model, develop_T)
     dts = dts or {"imex": [0.005, 0.01, 0.02, 0.04, 0.08], "semi-implicit": [0.01, 0.02, 0.04, 0.08, 0.16]}
-    ref, sec = _run(model, "semi-implicit", ref_dt, T, z)
+    ref, ref_sec = _run(model, "semi-implicit", ref_dt, T, z)
     r0 = _shedding(ref, window)
     print(f"reference semi-implicit dt {ref_dt:g}: amplitude {r0['amplitude']:.4f}, omega {r0['omega']:.4f}, "
-          f"{sec:.1f} s {_counts(ref)}", flush=True)
+          f"{ref_sec:.1f} s {_counts(ref)}", flush=True)
     rows = []
     for scheme, steps in dts.items():
         for dt in steps:
@@ -129,7 +129,7 @@ def largest(level: int, T: float = 12.0, window: float = 6.0, ref_dt: float = 0.
     out = {"level": level, "Re": RE, "n_v": model.sys.n_v, "n_p": model.sys.n_p, "T": T, "window": window,
            "criterion": f"finite and shedding amplitude (RMS of y - mean over the last {window:g}) within "
                         f"{100 * tol:g} % of the reference",
-           "reference": {"scheme": "semi-implicit", "dt": ref_dt, **r0, "seconds": sec, **_counts(ref)},
+           "reference": {"scheme": "semi-implicit", "dt": ref_dt, **r0, "seconds": ref_sec, **_counts(ref)},
            "imex_convective_step_limit": convective_step_limit(model), "runs": rows, "largest_accurate_dt": best,
            "machine": machine()}
     _write(f"time_stepping_largest_L{level}.json", out)
@@ -231,15 +231,21 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("what", choices=["develop", "order", "largest", "demo"])
     ap.add_argument("--level", type=int, default=1)
+    ap.add_argument("--T", type=float, default=None, help="largest: run length (default 12); demo: (default 20)")
+    ap.add_argument("--ref-dt", type=float, default=0.005, help="largest: reference step (default 0.005)")
+    ap.add_argument("--imex-dts", type=float, nargs="*", default=[0.005, 0.01, 0.02, 0.04, 0.08])
+    ap.add_argument("--semi-dts", type=float, nargs="*", default=[0.01, 0.02, 0.04, 0.08, 0.16])
+    ap.add_argument("--develop-T", type=float, default=40.0, help="time to develop the shedding (default 40)")
     args = ap.parse_args()
     if args.what == "develop":
         developed(args.level)
     elif args.what == "largest":
-        largest(args.level)
+        largest(args.level, T=args.T or 12.0, window=0.5 * (args.T or 12.0), ref_dt=args.ref_dt,
+                dts={"imex": args.imex_dts, "semi-implicit": args.semi_dts}, develop_T=args.develop_T)
     elif args.what == "order":
         order(args.level)
     else:
-        demo(args.level)
+        demo(args.level, T=args.T or 20.0)
     return 0
 
 
