@@ -188,9 +188,10 @@ def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
 
 
 def test_cli_rejects_an_unstable_time_step(tmp_path, capsys):
-    rc = main(["simulate", "--level", "0", "--re", "100", "--dt", "0.25", "--T", "1", "--out", str(tmp_path)])
+    rc = main(["simulate", "--level", "0", "--re", "100", "--scheme", "imex", "--dt", "0.25", "--T", "1",
+               "--out", str(tmp_path)])
     err = capsys.readouterr().err
-    assert rc == 2 and "exceeds the step that resolves the convection" in err
+    assert rc == 2 and "exceeds the step that resolves the convection of the IMEX scheme" in err
 
 
 def _calls(sys):

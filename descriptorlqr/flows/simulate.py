@@ -18,8 +18,9 @@ the Oseen operator about ``w`` implicit; two treatments of ``N`` are selectable:
     ``E(z*)`` matrix-free).  When a step needs more than :data:`REFACTOR_ITERATIONS`
     iterations, the step matrix is factorised anew about ``w + z*`` of the next step and used
     as the preconditioner from then on; ``result.meta`` counts the iterations and
-    refactorisations.  The dt is limited by accuracy (``docs/benchmarks.md``: the shedding of
-    level 1 at Re 300 is within 1 % of a dt = 0.0025 reference up to dt = 0.05).
+    refactorisations.  The dt is limited by accuracy (``docs/benchmarks.md``: from developed
+    shedding on level 1 at Re 300 the amplitude is within 1 % of a dt = 0.005 reference at
+    dt = 0.02 and within 5 % at dt = 0.04, steps at which the IMEX scheme blows up).
 ``scheme='imex'``
     ``N`` extrapolated explicitly (``N(2zⁿ − zⁿ⁻¹)``): one constant saddle-point matrix is
     factorised once and each step is one solve, but ``dt`` is bounded by a convective CFL
