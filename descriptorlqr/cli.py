@@ -16,16 +16,17 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .flows.catalog import MODELS
 from .flows.schemes import DEFAULT_STEP, SCHEMES
 
 __all__ = ["main"]
 
 
 def _model(args):
-    from .flows.von_karman import von_karman
+    from .flows.catalog import build
 
     t0 = time.perf_counter()
-    model = von_karman(level=args.level, Re=args.re, backend=args.backend)
+    model = build(args.model, level=args.level, Re=args.re, backend=args.backend)
     print(f"{model.summary()}  [built in {time.perf_counter() - t0:.1f} s]", flush=True)
     return model
 
@@ -185,19 +186,24 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress of every phase")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def command(name, help, level=1, re=300.0):
+    def command(name, help):
         examples = textwrap.indent(EXAMPLES[name], "  ")
         p = sub.add_parser(name, help=help, description=textwrap.fill(DESCRIPTIONS[name], 88),
                            epilog=f"examples:\n{examples}", formatter_class=argparse.RawDescriptionHelpFormatter)
-        p.add_argument("--level", type=int, default=level, help=f"refinement level 0-6 (default {level})")
-        p.add_argument("--re", type=float, default=re, help=f"Reynolds number (default {re:g})")
+        p.add_argument("--model", default="von-karman", choices=sorted(MODELS),
+                       help="the flow: the paper's vortex street (default) or the DFG cylinder with two jets")
+        defaults = ", ".join(f"{k} {v.level}" for k, v in MODELS.items())
+        p.add_argument("--level", type=int, default=None, help=f"refinement level (default: {defaults})")
+        defaults = ", ".join(f"{k} {v.Re:g}" for k, v in MODELS.items())
+        p.add_argument("--re", type=float, default=None, help=f"Reynolds number (default: {defaults})")
         p.add_argument("--backend", default="auto", choices=["auto", "pardiso", "superlu"],
                        help="sparse direct solver (default auto)")
         p.add_argument("--out", default=f"out/{name}", help=f"output folder (default out/{name})")
         return p
 
-    def run_options(p, T):
-        p.add_argument("--T", type=float, default=T, help=f"simulated time (default {T:g})")
+    def run_options(p, field):
+        defaults = ", ".join(f"{k} {getattr(v, field):g}" for k, v in MODELS.items())
+        p.add_argument("--T", type=float, default=None, help=f"simulated time (default: {defaults})")
         p.add_argument("--scheme", default=SCHEMES[0], choices=SCHEMES,
                        help="time stepping (default semi-implicit: convection implicit, dt limited by accuracy; "
                             "imex: convection explicit, dt limited by the mesh's convective step limit)")
@@ -209,8 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("demo", "the main job on its defaults: level 1, Re 300, lambda 2, three closed-loop runs")
     p.add_argument("--k", type=int, default=12, help="eigenvalues to compute (default 12)")
-    p.add_argument("--lam", type=float, default=2.0, help="output weight lambda (default 2, section 4.5)")
-    run_options(p, 60.0)
+    p.add_argument("--lam", type=float, default=None, help="output weight lambda (default: von-karman 2, as in "
+                   "section 4.5; cylinder 1)")
+    run_options(p, "T_demo")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--output-feedback", action="store_true",
                    help="also run LQG from the model's probes: full-order and reduced compensators")
@@ -221,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("simulate", "one nonlinear closed-loop run from a saved K (.npz result or .mtx)")
     p.add_argument("--K", default=None, help="feedback: a result K.npz of `lqr` (its level and Re are checked) or a "
                    "Matrix Market K.mtx (default: no feedback)")
-    run_options(p, 40.0)
+    run_options(p, "T_simulate")
     p.add_argument("--no-reference", action="store_true", help="with --K: skip the run without feedback")
     p.add_argument("--vtk", action="store_true", help="also write ParaView files: flow.xdmf (+ .h5, snapshots "
                    "every --vtk-every) and steady.vtu")
@@ -251,6 +258,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _model_defaults(args) -> None:
+    """Fill the options left unset with the defaults of the chosen model (``flows.catalog.MODELS``)."""
+    model = MODELS[args.model]
+    for option, value in (("level", model.level), ("re", model.Re), ("lam", model.lam),
+                          ("T", model.T_demo if args.command == "demo" else model.T_simulate)):
+        if getattr(args, option, 0) is None:
+            setattr(args, option, value)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``descriptorlqr`` console script.
 
@@ -259,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    _model_defaults(args)
     import matplotlib
 
     matplotlib.use("Agg")  # the commands only write figure files: no window, whatever the machine has

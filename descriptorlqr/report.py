@@ -18,18 +18,19 @@ def _fmt(z: complex) -> str:
 def run_demo(args) -> int:
     """Run the main job (see ``descriptorlqr demo --help``) and write ``<out>/report.md``."""
     from .closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
+    from .flows.catalog import MODELS, build
     from .flows.schemes import default_step
-    from .flows.von_karman import von_karman
     from .io import save_feedback
     from .plotting import animate, plot_newton, plot_outputs, plot_snapshots, plot_spectrum, save
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    args.dt = default_step(args.scheme) if args.dt is None else args.dt
     times = {}
     t0 = time.perf_counter()
-    model = von_karman(level=args.level, Re=args.re, backend=args.backend)
+    model = build(args.model, level=args.level, Re=args.re, backend=args.backend)
     times["model"] = time.perf_counter() - t0
+    args.dt = default_step(args.scheme) * model.setup.time_scale if args.dt is None else args.dt
+    defaults = MODELS[args.model]
     s = model.sizes()
     print(f"{model.summary()}  [{times['model']:.1f} s]", flush=True)
 
@@ -61,8 +62,9 @@ def run_demo(args) -> int:
     save_feedback(res.K, out / "K.mtx")
     save_feedback(K0, out / "K0.mtx")
 
-    gif_times = [float(t) for t in np.arange(0.0, min(args.T, 30.0) + 1e-9, 0.25)] if not args.no_gif else []
-    t_snap = min(25.0, args.T)  # Figure 13 shows t = 25
+    frames = np.arange(0.0, min(args.T, 120 * defaults.frame) + 1e-9, defaults.frame)
+    gif_times = [float(t) for t in frames] if not args.no_gif else []
+    t_snap = min(defaults.snapshot, args.T)  # Figure 13 shows t = 25
     snap_times = sorted({t_snap, *gif_times})
     t0 = time.perf_counter()
     runs = run_closed_loop_experiment(model, {"no feedback": None, "K0": K0, "K": res.K}, T=args.T, dt=args.dt,
@@ -71,7 +73,7 @@ def run_demo(args) -> int:
     times["simulations"] = time.perf_counter() - t0
     save(plot_outputs(runs, title=f"Nonlinear closed loop, level {args.level}, Re={args.re:g}, λ={args.lam:g}"),
          out / "outputs.png")
-    save(plot_snapshots(model, runs, t_snap), out / "snapshots_t25.png")
+    save(plot_snapshots(model, runs, t_snap), out / "snapshots.png")
     if not args.no_gif:
         animate(model, runs["K"], out / "controlled.gif")
     paraview = _paraview_files(model, runs, t_snap, out / "paraview")
@@ -80,7 +82,8 @@ def run_demo(args) -> int:
     omega = shedding_frequency(runs["no feedback"])
     im_unstable = float(np.max(np.abs(unstable.imag))) if unstable.size else float("nan")
     numbers = {
-        "level": args.level, "Re": args.re, "lam": args.lam, "n_v": s["n_v"], "n_p": s["n_p"],
+        "model": model.name, "level": args.level, "Re": args.re, "lam": args.lam, "snapshot_time": t_snap,
+        "n_v": s["n_v"], "n_p": s["n_p"],
         "paper_n_v": s["paper_n_v"], "paper_n_p": s["paper_n_p"],
         "unstable_eigenvalues": [[z.real, z.imag] for z in unstable],
         "newton_steps": len(hist.steps), "adi_steps": [st["adi_steps"] for st in hist.steps],
@@ -166,11 +169,12 @@ def _report(n: dict, args, hist) -> str:
         f"{r['decay_rate']:.3f} | {r['u_max']:.3e} |" for k, r in runs.items())
     unstable = ", ".join(f"{a:+.4f} {b:+.4f}j" for a, b in n["unstable_eigenvalues"]) or "none"
     secs = ", ".join(f"{k} {v:.1f} s" for k, v in n["seconds"].items())
-    return f"""# descriptorlqr demo: level {n['level']}, Re = {n['Re']:g}, λ = {n['lam']:g}
+    paper = f" (paper Table 1: {n['paper_n_v']} / {n['paper_n_p']})" if n["paper_n_v"] else ""
+    return f"""# descriptorlqr demo: {n['model']}, level {n['level']}, Re = {n['Re']:g}, λ = {n['lam']:g}
 
 | quantity | value |
 |---|---|
-| free velocity / pressure unknowns | {n['n_v']} / {n['n_p']} (paper Table 1: {n['paper_n_v']} / {n['paper_n_p']}) |
+| free velocity / pressure unknowns | {n['n_v']} / {n['n_p']}{paper} |
 | unstable finite eigenvalues | {unstable} |
 | Newton steps (Newton–ADI) | {n['newton_steps']} |
 | ADI steps per Newton step | {n['adi_steps']} |
@@ -199,9 +203,9 @@ def _report(n: dict, args, hist) -> str:
 
 ![outputs and controls](outputs.png)
 
-Vertical velocity at t = {min(25.0, args.T):g} (red: downward, yellow: zero, white: upward; Figure 13 convention):
+Vertical velocity at t = {n['snapshot_time']:g} (red: downward, yellow: zero, white: upward; Figure 13 convention):
 
-![snapshots](snapshots_t25.png)
+![snapshots](snapshots.png)
 
 Animation of the controlled run: `controlled.gif`.
 

@@ -134,3 +134,26 @@ def test_dfg_2d1_level2_inside_the_published_intervals():
     assert ref["drag_coefficient"][0] <= cd <= ref["drag_coefficient"][1]
     assert ref["lift_coefficient"][0] <= cl <= ref["lift_coefficient"][1]
     assert ref["pressure_difference"][0] <= dp <= ref["pressure_difference"][1]
+
+
+def test_force_observer_of_a_steady_run_gives_the_steady_forces(dfg_level0):
+    """From z0 = 0 the flow stays steady: the volume formula with the time derivative returns the steady values."""
+    from descriptorlqr.flows.simulate import simulate
+
+    m = dfg_level0
+    run = simulate(m, None, T=0.02, z0=np.zeros(m.sys.n_v), observe=m.force_observer(), record_every=1)
+    cd, cl = m.forces()
+    np.testing.assert_allclose(run.observed[:, 0], cd, rtol=1e-9)
+    np.testing.assert_allclose(run.observed[:, 1], cl, rtol=1e-6)
+    np.testing.assert_allclose(run.observed[:, 2], m.pressure_difference(), rtol=1e-9)
+    assert run.meta["dt"] == pytest.approx(0.005)  # the cylinder's time unit: 0.25 of the vortex street's
+
+
+def test_cylinder_perturbation_sits_in_the_wake(dfg_level0):
+    from descriptorlqr.flows.simulate import initial_perturbation
+
+    m = dfg_level0
+    z0 = initial_perturbation(m, 1e-2)
+    locs = m.fe.velocity.doflocs[:, m.free]
+    peak = locs[:, np.argmax(np.abs(z0))]
+    assert 0.25 < peak[0] < 0.45 and 0.1 < peak[1] < 0.3  # behind the cylinder (centre 0.2, 0.2)

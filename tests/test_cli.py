@@ -87,3 +87,26 @@ def test_simulate_command_and_bad_K(tmp_path, capsys):
     assert "has shape" in capsys.readouterr().err
     rc = main(["simulate", "--level", "0", "--re", "100", "--T", "0.2", "--out", str(tmp_path)])
     assert rc == 0 and (tmp_path / "simulation.npz").exists()
+
+
+def test_model_option_fills_the_defaults_of_each_flow():
+    from descriptorlqr.cli import _model_defaults, build_parser
+
+    parser = build_parser()
+    for argv, expected in ((["demo"], (1, 300.0, 2.0, 60.0)), (["demo", "--model", "cylinder"], (0, 100.0, 1.0, 8.0)),
+                           (["demo", "--model", "cylinder", "--re", "80", "--T", "3"], (0, 80.0, 1.0, 3.0))):
+        args = parser.parse_args(argv)
+        _model_defaults(args)
+        assert (args.level, args.re, args.lam, args.T) == expected, argv
+    args = parser.parse_args(["simulate", "--model", "cylinder"])
+    _model_defaults(args)
+    assert (args.level, args.re, args.T) == (0, 100.0, 5.0)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["eigs", "--model", "cavity"])
+
+
+def test_eigs_of_the_cylinder(tmp_path, capsys):
+    assert main(["eigs", "--model", "cylinder", "--k", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "DFG cylinder level 0, Re=100" in out and (tmp_path / "spectrum.png").exists()
+    assert re.search(r"\+2\.45\d+ \+17\.2\d+j", out)  # the unstable shedding pair

@@ -35,7 +35,7 @@ def test_full_order_lqg_suppresses_shedding_from_outputs_only(design):
     m, rK, rL = design
     comp = LQGCompensator(m.sys, rK.K, rL.K, feedthrough=m.feedthrough)
     assert comp.order == m.sys.nstates
-    run = simulate(m, comp, T=40.0, dt=0.01, z0=initial_perturbation(m, 1e-2))
+    run = simulate(m, comp, T=40.0, dt=0.01, z0=initial_perturbation(m, 1e-2), scheme="imex")
     d = run.decay()
     print(f"full-order LQG: final/peak y {d['y_final_over_peak']:.2e}, state {d['state_final_over_peak']:.2e}")
     assert d["y_final_over_peak"] < 1e-2 and d["state_final_over_peak"] < 1e-2
@@ -45,7 +45,7 @@ def test_full_order_lqg_suppresses_shedding_from_outputs_only(design):
 def test_reduced_lqg_order50_suppresses_shedding(design):
     m, rK, rL = design
     comp = reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 50, feedthrough=m.feedthrough)
-    run = simulate(m, comp, T=40.0, dt=0.01, z0=initial_perturbation(m, 1e-2))
+    run = simulate(m, comp, T=40.0, dt=0.01, z0=initial_perturbation(m, 1e-2), scheme="imex")
     d = run.decay()
     print(f"order-50 LQG: final/peak y {d['y_final_over_peak']:.2e}")
     assert d["y_final_over_peak"] < 1e-2
@@ -80,6 +80,6 @@ def test_level1_re300_lqg_from_outputs_only():
     z0 = initial_perturbation(m, 1e-2)
     for comp in (LQGCompensator(m.sys, rK.K, rL.K, feedthrough=m.feedthrough),
                  reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 50, feedthrough=m.feedthrough)):
-        d = simulate(m, comp, T=60.0, dt=0.01, z0=z0).decay()
+        d = simulate(m, comp, T=60.0, dt=0.01, z0=z0, scheme="imex").decay()
         print(f"level 1 Re 300, compensator order {comp.order}: final/peak y {d['y_final_over_peak']:.2e}")
         assert d["y_final_over_peak"] < 1e-2

@@ -69,7 +69,7 @@ def test_uncontrolled_shedding_frequency_level0(model_factory):
 def test_uncontrolled_shedding_frequency_level1_re300():
     m = von_karman(level=1, Re=300.0)
     im = abs(m.sys.eigs(k=4, sigma=0.5 + 3j)[0].imag)
-    r = simulate(m, None, T=80.0, dt=0.01, z0=initial_perturbation(m, 1e-2))
+    r = simulate(m, None, T=80.0, dt=0.01, z0=initial_perturbation(m, 1e-2), scheme="imex")
     omega = shedding_frequency(r)
     print(f"level 1 Re 300: omega {omega:.3f} vs Im λ {im:.3f}")
     assert abs(omega - im) / im < 0.10
@@ -216,7 +216,7 @@ def test_demo_pipeline_on_level0(tmp_path):
     assert rc == 0
     report = (tmp_path / "report.md").read_text()
     assert "final relative Riccati residual" in report
-    for name in ("outputs.png", "snapshots_t25.png", "newton.png", "spectrum.png", "controlled.gif", "K.mtx"):
+    for name in ("outputs.png", "snapshots.png", "newton.png", "spectrum.png", "controlled.gif", "K.mtx"):
         assert (tmp_path / name).exists(), name
     import json
 

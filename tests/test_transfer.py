@@ -45,7 +45,7 @@ def test_coarse_feedback_stabilises_and_warm_starts_fine_level(pair):
           f"difference of the results {err:.1e}")
     assert err < 1e-8
     assert len(warm.history.steps) <= len(cold.history.steps)
-    run = simulate(fine, Kf0, T=40.0, dt=0.01, z0=initial_perturbation(fine, 1e-2))
+    run = simulate(fine, Kf0, T=40.0, dt=0.01, z0=initial_perturbation(fine, 1e-2), scheme="imex")
     print(f"coarse K in the fine nonlinear simulation: final/peak y {run.decay()['y_final_over_peak']:.2e}")
     assert run.decay()["y_final_over_peak"] < 1e-2
 

@@ -126,6 +126,13 @@ class FlowSetup:
         A fixed ``ν``: the profiles are then scaled by ``Re ν / (U L)``; unset, ``ν = U L / Re``.
     pressure_points : tuple, optional
         Two points ``(a, b)`` (mesh vertices) for :meth:`FlowModel.pressure_difference`.
+    time_scale : float
+        The flow's time unit for the default time steps of
+        :func:`~descriptorlqr.flows.simulate.simulate` (1 for the vortex street; smaller for a
+        faster shedding).
+    perturbation : tuple
+        ``((x, y), radius)`` of the default initial perturbation (a bump of vertical velocity in
+        the wake, :func:`~descriptorlqr.flows.simulate.initial_perturbation`).
     search_shifts : tuple of complex
         Where the large-scale eigenvalue searches look for unstable eigenvalues
         (``DescriptorSystem.search_shifts``); the second is the shift-and-invert centre of the
@@ -159,12 +166,14 @@ class FlowSetup:
     reference_velocity: float = 1.0
     viscosity: float | None = None
     pressure_points: tuple | None = None
+    time_scale: float = 1.0
+    perturbation: tuple = ((1.5, 0.5), 0.1)
     search_shifts: tuple = (0.5, 0.5 + 3j, 0.5 + 6j)
     name: str = "flow"
     published_sizes: Mapping = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("reference_length", "reference_velocity"):
+        for name in ("reference_length", "reference_velocity", "time_scale"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ControlArgument(f"{name} must be positive and finite, got {value!r}")

@@ -53,6 +53,11 @@ DFG_REFERENCE: dict[str, dict[str, tuple[float, float]]] = {
 CYLINDER_SHIFTS = (1.0, 1.0 + 10j, 2.0 + 18j, 2.0 + 28j)
 
 
+#: The flow's time unit for the default steps: the shedding period at Re 100 is 0.33 s, 4.5 times
+#: shorter than the vortex street's (1.5), so ``simulate`` steps 0.005 s (semi-implicit) by default.
+TIME_SCALE = 0.25
+
+
 @dataclass(frozen=True)
 class CylinderGeometry:
     """Parameters of the DFG channel with a cylinder and two jets.
@@ -245,7 +250,9 @@ def cylinder_setup(geom: CylinderGeometry) -> FlowSetup:
     return FlowSetup(partial(_draw_cylinder, geom), inflow={"inflow": Parabolic(1.5)}, walls=("walls", "cylinder"),
                      controls={"jet1": Parabolic(), "jet2": Parabolic()}, outflow=("outflow",), probes="probes",
                      obstacle=("cylinder",), reference_length=geom.diameter, reference_velocity=1.0, viscosity=1e-3,
-                     pressure_points=geom.pressure_points(), search_shifts=CYLINDER_SHIFTS, name="DFG cylinder")
+                     pressure_points=geom.pressure_points(), time_scale=TIME_SCALE,
+                     perturbation=((geom.center[0] + 1.5 * geom.diameter, geom.center[1]), geom.diameter / 2),
+                     search_shifts=CYLINDER_SHIFTS, name="DFG cylinder")
 
 
 @checked_arguments

@@ -23,6 +23,7 @@ vertical velocity far downstream), and since every Riccati feedback satisfies ``
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -119,6 +120,7 @@ class FlowModel:
     A_free_rows: sp.csr_matrix
     timings: dict = field(default_factory=dict)
     geometry: Any = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def w(self) -> np.ndarray:
@@ -207,12 +209,17 @@ class FlowModel:
             raise ValueError(f"the setup of {self.name!r} names no obstacle group: set FlowSetup.obstacle")
         v = self.w_full if v is None else np.asarray(v, dtype=float)
         p = self.steady.chi if p is None else np.asarray(p, dtype=float)
-        K, _ = self.fe.convection_matrices(v)
-        residual = self.viscosity * (self.fe.S @ v) + K @ v - self.fe.D @ p
+        if "force" not in self._cache:  # the obstacle's DOFs per component and the fast convection, once
+            from .simulate import ConvectionEvaluator
+
+            body = np.unique(self.fe.velocity.get_dofs(list(self.setup.obstacle)).all())
+            self._cache["force"] = ([np.intersect1d(body, comp) for comp in self.fe.components],
+                                    ConvectionEvaluator(self.fe.velocity))
+        rows, convection = self._cache["force"]
+        residual = self.viscosity * (self.fe.S @ v) + convection(v) - self.fe.D @ p
         if dvdt is not None:
             residual += self.fe.M @ np.asarray(dvdt, dtype=float)
-        body = np.unique(self.fe.velocity.get_dofs(list(self.setup.obstacle)).all())
-        return np.array([-residual[np.intersect1d(body, comp)].sum() for comp in self.fe.components])
+        return np.array([-residual[r].sum() for r in rows])
 
     def forces(self, v: np.ndarray | None = None, p: np.ndarray | None = None,
                dvdt: np.ndarray | None = None) -> tuple[float, float]:
@@ -281,6 +288,37 @@ class FlowModel:
                 raise ValueError(f"pressure point {tuple(point)} is not a mesh vertex (nearest at {dist[vertex]:.2e})")
             values.append(p[self.fe.pressure.nodal_dofs[0, vertex]])
         return float(values[0] - values[1])
+
+    def force_observer(self) -> Callable:
+        """An ``observe`` function for :func:`~descriptorlqr.flows.simulate.simulate`: drag, lift and Δp.
+
+        Returns
+        -------
+        callable
+            ``observe(t, v, p, dvdt) -> [c_D, c_L, Δp]`` of the unsteady flow (``Δp`` only when the
+            setup has ``pressure_points``).
+
+        Raises
+        ------
+        ValueError
+            If the setup names no ``obstacle`` group (when called).
+
+        Examples
+        --------
+        >>> import descriptorlqr as dl
+        >>> from descriptorlqr.flows.simulate import simulate
+        >>> model = dl.cylinder(level=0, Re=100)  # doctest: +SKIP
+        >>> run = simulate(model, T=0.05, observe=model.force_observer())  # doctest: +SKIP
+        >>> run.observed.shape[1]  # doctest: +SKIP
+        3
+        """
+        with_dp = self.setup.pressure_points is not None
+
+        def observe(t, v, p, dvdt):
+            values = list(self.forces(v, p, dvdt))
+            return values + [self.pressure_difference(p)] if with_dp else values
+
+        return observe
 
     def sizes(self) -> dict:
         """Unknown counts, with those of the setup's reference publication for this level.

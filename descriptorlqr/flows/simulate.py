@@ -65,9 +65,10 @@ __all__ = ["SimulationResult", "SimulationError", "simulate", "initial_perturbat
 
 log = logging.getLogger(__name__)
 
-#: Relative residual ``‖b − F x‖ / ‖b‖`` at which the semi-implicit GMRES stops (1e-10 changed
-#: ``y(T)`` of the level-0 runs by 1e-7 of the time-stepping error and took 35 % more iterations).
-GMRES_RTOL = 1e-8
+#: Relative residual ``‖b − F x‖ / ‖b‖`` at which the semi-implicit GMRES stops.  On level 1
+#: (Re 300, amplitude 0.3, T = 3, dt = 0.02) 1e-6 changed ``y`` by 1.8e-5 of its peak against
+#: 1e-8, a thousandth of the time-stepping error (2.8e-2), with 37 % fewer iterations (337 vs 533).
+GMRES_RTOL = 1e-6
 #: Iterations after which GMRES gives up on a step: the step matrix is factorised and the step solved exactly.
 GMRES_MAXITER = 30
 #: A step that needs at most this many iterations never makes the next one refactorise its preconditioner.
@@ -267,7 +268,7 @@ class _StepMatrix:
         return np.concatenate([self._rows(v, frozen) - ctx["Df"] @ x[n:], -(ctx["D"].T @ v)])
 
 
-def initial_perturbation(model, amplitude: float = 1e-3, center=(1.5, 0.5), radius: float = 0.1) -> np.ndarray:
+def initial_perturbation(model, amplitude: float = 1e-3, center=None, radius: float | None = None) -> np.ndarray:
     """Divergence-free perturbation at the free DOFs: a projected Gaussian bump of vertical velocity.
 
     ``Πᵀ`` of ``amplitude · exp(−|x − center|² / radius²) e_y``; reproducible (no randomness).
@@ -278,10 +279,11 @@ def initial_perturbation(model, amplitude: float = 1e-3, center=(1.5, 0.5), radi
         The flow.
     amplitude : float
         Peak of the bump before the projection.
-    center : tuple of float
-        Its centre ``(x, y)`` (default in the wake, behind the obstacle).
-    radius : float
-        Its width.
+    center : tuple of float, optional
+        Its centre ``(x, y)`` (default the setup's ``perturbation``: in the wake, behind the
+        obstacle).
+    radius : float, optional
+        Its width (default the setup's).
 
     Returns
     -------
@@ -301,6 +303,9 @@ def initial_perturbation(model, amplitude: float = 1e-3, center=(1.5, 0.5), radi
     >>> bool(np.abs(model.sys.G.T @ z0).max() < 1e-12)
     True
     """
+    default_center, default_radius = model.setup.perturbation
+    center = default_center if center is None else center
+    radius = default_radius if radius is None else radius
     locs = model.fe.velocity.doflocs[:, model.free]
     ycomp = np.isin(model.free, model.fe.components[1])
     bump = amplitude * np.exp(-((locs[0] - center[0]) ** 2 + (locs[1] - center[1]) ** 2) / radius**2)
@@ -533,12 +538,13 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     T : float
         End time.
     dt : float, optional
-        Step size (default :data:`DEFAULT_STEP` of the scheme: 0.02 semi-implicit, 0.01 IMEX).
+        Step size (default :data:`DEFAULT_STEP` of the scheme, 0.02 semi-implicit and 0.01 IMEX,
+        times the setup's ``time_scale``: 0.005 and 0.0025 s for the DFG cylinder).
     z0 : ndarray, optional
         Initial perturbation at the free DOFs (default :func:`initial_perturbation`).
     record_every : int, optional
-        Record outputs every that many steps (default: every ``0.05`` of simulated time, at
-        least every step; 5 steps for ``dt = 0.01``).
+        Record outputs every that many steps (default: every ``0.05`` of the flow's time unit,
+        at least every step; 5 steps for ``dt = 0.01`` on the vortex street).
     snapshot_times : iterable of float
         Times at which the velocity field is stored (``result.snapshots``; ParaView files:
         :func:`~descriptorlqr.flows.export.write_time_series`).
@@ -598,7 +604,8 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     >>> run.observed.shape
     (3, 1)
     """
-    dt = default_step(scheme) if dt is None else dt  # ValueError naming the argument for an unknown scheme
+    # the default step is the scheme's in the flow's time unit; ValueError naming the argument for an unknown scheme
+    dt = default_step(scheme) * model.setup.time_scale if dt is None else dt
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
     if observe is not None and not callable(observe):
@@ -611,7 +618,7 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
                           f"mesh, about {limit:.3g} (Courant number {CONVECTIVE_CFL:g}): the scheme's damping changes "
                           "the flow; scheme='semi-implicit' has no such limit", RuntimeWarning, stacklevel=2)
     if record_every is None:
-        record_every = max(1, int(round(0.05 / dt)))
+        record_every = max(1, int(round(0.05 * model.setup.time_scale / dt)))
     fe, free = model.fe, model.free
     npr = fe.pressure.N
     n = free.size
