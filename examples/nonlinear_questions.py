@@ -11,8 +11,8 @@ Each run reports whether the shedding dies (the output at the end below 1 % of i
 switch-on), how fast (fitted decay rate of ‖y‖ and the time to 1 %), and the peak control
 ``max |u|``.  A basin estimate follows: the largest amplitude of the initial perturbation (a
 projected Gaussian bump of vertical velocity, in units of the mean inflow) from which each
-feedback brings the flow back to ``w`` (final ‖v − w‖ below 1 % of the initial), doubling the
-amplitude until it fails.
+feedback brings the flow back to ``w`` (final ‖v − w‖ below 1 % of the initial), multiplying the
+amplitude by ``--basin-factor`` until it fails.
 
     python examples/nonlinear_questions.py                      # both geometries, the defaults
     python examples/nonlinear_questions.py --geometry cylinder --level 0
@@ -36,7 +36,7 @@ from descriptorlqr.plotting import save
 #: Per geometry: builder, Reynolds number, default level, simulated times (switch-on runs, saturation),
 #: step, the perturbation bump (centre, radius) and its amplitude.
 GEOMETRIES = {
-    "ellipse": {"build": von_karman, "Re": 300.0, "level": 1, "T": 40.0, "T_saturate": 150.0, "dt": 0.01,
+    "ellipse": {"build": von_karman, "Re": 300.0, "level": 1, "T": 40.0, "T_saturate": 150.0, "dt": 0.02,
                 "bump": ((1.5, 0.5), 0.1), "amplitude": 1e-2, "saturate_amplitude": 0.1},
     "cylinder": {"build": cylinder, "Re": 100.0, "level": 0, "T": 4.0, "T_saturate": 8.0, "dt": 0.005,
                  "bump": ((0.35, 0.2), 0.05), "amplitude": 1e-2, "saturate_amplitude": 0.1},
@@ -91,21 +91,21 @@ def saturated_state(model, g: dict, out: Path) -> np.ndarray:
     return (v - model.w_full)[model.free]
 
 
-def basin(model, K, g: dict, start: float, limit: float) -> float:
-    """Largest bump amplitude (doubling from ``start``) brought back to ``w`` within ``T``; 0 if none."""
+def basin(model, K, g: dict, start: float, limit: float, factor: float) -> float:
+    """Largest bump amplitude (``start`` times powers of ``factor``) brought back to ``w`` within ``T``; 0 if none."""
     best, amplitude = 0.0, start
-    while amplitude <= limit:
+    while amplitude <= limit * (1 + 1e-9):
         z0 = initial_perturbation(model, amplitude, *g["bump"])
         run = run_or_fail(model, K, T=g["T"], dt=g["dt"], z0=z0)
         back = run is not None and np.sqrt(2 * run.energy[-1]) < DIES * np.sqrt(2 * run.energy[0])
         print(f"    amplitude {amplitude:.3g}: {'back' if back else 'not back'}", flush=True)
         if not back:
             break
-        best, amplitude = amplitude, 2 * amplitude
+        best, amplitude = amplitude, factor * amplitude
     return best
 
 
-def study(name: str, level: int, lams, out: Path, basin_range) -> dict:
+def study(name: str, level: int, lams, out: Path, basin_range, factor: float) -> dict:
     g = GEOMETRIES[name]
     t0 = time.perf_counter()
     model = g["build"](level=level, Re=g["Re"])
@@ -123,7 +123,7 @@ def study(name: str, level: int, lams, out: Path, basin_range) -> dict:
                 traces[case][label] = (run.t, np.linalg.norm(run.y, axis=1))
             print(f"  {label} ({case}): {row[case]}", flush=True)
         if K is not None:
-            row["basin"] = basin(model, K, g, *basin_range)
+            row["basin"] = basin(model, K, g, *basin_range, factor)
             print(f"  {label}: basin amplitude {row['basin']:.3g}", flush=True)
         rows[label] = row
     return {"model": model.summary(), "Re": g["Re"], "level": level, "T": g["T"], "dt": g["dt"],
@@ -171,6 +171,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--T", type=float, default=None, help="simulated time of each run (default: per geometry)")
     ap.add_argument("--T-saturate", type=float, default=None, help="uncontrolled time to the developed street")
     ap.add_argument("--basin", type=float, nargs=2, default=[0.05, 3.2], help="first and last amplitude tried")
+    ap.add_argument("--basin-factor", type=float, default=4.0, help="ratio of successive amplitudes tried")
     ap.add_argument("--out", default="out/examples/nonlinear_questions")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -183,7 +184,7 @@ def main(argv=None) -> dict:
             if value is not None:
                 g[key] = value
         results[name] = study(name, g["level"] if args.level is None else args.level, args.lams, out / name,
-                              args.basin)
+                              args.basin, args.basin_factor)
     text = "\n".join(table(name, r) for name, r in results.items())
     (out / "table.md").write_text(text)
     save(figure(results), out / "nonlinear_questions.png")

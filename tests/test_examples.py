@@ -50,3 +50,15 @@ def test_dfg_benchmark(tmp_path):
     lo, hi = data["reference"]["2D-1"]["pressure_difference"]
     assert lo - 1e-3 < data["2D-1"][0]["pressure_difference"] < hi + 1e-3
     assert (tmp_path / "dfg_2d1.png").exists() and (tmp_path / "dfg.json").exists()
+
+
+@pytest.mark.slow
+def test_nonlinear_questions(tmp_path):
+    """The study on the coarse cylinder with one λ and short runs: the table and figure are written."""
+    data = _load("nonlinear_questions").main(
+        ["--geometry", "cylinder", "--lams", "1", "--T", "1.0", "--T-saturate", "1.0", "--basin", "0.05", "0.05",
+         "--out", str(tmp_path)])
+    rows = data["cylinder"]["rows"]
+    assert set(rows) == {"no feedback", "K0", "K(λ=1)"}
+    assert rows["K(λ=1)"]["a"]["decay_rate"] > 0 > rows["no feedback"]["a"]["decay_rate"]
+    assert (tmp_path / "table.md").exists() and (tmp_path / "nonlinear_questions.png").exists()
