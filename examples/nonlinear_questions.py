@@ -33,13 +33,13 @@ from descriptorlqr.closed_loop import decay_rate
 from descriptorlqr.flows.simulate import SimulationError, initial_perturbation, simulate
 from descriptorlqr.plotting import save
 
-#: Per geometry: builder, Reynolds number, default level, simulated times (switch-on runs, saturation),
-#: step, the perturbation bump (centre, radius) and its amplitude.
+#: Per geometry: builder, Reynolds number, default level, simulated times (switch-on runs, basin runs,
+#: saturation), step, the perturbation bump (centre, radius) and its amplitudes (small; to saturate).
 GEOMETRIES = {
-    "ellipse": {"build": von_karman, "Re": 300.0, "level": 1, "T": 40.0, "T_saturate": 150.0, "dt": 0.02,
-                "bump": ((1.5, 0.5), 0.1), "amplitude": 1e-2, "saturate_amplitude": 0.1},
-    "cylinder": {"build": cylinder, "Re": 100.0, "level": 0, "T": 4.0, "T_saturate": 8.0, "dt": 0.005,
-                 "bump": ((0.35, 0.2), 0.05), "amplitude": 1e-2, "saturate_amplitude": 0.1},
+    "ellipse": {"build": von_karman, "Re": 300.0, "level": 1, "T": 40.0, "T_basin": 20.0, "T_saturate": 40.0,
+                "dt": 0.02, "bump": ((1.5, 0.5), 0.1), "amplitude": 1e-2, "saturate_amplitude": 0.5},
+    "cylinder": {"build": cylinder, "Re": 100.0, "level": 0, "T": 4.0, "T_basin": 3.0, "T_saturate": 8.0,
+                 "dt": 0.005, "bump": ((0.35, 0.2), 0.05), "amplitude": 1e-2, "saturate_amplitude": 0.1},
 }
 LAMS = (0.1, 0.5, 1.0, 2.0, 5.0)
 DIES = 1e-2
@@ -96,7 +96,7 @@ def basin(model, K, g: dict, start: float, limit: float, factor: float) -> float
     best, amplitude = 0.0, start
     while amplitude <= limit * (1 + 1e-9):
         z0 = initial_perturbation(model, amplitude, *g["bump"])
-        run = run_or_fail(model, K, T=g["T"], dt=g["dt"], z0=z0)
+        run = run_or_fail(model, K, T=g["T_basin"], dt=g["dt"], z0=z0)
         back = run is not None and np.sqrt(2 * run.energy[-1]) < DIES * np.sqrt(2 * run.energy[0])
         print(f"    amplitude {amplitude:.3g}: {'back' if back else 'not back'}", flush=True)
         if not back:
@@ -180,7 +180,7 @@ def main(argv=None) -> dict:
     results = {}
     for name in names:
         g = GEOMETRIES[name]
-        for key, value in (("T", args.T), ("T_saturate", args.T_saturate)):
+        for key, value in (("T", args.T), ("T_basin", args.T), ("T_saturate", args.T_saturate)):
             if value is not None:
                 g[key] = value
         results[name] = study(name, g["level"] if args.level is None else args.level, args.lams, out / name,

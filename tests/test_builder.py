@@ -157,3 +157,22 @@ def test_cylinder_perturbation_sits_in_the_wake(dfg_level0):
     locs = m.fe.velocity.doflocs[:, m.free]
     peak = locs[:, np.argmax(np.abs(z0))]
     assert 0.25 < peak[0] < 0.45 and 0.1 < peak[1] < 0.3  # behind the cylinder (centre 0.2, 0.2)
+
+
+@pytest.mark.slow
+def test_cylinder_re100_one_unstable_pair_and_lqr_stops_the_shedding():
+    """Level 0 at Re 100: one unstable pair near 2.46 ± 17.25i; the Riccati K (λ = 1) damps the nonlinear flow."""
+    from descriptorlqr.flows.simulate import initial_perturbation, simulate
+
+    m = cylinder(level=0, Re=100)
+    lam = m.sys.eigs(k=4, sigma=m.eig_shift)
+    unstable = lam[lam.real > 0]
+    assert unstable.size == 1 and 2.2 < unstable[0].real < 2.7 and 16.8 < abs(unstable[0].imag) < 17.7
+    res = m.sys.lqr(lam=1.0, method="radi")
+    assert res.history.converged and res.E.real.max() < 0
+    z0 = initial_perturbation(m, 1e-2)
+    controlled = simulate(m, res.K, T=3.0, z0=z0)
+    free = simulate(m, None, T=3.0, z0=z0)
+    print(f"final/peak |y|: controlled {controlled.decay()['y_final_over_peak']:.2e}, "
+          f"uncontrolled {free.decay()['y_final_over_peak']:.2e}")
+    assert controlled.decay()["y_final_over_peak"] < 1e-2 < free.decay()["y_final_over_peak"]
