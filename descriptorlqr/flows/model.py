@@ -120,7 +120,7 @@ class FlowModel:
     A_free_rows: sp.csr_matrix
     timings: dict = field(default_factory=dict)
     geometry: Any = None
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def w(self) -> np.ndarray:
