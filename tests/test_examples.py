@@ -46,7 +46,8 @@ def test_control_cost(tmp_path):
 
 
 def test_dfg_benchmark(tmp_path):
-    data = _load("dfg_benchmark").main(["--levels", "0", "--critical-levels", "--out", str(tmp_path)])
+    data = _load("dfg_benchmark").main(["--levels", "0", "--periodic-levels", "--critical-levels",
+                                        "--out", str(tmp_path)])
     lo, hi = data["reference"]["2D-1"]["pressure_difference"]
     assert lo - 1e-3 < data["2D-1"][0]["pressure_difference"] < hi + 1e-3
     assert (tmp_path / "dfg_2d1.png").exists() and (tmp_path / "dfg.json").exists()
