@@ -105,6 +105,7 @@ def test_model_option_fills_the_defaults_of_each_flow():
         parser.parse_args(["eigs", "--model", "cavity"])
 
 
+@pytest.mark.slow
 def test_eigs_of_the_cylinder(tmp_path, capsys):
     assert main(["eigs", "--model", "cylinder", "--k", "3", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

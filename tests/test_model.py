@@ -108,3 +108,16 @@ def test_model_state_is_leray_part_of_boundary_controlled_perturbation(model_fac
     # a wrong sign or scale of B is caught
     x_wrong = _implicit_euler(sys.A, sys.G, sys.M, -sys.B @ u, np.zeros(sys.n_p), dt, steps, factorize)
     assert np.abs(x_wrong @ sys.C.T + feedthrough - y_phys).max() / scale > 0.5
+
+
+@pytest.mark.slow
+def test_critical_reynolds_number_of_level0():
+    """Regula falsi on the rightmost eigenvalue: the level-0 vortex street loses stability at Re 290.9."""
+    from descriptorlqr.errors import ControlArgument
+    from descriptorlqr.flows.stability import critical_reynolds
+
+    crit = critical_reynolds(lambda Re: von_karman(level=0, Re=Re), (200.0, 300.0))
+    print(f"Re_c = {crit.Re:.2f}, Hopf frequency {crit.eigenvalue.imag:.4f}, {len(crit.evaluations)} models")
+    assert 289.0 < crit.Re < 293.0 and 4.15 < crit.eigenvalue.imag < 4.25
+    with pytest.raises(ControlArgument, match="does not bracket"):
+        critical_reynolds(lambda Re: von_karman(level=0, Re=Re), (100.0, 200.0))

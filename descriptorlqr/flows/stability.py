@@ -104,12 +104,13 @@ def critical_reynolds(build: Callable[[float], FlowModel], bracket: tuple[float,
 
     Examples
     --------
-    The vortex street of the teaching mesh loses stability near Re 291 (a model takes about 2 s):
+    The vortex street of the teaching mesh loses stability near Re 291 (five models of about 2 s;
+    ``tests/test_model.py`` runs it):
 
     >>> import descriptorlqr as dl
-    >>> crit = critical_reynolds(lambda Re: dl.von_karman(level=0, Re=Re), (200.0, 300.0), rtol=5e-2)
-    >>> 280 < crit.Re < 300, 4.1 < crit.eigenvalue.imag < 4.3
-    (True, True)
+    >>> crit = critical_reynolds(lambda Re: dl.von_karman(level=0, Re=Re), (200.0, 300.0))  # doctest: +SKIP
+    >>> round(crit.Re, 1), round(crit.eigenvalue.imag, 2)  # doctest: +SKIP
+    (290.9, 4.2)
     """
     lo, hi = map(float, bracket)
     if not 0 < lo < hi:
