@@ -43,12 +43,12 @@ def steady_case(levels) -> list[dict]:
     return rows
 
 
-def periodic_case(level: int, T: float, dt: float | None, periods: int = 6) -> tuple[dict, object]:
+def periodic_case(level: int, T: float, dt: float | None, scheme: str, periods: int = 6) -> tuple[dict, object]:
     """Case 2D-2 on a level: the uncontrolled flow from a small bump until ``T``, read over its last periods."""
     t0 = time.perf_counter()
     model = cylinder(level=level, Re=100.0)
     run = simulate(model, None, T=T, dt=dt, z0=initial_perturbation(model, 1e-2), observe=model.force_observer(),
-                   progress=False)
+                   progress=False, scheme=scheme)
     t, (cd, cl, dp) = run.t, run.observed.T
     up = np.flatnonzero((cl[:-1] - cl.mean() < 0) & (cl[1:] - cl.mean() >= 0))  # upward crossings of the mean
     crossings = t[up] - (cl[up] - cl.mean()) * (t[up + 1] - t[up]) / (cl[up + 1] - cl[up])
@@ -57,7 +57,8 @@ def periodic_case(level: int, T: float, dt: float | None, periods: int = 6) -> t
     last = t >= crossings[0]
     k = np.flatnonzero(last)[np.argmax(cl[last])]
     dp_half = float(np.interp(t[k] + period / 2, t, dp))
-    row = {"level": level, "n_v": model.sys.n_v, "dt": run.meta["dt"], "T": T, "strouhal": 0.1 / period,
+    row = {"level": level, "n_v": model.sys.n_v, "dt": run.meta["dt"], "scheme": scheme, "T": T,
+           "strouhal": 0.1 / period,
            "max_drag_coefficient": float(cd[last].max()), "max_lift_coefficient": float(cl[last].max()),
            "pressure_difference": dp_half, "periods_used": len(crossings) - 1,
            "period_spread": float(np.ptp(np.diff(crossings)) / period), "seconds": time.perf_counter() - t0}
@@ -105,6 +106,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--periodic-levels", type=int, nargs="*", default=[1, 2], help="levels of case 2D-2")
     ap.add_argument("--T", type=float, default=12.0, help="simulated seconds of case 2D-2")
     ap.add_argument("--dt", type=float, default=None, help="time step of case 2D-2 (default simulate's)")
+    ap.add_argument("--scheme", default="semi-implicit", choices=["semi-implicit", "imex"],
+                    help="time stepping of case 2D-2")
     ap.add_argument("--critical-levels", type=int, nargs="*", default=[0, 1],
                     help="levels of the critical Reynolds number")
     ap.add_argument("--bracket", type=float, nargs=2, default=[40.0, 60.0], help="Re stable and unstable")
@@ -116,7 +119,7 @@ def main(argv=None) -> dict:
         save(plot_steady(data["2D-1"]), out / "dfg_2d1.png")
     data["2D-2"], runs = [], {}
     for level in args.periodic_levels:
-        row, runs[level] = periodic_case(level, args.T, args.dt)
+        row, runs[level] = periodic_case(level, args.T, args.dt, args.scheme)
         data["2D-2"].append(row)
     if runs:
         save(plot_periodic(runs), out / "dfg_2d2.png")

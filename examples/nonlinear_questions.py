@@ -37,9 +37,11 @@ from descriptorlqr.plotting import save
 #: saturation), step, the perturbation bump (centre, radius) and its amplitudes (small; to saturate).
 GEOMETRIES = {
     "ellipse": {"build": von_karman, "Re": 300.0, "level": 1, "T": 40.0, "T_basin": 20.0, "T_saturate": 40.0,
-                "dt": 0.02, "bump": ((1.5, 0.5), 0.1), "amplitude": 1e-2, "saturate_amplitude": 0.5},
+                "dt": 0.02, "scheme": "semi-implicit", "bump": ((1.5, 0.5), 0.1), "amplitude": 1e-2,
+                "saturate_amplitude": 0.5},
     "cylinder": {"build": cylinder, "Re": 100.0, "level": 0, "T": 4.0, "T_basin": 3.0, "T_saturate": 8.0,
-                 "dt": 0.005, "bump": ((0.35, 0.2), 0.05), "amplitude": 1e-2, "saturate_amplitude": 0.1},
+                 "dt": 0.0025, "scheme": "imex", "bump": ((0.35, 0.2), 0.05), "amplitude": 1e-2,
+                 "saturate_amplitude": 0.1},
 }
 LAMS = (0.1, 0.5, 1.0, 2.0, 5.0)
 DIES = 1e-2
@@ -82,7 +84,8 @@ def run_or_fail(model, K, **kwargs):
 def saturated_state(model, g: dict, out: Path) -> np.ndarray:
     """The uncontrolled flow after ``T_saturate`` from a larger bump: the developed vortex street."""
     z0 = initial_perturbation(model, g["saturate_amplitude"], *g["bump"])
-    run = simulate(model, None, T=g["T_saturate"], dt=g["dt"], z0=z0, snapshot_times=[g["T_saturate"]])
+    run = simulate(model, None, T=g["T_saturate"], dt=g["dt"], scheme=g["scheme"], z0=z0,
+                   snapshot_times=[g["T_saturate"]])
     run.save(out / "saturation.npz")
     ny = np.linalg.norm(run.y, axis=1)
     last = ny[run.t > 0.8 * g["T_saturate"]].max()
@@ -96,7 +99,7 @@ def basin(model, K, g: dict, start: float, limit: float, factor: float) -> float
     best, amplitude = 0.0, start
     while amplitude <= limit * (1 + 1e-9):
         z0 = initial_perturbation(model, amplitude, *g["bump"])
-        run = run_or_fail(model, K, T=g["T_basin"], dt=g["dt"], z0=z0)
+        run = run_or_fail(model, K, T=g["T_basin"], dt=g["dt"], scheme=g["scheme"], z0=z0)
         back = run is not None and np.sqrt(2 * run.energy[-1]) < DIES * np.sqrt(2 * run.energy[0])
         print(f"    amplitude {amplitude:.3g}: {'back' if back else 'not back'}", flush=True)
         if not back:
@@ -117,7 +120,7 @@ def study(name: str, level: int, lams, out: Path, basin_range, factor: float) ->
     for label, K in {"no feedback": None, **gains}.items():
         row = {}
         for case, z0 in (("a", z_small), ("b", z_developed)):
-            run = run_or_fail(model, K, T=g["T"], dt=g["dt"], z0=z0)
+            run = run_or_fail(model, K, T=g["T"], dt=g["dt"], scheme=g["scheme"], z0=z0)
             row[case] = summarise(run, 0.0) if run is not None else {"dies": False, "blew_up": True}
             if run is not None:
                 traces[case][label] = (run.t, np.linalg.norm(run.y, axis=1))
