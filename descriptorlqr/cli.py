@@ -118,7 +118,7 @@ def cmd_simulate(args) -> int:
     model = _model(args)
     if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
         raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
-    args.dt = default_step(args.scheme) if args.dt is None else args.dt
+    args.dt = default_step(args.scheme) * model.setup.time_scale if args.dt is None else args.dt
     limit = convective_step_limit(model)
     if args.scheme == "imex" and args.dt > limit:
         raise ValueError(f"--dt {args.dt:g} exceeds the step that resolves the convection of the IMEX scheme on this "
@@ -204,9 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
     def run_options(p, field):
         defaults = ", ".join(f"{k} {getattr(v, field):g}" for k, v in MODELS.items())
         p.add_argument("--T", type=float, default=None, help=f"simulated time (default: {defaults})")
-        p.add_argument("--scheme", default=SCHEMES[0], choices=SCHEMES,
-                       help="time stepping (default semi-implicit: convection implicit, dt limited by accuracy; "
-                            "imex: convection explicit, dt limited by the mesh's convective step limit)")
+        p.add_argument("--scheme", default=None, choices=SCHEMES,
+                       help="time stepping (default: von-karman semi-implicit, cylinder imex). semi-implicit: "
+                            "convection implicit, dt limited by accuracy; imex: convection explicit, dt limited by "
+                            "the mesh's convective step limit")
         p.add_argument("--dt", type=float, default=None,
                        help=f"time step (default {DEFAULT_STEP['semi-implicit']:g} semi-implicit, "
                             f"{DEFAULT_STEP['imex']:g} imex; with --scheme imex the command refuses one beyond the "
@@ -261,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _model_defaults(args) -> None:
     """Fill the options left unset with the defaults of the chosen model (``flows.catalog.MODELS``)."""
     model = MODELS[args.model]
-    for option, value in (("level", model.level), ("re", model.Re), ("lam", model.lam),
+    for option, value in (("level", model.level), ("re", model.Re), ("lam", model.lam), ("scheme", model.scheme),
                           ("T", model.T_demo if args.command == "demo" else model.T_simulate)):
         if getattr(args, option, 0) is None:
             setattr(args, option, value)

@@ -26,6 +26,9 @@ class ModelDefaults:
         Simulated time of ``descriptorlqr demo`` and ``descriptorlqr simulate``.
     snapshot, frame : float
         Time of the demo's snapshot figure and the time between animation frames.
+    scheme : str
+        Default time stepping of ``demo`` and ``simulate`` (a name of
+        :data:`~descriptorlqr.flows.schemes.SCHEMES`).
 
     Examples
     --------
@@ -41,15 +44,19 @@ class ModelDefaults:
     T_simulate: float
     snapshot: float
     frame: float
+    scheme: str = "semi-implicit"
 
 
 #: The models of ``--model``: the paper's vortex street (Figure 13 at t = 25) and the DFG cylinder
-#: at Re 100 (shedding period 0.33 s; the uncontrolled flow saturates within about 4 s).
+#: at Re 100 (shedding period 0.33 s; the uncontrolled flow saturates within about 4 s).  The
+#: cylinder steps with the IMEX scheme: in its developed wake the semi-implicit scheme's
+#: preconditioner (the Oseen step about ``w``) needs refactorising every few steps, and the IMEX
+#: default step (0.0025 s) is inside the convective limit of levels 0-1 (0.0041, 0.0039 s).
 MODELS: dict[str, ModelDefaults] = {
     "von-karman": ModelDefaults("descriptorlqr.flows.von_karman:von_karman", level=1, Re=300.0, lam=2.0,
                                 T_demo=60.0, T_simulate=40.0, snapshot=25.0, frame=0.25),
     "cylinder": ModelDefaults("descriptorlqr.flows.cylinder:cylinder", level=0, Re=100.0, lam=1.0,
-                              T_demo=8.0, T_simulate=5.0, snapshot=6.0, frame=0.04),
+                              T_demo=8.0, T_simulate=5.0, snapshot=6.0, frame=0.04, scheme="imex"),
 }
 
 
