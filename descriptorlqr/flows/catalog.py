@@ -56,7 +56,7 @@ MODELS: dict[str, ModelDefaults] = {
     "von-karman": ModelDefaults("descriptorlqr.flows.von_karman:von_karman", level=1, Re=300.0, lam=2.0,
                                 T_demo=60.0, T_simulate=40.0, snapshot=25.0, frame=0.25),
     "cylinder": ModelDefaults("descriptorlqr.flows.cylinder:cylinder", level=0, Re=100.0, lam=1.0,
-                              T_demo=8.0, T_simulate=5.0, snapshot=6.0, frame=0.04, scheme="imex"),
+                              T_demo=8.0, T_simulate=5.0, snapshot=6.0, frame=0.04),
 }
 
 
