@@ -205,9 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
         defaults = ", ".join(f"{k} {getattr(v, field):g}" for k, v in MODELS.items())
         p.add_argument("--T", type=float, default=None, help=f"simulated time (default: {defaults})")
         p.add_argument("--scheme", default=None, choices=SCHEMES,
-                       help="time stepping (default: von-karman semi-implicit, cylinder imex). semi-implicit: "
-                            "convection implicit, dt limited by accuracy; imex: convection explicit, dt limited by "
-                            "the mesh's convective step limit")
+                       help="time stepping (default: the model's, semi-implicit). semi-implicit: convection "
+                            "implicit, dt limited by accuracy; imex: convection explicit, dt limited by the mesh's "
+                            "convective step limit")
         p.add_argument("--dt", type=float, default=None,
                        help=f"time step (default {DEFAULT_STEP['semi-implicit']:g} semi-implicit, "
                             f"{DEFAULT_STEP['imex']:g} imex; with --scheme imex the command refuses one beyond the "

@@ -98,7 +98,7 @@ def test_model_option_fills_the_defaults_of_each_flow():
         args = parser.parse_args(argv)
         _model_defaults(args)
         assert (args.level, args.re, args.lam, args.T) == expected, argv
-        assert args.scheme == ("imex" if "cylinder" in argv else "semi-implicit")
+        assert args.scheme == "semi-implicit"
     args = parser.parse_args(["simulate", "--model", "cylinder"])
     _model_defaults(args)
     assert (args.level, args.re, args.T) == (0, 100.0, 5.0)

@@ -48,10 +48,9 @@ class ModelDefaults:
 
 
 #: The models of ``--model``: the paper's vortex street (Figure 13 at t = 25) and the DFG cylinder
-#: at Re 100 (shedding period 0.33 s; the uncontrolled flow saturates within about 4 s).  The
-#: cylinder steps with the IMEX scheme: in its developed wake the semi-implicit scheme's
-#: preconditioner (the Oseen step about ``w``) needs refactorising every few steps, and the IMEX
-#: default step (0.0025 s) is inside the convective limit of levels 0-1 (0.0041, 0.0039 s).
+#: at Re 100 (shedding period 0.33 s; the uncontrolled flow saturates within about 4 s).  Both
+#: step semi-implicit by default: in the cylinder's developed wake the IMEX scheme blew up at
+#: dt = 0.002 s on level 1, inside the convective limit computed from the steady flow (0.0039 s).
 MODELS: dict[str, ModelDefaults] = {
     "von-karman": ModelDefaults("descriptorlqr.flows.von_karman:von_karman", level=1, Re=300.0, lam=2.0,
                                 T_demo=60.0, T_simulate=40.0, snapshot=25.0, frame=0.25),
