@@ -40,7 +40,7 @@ GEOMETRIES = {
                 "dt": 0.02, "scheme": "semi-implicit", "bump": ((1.5, 0.5), 0.1), "amplitude": 1e-2,
                 "saturate_amplitude": 0.5},
     "cylinder": {"build": cylinder, "Re": 100.0, "level": 0, "T": 4.0, "T_basin": 3.0, "T_saturate": 8.0,
-                 "dt": 0.0025, "scheme": "imex", "bump": ((0.35, 0.2), 0.05), "amplitude": 1e-2,
+                 "dt": 0.005, "scheme": "semi-implicit", "bump": ((0.35, 0.2), 0.05), "amplitude": 1e-2,
                  "saturate_amplitude": 0.1},
 }
 LAMS = (0.1, 0.5, 1.0, 2.0, 5.0)
