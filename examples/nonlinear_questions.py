@@ -48,12 +48,11 @@ DIES = 1e-2
 
 
 def feedbacks(model, lams) -> dict:
-    """``K0`` and ``K(λ)`` of a model (K0 reused as the start of every Riccati solve)."""
-    bern = model.sys.bernoulli()
-    out = {"K0": bern.K0}
+    """``K0`` and ``K(λ)`` of a model (each ``K(λ)`` by the default method, RADI on these sizes)."""
+    out = {"K0": model.sys.bernoulli().K0}
     for lam in lams:
         t0 = time.perf_counter()
-        res = model.sys.lqr(lam=lam, K0=bern.K0)
+        res = model.sys.lqr(lam=lam)
         out[f"K(λ={lam:g})"] = res.K
         print(f"  K(λ={lam:g}): ‖K‖ {np.linalg.norm(res.K):.3g}, certified residual "
               f"{res.history.certified_residual:.1e}  [{time.perf_counter() - t0:.1f} s]", flush=True)

@@ -79,7 +79,7 @@ def test_simulate_and_the_model_build_show_their_bars(capsys):
     model = dl.von_karman(level=0, Re=60, progress=True)
     simulate(model, T=0.05, dt=0.01, progress=True)
     err = capsys.readouterr().err
-    assert "von_karman level 0, Re 60 · steady state, Re 60" in err and "4.0/4.0 phases" in err
+    assert "von Karman level 0, Re 60 · steady state, Re 60" in err and "4.0/4.0 phases" in err
     assert "simulate level 0, Re 60" in err and "5/5" in err
 
 

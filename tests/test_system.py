@@ -39,9 +39,12 @@ def test_eigs_match_dense_pencil(model_factory):
     assert lam_dense.size == sys.nstates  # n_v - n_p finite eigenvalues
     for sigma in (0.0, 0.5 + 3j):
         lam = sys.eigs(k=8, sigma=sigma)
-        nearest = lam_dense[np.argsort(np.abs(lam_dense - sigma))[:8]]
+        # each is an eigenvalue, and no farther from sigma than the 8th nearest (a conjugate pair
+        # may straddle the 8th place, so the set itself is not compared)
+        eighth = np.sort(np.abs(lam_dense - sigma))[7]
         for z in lam:
-            assert np.min(np.abs(nearest - z)) < 1e-8 * max(1, abs(z)), (sigma, z)
+            assert np.min(np.abs(lam_dense - z)) < 1e-8 * max(1, abs(z)), (sigma, z)
+            assert abs(z - sigma) <= eighth * (1 + 1e-8), (sigma, z)
 
 
 def test_statespace_projection(model_factory):

@@ -604,8 +604,10 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     >>> run.observed.shape
     (3, 1)
     """
-    # the default step is the scheme's in the flow's time unit; ValueError naming the argument for an unknown scheme
-    dt = default_step(scheme) * model.setup.time_scale if dt is None else dt
+    # ValueError naming the argument for an unknown scheme, also when dt is given; the default step
+    # is the scheme's in the flow's time unit
+    scheme_step = default_step(scheme)
+    dt = scheme_step * model.setup.time_scale if dt is None else dt
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
     if observe is not None and not callable(observe):
