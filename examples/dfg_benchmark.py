@@ -47,11 +47,14 @@ def periodic_case(level: int, T: float, dt: float | None, scheme: str, periods: 
     """Case 2D-2 on a level: the uncontrolled flow from a small bump until ``T``, read over its last periods."""
     t0 = time.perf_counter()
     model = cylinder(level=level, Re=100.0)
+    # forces every step: sampled at the default 0.0125 s, the maximal lift (period 0.33 s) would be
+    # read up to 0.7 % low, near the width of the published interval
     run = simulate(model, None, T=T, dt=dt, z0=initial_perturbation(model, 1e-2), observe=model.force_observer(),
-                   progress=False, scheme=scheme)
+                   progress=False, scheme=scheme, record_every=1)
     t, (cd, cl, dp) = run.t, run.observed.T
-    up = np.flatnonzero((cl[:-1] - cl.mean() < 0) & (cl[1:] - cl.mean() >= 0))  # upward crossings of the mean
-    crossings = t[up] - (cl[up] - cl.mean()) * (t[up + 1] - t[up]) / (cl[up + 1] - cl[up])
+    mean = cl[t >= t[-1] / 2].mean()  # of the developed oscillation, not the transient
+    up = np.flatnonzero((cl[:-1] - mean < 0) & (cl[1:] - mean >= 0))  # upward crossings of the mean
+    crossings = t[up] - (cl[up] - mean) * (t[up + 1] - t[up]) / (cl[up + 1] - cl[up])
     crossings = crossings[-(periods + 1):]
     period = float(np.mean(np.diff(crossings)))
     last = t >= crossings[0]

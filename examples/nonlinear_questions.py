@@ -11,8 +11,8 @@ Each run reports whether the shedding dies (the output at the end below 1 % of i
 switch-on), how fast (fitted decay rate of ‖y‖ and the time to 1 %), and the peak control
 ``max |u|``.  A basin estimate follows: the largest amplitude of the initial perturbation (a
 projected Gaussian bump of vertical velocity, in units of the mean inflow) from which each
-feedback brings the flow back to ``w`` (final ‖v − w‖ below 1 % of the initial), multiplying the
-amplitude by ``--basin-factor`` until it fails.
+feedback brings the flow back to ``w`` (:func:`brought_back`), multiplying the amplitude by
+``--basin-factor`` until it fails; a basin at the last amplitude tried is a lower bound.
 
     python examples/nonlinear_questions.py                      # both geometries, the defaults
     python examples/nonlinear_questions.py --geometry cylinder --level 0
@@ -93,13 +93,25 @@ def saturated_state(model, g: dict, out: Path) -> np.ndarray:
     return (v - model.w_full)[model.free]
 
 
+def brought_back(run) -> bool:
+    """The run stays finite, ends below its initial ‖v − w‖, and ‖v − w‖ at least halves over its last quarter.
+
+    The last condition tells a flow still decaying to ``w`` (however slowly) from one caught on
+    the street's limit cycle, whose ‖v − w‖ oscillates about a constant.
+    """
+    if run is None:
+        return False
+    size = np.sqrt(2 * run.energy)
+    last_quarter = size[run.t >= 0.75 * run.t[-1]]
+    return bool(size[-1] < size[0] and last_quarter[-1] < 0.5 * last_quarter[0])
+
+
 def basin(model, K, g: dict, start: float, limit: float, factor: float) -> float:
-    """Largest bump amplitude (``start`` times powers of ``factor``) brought back to ``w`` within ``T``; 0 if none."""
+    """Largest bump amplitude (``start`` times powers of ``factor``) brought back to ``w``; 0 if none."""
     best, amplitude = 0.0, start
     while amplitude <= limit * (1 + 1e-9):
         z0 = initial_perturbation(model, amplitude, *g["bump"])
-        run = run_or_fail(model, K, T=g["T_basin"], dt=g["dt"], scheme=g["scheme"], z0=z0)
-        back = run is not None and np.sqrt(2 * run.energy[-1]) < DIES * np.sqrt(2 * run.energy[0])
+        back = brought_back(run_or_fail(model, K, T=g["T_basin"], dt=g["dt"], scheme=g["scheme"], z0=z0))
         print(f"    amplitude {amplitude:.3g}: {'back' if back else 'not back'}", flush=True)
         if not back:
             break
@@ -129,7 +141,8 @@ def study(name: str, level: int, lams, out: Path, basin_range, factor: float) ->
             print(f"  {label}: basin amplitude {row['basin']:.3g}", flush=True)
         rows[label] = row
     return {"model": model.summary(), "Re": g["Re"], "level": level, "T": g["T"], "dt": g["dt"],
-            "T_saturate": g["T_saturate"], "rows": rows, "traces": traces}
+            "T_saturate": g["T_saturate"], "T_basin": g["T_basin"], "basin_range": list(basin_range),
+            "rows": rows, "traces": traces}
 
 
 def table(name: str, result: dict) -> str:
@@ -145,7 +158,11 @@ def table(name: str, result: dict) -> str:
             else:
                 cells += ["yes" if r["dies"] else "no", f"{r['decay_rate']:.3g}", f"{r['time_to_1pc']:.3g}",
                           f"{r['u_max']:.3g}"]
-        cells.append(f"{row['basin']:.3g}" if "basin" in row else "")
+        if "basin" in row:  # the last amplitude tried still brought back: a lower bound
+            at_limit = row["basin"] >= result["basin_range"][1] * (1 - 1e-9)
+            cells.append(("≥ " if at_limit else "") + f"{row['basin']:.3g}")
+        else:
+            cells.append("")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -172,7 +189,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--lams", type=float, nargs="+", default=list(LAMS))
     ap.add_argument("--T", type=float, default=None, help="simulated time of each run (default: per geometry)")
     ap.add_argument("--T-saturate", type=float, default=None, help="uncontrolled time to the developed street")
-    ap.add_argument("--basin", type=float, nargs=2, default=[0.05, 3.2], help="first and last amplitude tried")
+    ap.add_argument("--basin", type=float, nargs=2, default=[0.05, 12.8], help="first and last amplitude tried")
     ap.add_argument("--basin-factor", type=float, default=4.0, help="ratio of successive amplitudes tried")
     ap.add_argument("--out", default="out/examples/nonlinear_questions")
     args = ap.parse_args(argv)

@@ -54,6 +54,25 @@ def test_dfg_benchmark(tmp_path):
 
 
 @pytest.mark.slow
+def test_dfg_2d2_level1_beside_the_published_intervals(tmp_path):
+    """Case 2D-2 on level 1 (about 4 minutes): Strouhal number and Δp inside the published intervals.
+
+    The maxima converge from below (docs/benchmarks.md): level 1 gives max c_D 3.2199 and max c_L
+    0.9807, level 2 3.2253 (inside) and 0.9859, so level 1 is asserted within 0.2 % and 1.5 % of the
+    intervals' lower ends and below their upper ends.
+    """
+    data = _load("dfg_benchmark").main(["--levels", "--periodic-levels", "1", "--critical-levels", "--T", "8",
+                                        "--scheme", "imex", "--dt", "0.001", "--out", str(tmp_path)])
+    ref, row = data["reference"]["2D-2"], data["2D-2"][0]
+    assert ref["strouhal"][0] <= row["strouhal"] <= ref["strouhal"][1]
+    assert ref["pressure_difference"][0] <= row["pressure_difference"] <= ref["pressure_difference"][1]
+    for name, below in (("max_drag_coefficient", 2e-3), ("max_lift_coefficient", 1.5e-2)):
+        lo, hi = ref[name]
+        assert lo * (1 - below) <= row[name] <= hi, name
+    assert row["period_spread"] < 1e-3  # periodic over the periods read
+
+
+@pytest.mark.slow
 def test_nonlinear_questions(tmp_path):
     """The study on the coarse cylinder with one λ and short runs: the table and figure are written."""
     data = _load("nonlinear_questions").main(
