@@ -196,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--level", type=int, default=None, help=f"refinement level (default: {defaults})")
         defaults = ", ".join(f"{k} {v.Re:g}" for k, v in MODELS.items())
         p.add_argument("--re", type=float, default=None, help=f"Reynolds number (default: {defaults})")
-        p.add_argument("--backend", default="auto", choices=["auto", "pardiso", "superlu"],
+        p.add_argument("--backend", default="auto", choices=["auto", "pardiso", "superlu", "petsc"],
                        help="sparse direct solver (default auto)")
         p.add_argument("--out", default=f"out/{name}", help=f"output folder (default out/{name})")
         return p

@@ -61,7 +61,7 @@ class DescriptorSystem:
         Input matrix, at least one column.
     C : array_like, (n_a, n_v)
         Output matrix, at least one row.
-    backend : {'auto', 'pardiso', 'superlu'}
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}
         Sparse direct solver of the saddle-point layer.
     memory_budget : int, optional
         Positive number of bytes of cached factorisations (see
@@ -165,7 +165,7 @@ class DescriptorSystem:
 
         Parameters
         ----------
-        backend : {'auto', 'pardiso', 'superlu'}
+        backend : {'auto', 'pardiso', 'superlu', 'petsc'}
             Sparse direct solver of the new operator.
 
         Returns

@@ -111,7 +111,7 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     shifts : str or array_like
         ``'penzl'`` (both iterative methods), ``'projection'`` (Newton–ADI), ``'hamiltonian'``
         (RADI), or given shifts in the open left half-plane.
-    backend : {'auto', 'pardiso', 'superlu'}, optional
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}, optional
         Solve with this sparse direct solver (a copy of the system with a fresh operator;
         ``sys`` itself is not changed).
     verbose : bool

@@ -231,7 +231,7 @@ def build_flow_model(setup: FlowSetup, Re: float, *, level: int | None = None, b
         Reynolds number ``U L / ν`` of the setup's scales.
     level : int, optional
         Refinement level, kept in the model for summaries.
-    backend : {'auto', 'pardiso', 'superlu'}
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}
         Sparse direct solver for the steady solve and the saddle-point layer.
     memory_budget : int, optional
         Factor-cache budget in bytes for the system's saddle-point solver.

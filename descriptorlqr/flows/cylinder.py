@@ -267,7 +267,7 @@ def cylinder(level: int = 1, Re: float = 100.0, *, backend: str = "auto", memory
     Re : float
         Reynolds number ``U D / ν`` with the mean inflow ``U`` and ``ν = 10⁻³`` (20: case 2D-1,
         100: case 2D-2).
-    backend : {'auto', 'pardiso', 'superlu'}
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}
         Sparse direct solver for the steady solve and the saddle-point layer.
     memory_budget : int, optional
         Factor-cache budget in bytes for the system's saddle-point solver.

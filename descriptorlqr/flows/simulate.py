@@ -557,7 +557,7 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
         Progress bar (simulated time, ``‖y‖``): ``None`` (default) when standard error is a
         terminal or in a Jupyter kernel, ``True`` always, ``False`` never; a line per tenth of
         the run goes to ``logging`` (INFO) either way (:mod:`descriptorlqr.progress`).
-    backend : {'auto', 'pardiso', 'superlu'}
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}
         Sparse direct solver of the time-stepping matrices.
     scheme : {'semi-implicit', 'imex'}
         ``'semi-implicit'`` (default): the convection of the perturbation linearised about its

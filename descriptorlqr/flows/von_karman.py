@@ -92,7 +92,7 @@ def von_karman(level: int = 1, Re: float = 300.0, *, backend: str = "auto", memo
         Refinement level: 0 (coarse teaching mesh) or 1-6 (Table 1 of the paper).
     Re : float
         Reynolds number (reference velocity 1, channel width 1).
-    backend : {'auto', 'pardiso', 'superlu'}
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}
         Sparse direct solver for the steady solve and the saddle-point layer.
     memory_budget : int, optional
         Factor-cache budget in bytes for the system's saddle-point solver.

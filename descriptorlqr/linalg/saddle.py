@@ -144,7 +144,7 @@ class SaddlePointSolver:
     ----------
     M, A, G : scipy.sparse matrices
         Mass (``n_v x n_v``), system matrix and gradient (``n_v x n_p``).
-    backend : {'auto', 'pardiso', 'superlu'}
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}
         Sparse direct solver; ``'auto'`` prefers PARDISO.
     memory_budget : int, optional
         Bytes the cached factorisations may hold together (default :func:`default_memory_budget`).
