@@ -1,6 +1,5 @@
 """Nonlinear closed-loop simulation on level 0 (and level 1, slow)."""
 
-import warnings
 
 import numpy as np
 import pytest
@@ -120,9 +119,10 @@ def test_semi_implicit_is_stable_beyond_the_imex_limit(model_factory):
     m = model_factory(500.0)
     assert convective_step_limit(m) < 0.25 / 8
     z0 = initial_perturbation(m, 5.0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", RuntimeWarning)  # no convective-limit warning for this scheme
+    # stable, and flagged as not resolving the flow (Courant number about 32); no IMEX-limit warning
+    with pytest.warns(RuntimeWarning, match="no longer resolves") as caught:
         r = simulate(m, None, T=20.0, dt=0.25, z0=z0)
+    assert not any("exceeds the step" in str(w.message) for w in caught)
     assert np.all(np.isfinite(r.y)) and r.energy.max() < 2 * r.energy[0]
     assert r.meta["refactorisations"] > 0  # the strong perturbation needed new preconditioners
     with pytest.raises(SimulationError), pytest.warns(RuntimeWarning):
@@ -194,6 +194,20 @@ def test_blow_up_is_reported_with_time(model_factory):
     with pytest.raises(SimulationError, match=r"non-finite at t ="), \
             pytest.warns(RuntimeWarning, match="exceeds the step that resolves the convection"):
         simulate(m, None, T=50.0, dt=0.25, z0=initial_perturbation(m, 5.0), scheme="imex")
+
+
+def test_a_run_that_no_longer_resolves_its_flow_warns(model_factory):
+    """A finite run whose Courant number exceeds RESOLVED_COURANT is flagged, a resolved one is not."""
+    from descriptorlqr.flows.simulate import RESOLVED_COURANT, initial_perturbation, shortest_edge
+
+    m = model_factory(60.0)
+    quiet = simulate(m, None, T=0.1, dt=0.01, progress=False)
+    assert 0 < quiet.meta["max_courant"] < RESOLVED_COURANT
+    z0 = initial_perturbation(m, 200.0)  # a bump 200 times the mean inflow: max|v| about that
+    dt = 5 * RESOLVED_COURANT * shortest_edge(m) / 200.0  # a Courant number of about 5x the limit
+    with pytest.warns(RuntimeWarning, match="Courant number .* no longer resolves"):
+        loud = simulate(m, None, T=2 * dt, dt=dt, z0=z0, progress=False)
+    assert loud.meta["max_courant"] > RESOLVED_COURANT
 
 
 def test_bad_arguments(model_factory):

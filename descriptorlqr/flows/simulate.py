@@ -466,6 +466,25 @@ class SimulationResult:
 #: on level 0 at dt = 0.25 (Courant 17) the perturbation decayed to 4e-7 instead of shedding.
 #: The semi-implicit scheme has no such limit.
 CONVECTIVE_CFL = 2.0
+#: Courant number ``dt · max|v| / h_min`` of the simulated flow ``v`` above which :func:`simulate`
+#: warns that the run no longer resolves its convection.  The semi-implicit scheme stays finite
+#: there, but on level 1 it was accurate to 5 % only up to Courant 5.5 (developed shedding,
+#: dt = 0.04), and runs whose controls ran away (the ellipse's K(λ=2) from the developed street at
+#: dt = 0.02: max |u| 4.5e4) went on as finite nonsense.
+RESOLVED_COURANT = 20.0
+
+
+def shortest_edge(model) -> float:
+    """Length of the shortest mesh edge of a flow model (the ``h_min`` of the Courant numbers)."""
+    mesh = model.fe.mesh
+    edges = mesh.p[:, mesh.facets[0]] - mesh.p[:, mesh.facets[1]]
+    return float(np.min(np.hypot(edges[0], edges[1])))
+
+
+def _speed(model, v: np.ndarray) -> float:
+    """Largest nodal speed of a full velocity vector."""
+    vx, vy = (v[c] for c in model.fe.components)
+    return float(np.max(np.hypot(vx, vy)))
 
 
 def convective_step_limit(model) -> float:
@@ -498,12 +517,7 @@ def convective_step_limit(model) -> float:
     >>> convective_step_limit(dl.von_karman(level=0, Re=100)) > 0.01
     True
     """
-    mesh = model.fe.mesh
-    edges = mesh.p[:, mesh.facets[0]] - mesh.p[:, mesh.facets[1]]
-    h_min = float(np.min(np.hypot(edges[0], edges[1])))
-    wx, wy = (model.w_full[c] for c in model.fe.components)
-    speed = float(np.max(np.hypot(wx, wy)))
-    return CONVECTIVE_CFL * h_min / max(speed, np.finfo(float).tiny)
+    return CONVECTIVE_CFL * shortest_edge(model) / max(_speed(model, model.w_full), np.finfo(float).tiny)
 
 
 def _initial_rates(model, ctx: dict, v0: np.ndarray, conv: ConvectionEvaluator) -> tuple[np.ndarray, np.ndarray]:
@@ -590,6 +604,14 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     SimulationError
         If the state becomes non-finite; the message gives the time.
 
+    Warns
+    -----
+    RuntimeWarning
+        If the flow's Courant number ``dt · max|v| / h_min`` at a recorded time exceeds
+        :data:`RESOLVED_COURANT` (a run that stays finite but no longer resolves its convection,
+        e.g. a control that ran away; ``meta['max_courant']`` holds the largest), and for
+        ``scheme='imex'`` above :func:`convective_step_limit`.
+
     Examples
     --------
     >>> import numpy as np, descriptorlqr as dl
@@ -665,10 +687,16 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     Mf = M_all[free][:, free]
     chi = model.steady.chi
 
+    h_min = shortest_edge(model)
+    resolution = {"max_courant": 0.0, "t": 0.0}  # the largest Courant number of the flow at the recorded times
+
     def record(step, z, u, p, dvdt):
         state["rec"].append(np.concatenate([[step * dt], C @ z, u, [0.5 * z @ (Mf @ z)]]))
+        v = model.w_full + model.full_velocity(z, u)
+        courant = dt * _speed(model, v) / h_min
+        if courant > resolution["max_courant"]:
+            resolution.update(max_courant=courant, t=step * dt)
         if observe is not None:
-            v = model.w_full + model.full_velocity(z, u)
             values = np.atleast_1d(np.asarray(observe(step * dt, v, chi + p, dvdt), dtype=float))
             if values.ndim != 1:
                 raise ValueError(f"observe must return a 1-D array, got shape {values.shape}")
@@ -771,5 +799,11 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
             "z0_norm": float(np.sqrt(z0 @ (Mf @ z0))), "scheme": scheme}
     if implicit:
         meta.update(counts)
+    meta["max_courant"] = resolution["max_courant"]
+    if resolution["max_courant"] > RESOLVED_COURANT:
+        warnings.warn(f"the flow reached Courant number {resolution['max_courant']:.3g} (dt · max|v| / h_min) at "
+                      f"t = {resolution['t']:.4g}, above {RESOLVED_COURANT:g}: dt = {dt:g} no longer resolves it "
+                      "and the run is not a trustworthy flow; reduce dt (or the feedback gain if the control "
+                      "ran away)", RuntimeWarning, stacklevel=2)
     return SimulationResult(rec[:, 0], rec[:, 1:1 + na], rec[:, 1 + na:1 + na + nr], rec[:, -1], snaps, meta,
                             observed)
