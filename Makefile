@@ -14,7 +14,9 @@ MPI_VENV ?= .venv-mpi
 MPI_STAMP := $(MPI_VENV)/.installed
 DEBIAN_PETSC := /usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real
 DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py openmpi-bin python3-venv
-MPIRUN := OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 mpirun
+# one BLAS thread per rank: two ranks with two OpenBLAS threads each made a level-0 LQR 15x slower
+MPIRUN := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 OMPI_ALLOW_RUN_AS_ROOT=1 \
+  OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 mpirun
 
 $(PY):
 	python3 -m venv $(VENV)

@@ -145,32 +145,42 @@ class PetscFactor:
         except PETSc.Error as exc:
             self.release()
             raise SolverError(f"MUMPS could not factorise the matrix (PETSc error {exc.ierr})") from None
-        factor = pc.getFactorMatrix()
+        self._factor = factor = pc.getFactorMatrix()
         entries = factor.getMumpsInfog(29)  # entries of the factors; negative: in millions
         entries = -entries * 10**6 if entries < 0 else entries
         #: Bytes of the factors on all ranks and of the values kept for the residuals.
         self.nbytes = int(entries * 8 + a.data.nbytes)
-        self._b, self._x = self._mat.createVecs()[::-1]
-        self._gather, self._full = PETSc.Scatter.toAll(self._x)
         self.refinements = 0
         self.last_unrefined, self.last_residual = 0, 0.0
         self.shared = False  # an analysis of its own, as PARDISO's ``PardisoFactor.of``
 
     def _solve_real(self, b: np.ndarray, transpose: bool) -> np.ndarray:
-        """Solve the real (or real-form) system for each column of ``b`` (every rank gets all of ``x``)."""
+        """Solve the real (or real-form) system for all columns of ``b`` at once (every rank gets all of ``x``).
+
+        One MUMPS multi-column solve (``MatMatSolve``); the transposed solve sets MUMPS's
+        ``ICNTL(9)``, which petsc4py 3.18 offers no multi-column call for.
+        """
+        PETSc, comm = self._PETSc, self._mat.getComm()
         r0, r1 = self._rows
-        out = np.empty_like(b)
-        for j in range(b.shape[1]):
-            self._b.setArray(b[r0:r1, j])
-            if transpose:
-                self._ksp.solveTranspose(self._b, self._x)
-            else:
-                self._ksp.solve(self._b, self._x)
-            if self._ksp.getConvergedReason() < 0:
-                raise SolverError(f"MUMPS solve failed (KSP reason {self._ksp.getConvergedReason()})")
-            self._gather.scatter(self._x, self._full)
-            out[:, j] = self._full.getArray()
-        return out
+        size = ((r1 - r0, b.shape[0]), (None, b.shape[1]))
+        rhs = PETSc.Mat().createDense(size=size, array=np.asfortranarray(b[r0:r1]), comm=comm)
+        sol = PETSc.Mat().createDense(size=size, comm=comm)
+        sol.setUp()
+        rhs.assemble()
+        sol.assemble()
+        try:
+            self._factor.setMumpsIcntl(9, 0 if transpose else 1)  # ICNTL(9) ≠ 1: solve with the transpose
+            self._factor.matSolve(rhs, sol)
+        except PETSc.Error as exc:
+            raise SolverError(f"MUMPS solve failed (PETSc error {exc.ierr})") from None
+        finally:
+            self._factor.setMumpsIcntl(9, 1)
+        local = np.array(sol.getDenseArray(), copy=True)
+        rhs.destroy()
+        sol.destroy()
+        if comm.getSize() == 1:
+            return local
+        return np.vstack(comm.tompi4py().allgather(local))
 
     def _substitute(self, b: np.ndarray, transpose: bool) -> np.ndarray:
         if self.dtype.kind != "c":
@@ -214,7 +224,8 @@ class PetscFactor:
 
     def release(self) -> None:
         """Free the factors now (collective under MPI: every rank releases the same factorisations)."""
-        for name in ("_ksp", "_mat", "_gather", "_full", "_b", "_x"):
+        self._factor = None  # owned by the KSP's preconditioner
+        for name in ("_ksp", "_mat"):
             obj = getattr(self, name, None)
             if obj is not None:
                 obj.destroy()

@@ -51,14 +51,25 @@ def openblas_all_threads():
     """Context giving OpenBLAS every core again, for dense BLAS-3 work between the sparse phases.
 
     The certificate of a Riccati solution is Gram matrices and eigendecompositions of a few
-    hundred columns (see :mod:`descriptorlqr.equations.certify`), where threads pay.
+    hundred columns (see :mod:`descriptorlqr.equations.certify`), where threads pay.  "Every
+    core" is ``OPENBLAS_NUM_THREADS`` (or ``OMP_NUM_THREADS``) when set, so that ranks of
+    ``mpirun`` sharing a machine (``make test-mpi`` sets both to 1) do not oversubscribe it.
 
     Example
     -------
     >>> with openblas_all_threads():
     ...     pass
     """
-    return _openblas().limit(limits=os.cpu_count() or 1)
+    return _openblas().limit(limits=_thread_budget())
+
+
+def _thread_budget() -> int:
+    """The threads dense work may use: the user's ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS``, else every core."""
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        value = os.environ.get(name, "")
+        if value.isdigit() and int(value) > 0:
+            return int(value)
+    return os.cpu_count() or 1
 
 
 def every_library_single_thread():
