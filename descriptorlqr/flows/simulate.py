@@ -475,7 +475,24 @@ RESOLVED_COURANT = 20.0
 
 
 def shortest_edge(model) -> float:
-    """Length of the shortest mesh edge of a flow model (the ``h_min`` of the Courant numbers)."""
+    """Length of the shortest mesh edge of a flow model (the ``h_min`` of the Courant numbers).
+
+    Parameters
+    ----------
+    model : FlowModel
+        The flow.
+
+    Returns
+    -------
+    float
+        The shortest edge of its mesh.
+
+    Examples
+    --------
+    >>> import descriptorlqr as dl
+    >>> 0 < shortest_edge(dl.von_karman(level=0, Re=100)) < 0.1
+    True
+    """
     mesh = model.fe.mesh
     edges = mesh.p[:, mesh.facets[0]] - mesh.p[:, mesh.facets[1]]
     return float(np.min(np.hypot(edges[0], edges[1])))

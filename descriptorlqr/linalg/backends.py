@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import scipy.sparse as sp
 
-from .pardiso import REFINE_MAXITER, REFINE_TOL, PardisoFactor, pardiso_entry
+from .pardiso import PardisoFactor, pardiso_entry
 from .petsc import PetscFactor, petsc_available
+from .refine import REFINE_MAXITER, REFINE_TOL
 from .superlu import SuperLUFactor, spd_factorize
 
 __all__ = ["available_backends", "factorize", "resolve_backend", "spd_factorize", "REFINE_TOL", "REFINE_MAXITER"]

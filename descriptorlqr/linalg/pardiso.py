@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
+from .refine import REFINE_MAXITER, REFINE_TOL, RefinedSolves
 from .threads import openblas_single_thread
 
 __all__ = ["PardisoAnalysis", "PardisoFactor", "pardiso_entry", "REFINE_TOL", "REFINE_MAXITER"]
@@ -77,11 +78,6 @@ def pardiso_entry():
                     ".".join(map(str, version)), ".".join(map(str, low)), ".".join(map(str, high)))
     return function, handle_type
 
-
-#: Relative residual (per right-hand side) that PARDISO solves are refined to.
-REFINE_TOL = 1e-12
-#: Refinement steps at most; each costs one more forward/backward substitution.
-REFINE_MAXITER = 3
 
 
 #: Factorisations one shared PARDISO analysis holds at most (its ``maxfct``); more make a new analysis.
@@ -237,7 +233,7 @@ class PardisoAnalysis:
             pass
 
 
-class PardisoFactor:
+class PardisoFactor(RefinedSolves):
     """MKL PARDISO factorisation of a real (mtype 11) or complex (mtype 13) unsymmetric matrix.
 
     :meth:`PardisoFactor.of` analyses and factorises one matrix; :meth:`PardisoAnalysis.factorize`
@@ -274,38 +270,12 @@ class PardisoFactor:
         dtype = np.complex128 if np.iscomplexobj(a.data) else np.float64
         return PardisoAnalysis(a, dtype, max_factors=1).factorize(a)
 
-    def _call(self, phase: int, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
-        return self._analysis.call(phase, self._mnum, self._data, rhs, transpose)
+    def _substitute(self, b: np.ndarray, transpose: bool) -> np.ndarray:
+        return self._analysis.call(33, self._mnum, self._data, b, transpose)
 
-    def solve(self, rhs: np.ndarray, refine_tol: float | None = None, transpose: bool = False) -> np.ndarray:
-        """Solve (with the transpose if ``transpose``) and refine each column to relative residual
-        ``refine_tol`` (default :data:`REFINE_TOL`)."""
-        rhs = np.asarray(rhs)
-        if np.iscomplexobj(rhs) and self.dtype.kind != "c":
-            xr = self.solve(rhs.real, refine_tol, transpose)
-            unrefined, worst = self.last_unrefined, self.last_residual
-            xi = self.solve(rhs.imag, refine_tol, transpose)
-            self.last_unrefined, self.last_residual = self.last_unrefined + unrefined, max(worst, self.last_residual)
-            return xr + 1j * xi
+    def _check_live(self) -> None:
         if self._released:
             raise SolverError("this PARDISO factorisation has been released")
-        tol = REFINE_TOL if refine_tol is None else refine_tol
-        vec = rhs.ndim == 1
-        b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
-        x = self._call(33, b, transpose)
-        bnorm = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
-        matrix = self._matrix.T if transpose else self._matrix
-        for step in range(REFINE_MAXITER + 1):
-            r = b - matrix @ x
-            rel = np.linalg.norm(r, axis=0) / bnorm
-            bad = rel > tol
-            if not bad.any() or step == REFINE_MAXITER:
-                break
-            x[:, bad] += self._call(33, r[:, bad], transpose)
-            self.refinements += 1
-        self.last_unrefined = int(bad.sum())
-        self.last_residual = float(rel.max())
-        return np.ascontiguousarray(x[:, 0] if vec else x)
 
     def release(self) -> None:
         """Free the factors now (also done when the object is garbage-collected)."""

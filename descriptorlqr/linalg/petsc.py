@@ -16,7 +16,7 @@ form is the transpose of ``A``'s.
 
 petsc4py is not a dependency of the package: ``make mpi-env`` builds an environment with Debian's
 PETSc 3.18 (MUMPS 5.5, Open MPI 4.1), and :func:`petsc_available` says whether it can be used.
-Solves are refined here as PARDISO's are (:data:`~descriptorlqr.linalg.pardiso.REFINE_TOL`).
+Solves are refined as PARDISO's are (:class:`~descriptorlqr.linalg.refine.RefinedSolves`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
-from .pardiso import REFINE_MAXITER, REFINE_TOL
+from .refine import RefinedSolves
 
 __all__ = ["PetscFactor", "petsc_available", "petsc_ranks"]
 
@@ -88,7 +88,7 @@ def _real_form(matrix: sp.csr_matrix) -> sp.csr_matrix:
     return sp.bmat([[re, -im], [im, re]], format="csr")
 
 
-class PetscFactor:
+class PetscFactor(RefinedSolves):
     """MUMPS LU factorisation of a square sparse matrix through PETSc, distributed over the ranks.
 
     Parameters
@@ -192,35 +192,9 @@ class PetscFactor:
         x = stacked[:n] + 1j * stacked[n:]
         return x.conj() if transpose else x
 
-    def solve(self, rhs: np.ndarray, refine_tol: float | None = None, transpose: bool = False) -> np.ndarray:
-        """Solve (with the transpose if ``transpose``) and refine each column to relative residual
-        ``refine_tol`` (default :data:`~descriptorlqr.linalg.pardiso.REFINE_TOL`)."""
+    def _check_live(self) -> None:
         if self._ksp is None:
             raise SolverError("this PETSc factorisation has been released")
-        rhs = np.asarray(rhs)
-        if np.iscomplexobj(rhs) and self.dtype.kind != "c":
-            xr = self.solve(rhs.real, refine_tol, transpose)
-            unrefined, worst = self.last_unrefined, self.last_residual
-            xi = self.solve(rhs.imag, refine_tol, transpose)
-            self.last_unrefined, self.last_residual = self.last_unrefined + unrefined, max(worst, self.last_residual)
-            return xr + 1j * xi
-        tol = REFINE_TOL if refine_tol is None else refine_tol
-        vec = rhs.ndim == 1
-        b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
-        x = self._substitute(b, transpose)
-        bnorm = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
-        matrix = self._matrix.T if transpose else self._matrix
-        for step in range(REFINE_MAXITER + 1):
-            r = b - matrix @ x
-            rel = np.linalg.norm(r, axis=0) / bnorm
-            bad = rel > tol
-            if not bad.any() or step == REFINE_MAXITER:
-                break
-            x[:, bad] += self._substitute(r[:, bad], transpose)
-            self.refinements += 1
-        self.last_unrefined = int(bad.sum())
-        self.last_residual = float(rel.max())
-        return np.ascontiguousarray(x[:, 0] if vec else x)
 
     def release(self) -> None:
         """Free the factors now (collective under MPI: every rank releases the same factorisations)."""
