@@ -127,7 +127,7 @@ def test_backends_agree(model_factory, q, transpose, rng):
 
 @pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
 def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng, monkeypatch, caplog):
-    from descriptorlqr.linalg import pardiso as backends
+    from descriptorlqr.linalg import refine as backends  # where the refinement constants live
 
     sys = model_factory(500.0).sys
     sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="pardiso")
