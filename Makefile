@@ -13,7 +13,10 @@ NOTEBOOKS_STAMP := $(VENV)/.installed-notebooks
 MPI_VENV ?= .venv-mpi
 MPI_STAMP := $(MPI_VENV)/.installed
 DEBIAN_PETSC := /usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real
-DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py openmpi-bin python3-venv
+# libopenblas0-pthread: without it Debian's MUMPS runs on the reference BLAS (level 4, complex shift:
+# factorisation 11.1 s instead of 4.0 s, a 9-column solve 705 ms instead of 190 ms)
+DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py openmpi-bin python3-venv libopenblas0-pthread
+DEBIAN_OPENBLAS := /usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.so.3
 # one BLAS thread per rank: two ranks with two OpenBLAS threads each made a level-0 LQR 15x slower
 MPIRUN := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 OMPI_ALLOW_RUN_AS_ROOT=1 \
   OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 mpirun
@@ -62,7 +65,7 @@ notebooks: $(NOTEBOOKS_STAMP)
 	$(VENV)/bin/jupyter lab notebooks/
 
 $(MPI_STAMP): pyproject.toml requirements/mpi.txt requirements/mpi-constraints.txt
-	test -d $(DEBIAN_PETSC)/lib/python3/dist-packages/petsc4py && command -v mpirun >/dev/null || \
+	test -d $(DEBIAN_PETSC)/lib/python3/dist-packages/petsc4py && test -e $(DEBIAN_OPENBLAS) && command -v mpirun >/dev/null || \
 	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(DEBIAN_PACKAGES); }
 	/usr/bin/python3 -m venv --system-site-packages $(MPI_VENV)
 	echo $(DEBIAN_PETSC)/lib/python3/dist-packages > $$($(MPI_VENV)/bin/python -c 'import site; print(site.getsitepackages()[0])')/debian-petsc.pth

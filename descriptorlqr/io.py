@@ -265,7 +265,7 @@ def load_feedback(path: str | os.PathLike) -> np.ndarray:
 
 
 def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
-    """Store the matrices ``M, A, G, B, C, D`` (and extra arrays) in one compressed ``.npz``; returns the path written.
+    """Store ``M, A, G, B, C, D`` and the search shifts (and extra arrays) in one ``.npz``; returns the path written.
 
     ``numpy.savez_compressed`` appends ``.npz`` to a name without it; the returned path has it.
 
@@ -304,7 +304,7 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
         m = sp.csr_matrix(getattr(sys, name))
         data.update({f"{name}_data": m.data, f"{name}_indices": m.indices, f"{name}_indptr": m.indptr,
                      f"{name}_shape": np.array(m.shape)})
-    data.update(B=sys.B, C=sys.C, D=sys.D, **extra)
+    data.update(B=sys.B, C=sys.C, D=sys.D, search_shifts=np.asarray(sys.search_shifts, dtype=complex), **extra)
     np.savez_compressed(path, **data)
     return path
 
@@ -322,7 +322,8 @@ def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
     Returns
     -------
     DescriptorSystem
-        The system with its ``D`` (zero for files written before systems carried one).
+        The system with its ``D`` (zero for files written before systems carried one) and its
+        ``search_shifts`` (unless given here).
 
     Raises
     ------
@@ -354,6 +355,8 @@ def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
                 raise ControlArgument(f"{path} lacks the arrays {missing}: not a file written by save_npz")
             arrays = {k: f[k] for k in keys}
             D = f["D"] if "D" in f else None  # files written before systems carried D have none
+            if "search_shifts" in f:  # where a flow model's instabilities are: its K0 search needs them
+                kwargs.setdefault("search_shifts", tuple(f["search_shifts"]))
     except ControlArgument:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:

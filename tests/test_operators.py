@@ -52,6 +52,14 @@ def test_shifted_solves_with_and_without_a_feedback_match_dense_algebra(systems,
         assert np.linalg.norm(sys.G.T @ x) <= 1e-12 * np.linalg.norm(x)
 
 
+@pytest.mark.parametrize("backend", ["superlu", "pardiso"])
+def test_a_solve_without_columns_is_empty(systems, backend):
+    """A factor of rank 0 (a Newton run that accepted no step) is certified with solves of no columns."""
+    op = systems["index2"].with_backend(backend).operator
+    assert op.solve(0.5 + 1j, np.zeros((op.n, 0))).shape == (op.n, 0)
+    assert op.solve_mass(np.zeros((op.n, 0))).shape == (op.n, 0)
+
+
 @pytest.mark.parametrize("kind", ["ode", "index2"])
 def test_projections_and_mass_solves(systems, kind):
     sys = systems[kind]

@@ -113,6 +113,9 @@ def test_matrix_market_round_trip_is_exact(model_factory, tmp_path):
     save_npz(sys, tmp_path / "vk.npz")
     back = load_npz(tmp_path / "vk.npz")
     assert abs(back.A - sys.A).max() == 0.0 and np.array_equal(back.B, sys.B)
+    # without its search shifts the level-1 model's K0 search missed the shedding pair at Re 500
+    assert back.search_shifts == sys.search_shifts and len(sys.search_shifts) > 0
+    assert load_npz(tmp_path / "vk.npz", search_shifts=()).search_shifts == ()
 
 
 def test_missing_matrix_market_file(tmp_path):

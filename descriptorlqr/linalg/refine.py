@@ -46,6 +46,9 @@ class RefinedSolves:
         tol = REFINE_TOL if refine_tol is None else refine_tol
         vec = rhs.ndim == 1
         b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
+        if b.shape[1] == 0:  # no columns: nothing to substitute (PARDISO rejects nrhs = 0 as inconsistent)
+            self.last_unrefined, self.last_residual = 0, 0.0
+            return np.zeros_like(b)
         x = self._substitute(b, transpose)
         bnorm = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
         matrix = self._matrix.T if transpose else self._matrix

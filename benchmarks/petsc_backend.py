@@ -1,0 +1,326 @@
+"""The PETSc/MUMPS backend against PARDISO: the same K (issue 18, item 3) and how it scales (item 4).
+
+Run in the MPI environment (``make mpi-env``); the script starts its own ``mpirun``::
+
+    .venv-mpi/bin/python benchmarks/petsc_backend.py agree --levels 1 4 --re 500
+    .venv-mpi/bin/python benchmarks/petsc_backend.py scale --levels 4 5 6 --re 500
+
+Each model is built once (one process, timed) and stored as ``out/benchmarks/petsc/model_L<l>_re<Re>.npz``;
+every run loads it, so the ranks of ``mpirun`` do not each repeat the steady Newton solve.
+
+``agree``
+    For each level and method, the LQR (λ 1, residual 1e-10) with PARDISO in one process, then
+    with ``backend='petsc'`` on 1 and 2 ranks: ``‖K − K_pardiso‖_F / ‖K_pardiso‖_F``, the six
+    eigenvalues of the open-loop pencil nearest 0, the time, the per-phase times and the peak
+    RSS of every rank.
+``scale``
+    The kernel the solvers repeat, per level: the factorisation at ``q = 0`` (what
+    ``factor_cost`` sizes the cache by), the factorisation and first solve at a complex shift,
+    and the mean of five further 9-column solves there; the factor memory (PARDISO's
+    ``memory``, MUMPS's ``INFOG(29)`` entries) and the peak RSS of every rank.  An LQR run costs
+    ``steps × solve + factorisations × factorisation`` plus its dense work; with the step and
+    factorisation counts of the PARDISO runs this projects the LQR on each backend.
+
+Results: ``out/benchmarks/petsc_<mode>.json`` and a Markdown table beside it, with the machine
+speed of ``benchmarks/lqr_levels.py`` measured before the runs.  One BLAS thread per rank under
+``mpirun`` (as ``make test-mpi``); PARDISO and the 1-rank PETSc runs get the machine's threads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+OUT = Path("out/benchmarks/petsc")
+#: The environment of a rank under ``mpirun`` (the Makefile's MPIRUN says why one BLAS thread).
+MPI_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+           "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
+           "OMPI_MCA_rmaps_base_oversubscribe": "1"}
+#: The complex shift of the kernel: a Penzl shift of the level-4 runs, where PARDISO once needed refinement.
+KERNEL_SHIFT = -1.68 + 3.67j
+KERNEL_COLUMNS = 9
+KERNEL_REPEATS = 5
+
+
+def _model_path(level: int, Re: float) -> Path:
+    return OUT / f"model_L{level}_re{Re:g}.npz"
+
+
+def _peak_rss_per_rank() -> list[int]:
+    """Peak resident set size of every rank, in bytes (``ru_maxrss``), gathered to all."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    from descriptorlqr.linalg.petsc import petsc_ranks
+
+    if petsc_ranks() == 1:
+        return [own]
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD.allgather(own)
+
+
+def _rank() -> int:
+    if "OMPI_COMM_WORLD_RANK" in os.environ:
+        return int(os.environ["OMPI_COMM_WORLD_RANK"])
+    return 0
+
+
+def _blas_library() -> str:
+    """The BLAS shared library that MUMPS (through PETSc) resolved, from this process's maps."""
+    with open("/proc/self/maps") as fh:
+        names = {line.split()[-1] for line in fh if "libblas" in line or "openblas" in line.lower()}
+    return ", ".join(sorted(n for n in names if "site-packages" not in n)) or "none loaded"
+
+
+def build_model(level: int, Re: float) -> dict:
+    """Build the von Kármán model of ``level`` at ``Re`` and store its matrices (child process)."""
+    from descriptorlqr import von_karman
+    from descriptorlqr.io import save_npz
+
+    t0 = time.perf_counter()
+    model = von_karman(level=level, Re=Re)
+    seconds = time.perf_counter() - t0
+    save_npz(model.sys, _model_path(level, Re))
+    return {"level": level, "Re": Re, "n_v": model.sys.n_v, "n_p": model.sys.n_p, "model_seconds": seconds,
+            "peak_rss": _peak_rss_per_rank()[0]}
+
+
+def _load(level: int, Re: float, backend: str):
+    from descriptorlqr.io import load_npz
+
+    return load_npz(_model_path(level, Re), backend=backend)
+
+
+def run_lqr(level: int, Re: float, method: str, backend: str) -> dict:
+    """One LQR run and the open-loop eigenvalues near 0; stores K and the eigenvalues (rank 0)."""
+    from lqr_levels import METHODS
+
+    system = _load(level, Re, backend)
+    name, options = METHODS[method]
+    t0 = time.perf_counter()
+    res = system.lqr(lam=1.0, tol=1e-10, method=name, progress=False, **options)
+    seconds = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    eigs = system.eigs(k=6, sigma=0.0)
+    eig_seconds = time.perf_counter() - t0
+    h = res.history
+    tag = f"L{level}_re{Re:g}_{method}_{backend}{_ranks_tag()}"
+    if _rank() == 0:
+        np.save(OUT / f"K_{tag}.npy", res.K)
+        np.save(OUT / f"eigs_{tag}.npy", eigs)
+    return {"lqr_seconds": seconds, "eigs_seconds": eig_seconds, "phases": h.timings,
+            "steps": [s.get("adi_steps") for s in h.steps],  # one entry (RADI) or one per Newton step
+            "certified_residual": h.certified_residual, "converged": h.converged,
+            "closed_loop_max_real": float(res.E.real.max()), "solver": h.solver, "tag": tag,
+            "peak_rss": _peak_rss_per_rank()}
+
+
+def _ranks_tag() -> str:
+    from descriptorlqr.linalg.petsc import petsc_ranks
+
+    return f"_{petsc_ranks()}ranks" if "OMPI_COMM_WORLD_SIZE" in os.environ else ""
+
+
+def run_kernel(level: int, Re: float, backend: str) -> dict:
+    """Factorisations at 0 and at :data:`KERNEL_SHIFT`, then repeated 9-column solves there."""
+    system = _load(level, Re, backend)
+    op = system.operator
+    rhs = np.random.default_rng(0).standard_normal((op.n, KERNEL_COLUMNS))
+    t0 = time.perf_counter()
+    cost = op.factor_cost()
+    real_factor = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    op.solve(KERNEL_SHIFT, rhs)
+    complex_factor = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(KERNEL_REPEATS):
+        op.solve(KERNEL_SHIFT, rhs)
+    solve = (time.perf_counter() - t0) / KERNEL_REPEATS
+    return {"real_factor_seconds": real_factor, "complex_factor_and_solve_seconds": complex_factor,
+            "solve_seconds": solve, "real_factor_bytes": cost.factor_bytes, "shared_bytes": cost.shared_bytes,
+            "stats": op.stats.as_dict(), "blas": _blas_library(), "peak_rss": _peak_rss_per_rank()}
+
+
+def _child(args) -> int:
+    """The ``--child`` entry: one job, its row as JSON to ``args.row`` (rank 0)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    if args.job == "build":
+        row = build_model(args.level, args.re)
+    elif args.job == "lqr":
+        row = run_lqr(args.level, args.re, args.method, args.backend)
+    else:
+        row = run_kernel(args.level, args.re, args.backend)
+    if _rank() == 0:
+        Path(args.row).write_text(json.dumps(row, default=float))
+    return 0
+
+
+def _launch(job: str, level: int, Re: float, backend: str, ranks: int, method: str = "") -> dict:
+    """Run one job in a fresh process (under ``mpirun -n ranks`` for PETSc) and return its row."""
+    row_file = OUT / f"row_{job}_{os.getpid()}.json"
+    cmd = [sys.executable, __file__, "--child", "--job", job, "--level", str(level), "--re", str(Re),
+           "--backend", backend, "--method", method or "radi", "--row", str(row_file)]
+    env = dict(os.environ)
+    if backend == "petsc":
+        cmd = ["mpirun", "-n", str(ranks), *cmd]
+        if ranks > 1:
+            env.update(MPI_ENV)
+        else:
+            env.update({k: v for k, v in MPI_ENV.items() if k.startswith("OMPI")})
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0 or not row_file.exists():
+        tail = (proc.stdout + proc.stderr).strip().splitlines()[-15:]
+        return {"error": f"exit {proc.returncode}", "output": tail, "wall_seconds": wall}
+    row = json.loads(row_file.read_text())
+    row_file.unlink()
+    row["wall_seconds"] = wall
+    return row
+
+
+def _ensure_model(level: int, Re: float, models: dict) -> None:
+    key = f"{level}/{Re:g}"
+    if key in models and _model_path(level, Re).exists():
+        return
+    print(f"building level {level}, Re {Re:g} ...", flush=True)
+    models[key] = _launch("build", level, Re, "pardiso", 1)
+    print(f"  n_v {models[key].get('n_v')}, {models[key].get('model_seconds', float('nan')):.0f} s", flush=True)
+
+
+def _relative_k_difference(tag: str, reference: str) -> float:
+    K, K_ref = np.load(OUT / f"K_{tag}.npy"), np.load(OUT / f"K_{reference}.npy")
+    return float(np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref))
+
+
+def _eigenvalue_difference(tag: str, reference: str) -> float:
+    """Largest relative distance of an eigenvalue of ``tag`` to the reference set (closed under conjugation)."""
+    z, ref = np.load(OUT / f"eigs_{tag}.npy"), np.load(OUT / f"eigs_{reference}.npy")
+    ref = np.concatenate([ref, ref.conj()])
+    return float(max(np.abs(ref - w).min() / max(1.0, abs(w)) for w in z))
+
+
+def _gib(b) -> str:
+    return f"{b / 2**30:.2f}"
+
+
+def agree(args, record: dict) -> None:
+    rows = record.setdefault("rows", [])
+    for level in args.levels:
+        _ensure_model(level, args.re, record.setdefault("models", {}))
+        for method in args.methods:
+            reference = None
+            for backend, ranks in [("pardiso", 1)] + [("petsc", r) for r in args.ranks]:
+                print(f"level {level} {method} {backend} ranks {ranks} ...", flush=True)
+                row = {"level": level, "Re": args.re, "method": method, "backend": backend, "ranks": ranks,
+                       **_launch("lqr", level, args.re, backend, ranks, method)}
+                if "error" not in row:
+                    if reference is None:
+                        reference = row["tag"]
+                    row["K_difference"] = _relative_k_difference(row["tag"], reference)
+                    row["eig_difference"] = _eigenvalue_difference(row["tag"], reference)
+                    print(f"  {row['lqr_seconds']:.1f} s, residual {row['certified_residual']:.1e}, "
+                          f"dK {row['K_difference']:.1e}, deig {row['eig_difference']:.1e}, "
+                          f"peak {[_gib(b) for b in row['peak_rss']]} GiB", flush=True)
+                else:
+                    print(f"  failed: {row['error']}: {row['output'][-3:]}", flush=True)
+                rows.append(row)
+                _write(args, record)
+
+
+def scale(args, record: dict) -> None:
+    rows = record.setdefault("rows", [])
+    for level in args.levels:
+        _ensure_model(level, args.re, record.setdefault("models", {}))
+        for backend, ranks in [("pardiso", 1)] + [("petsc", r) for r in args.ranks]:
+            print(f"level {level} kernel {backend} ranks {ranks} ...", flush=True)
+            row = {"level": level, "Re": args.re, "backend": backend, "ranks": ranks,
+                   **_launch("kernel", level, args.re, backend, ranks)}
+            if "error" not in row:
+                print(f"  factor(0) {row['real_factor_seconds']:.2f} s {_gib(row['real_factor_bytes'])} GiB, "
+                      f"factor(q)+solve {row['complex_factor_and_solve_seconds']:.2f} s, solve "
+                      f"{row['solve_seconds'] * 1e3:.0f} ms, peak {[_gib(b) for b in row['peak_rss']]} GiB, "
+                      f"BLAS {row['blas']}", flush=True)
+            else:
+                print(f"  failed: {row['error']}: {row['output'][-3:]}", flush=True)
+            rows.append(row)
+            _write(args, record)
+
+
+def _markdown(mode: str, record: dict) -> str:
+    models = record.get("models", {})
+    lines = [f"machine: {record['machine']}", ""]
+    if mode == "agree":
+        lines += ["| level | n_v | Re | method | backend | ranks | LQR [s] | steps | residual | "
+                  "‖K − K_pardiso‖/‖K_pardiso‖ | eigenvalues | peak RSS per rank [GiB] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in record["rows"]:
+            n_v = models.get(f"{r['level']}/{r['Re']:g}", {}).get("n_v", "")
+            if "error" in r:
+                lines.append(f"| {r['level']} | {n_v} | {r['Re']:g} | {r['method']} | {r['backend']} | {r['ranks']} "
+                             f"| failed: {r['error']} | | | | | |")
+                continue
+            steps = sum(s or 0 for s in r["steps"])
+            lines.append(f"| {r['level']} | {n_v} | {r['Re']:g} | {r['method']} | {r['backend']} | {r['ranks']} | "
+                         f"{r['lqr_seconds']:.1f} | {steps} | {r['certified_residual']:.1e} | "
+                         f"{r['K_difference']:.1e} | {r['eig_difference']:.1e} | "
+                         f"{', '.join(_gib(b) for b in r['peak_rss'])} |")
+    else:
+        lines += ["| level | n_v | backend | ranks | factor q=0 [s] | factor memory [GiB] | factor q∈ℂ + solve [s] | "
+                  "9-column solve [ms] | peak RSS per rank [GiB] |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in record["rows"]:
+            n_v = models.get(f"{r['level']}/{r['Re']:g}", {}).get("n_v", "")
+            if "error" in r:
+                lines.append(f"| {r['level']} | {n_v} | {r['backend']} | {r['ranks']} | failed: {r['error']} | | | | |")
+                continue
+            lines.append(f"| {r['level']} | {n_v} | {r['backend']} | {r['ranks']} | {r['real_factor_seconds']:.2f} | "
+                         f"{_gib(r['real_factor_bytes'])} | {r['complex_factor_and_solve_seconds']:.2f} | "
+                         f"{r['solve_seconds'] * 1e3:.0f} | {', '.join(_gib(b) for b in r['peak_rss'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def _write(args, record: dict) -> None:
+    stem = Path("out/benchmarks") / f"petsc_{args.mode}"
+    stem.with_suffix(".json").write_text(json.dumps(record, indent=2, default=float))
+    stem.with_suffix(".md").write_text(_markdown(args.mode, record))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("mode", nargs="?", choices=["agree", "scale"])
+    ap.add_argument("--levels", type=int, nargs="+", default=[1, 4])
+    ap.add_argument("--re", type=float, default=500.0)
+    ap.add_argument("--methods", nargs="+", default=["radi", "inexact-newton"])
+    ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--job", choices=["build", "lqr", "kernel"], help=argparse.SUPPRESS)
+    ap.add_argument("--level", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--backend", default="pardiso", help=argparse.SUPPRESS)
+    ap.add_argument("--method", default="radi", help=argparse.SUPPRESS)
+    ap.add_argument("--row", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        return _child(args)
+    if args.mode is None:
+        ap.error("say agree or scale")
+    sys.path.insert(0, str(Path(__file__).parent))
+    from lqr_levels import machine_speed, provenance
+
+    OUT.mkdir(parents=True, exist_ok=True)
+    record = {"mode": args.mode, "argv": sys.argv[1:], "machine": machine_speed(), **provenance()}
+    (agree if args.mode == "agree" else scale)(args, record)
+    record["machine_after"] = machine_speed()
+    _write(args, record)
+    print(_markdown(args.mode, record))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
