@@ -21,6 +21,13 @@ every run loads it, so the ranks of ``mpirun`` do not each repeat the steady New
     ``steps × solve + factorisations × factorisation`` plus its dense work; with the step and
     factorisation counts of the PARDISO runs this projects the LQR on each backend.
 
+``scale3d``
+    The same factorisation and solves for a 3D Taylor–Hood saddle-point matrix (Oseen-like:
+    ``[[A + M, G], [Gᵀ, 0]]`` with the viscous ``A`` of Re 100 on the unit cube, no-slip walls,
+    one pressure fixed) on ``N³`` cubes split into tetrahedra, ``--cubes N ...``: the measured
+    growth of factor memory and time in 3D for the projection to 10⁶ unknowns (real shift only;
+    the 2D runs give the cost of a complex one).
+
 Results: ``out/benchmarks/petsc_<mode>.json`` and a Markdown table beside it, with the machine
 speed of ``benchmarks/lqr_levels.py`` measured before the runs.  One BLAS thread per rank under
 ``mpirun`` (as ``make test-mpi``); PARDISO and the 1-rank PETSc runs get the machine's threads.
@@ -148,6 +155,53 @@ def run_kernel(level: int, Re: float, backend: str) -> dict:
             "stats": op.stats.as_dict(), "blas": _blas_library(), "peak_rss": _peak_rss_per_rank()}
 
 
+def saddle_matrix_3d(cubes: int, Re: float = 100.0):
+    """The 3D Taylor–Hood matrix ``[[A + M, G], [Gᵀ, 0]]`` on ``cubes³`` cubes (free velocities, one pressure fixed)."""
+    import scipy.sparse as sp
+    from skfem import Basis, BilinearForm, ElementTetP1, ElementTetP2, ElementVector, MeshTet, asm
+    from skfem.helpers import ddot, div, dot, grad
+
+    line = np.linspace(0.0, 1.0, cubes + 1)
+    mesh = MeshTet.init_tensor(line, line, line)
+    velocity = Basis(mesh, ElementVector(ElementTetP2()))
+    pressure = velocity.with_element(ElementTetP1())
+
+    @BilinearForm
+    def shifted_viscous(u, v, w):
+        return ddot(grad(u), grad(v)) / Re + dot(u, v)
+
+    @BilinearForm
+    def divergence(u, q, w):
+        return div(u) * q
+
+    free = velocity.complement_dofs(velocity.get_dofs())
+    A = asm(shifted_viscous, velocity)[free][:, free]
+    G = -asm(divergence, velocity, pressure)[1:, free].T  # pressure dof 0 fixed
+    return sp.bmat([[A, G], [G.T, None]], format="csr"), free.size
+
+
+def run_kernel_3d(cubes: int, backend: str) -> dict:
+    """Factorise the 3D saddle-point matrix of ``cubes³`` cubes and time 9-column solves."""
+    from descriptorlqr.linalg.backends import factorize
+
+    t0 = time.perf_counter()
+    S, n_v = saddle_matrix_3d(cubes)
+    assembly = time.perf_counter() - t0
+    rhs = np.random.default_rng(0).standard_normal((S.shape[0], KERNEL_COLUMNS))
+    t0 = time.perf_counter()
+    fac = factorize(S, backend)
+    factor = time.perf_counter() - t0
+    fac.solve(rhs)
+    t0 = time.perf_counter()
+    for _ in range(KERNEL_REPEATS):
+        x = fac.solve(rhs)
+    solve = (time.perf_counter() - t0) / KERNEL_REPEATS
+    residual = float(np.linalg.norm(S @ x - rhs) / np.linalg.norm(rhs))
+    return {"n_v": n_v, "n": S.shape[0], "nnz": S.nnz, "assembly_seconds": assembly, "real_factor_seconds": factor,
+            "solve_seconds": solve, "real_factor_bytes": fac.nbytes, "residual": residual, "blas": _blas_library(),
+            "peak_rss": _peak_rss_per_rank()}
+
+
 def _child(args) -> int:
     """The ``--child`` entry: one job, its row as JSON to ``args.row`` (rank 0)."""
     sys.path.insert(0, str(Path(__file__).parent))
@@ -155,6 +209,8 @@ def _child(args) -> int:
         row = build_model(args.level, args.re)
     elif args.job == "lqr":
         row = run_lqr(args.level, args.re, args.method, args.backend)
+    elif args.job == "kernel3d":
+        row = run_kernel_3d(args.level, args.backend)  # --level carries the cubes per side
     else:
         row = run_kernel(args.level, args.re, args.backend)
     if _rank() == 0:
@@ -187,8 +243,12 @@ def _launch(job: str, level: int, Re: float, backend: str, ranks: int, method: s
 
 
 def _ensure_model(level: int, Re: float, models: dict) -> None:
+    """Build the model unless its file exists (then its size is read from the file)."""
     key = f"{level}/{Re:g}"
-    if key in models and _model_path(level, Re).exists():
+    path = _model_path(level, Re)
+    if path.exists():
+        with np.load(path) as f:
+            models.setdefault(key, {"level": level, "Re": Re, "n_v": int(f["M_shape"][0]), "file": str(path)})
         return
     print(f"building level {level}, Re {Re:g} ...", flush=True)
     models[key] = _launch("build", level, Re, "pardiso", 1)
@@ -216,8 +276,8 @@ def agree(args, record: dict) -> None:
     for level in args.levels:
         _ensure_model(level, args.re, record.setdefault("models", {}))
         for method in args.methods:
-            reference = None
-            for backend, ranks in [("pardiso", 1)] + [("petsc", r) for r in args.ranks]:
+            reference = None if "pardiso" in args.backends else f"L{level}_re{args.re:g}_{method}_pardiso"
+            for backend, ranks in [("pardiso", 1)] * ("pardiso" in args.backends) + [("petsc", r) for r in args.ranks]:
                 print(f"level {level} {method} {backend} ranks {ranks} ...", flush=True)
                 row = {"level": level, "Re": args.re, "method": method, "backend": backend, "ranks": ranks,
                        **_launch("lqr", level, args.re, backend, ranks, method)}
@@ -254,6 +314,23 @@ def scale(args, record: dict) -> None:
             _write(args, record)
 
 
+def scale3d(args, record: dict) -> None:
+    rows = record.setdefault("rows", [])
+    for cubes in args.cubes:
+        for backend, ranks in [("pardiso", 1)] + [("petsc", r) for r in args.ranks]:
+            print(f"3D, {cubes}^3 cubes, {backend} ranks {ranks} ...", flush=True)
+            row = {"cubes": cubes, "backend": backend, "ranks": ranks,
+                   **_launch("kernel3d", cubes, 100.0, backend, ranks)}
+            if "error" not in row:
+                print(f"  n {row['n']} (n_v {row['n_v']}), factor {row['real_factor_seconds']:.2f} s "
+                      f"{_gib(row['real_factor_bytes'])} GiB, solve {row['solve_seconds'] * 1e3:.0f} ms, "
+                      f"residual {row['residual']:.1e}, peak {[_gib(b) for b in row['peak_rss']]} GiB", flush=True)
+            else:
+                print(f"  failed: {row['error']}: {row['output'][-3:]}", flush=True)
+            rows.append(row)
+            _write(args, record)
+
+
 def _markdown(mode: str, record: dict) -> str:
     models = record.get("models", {})
     lines = [f"machine: {record['machine']}", ""]
@@ -272,6 +349,16 @@ def _markdown(mode: str, record: dict) -> str:
                          f"{r['lqr_seconds']:.1f} | {steps} | {r['certified_residual']:.1e} | "
                          f"{r['K_difference']:.1e} | {r['eig_difference']:.1e} | "
                          f"{', '.join(_gib(b) for b in r['peak_rss'])} |")
+    elif mode == "scale3d":
+        lines += ["| cubes | n_v | n | backend | ranks | factor [s] | factor memory [GiB] | 9-column solve [ms] | "
+                  "peak RSS per rank [GiB] |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in record["rows"]:
+            if "error" in r:
+                lines.append(f"| {r['cubes']} | | | {r['backend']} | {r['ranks']} | failed: {r['error']} | | | |")
+                continue
+            lines.append(f"| {r['cubes']} | {r['n_v']} | {r['n']} | {r['backend']} | {r['ranks']} | "
+                         f"{r['real_factor_seconds']:.2f} | {_gib(r['real_factor_bytes'])} | "
+                         f"{r['solve_seconds'] * 1e3:.0f} | {', '.join(_gib(b) for b in r['peak_rss'])} |")
     else:
         lines += ["| level | n_v | backend | ranks | factor q=0 [s] | factor memory [GiB] | factor q∈ℂ + solve [s] | "
                   "9-column solve [ms] | peak RSS per rank [GiB] |", "|---|---|---|---|---|---|---|---|---|"]
@@ -294,13 +381,16 @@ def _write(args, record: dict) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("mode", nargs="?", choices=["agree", "scale"])
+    ap.add_argument("mode", nargs="?", choices=["agree", "scale", "scale3d"])
     ap.add_argument("--levels", type=int, nargs="+", default=[1, 4])
     ap.add_argument("--re", type=float, default=500.0)
     ap.add_argument("--methods", nargs="+", default=["radi", "inexact-newton"])
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--backends", nargs="+", default=["pardiso", "petsc"], choices=["pardiso", "petsc"],
+                    help="agree: without pardiso, compare with the K of an earlier PARDISO run")
+    ap.add_argument("--cubes", type=int, nargs="+", default=[6, 9, 12, 15], help="scale3d: cubes per side")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--job", choices=["build", "lqr", "kernel"], help=argparse.SUPPRESS)
+    ap.add_argument("--job", choices=["build", "lqr", "kernel", "kernel3d"], help=argparse.SUPPRESS)
     ap.add_argument("--level", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--backend", default="pardiso", help=argparse.SUPPRESS)
     ap.add_argument("--method", default="radi", help=argparse.SUPPRESS)
@@ -315,7 +405,7 @@ def main() -> int:
 
     OUT.mkdir(parents=True, exist_ok=True)
     record = {"mode": args.mode, "argv": sys.argv[1:], "machine": machine_speed(), **provenance()}
-    (agree if args.mode == "agree" else scale)(args, record)
+    {"agree": agree, "scale": scale, "scale3d": scale3d}[args.mode](args, record)
     record["machine_after"] = machine_speed()
     _write(args, record)
     print(_markdown(args.mode, record))

@@ -146,10 +146,11 @@ class PetscFactor(RefinedSolves):
             self.release()
             raise SolverError(f"MUMPS could not factorise the matrix (PETSc error {exc.ierr})") from None
         self._factor = factor = pc.getFactorMatrix()
-        entries = factor.getMumpsInfog(29)  # entries of the factors; negative: in millions
-        entries = -entries * 10**6 if entries < 0 else entries
-        #: Bytes of the factors on all ranks and of the values kept for the residuals.
-        self.nbytes = int(entries * 8 + a.data.nbytes)
+        #: Bytes held on all ranks: MUMPS's workspace allocated for the factorisation (``INFOG(19)``,
+        #: millions of bytes; it holds the factors until they are freed: on level 4 at a complex
+        #: shift 812 MB, where the factor entries, ``INFOG(29)``, are 431 MB) and the matrix kept
+        #: for the residuals on every rank.
+        self.nbytes = int(factor.getMumpsInfog(19) * 10**6 + petsc_ranks() * (a.data.nbytes + a.indices.nbytes))
         self.refinements = 0
         self.last_unrefined, self.last_residual = 0, 0.0
         self.shared = False  # an analysis of its own, as PARDISO's ``PardisoFactor.of``
