@@ -1,4 +1,4 @@
-"""The ``descriptorlqr`` command: ``demo``, ``lqr``, ``simulate``, ``eigs``.
+"""The ``descriptorlqr`` command: ``demo``, ``lqr``, ``simulate``, ``eigs``, ``sweep``.
 
 Every command writes into its ``--out`` folder (default ``out/<command>/``) and says what it wrote;
 ``descriptorlqr COMMAND -h`` describes each with examples.
@@ -82,6 +82,18 @@ def cmd_lqr(args) -> int:
     return 0 if hist.converged else 1
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import SweepGrid, run_sweep
+
+    defaults = MODELS[args.model]
+    grid = SweepGrid(levels=args.levels or [defaults.level], re=args.res or [defaults.Re], lams=args.lams,
+                     methods=args.methods, tol=args.tol, model=args.model, backend=args.backend)
+    result = run_sweep(grid, args.out, workers=args.workers, scheduler=args.scheduler, save_K=args.save_K)
+    print(result.table())
+    print(f"wrote {result.path}")
+    return 0 if not result.failed and all(r["converged"] for r in result.rows.values()) else 1
+
+
 def cmd_demo(args) -> int:
     from .report import run_demo
 
@@ -161,6 +173,9 @@ EXAMPLES = {
                 "descriptorlqr simulate --level 0 --re 100 --T 5                    # no feedback",
     "eigs": "descriptorlqr eigs --level 1 --re 300 --k 10            # out/eigs/spectrum.png\n"
             "descriptorlqr eigs --level 2 --re 60 --sigma 0.1+2j",
+    "sweep": "descriptorlqr sweep --levels 1 2 --re 100 300 500 --lam 1 --workers 2   # out/sweep/sweep.json\n"
+             "descriptorlqr sweep --levels 1 2 --re 100 300 500 --lam 1 --workers 2   # again: resumes, runs nothing\n"
+             "descriptorlqr sweep --levels 1 --re 100 200 --scheduler tcp://127.0.0.1:8786 --out out/sweep/s.json",
 }
 
 DESCRIPTIONS = {
@@ -172,6 +187,10 @@ DESCRIPTIONS = {
                 "the feedback u = -K (v - w) of a saved K; with K the uncontrolled run is shown beside it.",
     "eigs": "Finite eigenvalues of the linearised flow nearest a shift (shift-and-invert on the saddle-point "
             "pencil), printed and plotted with their complex conjugates.",
+    "sweep": "Independent LQR solves over levels x Re x lambda x methods, one after another or as Dask tasks "
+             "(--workers N: a local cluster, one BLAS thread per worker; --scheduler: a running cluster). Every row "
+             "(status, history, K norm, time, worker, peak memory) goes into one JSON file as it finishes; run "
+             "again on the same file to resume (finished rows are kept, failed and missing ones run).",
 }
 
 
@@ -186,10 +205,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress of every phase")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def command(name, help):
+    def subcommand(name, help):
         examples = textwrap.indent(EXAMPLES[name], "  ")
-        p = sub.add_parser(name, help=help, description=textwrap.fill(DESCRIPTIONS[name], 88),
-                           epilog=f"examples:\n{examples}", formatter_class=argparse.RawDescriptionHelpFormatter)
+        return sub.add_parser(name, help=help, description=textwrap.fill(DESCRIPTIONS[name], 88),
+                              epilog=f"examples:\n{examples}", formatter_class=argparse.RawDescriptionHelpFormatter)
+
+    def command(name, help):
+        p = subcommand(name, help)
         p.add_argument("--model", default="von-karman", choices=sorted(MODELS),
                        help="the flow: the paper's vortex street (default) or the DFG cylinder with two jets")
         defaults = ", ".join(f"{k} {v.level}" for k, v in MODELS.items())
@@ -256,6 +278,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sigma", type=complex, default=None,
                    help="shift-and-invert centre (default: the model's eig_shift, near the shedding pair)")
     p.set_defaults(func=cmd_eigs)
+
+    p = subcommand("sweep", "a grid of LQR solves, serially or on Dask workers, in one resumable JSON file")
+    p.add_argument("--model", default="von-karman", choices=sorted(MODELS), help="the flow (default von-karman)")
+    p.add_argument("--levels", type=int, nargs="+", default=None, help="refinement levels (default: the model's)")
+    p.add_argument("--re", dest="res", type=float, nargs="+", default=None,
+                   help="Reynolds numbers (default: the model's)")
+    p.add_argument("--lam", dest="lams", type=float, nargs="+", default=[1.0], help="output weights (default 1)")
+    p.add_argument("--method", dest="methods", nargs="+", default=["radi"], choices=["auto", "newton-adi", "radi",
+                   "dense"], help="algorithms (default radi)")
+    p.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual tolerance (default 1e-10)")
+    p.add_argument("--backend", default="auto", choices=["auto", "pardiso", "superlu", "petsc"],
+                   help="sparse direct solver (default auto)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="Dask worker processes of a local cluster, one BLAS thread each (default 0: one row after "
+                        "another in this process, with its BLAS threads)")
+    p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler (tcp://host:port) to run "
+                   "the rows on instead of --workers")
+    p.add_argument("--out", default="out/sweep/sweep.json", help="the sweep file, resumed when it exists "
+                   "(default out/sweep/sweep.json)")
+    p.add_argument("--save-K", dest="save_K", action="store_true", help="also save each K as .npy in OUT's folder "
+                   "(<OUT stem>_K/)")
+    p.set_defaults(func=cmd_sweep)
     return parser
 
 

@@ -82,8 +82,8 @@ class Progress:
     verbose : bool
         Print the step lines to standard output; no bar then (nothing is shown twice).
     unit : str
-        Unit of ``total`` in the bar: ``'step'`` (counted), or a unit of a fractional position
-        such as ``'digit'`` or ``'phase'`` (shown with one decimal).
+        Unit of ``total`` in the bar: ``'step'`` or ``'row'`` (counted), or a unit of a fractional
+        position such as ``'digit'`` or ``'phase'`` (shown with one decimal).
 
     Example
     -------
@@ -106,7 +106,7 @@ class Progress:
             self._redirect.enter_context(logging_redirect_tqdm(tqdm_class=bar_class))
             fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} " + unit + "s [{elapsed}<{remaining}{postfix}]"
             self.bar = bar_class(total=total, desc=desc, file=sys.stderr, leave=True, dynamic_ncols=True,
-                                 bar_format=None if unit == "step" else fmt, unit=unit)
+                                 bar_format=None if unit in ("step", "row") else fmt, unit=unit)
 
     def phase(self, name: str) -> None:
         """Label the bar with the phase that runs now (e.g. ``'K0'``, ``'certificate'``)."""

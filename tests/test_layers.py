@@ -14,7 +14,7 @@ LAYERS = [
     {"equations"},
     {"system", "compensator"},
     {"synthetic", "io", "flows"},
-    {"closed_loop", "plotting", "report", "cli"},
+    {"closed_loop", "plotting", "report", "sweep", "cli"},
 ]
 
 
