@@ -1,6 +1,15 @@
 """Time the LQR solvers over refinement levels and Reynolds numbers (the Table 2 grid).
 
-Each (level, Re, criterion, method) runs in a fresh subprocess so that peak memory is its own.
+The grid runs through the sweep (:mod:`descriptorlqr.sweep`) with ``isolate=True``: each (level,
+Re, criterion, method) row is solved in a fresh Python process, so that its peak memory is its
+own (model, solve and interpreter), one row after another by default (with every core's BLAS
+threads, as before) or on ``--workers N`` Dask workers with one BLAS thread each (rows then share
+the machine: compare their times only with rows of the same setting).  The sweep file
+``out/benchmarks/lqr_levels_sweep.json`` (the K files in ``lqr_levels_sweep_K/``) makes the
+benchmark resumable: the same command again runs only the rows missing or failed; ``--fresh``
+starts over.  The machine-speed figures (:func:`provenance`) are measured once per command,
+before its first row, and recorded with each row it ran.
+
 Two stopping criteria: ``residual`` (relative Riccati residual 1e-10, all methods) and
 ``kchange`` (the paper's: relative K change 1e-8 with ADI K change 1e-7, the Newton methods).
 Results go to ``out/benchmarks/lqr_levels.json`` and a Markdown table beside it, with the
@@ -8,6 +17,7 @@ paper's Table 2 times (Newton–ADI in MATLAB, 12 cores), the time ratios of the
 same runs, and every K's distance to the exact Newton–ADI K at residual 1e-10.
 
     python benchmarks/lqr_levels.py --levels 1 2 --re 100 300 500
+    python benchmarks/lqr_levels.py --levels 1 2 --re 100 300 500 --workers 2
 """
 
 from __future__ import annotations
@@ -16,9 +26,7 @@ import argparse
 import datetime
 import json
 import os
-import resource
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,8 +35,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from descriptorlqr.flows.paper import PAPER_TABLE2
-
-K_DIR = Path("out/benchmarks/K")
+from descriptorlqr.sweep import SweepTask, run_sweep
 
 #: Benchmark name -> (``lqr`` method, keyword arguments).
 METHODS = {
@@ -81,37 +88,37 @@ def provenance() -> dict:
             "machine": machine_speed()}
 
 
-def run_single(level: int, Re: float, method: str, lam: float, tol: float, backend: str,
-               kchange_tol: float | None = None) -> dict:
-    from descriptorlqr import von_karman
+def grid(levels, res, methods, criteria, lam: float, tol: float, backend: str, kchange_tol: float) -> dict:
+    """``{key: (task, method, criterion)}`` of the grid (RADI has no Newton steps: residual criterion only)."""
+    rows = {}
+    for level in levels:
+        for Re in res:
+            for criterion, method in [(c, m) for c in criteria for m in methods]:
+                name, extra = METHODS[method]
+                if criterion == "kchange":
+                    if name != "newton-adi":
+                        continue
+                    extra = {**extra, "kchange_tol": kchange_tol}  # the paper's: K change 1e-8, ADI K change 1e-7
+                    if extra["adi_tol"] == "exact":  # inexact Newton keeps its forcing rule for the ADI
+                        extra["adi_kchange_tol"] = 1e-7
+                task = SweepTask(level=level, Re=Re, lam=lam, method=name, tol=tol, backend=backend, options=extra)
+                rows[task.key] = (task, method, criterion)
+    return rows
 
-    t0 = time.perf_counter()
-    model = von_karman(level=level, Re=Re, backend=backend)
-    t_model = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    name, extra = METHODS[method]
-    if kchange_tol and name == "newton-adi":  # the paper's criteria: K change 1e-8, ADI K change 1e-7
-        extra = {**extra, "kchange_tol": kchange_tol}
-        if extra["adi_tol"] == "exact":  # inexact Newton keeps its forcing rule for the ADI
-            extra["adi_kchange_tol"] = 1e-7
-    res = model.sys.lqr(lam=lam, method=name, tol=tol, on_failure="warn", **extra)
-    t_lqr = time.perf_counter() - t0
-    h = res.history
-    criterion = "kchange" if kchange_tol and name == "newton-adi" else "residual"
-    kfile = K_DIR / f"l{level}_re{Re:g}_{method}_{criterion}.npy"
-    kfile.parent.mkdir(parents=True, exist_ok=True)
-    np.save(kfile, res.K)
+
+def table_row(row: dict, method: str, criterion: str, folder: Path, note: dict) -> dict:
+    """The benchmark's row (its fields as before the sweep) of a finished sweep row."""
+    task, h = SweepTask.from_params(row["params"]), row["history"]
     return {
-        "level": level, "Re": Re, "method": method, "lam": lam, "tol": tol, "kchange_tol": kchange_tol,
-        "criterion": criterion, "K_file": str(kfile),
-        "backend": model.sys.operator.backend,
-        "n_v": model.sys.n_v, "n_p": model.sys.n_p, "model_seconds": t_model, "lqr_seconds": t_lqr,
-        "phases": h.timings, "newton_steps": len(h.steps), "adi_steps": [s["adi_steps"] for s in h.steps],
-        "residuals": h.residuals, "final_residual": h.final_residual, "converged": h.converged,
-        "K0": h.K0_source, "factorizations": h.solver["factorizations"], "solver": h.solver,
-        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-        "closed_loop_max_real": float(res.E.real.max()),
-        **provenance(),
+        "level": task.level, "Re": task.Re, "method": method, "lam": task.lam, "tol": task.tol,
+        "kchange_tol": dict(task.options).get("kchange_tol"), "criterion": criterion,
+        "K_file": str(folder / row["K_file"]), "backend": row["backend"], "n_v": row["n_v"], "n_p": row["n_p"],
+        "model_seconds": row["seconds"]["model"], "lqr_seconds": row["seconds"]["lqr"], "phases": h["timings"],
+        "newton_steps": len(h["steps"]), "adi_steps": [s["adi_steps"] for s in h["steps"]],
+        "residuals": h["residuals"], "final_residual": h["final_residual"], "converged": h["converged"],
+        "K0": h["K0_source"], "factorizations": h["solver"]["factorizations"], "solver": h["solver"],
+        "peak_rss_bytes": row["peak_rss_bytes"], "closed_loop_max_real": row["closed_loop_max_real"],
+        "worker": row["worker"], "threads": row["threads"], **note,
     }
 
 
@@ -155,7 +162,7 @@ def markdown(rows: list[dict]) -> str:
             + "\n\nResidual histories (relative residual per Newton step) are in the JSON beside this file.")
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4])
     ap.add_argument("--re", type=float, nargs="+", default=[100, 200, 300, 400, 500])
@@ -168,41 +175,49 @@ def main() -> int:
     ap.add_argument("--kchange-tol", type=float, default=1e-8,
                     help="relative K change of the kchange criterion (the paper's 1e-8)")
     ap.add_argument("--tables-only", action="store_true", help="rebuild the Markdown tables from the JSON")
-    ap.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
-    args = ap.parse_args()
+    ap.add_argument("--workers", type=int, default=0,
+                    help="Dask workers, one BLAS thread each (default 0: one row after another, every core)")
+    ap.add_argument("--fresh", action="store_true", help="start over: remove the sweep file of --out first")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
     if args.tables_only:
-        rows = json.loads(Path(args.out).with_suffix(".json").read_text())
-        Path(args.out).with_suffix(".md").write_text(markdown(rows) + "\n")
+        rows = json.loads(out.with_suffix(".json").read_text())
+        out.with_suffix(".md").write_text(markdown(rows) + "\n")
         print(markdown(rows))
         return 0
-    if args.single:
-        kchange = args.kchange_tol if args.criteria == ["kchange"] else None
-        print(json.dumps(run_single(args.levels[0], args.re[0], args.methods[0], args.lam, args.tol, args.backend,
-                                    kchange)))
-        return 0
-    rows = []
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    for level in args.levels:
-        for Re in args.re:
-            for criterion, method in [(c, m) for c in args.criteria for m in args.methods]:
-                if criterion == "kchange" and METHODS[method][0] != "newton-adi":
-                    continue  # RADI has no Newton steps: residual criterion only
-                cmd = [sys.executable, __file__, "--single", "--levels", str(level), "--re", str(Re),
-                       "--methods", method, "--lam", str(args.lam), "--tol", str(args.tol), "--backend", args.backend,
-                       "--criteria", criterion, "--kchange-tol", str(args.kchange_tol)]
-                proc = subprocess.run(cmd, capture_output=True, text=True)
-                if proc.returncode != 0:
-                    print(f"level {level} Re {Re:g} {method} ({criterion}): FAILED\n{proc.stderr[-2000:]}", flush=True)
-                    continue
-                row = json.loads(proc.stdout.strip().splitlines()[-1])
-                rows.append(row)
-                print(f"level {level} Re {Re:g} {method} ({criterion}): {row['lqr_seconds']:.1f} s, residual "
-                      f"{row['final_residual']:.1e}, {row['newton_steps']} Newton / {sum(row['adi_steps'])} ADI, "
-                      f"peak {row['peak_rss_bytes'] / 2**30:.2f} GiB", flush=True)
-                out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
-                out.with_suffix(".md").write_text(markdown(rows) + "\n")
-    print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")
+    labels = grid(args.levels, args.re, args.methods, args.criteria, args.lam, args.tol, args.backend,
+                  args.kchange_tol)
+    sweep_file = out.with_name(out.name + "_sweep.json")
+    if args.fresh:
+        sweep_file.unlink(missing_ok=True)
+
+    def tables() -> None:
+        """lqr_levels.json and .md from the finished rows of the sweep file, in the grid's order."""
+        data = json.loads(sweep_file.read_text())
+        rows = [table_row(r, *labels[k][1:], sweep_file.parent, data["runs"][r["run"]]["note"])
+                for k, r in data["rows"].items() if r["status"] == "ok"]
+        out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+        out.with_suffix(".md").write_text(markdown(rows) + "\n")
+
+    def finished(row: dict) -> None:
+        _, method, criterion = labels[row["key"]]
+        where = f"level {row['params']['level']} Re {row['params']['Re']:g} {method} ({criterion})"
+        if row["status"] != "ok":
+            print(f"{where}: FAILED {row['error']}", flush=True)
+            return
+        r = table_row(row, method, criterion, sweep_file.parent, {})
+        print(f"{where}: {r['lqr_seconds']:.1f} s, residual {r['final_residual']:.1e}, {r['newton_steps']} Newton / "
+              f"{sum(r['adi_steps'])} ADI, peak {r['peak_rss_bytes'] / 2**30:.2f} GiB", flush=True)
+        tables()
+
+    try:
+        result = run_sweep([task for task, _, _ in labels.values()], sweep_file, workers=args.workers, save_K=True,
+                           isolate=True, on_row=finished, note=provenance())
+    except ValueError as exc:  # e.g. a sweep file of another grid
+        raise SystemExit(f"lqr_levels: {exc} (--fresh starts over)") from None
+    tables()
+    print(f"{len(result.ran)} rows run, {len(result.kept)} kept from {sweep_file}, {len(result.failed)} failed; "
+          f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")
     return 0
 
 
