@@ -36,7 +36,9 @@ def on_level_0(argv: list[str]) -> list[str]:
 @pytest.mark.parametrize("path", [README, GUIDE], ids=["README", "guide"])
 def test_every_command_line_is_one_the_cli_takes(path):
     lines = command_lines(path)
-    assert len(lines) >= 4 and {argv[0] for argv in lines} == {"lqr", "simulate", "eigs", "demo"}
+    commands = {argv[0] for argv in lines}
+    assert len(lines) >= 4 and {"lqr", "simulate", "eigs", "demo"} <= commands <= {"lqr", "simulate", "eigs", "demo",
+                                                                                  "sweep"}
     parser = build_parser()
     for argv in lines:
         parser.parse_args(argv)  # an unknown option or value exits with a usage message
