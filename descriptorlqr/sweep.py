@@ -591,7 +591,7 @@ def _solve_isolated(task: SweepTask, keep_K: bool) -> tuple[dict, np.ndarray | N
             row["peak_rss_scope"] = "fresh process"
             return row, np.load(out / "K.npy") if keep_K and (out / "K.npy").exists() else None
     code = proc.returncode
-    how = f"signal {-code} ({signal.Signals(-code).name})" if code < 0 else f"exit code {code}"
+    how = f"signal {-code} ({signal.strsignal(-code)})" if code < 0 else f"exit code {code}"
     tail = " ".join(proc.stderr.strip().splitlines()[-3:])
     return _failed_row(task, f"the row's process ended with {how}{': ' + tail if tail else ''}"), None
 
@@ -617,9 +617,10 @@ def _dask_row(params: dict, keep_K: bool, isolate: bool) -> tuple[dict, np.ndarr
 
 
 def _worker_info() -> dict:
-    """What a worker process runs with: pid, host, the thread variables and the BLAS threads (NumPy loaded)."""
-    import numpy  # noqa: F401  (loads OpenBLAS, whose threads are reported)
+    """What a worker process runs with: pid, host, the thread variables, the threads of the BLAS libraries loaded.
 
+    NumPy (OpenBLAS) is loaded with this module; MKL only once a solve has used PARDISO.
+    """
     return {"pid": os.getpid(), "host": socket.gethostname(),
             "environ": {k: os.environ.get(k) for k in ONE_THREAD}, "threads": _blas_threads()}
 

@@ -181,6 +181,40 @@ def test_a_worker_killed_mid_run_loses_and_duplicates_no_row(serial, tmp_path):
         assert _rel(rows[key]["K_norm"], serial.rows[key]["K_norm"]) <= 1e-9
 
 
+@pytest.mark.slow
+def test_a_row_whose_workers_keep_dying_is_a_failed_row_that_a_resume_runs_again(serial, tmp_path):
+    """With ``allowed-failures`` 0 one death is too many: Dask gives up on the row (KilledWorker), the
+    sweep records it as failed, and the same sweep again runs just that row (13 s with both cores
+    loaded by other jobs: slow, so that the default sweep tests stay near a minute even then)."""
+    import dask
+    from distributed import Client
+
+    path, killed = tmp_path / "killed_worker.json", []
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), local_cluster(2) as cluster:
+        with Client(cluster) as client:
+            pids = client.run(os.getpid)
+
+        def kill_the_other_worker(row):
+            if not killed:
+                killed.append(next(pid for address, pid in pids.items() if address != row["worker"]["address"]))
+                os.kill(killed[0], signal.SIGKILL)
+
+        first = run_sweep(GRID, path, scheduler=cluster.scheduler_address, on_row=kill_the_other_worker,
+                          progress=False)
+        assert list(first.rows) == list(serial.rows) and len(first.failed) == 1, first.table()
+        (lost,) = first.failed
+        assert first.rows[lost]["error"].startswith("KilledWorker: ") and first.rows[lost]["worker"] is None
+        again = run_sweep(GRID, path, scheduler=cluster.scheduler_address, progress=False)
+    assert again.ran == [lost] and again.failed == [] and again.rows[lost]["status"] == "ok"
+
+
+def test_an_isolated_row_whose_process_dies_is_a_failed_row(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "executable", shutil.which("false"))  # a "Python" that exits with 1 at once
+    task = GRID.tasks()[0]
+    row = run_sweep([task], tmp_path / "died.json", isolate=True, progress=False).rows[task.key]
+    assert row["status"] == "failed" and row["error"] == "the row's process ended with exit code 1"
+
+
 @pytest.mark.parametrize(("make", "message"), [
     (lambda: SweepGrid(levels=[], re=[100]), "levels is empty"),
     (lambda: SweepGrid(levels=[0], re=100), "re must be a sequence"),
