@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 
 from descriptorlqr.cli import main
-from descriptorlqr.sweep import ONE_THREAD, SweepGrid, SweepTask, _load, history_from_row, local_cluster, run_sweep
+from descriptorlqr.sweep import SweepGrid, SweepTask, history_from_row, local_cluster, run_sweep
+from descriptorlqr.sweep.dask_runner import ONE_THREAD
+from descriptorlqr.sweep.store import _load
 
 #: Stable level-0 flows (Re below the critical one: K0 = 0), a few seconds a row.
 GRID = SweepGrid(levels=[0], re=[60, 100])
