@@ -28,6 +28,13 @@ every run loads it, so the ranks of ``mpirun`` do not each repeat the steady New
     growth of factor memory and time in 3D for the projection to 10⁶ unknowns (real shift only;
     the 2D runs give the cost of a complex one).
 
+``project``
+    From the JSON of ``scale`` and ``scale3d`` (no new runs): power laws ``c · n_v^e`` fitted
+    through the two finest measured sizes of each quantity (complex factorisation time and
+    memory, 9-column solve time), extrapolated to level 7 (``n_v`` growing by the ratio of
+    levels 5 and 6) and to a 3D problem of 10⁶ velocity unknowns, and an LQR priced with the
+    operation counts of the level-6 PARDISO RADI run of ``docs/benchmarks.md``.
+
 Results: ``out/benchmarks/petsc_<mode>.json`` and a Markdown table beside it, with the machine
 speed of ``benchmarks/lqr_levels.py`` measured before the runs.  One BLAS thread per rank under
 ``mpirun`` (as ``make test-mpi``); PARDISO and the 1-rank PETSc runs get the machine's threads.
@@ -143,6 +150,8 @@ def run_kernel(level: int, Re: float, backend: str) -> dict:
     t0 = time.perf_counter()
     cost = op.factor_cost()
     real_factor = time.perf_counter() - t0
+    op.clear()  # the complex factorisation alone in the cache: its bytes are the cache's peak from here
+    op.stats.peak_bytes = 0
     t0 = time.perf_counter()
     op.solve(KERNEL_SHIFT, rhs)
     complex_factor = time.perf_counter() - t0
@@ -331,6 +340,94 @@ def scale3d(args, record: dict) -> None:
             _write(args, record)
 
 
+#: The level-6 RADI run (Re 500, PARDISO, docs/benchmarks.md, 2026-12-12): 667 steps on 9 shifts,
+#: 15 factorisations, 360 s of solves and 193 s of other work (eigenvalue searches, dense algebra).
+LEVEL6_RADI = {"solve_seconds": 360.0, "factorizations": 15, "other_seconds": 193.0, "shifts": 9}
+#: Memory a rank of a 24 GiB node may use for its share, leaving room for the system.
+NODE_GIB = 20.0
+
+
+def _power_law(x, y):
+    """``(c, e)`` of ``y = c x^e`` through the last two points."""
+    e = np.log(y[-1] / y[-2]) / np.log(x[-1] / x[-2])
+    return y[-1] / x[-1] ** e, e
+
+
+def _complex_bytes(row: dict) -> float:
+    """Bytes of the complex factorisation of a kernel row (the peak of the cache that held only it)."""
+    return row["stats"]["peak_cache_bytes"]
+
+
+def project(args, record: dict) -> None:
+    """Extrapolate the measured kernels to level 7 and to a 3D problem of 10⁶ velocity unknowns."""
+    scale2d = json.loads(Path("out/benchmarks/petsc_scale.json").read_text())
+    models = scale2d["models"]
+    out = record.setdefault("projection", {})
+    for backend, ranks in [("pardiso", 1), ("petsc", 1), ("petsc", 2)]:
+        rows = sorted((r for r in scale2d["rows"] if r["backend"] == backend and r["ranks"] == ranks
+                       and "error" not in r), key=lambda r: r["level"])
+        if len(rows) < 2:
+            continue
+        n = np.array([models[f"{r['level']}/{r['Re']:g}"]["n_v"] for r in rows], float)
+        growth = n[-1] / n[-2]
+        n7 = n[-1] * growth
+        fits = {name: _power_law(n, np.array([f(r) for r in rows], float)) for name, f in (
+            ("factor_seconds", lambda r: r["complex_factor_and_solve_seconds"]),
+            ("solve_seconds", lambda r: r["solve_seconds"]),
+            ("factor_bytes", _complex_bytes),
+            ("rank_peak_bytes", lambda r: max(r["peak_rss"])))}
+        at = {k: c * n7 ** e for k, (c, e) in fits.items()}
+        level6 = rows[-1]
+        solves = LEVEL6_RADI["solve_seconds"] / level6["solve_seconds"] if backend == "pardiso" else None
+        out[f"{backend}/{ranks}"] = {"levels": [r["level"] for r in rows], "n_v": n.tolist(), "n_v_level7": n7,
+                                     "exponents": {k: e for k, (c, e) in fits.items()}, "level7": at,
+                                     "level6_solve_equivalents": solves}
+    if "pardiso/1" in out:
+        counts = out["pardiso/1"]["level6_solve_equivalents"]
+        for p in out.values():
+            at = p["level7"]
+            p["level7_lqr_seconds"] = (counts * at["solve_seconds"]
+                                       + LEVEL6_RADI["factorizations"] * at["factor_seconds"]
+                                       + LEVEL6_RADI["other_seconds"] * p["n_v_level7"] / p["n_v"][-1])
+            p["level7_cache_bytes_9_shifts"] = LEVEL6_RADI["shifts"] * at["factor_bytes"]
+    path3d = Path("out/benchmarks/petsc_scale3d.json")
+    if path3d.exists():
+        scale3d = json.loads(path3d.read_text())
+        for backend, ranks in [("pardiso", 1), ("petsc", 1), ("petsc", 2)]:
+            rows = sorted((r for r in scale3d["rows"] if r["backend"] == backend and r["ranks"] == ranks
+                           and "error" not in r), key=lambda r: r["n_v"])
+            if len(rows) < 2:
+                continue
+            n = np.array([r["n_v"] for r in rows], float)
+            fits = {name: _power_law(n, np.array([r[name] for r in rows], float))
+                    for name in ("real_factor_seconds", "real_factor_bytes", "solve_seconds")}
+            out[f"3d/{backend}/{ranks}"] = {"n_v": n.tolist(), "exponents": {k: e for k, (c, e) in fits.items()},
+                                            "at_1e6": {k: c * 1e6 ** e for k, (c, e) in fits.items()}}
+
+
+def _projection_markdown(record: dict) -> list[str]:
+    lines = ["| case | backend | ranks | n_v | exponents (factor time, solve time, factor memory) | "
+             "factorisation | 9-column solve | one factorisation | LQR (level-6 counts) | 9-shift cache |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for key, p in record.get("projection", {}).items():
+        if key.startswith("3d/"):
+            _, backend, ranks = key.split("/")
+            e, at = p["exponents"], p["at_1e6"]
+            lines.append(f"| 3D (fit {int(p['n_v'][-2])}–{int(p['n_v'][-1])}) | {backend} | {ranks} | 1 000 000 | "
+                         f"{e['real_factor_seconds']:.2f}, {e['solve_seconds']:.2f}, {e['real_factor_bytes']:.2f} | "
+                         f"{at['real_factor_seconds'] / 3600:.2f} h (real) | {at['solve_seconds']:.1f} s | "
+                         f"{at['real_factor_bytes'] / 2**30:.0f} GiB (real) | | |")
+            continue
+        backend, ranks = key.split("/")
+        e, at = p["exponents"], p["level7"]
+        lines.append(f"| level 7 (fit levels {p['levels'][-2]}–{p['levels'][-1]}) | {backend} | {ranks} | "
+                     f"{p['n_v_level7']:.0f} | {e['factor_seconds']:.2f}, {e['solve_seconds']:.2f}, "
+                     f"{e['factor_bytes']:.2f} | {at['factor_seconds']:.0f} s | {at['solve_seconds']:.2f} s | "
+                     f"{at['factor_bytes'] / 2**30:.1f} GiB | {p.get('level7_lqr_seconds', np.nan) / 3600:.1f} h | "
+                     f"{p.get('level7_cache_bytes_9_shifts', np.nan) / 2**30:.0f} GiB |")
+    return lines
+
+
 def _markdown(mode: str, record: dict) -> str:
     models = record.get("models", {})
     lines = [f"machine: {record['machine']}", ""]
@@ -349,6 +446,8 @@ def _markdown(mode: str, record: dict) -> str:
                          f"{r['lqr_seconds']:.1f} | {steps} | {r['certified_residual']:.1e} | "
                          f"{r['K_difference']:.1e} | {r['eig_difference']:.1e} | "
                          f"{', '.join(_gib(b) for b in r['peak_rss'])} |")
+    elif mode == "project":
+        lines += _projection_markdown(record)
     elif mode == "scale3d":
         lines += ["| cubes | n_v | n | backend | ranks | factor [s] | factor memory [GiB] | 9-column solve [ms] | "
                   "peak RSS per rank [GiB] |", "|---|---|---|---|---|---|---|---|---|"]
@@ -360,15 +459,18 @@ def _markdown(mode: str, record: dict) -> str:
                          f"{r['real_factor_seconds']:.2f} | {_gib(r['real_factor_bytes'])} | "
                          f"{r['solve_seconds'] * 1e3:.0f} | {', '.join(_gib(b) for b in r['peak_rss'])} |")
     else:
-        lines += ["| level | n_v | backend | ranks | factor q=0 [s] | factor memory [GiB] | factor q∈ℂ + solve [s] | "
-                  "9-column solve [ms] | peak RSS per rank [GiB] |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += ["| level | n_v | backend | ranks | factor q=0 [s] | its memory [GiB] | factor q∈ℂ + solve [s] | "
+                  "its memory [GiB] | 9-column solve [ms] | peak RSS per rank [GiB] |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for r in record["rows"]:
             n_v = models.get(f"{r['level']}/{r['Re']:g}", {}).get("n_v", "")
             if "error" in r:
-                lines.append(f"| {r['level']} | {n_v} | {r['backend']} | {r['ranks']} | failed: {r['error']} | | | | |")
+                lines.append(f"| {r['level']} | {n_v} | {r['backend']} | {r['ranks']} | failed: {r['error']} |"
+                             + " |" * 5)
                 continue
             lines.append(f"| {r['level']} | {n_v} | {r['backend']} | {r['ranks']} | {r['real_factor_seconds']:.2f} | "
                          f"{_gib(r['real_factor_bytes'])} | {r['complex_factor_and_solve_seconds']:.2f} | "
+                         f"{_gib(_complex_bytes(r))} | "
                          f"{r['solve_seconds'] * 1e3:.0f} | {', '.join(_gib(b) for b in r['peak_rss'])} |")
     return "\n".join(lines) + "\n"
 
@@ -381,7 +483,7 @@ def _write(args, record: dict) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("mode", nargs="?", choices=["agree", "scale", "scale3d"])
+    ap.add_argument("mode", nargs="?", choices=["agree", "scale", "scale3d", "project"])
     ap.add_argument("--levels", type=int, nargs="+", default=[1, 4])
     ap.add_argument("--re", type=float, default=500.0)
     ap.add_argument("--methods", nargs="+", default=["radi", "inexact-newton"])
@@ -405,7 +507,7 @@ def main() -> int:
 
     OUT.mkdir(parents=True, exist_ok=True)
     record = {"mode": args.mode, "argv": sys.argv[1:], "machine": machine_speed(), **provenance()}
-    {"agree": agree, "scale": scale, "scale3d": scale3d}[args.mode](args, record)
+    {"agree": agree, "scale": scale, "scale3d": scale3d, "project": project}[args.mode](args, record)
     record["machine_after"] = machine_speed()
     _write(args, record)
     print(_markdown(args.mode, record))
