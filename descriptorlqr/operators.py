@@ -35,11 +35,15 @@ class FactorCost:
         Held besides, once, by all factorisations of one data type (PARDISO's shared analysis).
     budget_bytes : int
         What the cache of factorisations may hold together.
+    complex_ratio : float
+        Bytes of a complex factorisation over those of a real one (default 2: the values double).
+        MUMPS factorises a complex matrix in the real form of twice the size: 3.6–3.7.
     """
 
     factor_bytes: int
     shared_bytes: int
     budget_bytes: int
+    complex_ratio: float = 2.0
 
 
 def feedback_update(K: np.ndarray | None, B: np.ndarray, transpose: bool):

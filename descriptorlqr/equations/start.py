@@ -75,16 +75,18 @@ def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
 
     A cyclic shift sequence longer than the cache would miss on every solve (LRU evicts exactly
     the factor needed next).  One real factorisation (at ``q = 0``, which the Ritz values
-    need anyway) measures the unit; a complex pair takes two shifts and about twice the memory, so
-    ``num`` shifts need about ``num`` units.  The shared PARDISO analyses of the real and the
-    complex shifts (about the same size) are held besides.
+    need anyway) measures the unit; a complex pair takes two shifts and ``complex_ratio`` units
+    (2 where the values double; MUMPS's real form 3.7), so ``num`` shifts need about
+    ``num · complex_ratio / 2`` units.  The shared PARDISO analyses of the real and the complex
+    shifts (about the same size) are held besides.
     """
     cost = sys.operator.factor_cost()
-    unit, reserved = cost.factor_bytes, 2 * cost.shared_bytes
+    unit, reserved = cost.factor_bytes * cost.complex_ratio / 2, 2 * cost.shared_bytes
     fit = int((CACHE_FILL * cost.budget_bytes - reserved) // max(unit, 1))
     num = max(2, min(num_shifts, fit))
-    hist.shift_memory = {"factor_bytes": unit, "budget_bytes": cost.budget_bytes, "num_shifts": num}
+    hist.shift_memory = {"factor_bytes": cost.factor_bytes, "complex_ratio": cost.complex_ratio,
+                         "budget_bytes": cost.budget_bytes, "num_shifts": num}
     if num < num_shifts:
-        log.warning("using %d instead of %d shifts: %d factorisations of %.2f GiB fit the %.1f GiB cache budget",
+        log.warning("using %d instead of %d shifts: %d shifts of %.2f GiB each fit the %.1f GiB cache budget",
                     num, num_shifts, fit, unit / 2**30, cost.budget_bytes / 2**30)
     return num

@@ -43,6 +43,11 @@ __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
 log = logging.getLogger(__name__)
 
 
+#: Bytes of a complex MUMPS factorisation (real form, twice the size) over a real one, measured
+#: at the shift −1.68 + 3.67i: 3.6 on level 4, 3.7 on level 6 (docs/benchmarks.md).
+PETSC_COMPLEX_RATIO = 3.7
+
+
 def default_memory_budget() -> int:
     """Default factor-cache budget: 25 % of the machine's available memory, at most 6 GiB.
 
@@ -504,4 +509,5 @@ class SaddlePointSolver:
 
     def factor_cost(self) -> FactorCost:
         """One real factorisation of the transposed form (at ``q = 0``) and the shared analyses of that form."""
-        return FactorCost(self.factor("T", 0.0).nbytes, self.analysis_bytes("T"), self.memory_budget)
+        ratio = PETSC_COMPLEX_RATIO if self.backend == "petsc" else 2.0
+        return FactorCost(self.factor("T", 0.0).nbytes, self.analysis_bytes("T"), self.memory_budget, ratio)

@@ -63,3 +63,14 @@ def test_eigenvalues_on_level0_match_the_default_backend(model_factory):
         ref = np.concatenate([ref, ref.conj()])  # a real pencil: a pair may straddle the 6th place
         for z in sys.with_backend("petsc").eigs(k=6, sigma=sigma):
             assert np.abs(ref - z).min() < 1e-9 * max(1.0, abs(z)), (sigma, z)
+
+
+def test_the_shift_budget_knows_what_a_complex_factorisation_holds(model_factory):
+    """MUMPS's real form of a complex matrix: the ratio the cyclic-shift count is sized by, measured."""
+    op = model_factory(300.0).sys.with_backend("petsc").operator
+    cost = op.factor_cost()
+    op.clear()
+    op.stats.peak_bytes = 0
+    op.solve(-1.68 + 3.67j, np.ones((op.n, 1)))
+    measured = op.stats.peak_bytes / cost.factor_bytes
+    assert 0.75 * cost.complex_ratio < measured < 1.25 * cost.complex_ratio, measured
