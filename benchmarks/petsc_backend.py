@@ -280,8 +280,14 @@ def _gib(b) -> str:
     return f"{b / 2**30:.2f}"
 
 
+def _keep(args, record: dict, row: dict, summary) -> None:
+    """Print ``summary(row)`` (or the failure), add the row to the record and write the files."""
+    print(f"  failed: {row['error']}: {row['output'][-3:]}" if "error" in row else summary(row), flush=True)
+    record.setdefault("rows", []).append(row)
+    _write(args, record)
+
+
 def agree(args, record: dict) -> None:
-    rows = record.setdefault("rows", [])
     for level in args.levels:
         _ensure_model(level, args.re, record.setdefault("models", {}))
         for method in args.methods:
@@ -295,49 +301,34 @@ def agree(args, record: dict) -> None:
                         reference = row["tag"]
                     row["K_difference"] = _relative_k_difference(row["tag"], reference)
                     row["eig_difference"] = _eigenvalue_difference(row["tag"], reference)
-                    print(f"  {row['lqr_seconds']:.1f} s, residual {row['certified_residual']:.1e}, "
-                          f"dK {row['K_difference']:.1e}, deig {row['eig_difference']:.1e}, "
-                          f"peak {[_gib(b) for b in row['peak_rss']]} GiB", flush=True)
-                else:
-                    print(f"  failed: {row['error']}: {row['output'][-3:]}", flush=True)
-                rows.append(row)
-                _write(args, record)
+                _keep(args, record, row, lambda r: (
+                    f"  {r['lqr_seconds']:.1f} s, residual {r['certified_residual']:.1e}, dK {r['K_difference']:.1e}, "
+                    f"deig {r['eig_difference']:.1e}, peak {[_gib(b) for b in r['peak_rss']]} GiB"))
 
 
 def scale(args, record: dict) -> None:
-    rows = record.setdefault("rows", [])
     for level in args.levels:
         _ensure_model(level, args.re, record.setdefault("models", {}))
         for backend, ranks in [("pardiso", 1)] + [("petsc", r) for r in args.ranks]:
             print(f"level {level} kernel {backend} ranks {ranks} ...", flush=True)
             row = {"level": level, "Re": args.re, "backend": backend, "ranks": ranks,
                    **_launch("kernel", level, args.re, backend, ranks)}
-            if "error" not in row:
-                print(f"  factor(0) {row['real_factor_seconds']:.2f} s {_gib(row['real_factor_bytes'])} GiB, "
-                      f"factor(q)+solve {row['complex_factor_and_solve_seconds']:.2f} s, solve "
-                      f"{row['solve_seconds'] * 1e3:.0f} ms, peak {[_gib(b) for b in row['peak_rss']]} GiB, "
-                      f"BLAS {row['blas']}", flush=True)
-            else:
-                print(f"  failed: {row['error']}: {row['output'][-3:]}", flush=True)
-            rows.append(row)
-            _write(args, record)
+            _keep(args, record, row, lambda r: (
+                f"  factor(0) {r['real_factor_seconds']:.2f} s {_gib(r['real_factor_bytes'])} GiB, factor(q)+solve "
+                f"{r['complex_factor_and_solve_seconds']:.2f} s, solve {r['solve_seconds'] * 1e3:.0f} ms, "
+                f"peak {[_gib(b) for b in r['peak_rss']]} GiB, BLAS {r['blas']}"))
 
 
 def scale3d(args, record: dict) -> None:
-    rows = record.setdefault("rows", [])
     for cubes in args.cubes:
         for backend, ranks in [("pardiso", 1)] + [("petsc", r) for r in args.ranks]:
             print(f"3D, {cubes}^3 cubes, {backend} ranks {ranks} ...", flush=True)
             row = {"cubes": cubes, "backend": backend, "ranks": ranks,
                    **_launch("kernel3d", cubes, 100.0, backend, ranks)}
-            if "error" not in row:
-                print(f"  n {row['n']} (n_v {row['n_v']}), factor {row['real_factor_seconds']:.2f} s "
-                      f"{_gib(row['real_factor_bytes'])} GiB, solve {row['solve_seconds'] * 1e3:.0f} ms, "
-                      f"residual {row['residual']:.1e}, peak {[_gib(b) for b in row['peak_rss']]} GiB", flush=True)
-            else:
-                print(f"  failed: {row['error']}: {row['output'][-3:]}", flush=True)
-            rows.append(row)
-            _write(args, record)
+            _keep(args, record, row, lambda r: (
+                f"  n {r['n']} (n_v {r['n_v']}), factor {r['real_factor_seconds']:.2f} s "
+                f"{_gib(r['real_factor_bytes'])} GiB, solve {r['solve_seconds'] * 1e3:.0f} ms, "
+                f"residual {r['residual']:.1e}, peak {[_gib(b) for b in r['peak_rss']]} GiB"))
 
 
 #: The level-6 RADI run (Re 500, PARDISO, docs/benchmarks.md, 2026-12-12): 667 steps on 9 shifts,
