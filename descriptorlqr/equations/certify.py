@@ -31,6 +31,7 @@ from ..errors import ConvergenceError, SolverError, StabilityError
 from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr
 from ..linalg.threads import openblas_all_threads
 from ..spectrum import closed_loop_spectrum
+from .profile import phase_mark, record_phase
 from .results import LQRResult
 
 __all__ = ["Certificate", "riccati_residual", "lyapunov_residual", "force_norms"]
@@ -302,7 +303,7 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
         If the iteration or the certificate misses ``tol`` (with ``on_failure='raise'``;
         ``'warn'`` returns with a warning instead).
     """
-    t0 = time.perf_counter()
+    mark = phase_mark(sys.operator)
     if factor is not None:
         with openblas_all_threads():
             cert = riccati_residual(sys, factor, Cp)
@@ -317,15 +318,15 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
     else:  # the run made no iterate to certify
         certified, floor, K_out = float("inf"), 0.0, K
         info = {"method": "none", "rank": 0}
-    info.update(residual=certified, floor=floor, seconds=time.perf_counter() - t0,
+    record_phase(hist, "certificate", sys.operator, mark)
+    info.update(residual=certified, floor=floor, seconds=hist.timings["certificate"],
                 k_consistency=float(np.linalg.norm(K - K_out) / max(np.linalg.norm(K_out), np.finfo(float).tiny)))
     hist.certified_residual, hist.certificate = certified, info
-    hist.timings["certificate"] = info["seconds"]
     hist.converged = bool(hist.converged and certified <= tol)
 
-    t0 = time.perf_counter()
+    mark = phase_mark(sys.operator)
     spec = closed_loop_spectrum(sys, K_out, shifts=check_shifts)
-    hist.timings["closed_loop"] = time.perf_counter() - t0
+    record_phase(hist, "closed_loop", sys.operator, mark)
     hist.closed_loop = {"method": spec.method, "max_real": float(spec.eigenvalues.real.max()),
                         "count": int(spec.eigenvalues.size), "seconds": hist.timings["closed_loop"]}
     hist.solver = sys.operator.stats.as_dict()

@@ -7,7 +7,6 @@ velocity; a low-rank ``X ≈ ZZᵀ`` maps to ``X̂ = TᵀM Z ZᵀM T``.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +18,7 @@ from ..spectrum import unstable_eigenpairs
 from ..validation import checked_arguments
 from .bernoulli import check_reachable
 from .certify import finish_lqr
+from .profile import phase_mark, record_phase
 from .results import LQRHistory
 
 __all__ = ["lqr_dense", "lyap_dense", "verify", "Verification", "dense_riccati"]
@@ -194,7 +194,7 @@ def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str 
     ('dense', True)
     """
     import control
-    t0 = time.perf_counter()
+    mark = phase_mark(sys.operator)
     lam_u, _, W = unstable_eigenpairs(sys)
     check_reachable(sys, lam_u, W)
     p = sys.projected()
@@ -226,7 +226,7 @@ def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str 
     Z = p.T @ (U[:, keep] * np.sqrt(w[keep]))
     K = (B.T @ X) @ (sys.M @ p.T).T
     hist = LQRHistory(method="dense", K0_source="none", converged=True, open_loop_unstable=lam_u)
-    hist.timings["dense"] = time.perf_counter() - t0
+    record_phase(hist, "dense", sys.operator, mark)
     hist.steps.append({"residual": best, "kchange": float("nan"), "adi_steps": 0, "adi_residual": float("nan"),
                        "adi_converged": True, "rank": Z.shape[1], "seconds": hist.timings["dense"], "shifts": 0})
     Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)

@@ -32,6 +32,7 @@ from .iteration import StallGuard, load_checkpoint, remaining_steps, save_checkp
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
 from .lyapunov import ADIResult, lradi
+from .profile import phase_mark, record_phase
 from .results import LQRHistory, LQRResult
 from .shifts import keep_away, normalize_shifts, projection_shifts
 from .start import initial_feedback, shift_setup, singular_shifts
@@ -381,7 +382,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         report.phase("shifts")
         p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
 
-        t0 = time.perf_counter()
+        mark = phase_mark(sys.operator)
         run = NewtonKleinman(sys, lam, K=K, hist=hist, policy=policy,
                              exact_tol=adi_tol if forcing is None else EXACT_ADI_FRACTION * tol, tol=tol,
                              kchange_tol=kchange_tol, shifts=p, mode=mode, adi_maxiter=adi_maxiter,
@@ -392,7 +393,7 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         report.phase("iteration")
         run.run(maxiter)
         hist.converged = run.converged
-        hist.timings["newton"] = time.perf_counter() - t0
+        record_phase(hist, "newton", sys.operator, mark)
         report.phase("certificate")
         return finish_lqr(sys, run.current.K, run.Z if factor else None, hist, Cp=run.Cp, tol=tol,
                           on_failure=on_failure, sketch=run.sketch, recurrence=run.full_step,

@@ -25,6 +25,7 @@ from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
 from .iteration import StallGuard, load_checkpoint, save_checkpoint
 from .line_search import SymmetricFactor
+from .profile import phase_mark, record_phase
 from .results import LQRHistory, LQRResult
 from .shifts import keep_away, move_left, normalize_shifts
 from .start import initial_feedback, shift_setup, singular_shifts
@@ -262,7 +263,6 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
         raise ControlArgument("a RADI checkpoint keeps K and the residual factor only: pass factor=False with it")
     with Progress("RADI", residual_digits(tol), logger=log, show=progress, verbose=verbose, unit="digit") as report:
         hist = LQRHistory(method="radi")
-        Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
         state = load_checkpoint(checkpoint, sys, lam, "radi")
         sketch = None if factor else ResidualSketch(sys)
         bern = None
@@ -284,7 +284,9 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
             save_checkpoint(checkpoint, kind="radi", lam=lam, mode=mode, open_loop_unstable=hist.open_loop_unstable,
                             **st, **sketch.state())
 
-        t0 = time.perf_counter()
+        mark = phase_mark(sys.operator)
+        Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+        t0 = mark.clock
         last = [0, 1.0, 0.0]  # step, residual and time of the last report
 
         def on_step(step, res):
@@ -303,7 +305,7 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
                                          factor_head=head, renew="hamiltonian" if mode == "hamiltonian" else None,
                                          progress=on_step, avoid=singular_shifts(hist), sketch=sketch,
                                          state=state, on_checkpoint=save if checkpoint is not None else None)
-        hist.timings["radi"] = time.perf_counter() - t0
+        record_phase(hist, "radi", sys.operator, mark)
         rank = sum(b.shape[1] for b in Z) if factor else 0
         hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
                            "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,

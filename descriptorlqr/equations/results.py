@@ -47,6 +47,10 @@ class LQRHistory:
     timings : dict
         Seconds per phase (``initial_feedback``, ``shifts``, ``newton`` or ``radi`` or
         ``dense``, ``certificate``, ``closed_loop``).
+    profile : dict
+        Per phase of ``timings``: wall seconds, solve calls, solved columns, solve seconds,
+        factorisations, factorisation seconds and the rest (``other_seconds``); see
+        :mod:`descriptorlqr.equations.profile`.
     solver : dict
         Factor-cache statistics of the saddle-point layer.
     converged : bool
@@ -81,6 +85,7 @@ class LQRHistory:
     open_loop_unstable: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
     shifts: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
     timings: dict = field(default_factory=dict)
+    profile: dict = field(default_factory=dict)
     solver: dict = field(default_factory=dict)
     converged: bool = False
     shift_memory: dict = field(default_factory=dict)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import logging
-import time
 
 import numpy as np
 
 from ..errors import ControlArgument, StabilityError
 from ..spectrum import closed_loop_spectrum
 from .bernoulli import bernoulli
+from .profile import phase_mark, record_phase
 from .shifts import keep_away, normalize_shifts, penzl_shifts
 
 __all__ = ["initial_feedback", "shift_setup", "singular_shifts"]
@@ -26,7 +26,7 @@ def initial_feedback(sys, K0, search_shifts, report, hist):
 
     ``report`` is the run's :class:`~descriptorlqr.progress.Progress`.
     """
-    t0 = time.perf_counter()
+    mark = phase_mark(sys.operator)
     bern = None
     report.phase("K0")
     if K0 is None:
@@ -44,12 +44,12 @@ def initial_feedback(sys, K0, search_shifts, report, hist):
         if spec.unstable.size:
             raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues "
                                  f"{np.round(spec.unstable, 6)} have non-negative real part")
-    hist.timings["initial_feedback"] = time.perf_counter() - t0
+    record_phase(hist, "initial_feedback", sys.operator, mark)
     return K, bern
 
 
 def shift_setup(sys, K, shifts, num_shifts, hist):
-    t0 = time.perf_counter()
+    mark = phase_mark(sys.operator)
     if isinstance(shifts, str):
         if shifts not in ("penzl", "projection", "hamiltonian"):
             raise ControlArgument(f"shifts must be 'penzl', 'projection', 'hamiltonian' or an array, got {shifts!r}")
@@ -60,7 +60,7 @@ def shift_setup(sys, K, shifts, num_shifts, hist):
         mode = "given"
     p = normalize_shifts(keep_away(p, singular_shifts(hist)))
     hist.shifts = p
-    hist.timings["shifts"] = time.perf_counter() - t0
+    record_phase(hist, "shifts", sys.operator, mark)
     return p, mode
 
 

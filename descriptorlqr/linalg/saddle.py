@@ -73,6 +73,7 @@ class CacheStats:
     factor_seconds: float = 0.0
     solve_seconds: float = 0.0
     solves: int = 0
+    solve_calls: int = 0
     peak_bytes: int = 0
     analyses: int = 0
     unrefined_columns: int = 0
@@ -92,6 +93,7 @@ class CacheStats:
             "factor_seconds": self.factor_seconds,
             "solve_seconds": self.solve_seconds,
             "solved_columns": self.solves,
+            "solve_calls": self.solve_calls,
             "peak_cache_bytes": self.peak_bytes,
             "pardiso_analyses": self.analyses,
             "unrefined_columns": self.unrefined_columns,
@@ -325,6 +327,7 @@ class SaddlePointSolver:
             sol = fac.solve(full, refine_tol, transposed)
         self.stats.solve_seconds += time.perf_counter() - t0
         self.stats.solves += rhs2.shape[1]
+        self.stats.solve_calls += 1
         if fac.last_unrefined:
             self._report_unrefined(form, q, fac)
         x = sol if full_solution else sol[: self.n_v]
