@@ -112,12 +112,27 @@ def _load(level: int, Re: float, backend: str):
     return load_npz(_model_path(level, Re), backend=backend)
 
 
-def run_lqr(level: int, Re: float, method: str, backend: str) -> dict:
-    """One LQR run and the open-loop eigenvalues near 0; stores K and the eigenvalues (rank 0)."""
+#: Methods of this benchmark beyond ``lqr_levels.METHODS``: ``<method>-nofactor`` runs
+#: ``<method>`` with ``factor=False`` (no low-rank factor held; the certificate sketches the
+#: residual instead).  Under ``mpirun`` every rank holds the low-rank work, and on level 4 the
+#: 2-rank inexact Newton run with the factor did not fit 24 GiB.  The iteration and its K are
+#: the same, so such a row is compared with the PARDISO run of ``<method>``.
+NOFACTOR = "-nofactor"
+
+
+def _method(method: str) -> tuple[str, dict]:
     from lqr_levels import METHODS
 
+    if method.endswith(NOFACTOR):
+        name, options = METHODS[method.removesuffix(NOFACTOR)]
+        return name, {**options, "factor": False}
+    return METHODS[method]
+
+
+def run_lqr(level: int, Re: float, method: str, backend: str) -> dict:
+    """One LQR run and the open-loop eigenvalues near 0; stores K and the eigenvalues (rank 0)."""
     system = _load(level, Re, backend)
-    name, options = METHODS[method]
+    name, options = _method(method)
     t0 = time.perf_counter()
     res = system.lqr(lam=1.0, tol=1e-10, method=name, progress=False, **options)
     seconds = time.perf_counter() - t0
@@ -291,7 +306,8 @@ def agree(args, record: dict) -> None:
     for level in args.levels:
         _ensure_model(level, args.re, record.setdefault("models", {}))
         for method in args.methods:
-            reference = None if "pardiso" in args.backends else f"L{level}_re{args.re:g}_{method}_pardiso"
+            reference = (None if "pardiso" in args.backends
+                         else f"L{level}_re{args.re:g}_{method.removesuffix(NOFACTOR)}_pardiso")
             for backend, ranks in [("pardiso", 1)] * ("pardiso" in args.backends) + [("petsc", r) for r in args.ranks]:
                 print(f"level {level} {method} {backend} ranks {ranks} ...", flush=True)
                 row = {"level": level, "Re": args.re, "method": method, "backend": backend, "ranks": ranks,
