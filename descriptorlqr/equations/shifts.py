@@ -16,7 +16,7 @@ import scipy.linalg as sla
 from ..operators import feedback_update
 
 __all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts", "keep_away",
-           "move_left", "SHIFT_CLEARANCE"]
+           "move_left", "NEARLY_REAL", "SHIFT_CLEARANCE"]
 
 log = logging.getLogger(__name__)
 
@@ -72,26 +72,39 @@ def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = RITZ_FORWARD_S
     return np.concatenate([rp, 1.0 / rm])
 
 
+#: A shift ``z`` with ``|Im z| ≤ NEARLY_REAL · |z|`` is taken as the real shift ``Re z``.  The
+#: real-arithmetic step of a complex pair loses accuracy as the pair nears the real axis: on
+#: level 2 (Re 500) Penzl's pair −2806.5 ± 1.23i (ratio 4.4e-4) left RADI's residual recurrence
+#: at 5.0e-11 while the residual of its factor was 2.6e-10 (the sketch estimate said 4.2e-10; the
+#: same with solves refined to 1e-14 and with SuperLU), with ratio 2e-3 the gap was 1.7e-11,
+#: with 2e-2 none, and with the pair taken as real the certified residual was 4.6e-11.
+NEARLY_REAL = 1e-2
+
+
 def normalize_shifts(p: np.ndarray) -> np.ndarray:
-    """Stable shifts with adjacent conjugate pairs (unstable candidates are mirrored)."""
+    """Stable shifts with adjacent conjugate pairs (unstable candidates are mirrored, nearly real ones real).
+
+    Example
+    -------
+    >>> normalize_shifts(np.array([-1 + 2j, 3, -200 - 1j, -200 + 1j]))
+    array([  -1.+2.j,   -1.-2.j,   -3.+0.j, -200.+0.j])
+    """
     p = np.asarray(p, dtype=complex)
     p = np.where(p.real >= 0, -np.abs(p.real) - 1e-12 * np.abs(p) + 1j * p.imag, p)
     p = p[np.isfinite(p)]
-    tol = 1e-8
+    tol = NEARLY_REAL
     out, used = [], np.zeros(p.size, bool)
     for i, z in enumerate(p):
         if used[i]:
             continue
         used[i] = True
-        if abs(z.imag) <= tol * abs(z):
-            out.append(complex(z.real, 0.0))
-            continue
-        z = complex(z.real, abs(z.imag))
-        out.extend([z, z.conjugate()])
-        near = (np.abs(p - z.conjugate()) <= 1e-6 * abs(z)) | (np.abs(p - z) <= 1e-6 * abs(z))
-        j = np.flatnonzero(~used & near)
-        if j.size:
-            used[j[0]] = True
+        real = abs(z.imag) <= tol * abs(z)
+        if z.imag:  # its conjugate partner, if the candidates hold it, is the same shift
+            partner = np.flatnonzero(~used & (np.abs(p - np.conj(z)) <= 1e-6 * abs(z)))
+            if partner.size:
+                used[partner[0]] = True
+        z = complex(z.real, 0.0 if real else abs(z.imag))
+        out.extend([z] if real else [z, z.conjugate()])
     return np.array(out)
 
 
@@ -196,3 +209,4 @@ def projection_shifts(sys, V: np.ndarray, *, K=None, transpose: bool = True, max
     theta = theta[np.argsort(-np.abs(theta))]
     p = normalize_shifts(theta)
     return p[:max_shifts] if p.size <= max_shifts or p[max_shifts - 1].imag == 0 else p[: max_shifts - 1]
+
