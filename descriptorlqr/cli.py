@@ -266,8 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual tolerance (default 1e-10)")
     p.add_argument("--adi-tol", default="quadratic", choices=["quadratic", "superlinear", "linear", "exact"],
                    help="Newton-ADI: inexact forcing rule with line search, or exact ADI (default quadratic)")
-    p.add_argument("--shifts", default="penzl", choices=["penzl", "projection", "hamiltonian"],
-                   help="ADI shift strategy (default penzl)")
+    p.add_argument("--shifts", default="auto",
+                   choices=["auto", "penzl", "projection", "hamiltonian", "cached-hamiltonian"],
+                   help="ADI shift strategy (default auto: cached-hamiltonian for RADI, penzl for Newton-ADI)")
     p.add_argument("--format", default="npz", choices=["npz", "mtx"],
                    help="npz (default): K, the factor, the history and level/Re/lambda/tol, for `simulate --K`; "
                         "mtx: K alone as Matrix Market")

@@ -35,7 +35,10 @@ METHOD_OPTIONS = {
     "dense": set(),
 }
 #: Shift strategies each method knows (an array of shifts works for both iterative methods).
-SHIFT_STRATEGIES = {"newton-adi": ("penzl", "projection"), "radi": ("penzl", "hamiltonian"), "dense": ("penzl",)}
+SHIFT_STRATEGIES = {"newton-adi": ("auto", "penzl", "projection"),
+                    "radi": ("auto", "cached-hamiltonian", "penzl", "hamiltonian"), "dense": ("auto", "penzl")}
+#: What ``shifts='auto'`` means for each method.
+DEFAULT_SHIFTS = {"newton-adi": "penzl", "radi": "cached-hamiltonian", "dense": "auto"}
 #: Steps at most when ``maxiter`` is not given: Newton steps, RADI steps.
 DEFAULT_MAXITER = {"newton-adi": 30, "radi": 3000}
 
@@ -57,7 +60,7 @@ def _shifts(method: str, shifts):
         if shifts not in SHIFT_STRATEGIES[method]:
             raise ControlArgument(f"shifts={shifts!r} is not a strategy of method={method!r} (it knows "
                                   f"{SHIFT_STRATEGIES[method]} or an array of shifts)")
-        return shifts
+        return DEFAULT_SHIFTS[method] if shifts == "auto" else shifts
     if method == "dense":
         raise ControlArgument("method='dense' uses no shifts: leave shifts at its default")
     try:
@@ -71,7 +74,7 @@ def _shifts(method: str, shifts):
 
 @checked_arguments
 def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray | None = None,
-        method: str = "auto", tol: float = 1e-10, maxiter: int | None = None, shifts="penzl",
+        method: str = "auto", tol: float = 1e-10, maxiter: int | None = None, shifts="auto",
         backend: str | None = None, verbose: bool = False, progress: bool | None = None, on_failure: str = "raise",
         factor: bool = True, search_shifts=(), **options) -> LQRResult:
     """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
@@ -109,8 +112,13 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     maxiter : int, optional
         Newton steps (default 30) or RADI steps (default 3000) at most.
     shifts : str or array_like
-        ``'penzl'`` (both iterative methods), ``'projection'`` (Newton–ADI), ``'hamiltonian'``
-        (RADI), or given shifts in the open left half-plane.
+        ``'auto'`` (default: ``'cached-hamiltonian'`` for RADI, ``'penzl'`` for Newton–ADI),
+        ``'penzl'`` (both iterative methods: Penzl shifts, cycled), ``'projection'`` (Newton–ADI),
+        ``'hamiltonian'`` (RADI: renewed from the projected Hamiltonian after each pass, each a new
+        factorisation), ``'cached-hamiltonian'`` (RADI: those shifts, each replaced by the
+        nearest shift already factorised, starting from Penzl's; new factorisations only where
+        one costs less than :data:`~descriptorlqr.equations.cached_shifts.REFACTOR_PAYS` solves), or
+        given shifts in the open left half-plane.
     backend : {'auto', 'pardiso', 'superlu', 'petsc'}, optional
         Solve with this sparse direct solver (a copy of the system with a fresh operator;
         ``sys`` itself is not changed).

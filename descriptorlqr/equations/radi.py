@@ -22,6 +22,7 @@ from ..linalg.lowrank import projected_norm
 from ..operators import feedback_update
 from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
+from .cached_shifts import CachedHamiltonian
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
 from .iteration import StallGuard, load_checkpoint, save_checkpoint
 from .line_search import SymmetricFactor
@@ -60,7 +61,8 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
 def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, maxiter: int = 2000,
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
          stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
-         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, avoid=(), sketch=None):
+         checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, avoid=(), sketch=None,
+         max_cached: int | None = None, info: dict | None = None):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -73,8 +75,10 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         Initial shifts (stable, conjugate pairs adjacent), used cyclically.
     tol : float
         Stop when ``‖R Rᵀ‖ ≤ tol * norm0`` (projected coordinates).
-    renew : {None, 'hamiltonian'}
-        Replace the shifts after each pass by projected-Hamiltonian shifts.
+    renew : {None, 'hamiltonian', 'cached-hamiltonian'}
+        Replace the shifts after each pass by projected-Hamiltonian shifts (``'hamiltonian'``: each
+        a new factorisation), or by the cached shifts nearest them (``'cached-hamiltonian'``, see
+        :mod:`~descriptorlqr.equations.cached_shifts`).
     progress : callable, optional
         Called as ``progress(step, relres)`` after each step.
     keep_factor : bool
@@ -96,6 +100,10 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         ``X0 = Z0 Z0ᵀ``).
     sketch : ResidualSketch, optional
         Gets every block of the factor (:class:`~descriptorlqr.equations.certify.ResidualSketch`).
+    max_cached : int, optional
+        Shifts whose factorisations fit the cache: ``'cached-hamiltonian'`` adds none beyond.
+    info : dict, optional
+        Receives what :class:`~descriptorlqr.equations.cached_shifts.CachedHamiltonian` chose.
     avoid : array_like
         Points where ``Aᵀ + qM`` is singular (``−λ`` for the open-loop unstable eigenvalues ``λ``):
         renewed shifts are kept away from them (:func:`~descriptorlqr.equations.shifts.keep_away`).
@@ -113,6 +121,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         raise ValueError("a RADI state holds K and the residual factor only: resume with keep_factor=False")
     shifts = normalize_shifts(np.asarray(shifts, dtype=complex))
     initial = set(shifts.tolist())  # kept cached: the closed-loop check solves with the smallest of them
+    policy = CachedHamiltonian(shifts, sys.operator, max_cached, info) if renew == "cached-hamiltonian" else None
     mass_solve = sys.operator.solve_plain_mass
     blocks = []  # the factor's column blocks V_j L_j⁻ᵀ (X = Σ V_j Y_j⁻¹ V_jᵀ, Y_j = L_j L_jᵀ)
     recent = deque(maxlen=2)  # the last two blocks, for the Hamiltonian shifts
@@ -129,12 +138,21 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         norm0 = float(state["norm0"])
         guard = StallGuard(stall_steps, reference=float(state["best"]), reference_step=int(state["best_step"]))
         residuals, i, steps = list(state["residuals"]), int(state["i"]), int(state["steps"])
+        if policy is not None:
+            policy.restore(state)
+        if "recent_widths" in state and state["recent_widths"].size:
+            recent.extend(np.split(state["recent"], np.cumsum(state["recent_widths"])[:-1], axis=1))
     w = R.shape[1]
     last_save = time.perf_counter()
     while steps < maxiter:
         if i >= shifts.size:
-            if renew == "hamiltonian" and recent:
-                new = normalize_shifts(keep_away(hamiltonian_shifts(sys, np.hstack(recent), K, R), avoid))
+            def propose(K=K, R=R):
+                return normalize_shifts(keep_away(hamiltonian_shifts(sys, np.hstack(recent), K, R), avoid))
+
+            if policy is not None and recent:
+                shifts = policy.next_pass(propose, steps=steps, residual=residuals[-1])
+            elif renew == "hamiltonian" and recent:
+                new = propose()
                 if new.size:
                     for old in set(shifts.tolist()) - set(new.tolist()) - initial:  # used once: free them
                         sys.operator.release(old)
@@ -142,6 +160,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             i = 0
         V, shifts = solve_moving_shift(sys, shifts, i, R, transpose=True, K=K)
         s = shifts[i]
+        if policy is not None:
+            policy.solved(s)
         V = V * np.sqrt(-2.0 * s.real)
         if s.imag == 0:
             s = s.real
@@ -184,14 +204,14 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             break
         stalled = guard.stalled(steps, res)
         if on_checkpoint is not None and time.perf_counter() - last_save >= checkpoint_seconds:
-            on_checkpoint(_state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps))
+            on_checkpoint(_state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps, policy, recent))
             last_save = time.perf_counter()
         if stalled:
             log.warning("RADI stagnated: residual %.2e has not improved on %.2e (step %d) for %d steps",
                         res, guard.reference, guard.reference_step, steps - guard.reference_step)
             break
     if on_checkpoint is not None and not residuals[-1] <= tol:  # stopped unconverged: resumable
-        on_checkpoint(_state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps))
+        on_checkpoint(_state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps, policy, recent))
     if not keep_factor:
         return K, None, R, residuals, steps
     head = [] if factor_head is None else [np.asarray(factor_head, dtype=float)]
@@ -230,10 +250,13 @@ def _keep(blocks, sketch, block: np.ndarray) -> None:
         sketch.add(block)
 
 
-def _state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps) -> dict:
+def _state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps, policy, recent) -> dict:
     """The arrays that let :func:`radi` continue exactly where it stopped."""
     return {"K": K, "R": R, "MinvR": MinvR, "shifts": shifts, "norm0": norm0, "best": guard.reference,
-            "best_step": guard.reference_step, "residuals": np.array(residuals), "i": i, "steps": steps}
+            "best_step": guard.reference_step, "residuals": np.array(residuals), "i": i, "steps": steps,
+            "recent": np.hstack(list(recent)) if recent else np.zeros((K.shape[1], 0)),
+            "recent_widths": np.array([b.shape[1] for b in recent], dtype=int),
+            **(policy.state() if policy is not None else {})}
 
 
 def _inv_chol_t(Y: np.ndarray) -> np.ndarray:
@@ -242,13 +265,16 @@ def _inv_chol_t(Y: np.ndarray) -> np.ndarray:
     return sla.solve_triangular(L, np.eye(Y.shape[0]), lower=True).T
 
 
-def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, shifts="penzl",
+def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, shifts="cached-hamiltonian",
              num_shifts: int = 20, verbose: bool = False, progress: bool | None = None, on_failure: str = "raise",
              search_shifts=(), factor: bool = True, checkpoint=None) -> LQRResult:
     """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); arguments as in :func:`descriptorlqr.lqr`.
 
-    ``shifts='penzl'`` cycles Penzl shifts (cached factorisations); ``'hamiltonian'`` renews
-    them from the projected Hamiltonian after each pass.  RADI takes no user ``K0``: it needs
+    ``shifts='cached-hamiltonian'`` (the default) starts with Penzl shifts and after each pass
+    takes the projected-Hamiltonian shifts, each replaced by the nearest shift already factorised
+    (new factorisations only where one costs less than :mod:`~descriptorlqr.equations.cached_shifts` solve calls);
+    ``'penzl'`` cycles the Penzl shifts; ``'hamiltonian'`` renews them from the projected
+    Hamiltonian after each pass, each a new factorisation.  RADI takes no user ``K0``: it needs
     ``R(X0) = λCᵀC``, which holds for ``K0 = 0`` and the Bernoulli feedback.  ``maxiter``
     counts RADI steps (a complex pair counts two).  ``factor=False`` keeps only ``K`` (``S`` is
     ``None``): the factor is the largest array of a large-level run, and the certificate is
@@ -301,8 +327,11 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
 
         head = bern.factor() if factor and bern is not None else None  # the Bernoulli part of the factor
         report.phase("iteration")
+        strategy = {"mode": mode}
+        renew = mode if mode in ("hamiltonian", "cached-hamiltonian") else None
         K, Z, R, residuals, steps = radi(sys, Cp, K, p, tol=ITERATION_MARGIN * tol, maxiter=maxiter, keep_factor=factor,
-                                         factor_head=head, renew="hamiltonian" if mode == "hamiltonian" else None,
+                                         factor_head=head, renew=renew,
+                                         max_cached=hist.shift_memory.get("fit"), info=strategy,
                                          progress=on_step, avoid=singular_shifts(hist), sketch=sketch,
                                          state=state, on_checkpoint=save if checkpoint is not None else None)
         record_phase(hist, "radi", sys.operator, mark)
@@ -310,7 +339,7 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
         hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
                            "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,
                            "rank": rank, "seconds": hist.timings["radi"], "shifts": len(p),
-                           "radi_residuals": residuals})
+                           "radi_residuals": residuals, "shift_strategy": strategy})
         hist.converged = bool(residuals[-1] <= ITERATION_MARGIN * tol)
         report.line(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
                     f"{hist.timings['radi']:.2f} s")

@@ -16,7 +16,7 @@ import scipy.linalg as sla
 from ..operators import feedback_update
 
 __all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts", "keep_away",
-           "move_left", "NEARLY_REAL", "SHIFT_CLEARANCE"]
+           "move_left", "snap_to_cached", "NEARLY_REAL", "SHIFT_CLEARANCE"]
 
 log = logging.getLogger(__name__)
 
@@ -210,3 +210,32 @@ def projection_shifts(sys, V: np.ndarray, *, K=None, transpose: bool = True, max
     p = normalize_shifts(theta)
     return p[:max_shifts] if p.size <= max_shifts or p[max_shifts - 1].imag == 0 else p[: max_shifts - 1]
 
+
+def snap_to_cached(shifts, cached, radius: float) -> np.ndarray:
+    """``shifts`` with each one replaced by the nearest of ``cached`` within ``radius · |shift|``.
+
+    A real shift snaps to a real cached one and a conjugate pair to a pair (the first of a pair
+    carries the positive imaginary part, as :func:`normalize_shifts` leaves them), so the
+    result keeps the pair structure.  ``radius = inf`` always snaps where ``cached`` has a shift
+    of the same kind.
+
+    Example
+    -------
+    >>> snap_to_cached(np.array([-1.1, -5.0]), np.array([-1.0, -2.0]), 0.2)
+    array([-1. +0.j, -5. +0.j])
+    """
+    p = normalize_shifts(np.asarray(shifts, dtype=complex))
+    c = np.asarray(cached, dtype=complex)
+    real, upper = c[c.imag == 0], c[c.imag > 0]
+    out = p.copy()
+    i = 0
+    while i < p.size:
+        pool = real if p[i].imag == 0 else upper
+        if pool.size:
+            j = int(np.argmin(np.abs(pool - p[i])))
+            if abs(pool[j] - p[i]) <= radius * abs(p[i]):
+                out[i] = pool[j]
+                if p[i].imag:
+                    out[i + 1] = np.conj(pool[j])
+        i += 2 if p[i].imag else 1
+    return out

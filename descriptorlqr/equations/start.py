@@ -51,8 +51,9 @@ def initial_feedback(sys, K0, search_shifts, report, hist):
 def shift_setup(sys, K, shifts, num_shifts, hist):
     mark = phase_mark(sys.operator)
     if isinstance(shifts, str):
-        if shifts not in ("penzl", "projection", "hamiltonian"):
-            raise ControlArgument(f"shifts must be 'penzl', 'projection', 'hamiltonian' or an array, got {shifts!r}")
+        if shifts not in ("penzl", "projection", "hamiltonian", "cached-hamiltonian"):
+            raise ControlArgument("shifts must be 'penzl', 'projection', 'hamiltonian', 'cached-hamiltonian' or an "
+                                  f"array, got {shifts!r}")
         p = penzl_shifts(sys, K=K, num=_shifts_that_fit(sys, num_shifts, hist))
         mode = shifts
     else:
@@ -85,7 +86,7 @@ def _shifts_that_fit(sys, num_shifts: int, hist) -> int:
     fit = int((CACHE_FILL * cost.budget_bytes - reserved) // max(unit, 1))
     num = max(2, min(num_shifts, fit))
     hist.shift_memory = {"factor_bytes": cost.factor_bytes, "complex_ratio": cost.complex_ratio,
-                         "budget_bytes": cost.budget_bytes, "num_shifts": num}
+                         "budget_bytes": cost.budget_bytes, "num_shifts": num, "fit": max(fit, 2)}
     if num < num_shifts:
         log.warning("using %d instead of %d shifts: %d shifts of %.2f GiB each fit the %.1f GiB cache budget",
                     num, num_shifts, fit, unit / 2**30, cost.budget_bytes / 2**30)
