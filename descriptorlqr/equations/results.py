@@ -56,7 +56,8 @@ class LQRHistory:
     converged : bool
         The iteration met its stopping rule **and** the certificate meets the tolerance.
     shift_memory : dict
-        Bytes of one real factorisation, the cache budget and the number of shifts chosen to fit it.
+        Bytes of one real factorisation, the cache budget, the number of shifts chosen to fit it
+        and ``fit``, how many shifts the budget holds (the cap of ``'cached-hamiltonian'``).
     weights : dict
         The form of ``Q`` (``'lam'``, ``'output'``, ``'state factor'``), ``lam`` as solved, and
         ``R`` (``'identity'`` or ``'matrix'``); see :mod:`descriptorlqr.equations.weights`.
