@@ -10,10 +10,11 @@ guards keep it at least as good as cycling the Penzl shifts:
   solve call; only below :data:`REFACTOR_PAYS` does a proposal farther than
   :data:`CHEAP_SNAP_RADIUS` of its modulus from every cached shift get its own factorisation (up
   to the shifts that fit the cache).
-- **A Penzl pass when snapping stalls.**  A snapped pass whose residual fell per step by less than
-  :data:`SNAP_MIN_RATE` of the last Penzl pass's rate (in log terms) is followed by a whole Penzl
-  pass: with the 6 shifts that fit a small cache on level 0, snapped proposals alone stagnated at
-  7.5e-5.
+- **A Penzl pass when snapping falls behind.**  A snapped pass whose residual fell per step by
+  less than the last Penzl pass did (in log terms, :data:`SNAP_MIN_RATE`) is followed by a whole
+  Penzl pass, and after :data:`MAX_SNAP_FAILURES` such passes the run cycles the Penzl shifts to
+  the end: with the 6 shifts that fit a small cache on level 0, snapped proposals alone
+  stagnated at 7.5e-5, and on level 4 (Re 500) they took 469-473 steps against Penzl's 368.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from .profile import phase_cost, phase_mark
 from .shifts import snap_to_cached
 
-__all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_RATE"]
+__all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_RATE", "MAX_SNAP_FAILURES"]
 
 #: A new shift is factorised only where a factorisation costs less than this many solve calls of
 #: the iteration.  On level 1 (Re 500), where one cost 2.2 solve calls, the proposals snapped to
@@ -38,7 +39,13 @@ REFACTOR_PAYS = 1.0
 CHEAP_SNAP_RADIUS = 0.1
 #: A snapped pass must reduce the residual per step by at least this share of the last Penzl
 #: pass's log-rate, or the next pass is a Penzl pass.
-SNAP_MIN_RATE = 0.5
+SNAP_MIN_RATE = 1.0
+#: After this many snapped passes that fell behind, the run cycles the Penzl shifts to the end.
+#: RADI steps (level 1 at Re 100, 300, 500; level 2 at Re 100, 300, 500; level 4 at Re 500):
+#: cyclic Penzl 116, 266, 316; 110, 251, 436; 368.  Snapping with a Penzl pass after each pass
+#: below half the Penzl rate: 66, 328, 227; 74, –, 351; 473.  Below the full rate: 74, 277, 253;
+#: 74, –, –; 469.  Giving up after two such passes (this rule): 74, 271, 306; 74, 116, 435; 382.
+MAX_SNAP_FAILURES = 2
 
 
 class CachedHamiltonian:
@@ -75,6 +82,7 @@ class CachedHamiltonian:
         self.penzl_rate = 0.0  # log residual per step of the last Penzl pass (< 0 when converging)
         self.pass_start = (0, 1.0)  # steps and residual when the current pass began
         self.snapped = False  # whether the current pass is a snapped one
+        self.failures = 0  # snapped passes that fell behind the Penzl pass before them
 
     def solved(self, shift: complex) -> None:
         """Note a shift the iteration solved with (its factorisation is cached)."""
@@ -87,9 +95,12 @@ class CachedHamiltonian:
         self.pass_start = (steps, residual)
         if not self.snapped:
             self.penzl_rate = rate
-        elif rate > SNAP_MIN_RATE * self.penzl_rate:  # the snapped pass did worse than half Penzl's rate
+        elif rate > SNAP_MIN_RATE * self.penzl_rate:  # the snapped pass fell behind the Penzl pass
+            self.failures += 1
+        if self.failures >= MAX_SNAP_FAILURES or (self.snapped and rate > SNAP_MIN_RATE * self.penzl_rate):
             self.snapped = False
             self.info["penzl_passes"] += 1
+            self.info["gave_up_snapping"] = self.failures >= MAX_SNAP_FAILURES
             return self.penzl
         if self.radius is None:
             self.radius = self._choose_radius()
@@ -114,7 +125,7 @@ class CachedHamiltonian:
         return {"snap_used": np.array(sorted(self.used, key=lambda z: (z.real, z.imag)), dtype=complex),
                 "snap_radius": np.nan if self.radius is None else self.radius, "snap_penzl": self.penzl,
                 "snap_penzl_rate": self.penzl_rate, "snap_pass_start": np.array(self.pass_start, dtype=float),
-                "snap_snapped": self.snapped}
+                "snap_snapped": self.snapped, "snap_failures": self.failures}
 
     def restore(self, state) -> None:
         """Continue from the arrays of :meth:`state` (a checkpoint without them leaves the policy fresh)."""
@@ -126,3 +137,4 @@ class CachedHamiltonian:
         self.penzl_rate = float(state["snap_penzl_rate"])
         self.pass_start = (int(state["snap_pass_start"][0]), float(state["snap_pass_start"][1]))
         self.snapped = bool(state["snap_snapped"])
+        self.failures = int(state["snap_failures"])
