@@ -30,15 +30,15 @@ class PhaseMark:
 
 
 def _counters(operator) -> tuple[int, int, float, int, float]:
+    """The counters of ``operator.stats.as_dict()`` (the operator interface); zero where it has none."""
     stats = getattr(operator, "stats", None)
-    if stats is None:
-        return 0, 0, 0.0, 0, 0.0
-    return (int(getattr(stats, "solve_calls", 0)), int(stats.solves), float(stats.solve_seconds), int(stats.misses),
-            float(stats.factor_seconds))
+    d = stats.as_dict() if stats is not None else {}
+    return (int(d.get("solve_calls", 0)), int(d.get("solved_columns", 0)), float(d.get("solve_seconds", 0.0)),
+            int(d.get("factorizations", 0)), float(d.get("factor_seconds", 0.0)))
 
 
 def phase_mark(operator) -> PhaseMark:
-    """Start a phase: the time now and ``operator.stats`` (zeros for an operator without them).
+    """Start a phase: the time now and the counters of ``operator.stats.as_dict()`` (zero where absent).
 
     Example
     -------

@@ -222,7 +222,7 @@ def snap_to_cached(shifts, cached, radius: float) -> np.ndarray:
     Example
     -------
     >>> snap_to_cached(np.array([-1.1, -5.0]), np.array([-1.0, -2.0]), 0.2)
-    array([-1. +0.j, -5. +0.j])
+    array([-1.+0.j, -5.+0.j])
     """
     p = normalize_shifts(np.asarray(shifts, dtype=complex))
     c = np.asarray(cached, dtype=complex)
