@@ -17,8 +17,9 @@ from collections import deque
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import ControlArgument, ShiftError
+from ..errors import ControlArgument, ConvergenceError, ShiftError
 from ..linalg.lowrank import projected_norm
+from ..linalg.saddle import available_memory
 from ..operators import feedback_update
 from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
@@ -143,6 +144,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         if "recent_widths" in state and state["recent_widths"].size:
             recent.extend(np.split(state["recent"], np.cumsum(state["recent_widths"])[:-1], axis=1))
     w = R.shape[1]
+    held = sum(b.nbytes for b in ([] if factor_head is None else [factor_head]))
+    factor_limit = FACTOR_MEMORY_SHARE * available_memory() if keep_factor else np.inf
     last_save = time.perf_counter()
     while steps < maxiter:
         if i >= shifts.size:
@@ -173,7 +176,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s) * EVY
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
-            _keep(blocks if keep_factor else None, sketch, V @ _inv_chol_t(Yt))
+            held = _keep(blocks if keep_factor else None, sketch, V @ _inv_chol_t(Yt), held, factor_limit, steps)
             recent.append(V)
             steps += 1
             i += 1
@@ -192,7 +195,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
-            _keep(blocks if keep_factor else None, sketch, VV @ _inv_chol_t(Yt))
+            held = _keep(blocks if keep_factor else None, sketch, VV @ _inv_chol_t(Yt), held, factor_limit, steps)
             recent.append(VV)
             steps += 2
             i += 2
@@ -242,12 +245,28 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
                      shift=shifts[i])
 
 
-def _keep(blocks, sketch, block: np.ndarray) -> None:
-    """Hand a new factor block to the block list and the sketch (either may be ``None``)."""
+#: With ``keep_factor`` RADI stops (``ConvergenceError``) once its factor holds more than this
+#: share of the memory available when it started: the factor grows by a block per step, and the
+#: certificate needs about as much again.  On level 6 the default run (factor about 14 GB) was
+#: killed by the kernel at 24 GiB instead.
+FACTOR_MEMORY_SHARE = 0.4
+
+
+def _keep(blocks, sketch, block: np.ndarray, held: int = 0, limit: float = np.inf, steps: int = 0) -> int:
+    """Hand a new factor block to the block list and the sketch (either may be ``None``); bytes held after.
+
+    Raises :class:`~descriptorlqr.errors.ConvergenceError` when the list passes ``limit`` bytes.
+    """
     if blocks is not None:
         blocks.append(block)
+        held += block.nbytes
+        if held > limit:
+            raise ConvergenceError(f"RADI stopped after {steps} steps: its factor holds {held / 2**30:.2f} GiB, more "
+                                   f"than {FACTOR_MEMORY_SHARE:.0%} of the memory available at its start; pass "
+                                   "factor=False to keep only K (the certificate is then the sketch estimate)")
     if sketch is not None:
         sketch.add(block)
+    return held
 
 
 def _state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps, policy, recent) -> dict:
@@ -329,11 +348,15 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
         report.phase("iteration")
         strategy = {"mode": mode}
         renew = mode if mode in ("hamiltonian", "cached-hamiltonian") else None
-        K, Z, R, residuals, steps = radi(sys, Cp, K, p, tol=ITERATION_MARGIN * tol, maxiter=maxiter, keep_factor=factor,
-                                         factor_head=head, renew=renew,
-                                         max_cached=hist.shift_memory.get("fit"), info=strategy,
-                                         progress=on_step, avoid=singular_shifts(hist), sketch=sketch,
-                                         state=state, on_checkpoint=save if checkpoint is not None else None)
+        try:
+            K, Z, R, residuals, steps = radi(sys, Cp, K, p, tol=ITERATION_MARGIN * tol, maxiter=maxiter,
+                                             keep_factor=factor, factor_head=head, renew=renew,
+                                             max_cached=hist.shift_memory.get("fit"), info=strategy,
+                                             progress=on_step, avoid=singular_shifts(hist), sketch=sketch,
+                                             state=state, on_checkpoint=save if checkpoint is not None else None)
+        except ConvergenceError as exc:  # the factor outgrew the memory: stop with the history so far
+            record_phase(hist, "radi", sys.operator, mark)
+            raise ConvergenceError(str(exc), history=hist) from None
         record_phase(hist, "radi", sys.operator, mark)
         rank = sum(b.shape[1] for b in Z) if factor else 0
         hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,

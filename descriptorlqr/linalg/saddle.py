@@ -38,7 +38,7 @@ from ..operators import FactorCost
 from .backends import REFINE_MAXITER, REFINE_TOL, factorize, resolve_backend
 from .pardiso import PardisoAnalysis, PardisoFactor
 
-__all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget"]
+__all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget", "available_memory"]
 
 log = logging.getLogger(__name__)
 
@@ -48,19 +48,29 @@ log = logging.getLogger(__name__)
 PETSC_COMPLEX_RATIO = 3.7
 
 
+def available_memory() -> int:
+    """Bytes the kernel reports as available (``MemAvailable``); 8 GiB where it cannot be read.
+
+    Example
+    -------
+    >>> available_memory() > 0
+    True
+    """
+    try:
+        with open("/proc/meminfo") as fh:
+            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh}
+        return int(info.get("MemAvailable", 8 * 2**30))
+    except OSError:
+        return 8 * 2**30
+
+
 def default_memory_budget() -> int:
     """Default factor-cache budget: 25 % of the machine's available memory, at most 6 GiB.
 
     The rest is left for the low-rank factors (level 4 at Re 500: ~2 GiB) and for the
     factorisations themselves while they are computed.
     """
-    try:
-        with open("/proc/meminfo") as fh:
-            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh}
-        avail = info.get("MemAvailable", 8 * 2**30)
-    except OSError:
-        avail = 8 * 2**30
-    return int(min(0.25 * avail, 6 * 2**30))
+    return int(min(0.25 * available_memory(), 6 * 2**30))
 
 
 @dataclass
