@@ -466,13 +466,14 @@ def test_newton_checkpoint_resumes(model_factory, tmp_path):
         sys.lqr(lam=2.0, method="newton-adi", checkpoint=ck)
 
 
-def test_radi_stops_with_a_clear_error_when_its_factor_outgrows_the_memory(monkeypatch):
-    import descriptorlqr.equations.radi as radi_module
+@pytest.mark.parametrize("method, phase", [("radi", "radi"), ("newton-adi", "newton")])
+def test_a_factor_that_outgrows_the_memory_stops_with_a_clear_error(monkeypatch, method, phase):
+    import descriptorlqr.equations.iteration as iteration_module
 
     sys = dl.synthetic.random_index2(300, 40, unstable=[0.3], seed=2)
-    monkeypatch.setattr(radi_module, "FACTOR_MEMORY_SHARE", 1e-9)  # a few bytes: the first block passes it
+    monkeypatch.setattr(iteration_module, "FACTOR_MEMORY_SHARE", 1e-9)  # a few bytes: the first block passes it
     with pytest.raises(dl.ConvergenceError, match="factor=False") as exc:
-        sys.lqr(lam=1.0, method="radi", progress=False)
-    assert exc.value.history is not None and "radi" in exc.value.history.profile
-    res = sys.lqr(lam=1.0, method="radi", factor=False, progress=False)  # without the factor it runs
+        sys.lqr(lam=1.0, method=method, progress=False)
+    assert exc.value.history is not None and phase in exc.value.history.profile
+    res = sys.lqr(lam=1.0, method=method, factor=False, progress=False)  # without the factor it runs
     assert res.history.converged and res.S is None

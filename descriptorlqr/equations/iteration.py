@@ -1,4 +1,4 @@
-"""What the iterative drivers share: the remaining-time estimate, checkpoints, the stall rule.
+"""What the iterative drivers share: remaining-time estimates, checkpoints, the stall rule, a memory guard.
 
 Their progress goes through :class:`descriptorlqr.progress.Progress`.  A checkpoint is an ``.npz``
 written atomically (to a temporary file, then renamed), so that a killed run never leaves a
@@ -12,9 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ControlArgument
+from ..errors import ControlArgument, ConvergenceError
+from ..linalg.saddle import available_memory
 
-__all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard"]
+__all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard", "FactorMemoryGuard",
+           "FactorOutgrewMemory", "FACTOR_MEMORY_SHARE"]
+
+#: With ``factor=True`` RADI and the ADI of each Newton step stop (``ConvergenceError``) once
+#: their factor holds more than this share of the memory available when they started: the
+#: factor grows by a block per step, and the certificate needs about as much again.  On level 6
+#: the default RADI run (factor about 14 GB) was killed by the kernel at 24 GiB instead.
+FACTOR_MEMORY_SHARE = 0.4
 
 
 def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:
@@ -93,3 +101,34 @@ class StallGuard:
             self.reference, self.reference_step = value, step
             return False
         return step - self.reference_step >= self.window
+
+
+class FactorOutgrewMemory(ConvergenceError):
+    """Raised by :class:`FactorMemoryGuard`; the drivers re-raise it as a ``ConvergenceError`` with their history."""
+
+
+class FactorMemoryGuard:
+    """Bytes of a growing low-rank factor, against :data:`FACTOR_MEMORY_SHARE` of the memory available at the start.
+
+    ``what`` names the iteration in the error.  With ``keep=False`` (no factor kept) it never raises.
+
+    Example
+    -------
+    >>> guard = FactorMemoryGuard("RADI", keep=True)
+    >>> guard.add(np.zeros((10, 2)), steps=1)   # 160 bytes: far below the limit
+    160
+    """
+
+    def __init__(self, what: str, *, keep: bool, held: int = 0):
+        self.what, self.held = what, int(held)
+        self.limit = FACTOR_MEMORY_SHARE * available_memory() if keep else np.inf
+
+    def add(self, block: np.ndarray, steps: int) -> int:
+        """Count ``block``; raise :class:`FactorOutgrewMemory` past the limit.  Bytes held."""
+        self.held += block.nbytes
+        if self.held > self.limit:
+            raise FactorOutgrewMemory(f"{self.what} stopped after {steps} steps: its factor holds "
+                                      f"{self.held / 2**30:.2f} GiB, more than {FACTOR_MEMORY_SHARE:.0%} of the memory "
+                                      "available at its start; pass factor=False to keep only K (the certificate is "
+                                      "then the sketch estimate)")
+        return self.held

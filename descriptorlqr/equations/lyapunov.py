@@ -23,7 +23,7 @@ from ..errors import ControlArgument, ConvergenceError
 from ..linalg.lowrank import LowRankFactor, projected_norm
 from ..validation import as_dense, checked_arguments, feedback_matrix, positive
 from .certify import lyapunov_residual
-from .iteration import StallGuard
+from .iteration import FactorMemoryGuard, StallGuard
 from .radi import solve_moving_shift
 from .shifts import keep_away, normalize_shifts, penzl_shifts, projection_shifts
 
@@ -114,6 +114,13 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         Points where the matrix without ``K`` is singular; renewed shifts keep away from them,
         and a shift whose feedback solve fails (:class:`~descriptorlqr.errors.ShiftError`) is
         moved left (see :func:`~descriptorlqr.equations.radi.radi`).
+
+    Raises
+    ------
+    ConvergenceError
+        With ``keep_factor``, when the factor outgrows
+        :data:`~descriptorlqr.equations.iteration.FACTOR_MEMORY_SHARE` of the memory available
+        at the start (:class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`).
     """
     t0 = time.perf_counter()
     shifts = np.asarray(shifts, dtype=complex)
@@ -129,6 +136,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
     r_initial /= norm0
     guard = StallGuard(STALL_STEPS, factor=0.5, reference=r_initial)  # the residual must halve every STALL_STEPS steps
     blocks = []
+    memory = FactorMemoryGuard("ADI", keep=keep_factor)
     Kacc = None if accumulate is None else np.zeros((accumulate.shape[1], sys.n_v))
     res = ADIResult(Z=np.zeros((sys.n_v, 0)), W=Wj)
     i = 0
@@ -164,6 +172,8 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             steps += 2
             i += 2  # the conjugate shift is adjacent and needs no solve of its own
         blocks.append(blk)
+        if keep_factor:
+            memory.add(blk, steps)
         if sketch is not None:
             sketch.add(blk)
         if not keep_factor and not renew_shifts and len(blocks) > 4:

@@ -23,12 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ControlArgument
+from ..errors import ControlArgument, ConvergenceError
 from ..linalg.lowrank import projected_norm
 from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import StallGuard, load_checkpoint, remaining_steps, save_checkpoint
+from .iteration import FactorOutgrewMemory, StallGuard, load_checkpoint, remaining_steps, save_checkpoint
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
 from .lyapunov import ADIResult, lradi
@@ -391,7 +391,11 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
         if resumed is not None:
             run.resume(resumed)
         report.phase("iteration")
-        run.run(maxiter)
+        try:
+            run.run(maxiter)
+        except FactorOutgrewMemory as exc:  # an ADI factor outgrew the memory: stop with the history so far
+            record_phase(hist, "newton", sys.operator, mark)
+            raise ConvergenceError(str(exc), history=hist) from None
         hist.converged = run.converged
         record_phase(hist, "newton", sys.operator, mark)
         report.phase("certificate")

@@ -19,13 +19,12 @@ import scipy.linalg as sla
 
 from ..errors import ControlArgument, ConvergenceError, ShiftError
 from ..linalg.lowrank import projected_norm
-from ..linalg.saddle import available_memory
 from ..operators import feedback_update
 from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
 from .cached_shifts import CachedHamiltonian
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import StallGuard, load_checkpoint, save_checkpoint
+from .iteration import FactorMemoryGuard, FactorOutgrewMemory, StallGuard, load_checkpoint, save_checkpoint
 from .line_search import SymmetricFactor
 from .profile import phase_mark, record_phase
 from .results import LQRHistory, LQRResult
@@ -144,8 +143,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         if "recent_widths" in state and state["recent_widths"].size:
             recent.extend(np.split(state["recent"], np.cumsum(state["recent_widths"])[:-1], axis=1))
     w = R.shape[1]
-    held = sum(b.nbytes for b in ([] if factor_head is None else [factor_head]))
-    factor_limit = FACTOR_MEMORY_SHARE * available_memory() if keep_factor else np.inf
+    memory = FactorMemoryGuard("RADI", keep=keep_factor, held=0 if factor_head is None else factor_head.nbytes)
     last_save = time.perf_counter()
     while steps < maxiter:
         if i >= shifts.size:
@@ -176,7 +174,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s) * EVY
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
-            held = _keep(blocks if keep_factor else None, sketch, V @ _inv_chol_t(Yt), held, factor_limit, steps)
+            _keep(blocks if keep_factor else None, sketch, V @ _inv_chol_t(Yt), memory, steps)
             recent.append(V)
             steps += 1
             i += 1
@@ -195,7 +193,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
-            held = _keep(blocks if keep_factor else None, sketch, VV @ _inv_chol_t(Yt), held, factor_limit, steps)
+            _keep(blocks if keep_factor else None, sketch, VV @ _inv_chol_t(Yt), memory, steps)
             recent.append(VV)
             steps += 2
             i += 2
@@ -245,28 +243,16 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
                      shift=shifts[i])
 
 
-#: With ``keep_factor`` RADI stops (``ConvergenceError``) once its factor holds more than this
-#: share of the memory available when it started: the factor grows by a block per step, and the
-#: certificate needs about as much again.  On level 6 the default run (factor about 14 GB) was
-#: killed by the kernel at 24 GiB instead.
-FACTOR_MEMORY_SHARE = 0.4
+def _keep(blocks, sketch, block: np.ndarray, memory: FactorMemoryGuard, steps: int) -> None:
+    """Hand a new factor block to the block list and the sketch (either may be ``None``).
 
-
-def _keep(blocks, sketch, block: np.ndarray, held: int = 0, limit: float = np.inf, steps: int = 0) -> int:
-    """Hand a new factor block to the block list and the sketch (either may be ``None``); bytes held after.
-
-    Raises :class:`~descriptorlqr.errors.ConvergenceError` when the list passes ``limit`` bytes.
+    Raises :class:`~descriptorlqr.errors.ConvergenceError` when the list outgrows ``memory``.
     """
     if blocks is not None:
         blocks.append(block)
-        held += block.nbytes
-        if held > limit:
-            raise ConvergenceError(f"RADI stopped after {steps} steps: its factor holds {held / 2**30:.2f} GiB, more "
-                                   f"than {FACTOR_MEMORY_SHARE:.0%} of the memory available at its start; pass "
-                                   "factor=False to keep only K (the certificate is then the sketch estimate)")
+        memory.add(block, steps)
     if sketch is not None:
         sketch.add(block)
-    return held
 
 
 def _state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps, policy, recent) -> dict:
@@ -354,7 +340,7 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
                                              max_cached=hist.shift_memory.get("fit"), info=strategy,
                                              progress=on_step, avoid=singular_shifts(hist), sketch=sketch,
                                              state=state, on_checkpoint=save if checkpoint is not None else None)
-        except ConvergenceError as exc:  # the factor outgrew the memory: stop with the history so far
+        except FactorOutgrewMemory as exc:  # the factor outgrew the memory: stop with the history so far
             record_phase(hist, "radi", sys.operator, mark)
             raise ConvergenceError(str(exc), history=hist) from None
         record_phase(hist, "radi", sys.operator, mark)
