@@ -127,7 +127,7 @@ def _output_feedback(model, res, args, out, runs) -> dict:
     from .plotting import plot_outputs, save
 
     t0 = time.perf_counter()
-    rL = lqe(model.sys, rv=1e-2, method="radi")
+    rL = lqe(model.sys, rv=1e-2, method="radi", factor=True)  # the reduction needs the factor
     t_lqe = time.perf_counter() - t0
     # the Newton–ADI factor of the last step is the factor of X itself (Kleinman form)
     full = LQGCompensator(model.sys, res.K, rL.K, feedthrough=model.feedthrough, noise=args.noise)

@@ -39,6 +39,12 @@ def test_maxiter_must_be_a_positive_integer(small, maxiter):
         small.lqr(method="radi", maxiter=maxiter)
 
 
+@pytest.mark.parametrize("factor", ["yes", "Auto", 1, None])
+def test_factor_must_be_auto_true_or_false(small, factor):
+    with pytest.raises(dl.ControlArgument, match="factor must be 'auto', True or False"):
+        small.lqr(lam=1.0, factor=factor)
+
+
 @pytest.mark.parametrize("method", ["radi", "newton-adi"])
 def test_maxiter_is_honoured_by_both_methods(small, method):
     with pytest.raises(dl.ConvergenceError) as info:

@@ -434,7 +434,7 @@ def test_radi_checkpoint_resumes_a_stopped_run(model_factory, tmp_path):
     assert h.steps[0]["adi_steps"] == full.history.steps[0]["adi_steps"]
     assert np.linalg.norm(resumed.K - full.K) <= 1e-10 * np.linalg.norm(full.K)
     with pytest.raises(dl.ControlArgument, match="factor=False"):
-        sys.lqr(lam=1.0, method="radi", checkpoint=tmp_path / "other.npz")
+        sys.lqr(lam=1.0, method="radi", factor=True, checkpoint=tmp_path / "other.npz")
     with pytest.raises(dl.ControlArgument, match="'newton'"):
         sys.lqr(lam=1.0, method="newton-adi", checkpoint=ck)  # a RADI checkpoint is not a Newton one
 
@@ -473,7 +473,24 @@ def test_a_factor_that_outgrows_the_memory_stops_with_a_clear_error(monkeypatch,
     sys = dl.synthetic.random_index2(300, 40, unstable=[0.3], seed=2)
     monkeypatch.setattr(iteration_module, "FACTOR_MEMORY_SHARE", 1e-9)  # a few bytes: the first block passes it
     with pytest.raises(dl.ConvergenceError, match="factor=False") as exc:
-        sys.lqr(lam=1.0, method=method, progress=False)
+        sys.lqr(lam=1.0, method=method, factor=True, progress=False)
     assert exc.value.history is not None and phase in exc.value.history.profile
     res = sys.lqr(lam=1.0, method=method, factor=False, progress=False)  # without the factor it runs
     assert res.history.converged and res.S is None
+
+
+def test_radi_by_default_drops_a_factor_that_outgrows_the_memory_and_certifies_by_the_sketch(monkeypatch):
+    import descriptorlqr.equations.iteration as iteration_module
+
+    sys = dl.synthetic.random_index2(300, 40, unstable=[0.3], seed=2)
+    kept = sys.lqr(lam=1.0, method="radi", progress=False)
+    assert kept.S is not None and kept.history.factor_dropped == {}
+    monkeypatch.setattr(iteration_module, "FACTOR_MEMORY_SHARE", 1e-9)
+    res = sys.lqr(lam=1.0, method="radi", progress=False)  # factor='auto'
+    h = res.history
+    assert res.S is None and h.converged and h.certificate["method"] == "sketch"
+    assert h.factor_dropped["step"] >= 1 and h.factor_dropped["bytes"] > 0
+    without = sys.lqr(lam=1.0, method="radi", factor=False, progress=False)
+    assert np.linalg.norm(res.K - without.K) <= 1e-12 * np.linalg.norm(without.K)
+    assert np.linalg.norm(res.K - kept.K) <= 1e-8 * np.linalg.norm(kept.K)
+    assert h.certified_residual <= 1e-10 and res.E.real.max() < 0

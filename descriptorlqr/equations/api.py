@@ -76,7 +76,7 @@ def _shifts(method: str, shifts):
 def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray | None = None,
         method: str = "auto", tol: float = 1e-10, maxiter: int | None = None, shifts="auto",
         backend: str | None = None, verbose: bool = False, progress: bool | None = None, on_failure: str = "raise",
-        factor: bool = True, search_shifts=(), **options) -> LQRResult:
+        factor: bool | str = "auto", search_shifts=(), **options) -> LQRResult:
     """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
 
     The cost is ``½∫ yᵀ Q y + uᵀ R u dt``, by default the paper's ``½∫ λ‖y‖² + ‖u‖² dt``.
@@ -132,9 +132,13 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     on_failure : {'raise', 'warn'}
         A result whose certificate misses ``tol`` raises :class:`ConvergenceError` (with the
         history and the result) or is returned with a ``RuntimeWarning``.
-    factor : bool
-        Return the factor ``S`` (else ``S`` is ``None``; the iterative methods then keep no
+    factor : {'auto', True, False}
+        Return the factor ``S`` (``False``: ``S`` is ``None``; the iterative methods then keep no
         factor and their certificate is an estimate, the dense one certifies its small factor).
+        ``'auto'`` (default) is ``True``, except that RADI drops a factor that outgrows 40 % of
+        the memory available at its start and goes on as with ``False``
+        (``history.factor_dropped``; with a ``checkpoint`` it keeps none).  Otherwise (``True``,
+        or Newton–ADI) such a run stops with a :class:`ConvergenceError` that names ``factor=False``.
     search_shifts : sequence of complex
         Where else to look for unstable eigenvalues (large systems; see
         :func:`~descriptorlqr.spectrum.unstable_eigenpairs`) and closed-loop ones.  Not taken
@@ -183,8 +187,9 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     tol = positive("tol", tol, below_one=True)
     if on_failure not in ("raise", "warn"):
         raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
-    if not isinstance(factor, bool | np.bool_):
-        raise ControlArgument(f"factor must be True or False, got {factor!r}")
+    if not (isinstance(factor, bool | np.bool_) or (isinstance(factor, str) and factor == "auto")):
+        raise ControlArgument(f"factor must be 'auto', True or False, got {factor!r}")
+    factor = factor if isinstance(factor, str) else bool(factor)
     if progress is not None and not isinstance(progress, bool | np.bool_):
         raise ControlArgument(f"progress must be None, True or False, got {progress!r}")
     K0 = None if K0 is None else feedback_matrix(sys, K0)
@@ -225,7 +230,8 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
                 res = res if factor else LQRResult(res.K, None, res.E, res.history)
             else:
                 common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
-                              progress=progress, on_failure=on_failure, factor=factor, search_shifts=search_shifts)
+                              progress=progress, on_failure=on_failure, search_shifts=search_shifts,
+                              factor=factor if name == "radi" else factor is not False)  # only RADI drops one
                 if name == "radi":
                     res = radi_lqr(problem, weight.lam, **common, **options)
                 else:

@@ -120,15 +120,15 @@ class FactorMemoryGuard:
     """
 
     def __init__(self, what: str, *, keep: bool, held: int = 0):
-        self.what, self.held = what, int(held)
-        self.limit = FACTOR_MEMORY_SHARE * available_memory() if keep else np.inf
+        self.what, self.held, self.share = what, int(held), FACTOR_MEMORY_SHARE
+        self.limit = self.share * available_memory() if keep else np.inf
 
     def add(self, block: np.ndarray, steps: int) -> int:
         """Count ``block``; raise :class:`FactorOutgrewMemory` past the limit.  Bytes held."""
         self.held += block.nbytes
         if self.held > self.limit:
             raise FactorOutgrewMemory(f"{self.what} stopped after {steps} steps: its factor holds "
-                                      f"{self.held / 2**30:.2f} GiB, more than {FACTOR_MEMORY_SHARE:.0%} of the memory "
+                                      f"{self.held / 2**30:.2f} GiB, more than {self.share:.0%} of the memory "
                                       "available at its start; pass factor=False to keep only K (the certificate is "
                                       "then the sketch estimate)")
         return self.held

@@ -62,7 +62,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
          norm0: float | None = None, renew: str | None = None, progress=None, keep_factor: bool = True,
          stall_steps: int | None = None, state: dict | None = None, on_checkpoint=None,
          checkpoint_seconds: float = 60.0, factor_head: np.ndarray | None = None, avoid=(), sketch=None,
-         max_cached: int | None = None, info: dict | None = None):
+         max_cached: int | None = None, info: dict | None = None, on_full=None):
     """Run RADI from the feedback ``K0`` with residual factor ``Cp`` (projected, ``√λ ΠCᵀ``).
 
     Parameters
@@ -103,7 +103,14 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     max_cached : int, optional
         Shifts whose factorisations fit the cache: ``'cached-hamiltonian'`` adds none beyond.
     info : dict, optional
-        Receives what :class:`~descriptorlqr.equations.cached_shifts.CachedHamiltonian` chose.
+        Receives what :class:`~descriptorlqr.equations.cached_shifts.CachedHamiltonian` chose,
+        and ``factor_dropped`` (step and bytes) if ``on_full`` replaced the factor.
+    on_full : callable, optional
+        With ``keep_factor``: when the factor outgrows
+        :class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`, ``on_full()`` makes a
+        :class:`~descriptorlqr.equations.certify.ResidualSketch`, which gets ``factor_head`` and
+        every block so far, and the run goes on without the factor (``Z`` is then ``None``).
+        Without ``on_full`` it raises :class:`~descriptorlqr.equations.iteration.FactorOutgrewMemory`.
     avoid : array_like
         Points where ``Aᵀ + qM`` is singular (``−λ`` for the open-loop unstable eigenvalues ``λ``):
         renewed shifts are kept away from them (:func:`~descriptorlqr.equations.shifts.keep_away`).
@@ -174,7 +181,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s) * EVY
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
-            _keep(blocks if keep_factor else None, sketch, V @ _inv_chol_t(Yt), memory, steps)
+            sketch, keep_factor = _keep(blocks, sketch, V @ _inv_chol_t(Yt), memory, steps + 1, keep_factor, on_full,
+                                         factor_head, info)
             recent.append(V)
             steps += 1
             i += 1
@@ -193,7 +201,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
-            _keep(blocks if keep_factor else None, sketch, VV @ _inv_chol_t(Yt), memory, steps)
+            sketch, keep_factor = _keep(blocks, sketch, VV @ _inv_chol_t(Yt), memory, steps + 2, keep_factor, on_full,
+                                         factor_head, info)
             recent.append(VV)
             steps += 2
             i += 2
@@ -243,16 +252,36 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
                      shift=shifts[i])
 
 
-def _keep(blocks, sketch, block: np.ndarray, memory: FactorMemoryGuard, steps: int) -> None:
-    """Hand a new factor block to the block list and the sketch (either may be ``None``).
+def _keep(blocks: list, sketch, block: np.ndarray, memory: FactorMemoryGuard, steps: int, keep_factor: bool,
+          on_full, head, info: dict | None):
+    """Hand a new factor block to the block list (if ``keep_factor``) and the sketch; ``(sketch, keep_factor)`` after.
 
-    Raises :class:`~descriptorlqr.errors.ConvergenceError` when the list outgrows ``memory``.
+    When the list outgrows ``memory``: :class:`FactorOutgrewMemory`, or with ``on_full`` the sketch
+    it makes gets ``head`` and every block, and the list is emptied (the run goes on without it).
     """
-    if blocks is not None:
+    if keep_factor:
         blocks.append(block)
-        memory.add(block, steps)
+        try:
+            memory.add(block, steps)
+        except FactorOutgrewMemory:
+            if on_full is None:
+                raise
+            sketch = on_full()
+            for b in ([] if head is None else [head]) + blocks:
+                sketch.add(b)
+            blocks.clear()
+            log.warning("RADI step %d: the factor holds %.2f GiB, more than %.0f %% of the memory available at the "
+                        "start; going on without it (factor='auto'), the certificate will be the sketch estimate",
+                        steps, memory.held / 2**30, 100 * memory.share)
+            if info is not None:
+                info["factor_dropped"] = {"step": steps, "bytes": memory.held}
+            return sketch, False
+        if sketch is not None:
+            sketch.add(block)
+        return sketch, True
     if sketch is not None:
         sketch.add(block)
+    return sketch, False
 
 
 def _state(K, R, MinvR, shifts, norm0, guard, residuals, i, steps, policy, recent) -> dict:
@@ -272,7 +301,7 @@ def _inv_chol_t(Y: np.ndarray) -> np.ndarray:
 
 def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, shifts="cached-hamiltonian",
              num_shifts: int = 20, verbose: bool = False, progress: bool | None = None, on_failure: str = "raise",
-             search_shifts=(), factor: bool = True, checkpoint=None) -> LQRResult:
+             search_shifts=(), factor: bool | str = "auto", checkpoint=None) -> LQRResult:
     """LQR by RADI (see :mod:`descriptorlqr.equations.radi`); arguments as in :func:`descriptorlqr.lqr`.
 
     ``shifts='cached-hamiltonian'`` (the default) starts with Penzl shifts and after each pass
@@ -283,19 +312,30 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
     ``R(X0) = λCᵀC``, which holds for ``K0 = 0`` and the Bernoulli feedback.  ``maxiter``
     counts RADI steps (a complex pair counts two).  ``factor=False`` keeps only ``K`` (``S`` is
     ``None``): the factor is the largest array of a large-level run, and the certificate is
-    the estimate of :class:`~descriptorlqr.equations.certify.ResidualSketch`.  A run whose
+    the estimate of :class:`~descriptorlqr.equations.certify.ResidualSketch`; ``'auto'`` keeps
+    the factor until it outgrows :class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`
+    and then goes on as ``False`` (``history.factor_dropped`` says when), ``True`` raises there
+    instead.  With a ``checkpoint``, ``'auto'`` is ``False``.  A run whose
     residual stagnates stops early and is reported as not converged (see ``stall_steps`` in
     :func:`~descriptorlqr.equations.radi.radi`).  ``checkpoint`` (a path, with ``factor=False``)
     saves ``K``, the residual factor, the sketch and the history every minute; an existing
     checkpoint for this system and ``lam`` is resumed, skipping the initial feedback and the
     shifts (``K0_source = 'checkpoint'``).
     """
-    if checkpoint is not None and factor:
+    if checkpoint is not None and factor is True:
         raise ControlArgument("a RADI checkpoint keeps K and the residual factor only: pass factor=False with it")
+    auto = factor == "auto" and checkpoint is None
+    factor = auto or factor is True  # kept from the start; 'auto' may drop it
     with Progress("RADI", residual_digits(tol), logger=log, show=progress, verbose=verbose, unit="digit") as report:
         hist = LQRHistory(method="radi")
         state = load_checkpoint(checkpoint, sys, lam, "radi")
         sketch = None if factor else ResidualSketch(sys)
+        late_sketch = []  # the sketch that replaces a dropped factor ('auto')
+
+        def on_full():
+            late_sketch.append(ResidualSketch(sys))
+            return late_sketch[0]
+
         bern = None
         if state is None:
             K, bern = initial_feedback(sys, None, search_shifts, report, hist)
@@ -339,12 +379,16 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
                                              keep_factor=factor, factor_head=head, renew=renew,
                                              max_cached=hist.shift_memory.get("fit"), info=strategy,
                                              progress=on_step, avoid=singular_shifts(hist), sketch=sketch,
-                                             state=state, on_checkpoint=save if checkpoint is not None else None)
+                                             state=state, on_checkpoint=save if checkpoint is not None else None,
+                                             on_full=on_full if auto else None)
         except FactorOutgrewMemory as exc:  # the factor outgrew the memory: stop with the history so far
             record_phase(hist, "radi", sys.operator, mark)
             raise ConvergenceError(str(exc), history=hist) from None
         record_phase(hist, "radi", sys.operator, mark)
-        rank = sum(b.shape[1] for b in Z) if factor else 0
+        if Z is None and late_sketch:
+            sketch = late_sketch[0]
+            hist.factor_dropped = strategy.pop("factor_dropped")
+        rank = sum(b.shape[1] for b in Z) if Z is not None else 0
         hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
                            "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,
                            "rank": rank, "seconds": hist.timings["radi"], "shifts": len(p),
@@ -353,6 +397,7 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
         report.line(f"RADI: {steps} steps, rel. residual {residuals[-1]:.3e}, rank {rank}, "
                     f"{hist.timings['radi']:.2f} s")
         report.phase("certificate")
-        recurrence = None if factor else SymmetricFactor(R, np.ones(R.shape[1]), sys.operator.solve_plain_mass(R))
+        recurrence = None if Z is not None else SymmetricFactor(R, np.ones(R.shape[1]),
+                                                                  sys.operator.solve_plain_mass(R))
         return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, sketch=sketch, recurrence=recurrence,
                           check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="RADI")

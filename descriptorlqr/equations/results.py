@@ -58,6 +58,10 @@ class LQRHistory:
     shift_memory : dict
         Bytes of one real factorisation, the cache budget, the number of shifts chosen to fit it
         and ``fit``, how many shifts the budget holds (the cap of ``'cached-hamiltonian'``).
+    factor_dropped : dict
+        Empty, or (RADI with ``factor='auto'``) the ``step`` at which the factor outgrew the
+        memory guard and the ``bytes`` it held then: the run went on without it, ``S`` is
+        ``None`` and the certificate is the sketch estimate.
     weights : dict
         The form of ``Q`` (``'lam'``, ``'output'``, ``'state factor'``), ``lam`` as solved, and
         ``R`` (``'identity'`` or ``'matrix'``); see :mod:`descriptorlqr.equations.weights`.
@@ -90,6 +94,7 @@ class LQRHistory:
     solver: dict = field(default_factory=dict)
     converged: bool = False
     shift_memory: dict = field(default_factory=dict)
+    factor_dropped: dict = field(default_factory=dict)
     weights: dict = field(default_factory=dict)
 
     @property
