@@ -435,10 +435,11 @@ def _segment_facets(mesh, chain: np.ndarray, facets: np.ndarray) -> np.ndarray:
 
 
 def _stationary_solve(sys: DescriptorSystem, rhs_mom: np.ndarray, rhs_div: np.ndarray, backend: str) -> np.ndarray:
-    from ..linalg.backends import factorize
+    from ..linalg.backends import solve_once
 
     F = sp.bmat([[sys.A, sys.G], [sys.G.T, None]], format="csr")
-    return factorize(F, backend).solve(np.vstack([rhs_mom, rhs_div]))[: sys.n_v]
+    lifting = solve_once(F, np.vstack([rhs_mom, rhs_div]), backend, what="the stationary lifting that defines B")
+    return lifting[: sys.n_v]
 
 
 def _probe_matrix(fe: TaylorHood, free: np.ndarray, probes: np.ndarray, component: int) -> np.ndarray:

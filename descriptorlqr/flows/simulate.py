@@ -54,7 +54,7 @@ from scipy.linalg import solve_triangular
 from skfem import asm
 
 from ..equations.iteration import save_checkpoint
-from ..linalg.backends import factorize
+from ..linalg.backends import factorize, require_refined, solve_once
 from ..progress import Progress
 from ..validation import checked_arguments
 from .schemes import DEFAULT_STEP, SCHEMES, default_step
@@ -235,12 +235,14 @@ class _StepMatrix:
             rows = (rows + asm(convection, basis, w=basis.interpolate(zref)).tocsr()[free]).tocsr()
         self.fac = factorize(sp.bmat([[rows[:, free], -Df], [-Df.T, None]], format="csr"), ctx["backend"])
         self.Phi = self.fac.solve(np.vstack([-(rows @ feed), ctx["D"].T @ feed]))  # (n + n_p, n_r)
+        require_refined(self.fac, "the boundary-control solve of the time stepper")
         self.zref = zref
         K = ctx["K"]
         self.coupling = None if K is None else np.linalg.inv(np.eye(K.shape[0]) + K @ self.Phi[:ctx["n"]])
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         a = self.fac.solve(r)
+        require_refined(self.fac, "the saddle-point solve of a time step")
         K = self.ctx["K"]
         if K is None:
             return a
@@ -545,8 +547,9 @@ def _initial_rates(model, ctx: dict, v0: np.ndarray, conv: ConvectionEvaluator) 
     free, Df, n = ctx["free"], ctx["Df"], ctx["n"]
     if not np.any(v0):
         return np.zeros(v0.size), np.zeros(Df.shape[1])
-    fac = factorize(sp.bmat([[ctx["M_rows"][:, free], -Df], [-Df.T, None]], format="csr"), ctx["backend"])
-    x = fac.solve(np.concatenate([ctx["A_rows"] @ v0 - conv(v0)[free], np.zeros(Df.shape[1])]))
+    x = solve_once(sp.bmat([[ctx["M_rows"][:, free], -Df], [-Df.T, None]], format="csr"),
+                   np.concatenate([ctx["A_rows"] @ v0 - conv(v0)[free], np.zeros(Df.shape[1])]), ctx["backend"],
+                   what="the initial rates of the simulation")
     return model.full_velocity(x[:n]), x[n:]
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ConvergenceError
-from ..linalg.backends import factorize
+from ..linalg.backends import factorize, solve_once
 from .taylor_hood import TaylorHood
 
 __all__ = ["SteadyState", "solve_steady", "continuation_path"]
@@ -96,7 +96,8 @@ def solve_steady(th: TaylorHood, dirichlet: np.ndarray, boundary_values: np.ndar
     x[dirichlet] = data_scale * boundary_values[dirichlet]
     stokes = sp.bmat([[viscosity * th.S, -Dm], [-Dm.T, None]], format="csr")
     rhs = -(stokes @ x)
-    x[unknown] = factorize(stokes[unknown][:, unknown], backend).solve(rhs[unknown])
+    x[unknown] = solve_once(stokes[unknown][:, unknown], rhs[unknown], backend,
+                            what="the Stokes start of the steady solve")
     scale = max(np.abs(rhs[unknown]).max(), 1.0)
     history = []
     for re in path:

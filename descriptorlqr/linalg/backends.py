@@ -9,14 +9,28 @@ never chooses PETSc: it is asked for by name.
 
 from __future__ import annotations
 
+import logging
+
+import numpy as np
 import scipy.sparse as sp
 
+from ..errors import SolverError
 from .pardiso import PardisoFactor, pardiso_entry
 from .petsc import PetscFactor, petsc_available
 from .refine import REFINE_MAXITER, REFINE_TOL
 from .superlu import SuperLUFactor, spd_factorize
 
-__all__ = ["available_backends", "factorize", "resolve_backend", "spd_factorize", "REFINE_TOL", "REFINE_MAXITER"]
+__all__ = ["available_backends", "factorize", "solve_once", "require_refined", "resolve_backend", "spd_factorize",
+           "REFINE_TOL", "REFINE_MAXITER", "ACCEPT_RESIDUAL"]
+
+log = logging.getLogger(__name__)
+
+#: Relative residual (per column) above which a solve of :func:`solve_once` or one checked by
+#: :func:`require_refined` is not accepted.  Regression: one build of level 4 (Re 500) got a
+#: stationary lifting from a PARDISO solve that its refinement could not repair, and with it a
+#: ``B`` of norm 2e5 instead of 0.025; nothing said so, and the LQR of that model failed its
+#: certificate (factored 2e-6, sketch 3e-9) with twice the RADI steps.
+ACCEPT_RESIDUAL = 1e-8
 
 
 def available_backends() -> list[str]:
@@ -63,3 +77,53 @@ def factorize(matrix: sp.spmatrix, backend: str = "auto") -> SuperLUFactor | Par
     if name == "petsc":
         return PetscFactor(matrix)
     return SuperLUFactor(matrix)
+
+
+def require_refined(factor, what: str) -> None:
+    """Raise :class:`~descriptorlqr.errors.SolverError` naming ``what`` if the last solve of ``factor`` failed.
+
+    Failed: a column kept a relative residual above :data:`ACCEPT_RESIDUAL` after refinement.
+    For factorisations reused over many solves (a time stepper); the check reads the residual
+    the refinement computed, so it costs nothing.
+    """
+    if factor.last_unrefined and factor.last_residual > ACCEPT_RESIDUAL:
+        raise SolverError(f"{what}: {factor.last_unrefined} column(s) of the solve kept relative residual "
+                          f"{factor.last_residual:.1e} after refinement (accepted: {ACCEPT_RESIDUAL:.0e})")
+
+
+def solve_once(matrix: sp.spmatrix, rhs: np.ndarray, backend: str = "auto", *, what: str) -> np.ndarray:
+    """Factorise ``matrix``, solve, and check every column's residual; SuperLU where the backend missed it.
+
+    A solution with a column whose relative residual ``‖b − A x‖ / ‖b‖`` is above
+    :data:`ACCEPT_RESIDUAL` is computed again with a SuperLU factorisation; if that misses
+    too, :class:`~descriptorlqr.errors.SolverError` names ``what`` and the residuals.
+
+    Example
+    -------
+    >>> A = sp.csr_matrix(np.array([[4.0, 1.0], [1.0, 3.0]]))
+    >>> solve_once(A, np.array([1.0, 2.0]), "superlu", what="a 2 x 2 system")
+    array([0.09090909, 0.63636364])
+    """
+    x = factorize(matrix, backend).solve(rhs)
+    worst = _worst_residual(matrix, rhs, x)
+    if worst <= ACCEPT_RESIDUAL:
+        return x
+    first = resolve_backend(backend, matrix.shape[0])
+    if first != "superlu":
+        log.warning("%s: the %s solve has relative residual %.1e; solving again with SuperLU", what, first, worst)
+        x = factorize(matrix, "superlu").solve(rhs)
+        retry = _worst_residual(matrix, rhs, x)
+        if retry <= ACCEPT_RESIDUAL:
+            return x
+        raise SolverError(f"{what}: the solve has relative residual {worst:.1e} with {first} and {retry:.1e} with "
+                          f"SuperLU (accepted: {ACCEPT_RESIDUAL:.0e})")
+    raise SolverError(f"{what}: the SuperLU solve has relative residual {worst:.1e} (accepted: {ACCEPT_RESIDUAL:.0e})")
+
+
+def _worst_residual(matrix: sp.spmatrix, rhs: np.ndarray, x: np.ndarray) -> float:
+    """Largest ``‖b − A x‖ / ‖b‖`` over the columns."""
+    n = matrix.shape[0]
+    b = np.reshape(rhs, (n, -1))
+    r = b - matrix @ np.reshape(x, (n, -1))
+    scale = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
+    return float((np.linalg.norm(r, axis=0) / scale).max()) if b.shape[1] else 0.0
