@@ -197,7 +197,7 @@ def eigs_near(sys, shifts=None, k: int = 12, *, K: np.ndarray | None = None,
 
 
 @checked_arguments
-def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8):
+def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8, detector: bool = True):
     """All finite eigenvalues with positive real part, with right and left eigenvectors.
 
     Small systems (at most :data:`DENSE_EIG_MAX_STATES` states) are analysed densely on the
@@ -220,6 +220,10 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
         Eigenvalues per search to begin with.
     tol : float
         ARPACK tolerance of the searches.
+    detector : bool
+        Also run :func:`rightmost_search` on the open loop (large systems).
+        :func:`~descriptorlqr.equations.bernoulli.bernoulli` runs it on the closed loop with
+        ``K0`` instead, where it sees the same unstable eigenvalues that the searches missed.
 
     Returns
     -------
@@ -256,10 +260,11 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
             lams.append(li)
             Hs.append(vi)
             dists.append(np.abs(li - (s if li is lam else np.conj(s))))
-    far, Vfar = rightmost_search(sys)
-    lams.append(far)
-    Hs.append(Vfar)
-    dists.append(np.full(far.size, np.inf))
+    if detector:
+        far, Vfar = rightmost_search(sys)
+        lams.append(far)
+        Hs.append(Vfar)
+        dists.append(np.full(far.size, np.inf))
     lam = np.concatenate(lams)
     H = np.concatenate(Hs, axis=1)
     dist = np.concatenate(dists)

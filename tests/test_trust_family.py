@@ -193,21 +193,21 @@ def test_search_finds_all_24_unstable_modes(large_paths):
 
 
 def test_search_adds_what_the_first_round_missed(large_paths, monkeypatch):
-    """An unstable mode the shift-and-invert searches do not reach is found on the closed loop."""
+    """An unstable mode the shift-and-invert searches do not reach is found on the closed loop.
+
+    The detector runs on the closed loop with the first ``K0`` only (not also on the open loop)."""
     sys = synthetic.random_ode(40, unstable=[0.3, 60.0], seed=9)
     calls = []
     real_search = spectrum.rightmost_search
 
-    def blind_once(s, K=None, k=spectrum.DETECTOR_COUNT):  # the first (open-loop) search sees nothing
-        calls.append(K is None)
-        if len(calls) == 1:
-            return np.zeros(0, complex), np.zeros((s.n_v, 0), complex)
+    def recorded(s, K=None, k=spectrum.DETECTOR_COUNT):
+        calls.append(K is not None and np.any(K))
         return real_search(s, K, k)
 
-    monkeypatch.setattr(spectrum, "rightmost_search", blind_once)  # the open-loop search inside spectrum
-    monkeypatch.setattr(bernoulli_module, "rightmost_search", blind_once)  # the closed-loop one of bernoulli
+    monkeypatch.setattr(spectrum, "rightmost_search", recorded)
+    monkeypatch.setattr(bernoulli_module, "rightmost_search", recorded)
     b = sys.bernoulli()
-    assert calls[0] and not calls[-1]  # the closed loop with the first K0 was searched
+    assert len(calls) == 2 and all(calls)  # the closed loop with the first K0 (0.3 mirrored), then with the second
     assert b.eigenvalues.size == 2 and np.min(np.abs(b.eigenvalues - 60.0)) < 1e-8
 
 

@@ -179,9 +179,10 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
 
     Notes
     -----
-    On large systems the closed loop with ``K0`` is searched for rightmost eigenvalues (see
-    :func:`~descriptorlqr.spectrum.rightmost_search`); unstable ones that the first search
-    missed are added and ``K0`` recomputed, up to :data:`MAX_ROUNDS` times.  The right
+    On large systems the shift-and-invert searches give the first ``K0``, and the closed loop
+    with it (the open loop when they found nothing) is searched for rightmost eigenvalues (see
+    :func:`~descriptorlqr.spectrum.rightmost_search`); unstable ones that the searches missed
+    are added and ``K0`` recomputed, up to :data:`MAX_ROUNDS` times.  The right
     eigenvector of such an eigenvalue is the same for the open and the closed loop (``K0``
     acts only on the found left eigenspace), so it is polished on the open loop.
 
@@ -192,16 +193,19 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     >>> b.eigenvalues.size, b.K0.shape
     (3, (2, 30))
     """
-    lam, H, W = unstable_eigenpairs(sys, search_shifts=search_shifts, k=k)
+    # the rightmost-eigenvalue detector runs on the closed loop only (with K0 = 0 that is the open
+    # loop): it sees there what the searches missed, and on stiff flows, where it never converges,
+    # it runs once instead of twice (level 4: 277 mass solves, 6 s of a 110 s LQR)
+    lam, H, W = unstable_eigenpairs(sys, search_shifts=search_shifts, k=k, detector=False)
     for _ in range(MAX_ROUNDS):
         result = _bernoulli_feedback(sys, lam, H, W)
-        if lam.size == 0 or sys.nstates <= DENSE_EIG_MAX_STATES:  # dense: the set is complete
+        if sys.nstates <= DENSE_EIG_MAX_STATES:  # dense: the set is complete
             return result
         # the searches at the shifts saw their discs; what K0 leaves unstable elsewhere is now extreme
-        missed, _ = rightmost_search(sys, result.K0)
+        missed, _ = rightmost_search(sys, result.K0 if lam.size else None)
         if missed.size == 0:
             return result
-        if all(np.min(np.abs(lam - z)) <= 1e-6 * abs(z) for z in missed):
+        if lam.size and all(np.min(np.abs(lam - z)) <= 1e-6 * abs(z) for z in missed):
             raise StabilityError(f"K0 from the Bernoulli equation leaves the unstable closed-loop eigenvalues "
                                  f"{np.round(missed, 6)}: the system is not stabilisable by this input")
         log.info("the closed loop with K0 has unstable eigenvalues %s the search missed: adding them", missed)
