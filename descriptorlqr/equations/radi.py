@@ -103,12 +103,11 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
     max_cached : int, optional
         Shifts whose factorisations fit the cache: ``'cached-hamiltonian'`` adds none beyond.
     info : dict, optional
-        Receives what :class:`~descriptorlqr.equations.cached_shifts.CachedHamiltonian` chose,
-        and ``factor_dropped`` (step and bytes) if ``on_full`` replaced the factor.
+        Receives what :class:`~descriptorlqr.equations.cached_shifts.CachedHamiltonian` chose.
     on_full : callable, optional
         With ``keep_factor``: when the factor outgrows
-        :class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`, ``on_full()`` makes a
-        :class:`~descriptorlqr.equations.certify.ResidualSketch`, which gets ``factor_head`` and
+        :class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`, ``on_full(step, bytes)``
+        makes a :class:`~descriptorlqr.equations.certify.ResidualSketch`, which gets ``factor_head`` and
         every block so far, and the run goes on without the factor (``Z`` is then ``None``).
         Without ``on_full`` it raises :class:`~descriptorlqr.equations.iteration.FactorOutgrewMemory`.
     avoid : array_like
@@ -182,7 +181,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
             sketch, keep_factor = _keep(blocks, sketch, V @ _inv_chol_t(Yt), memory, steps + 1, keep_factor, on_full,
-                                         factor_head, info)
+                                         factor_head)
             recent.append(V)
             steps += 1
             i += 1
@@ -202,7 +201,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
             sketch, keep_factor = _keep(blocks, sketch, VV @ _inv_chol_t(Yt), memory, steps + 2, keep_factor, on_full,
-                                         factor_head, info)
+                                         factor_head)
             recent.append(VV)
             steps += 2
             i += 2
@@ -253,11 +252,12 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
 
 
 def _keep(blocks: list, sketch, block: np.ndarray, memory: FactorMemoryGuard, steps: int, keep_factor: bool,
-          on_full, head, info: dict | None):
+          on_full, head):
     """Hand a new factor block to the block list (if ``keep_factor``) and the sketch; ``(sketch, keep_factor)`` after.
 
     When the list outgrows ``memory``: :class:`FactorOutgrewMemory`, or with ``on_full`` the sketch
-    it makes gets ``head`` and every block, and the list is emptied (the run goes on without it).
+    ``on_full(steps, bytes)`` makes gets ``head`` and every block, and the list is emptied (the run
+    goes on without it).
     """
     if keep_factor:
         blocks.append(block)
@@ -266,15 +266,13 @@ def _keep(blocks: list, sketch, block: np.ndarray, memory: FactorMemoryGuard, st
         except FactorOutgrewMemory:
             if on_full is None:
                 raise
-            sketch = on_full()
-            for b in ([] if head is None else [head]) + blocks:
-                sketch.add(b)
-            blocks.clear()
             log.warning("RADI step %d: the factor holds %.2f GiB, more than %.0f %% of the memory available at the "
                         "start; going on without it (factor='auto'), the certificate will be the sketch estimate",
                         steps, memory.held / 2**30, 100 * memory.share)
-            if info is not None:
-                info["factor_dropped"] = {"step": steps, "bytes": memory.held}
+            sketch = on_full(steps, memory.held)
+            for b in ([] if head is None else [head]) + blocks:
+                sketch.add(b)
+            blocks.clear()
             return sketch, False
         if sketch is not None:
             sketch.add(block)
@@ -332,7 +330,8 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
         sketch = None if factor else ResidualSketch(sys)
         late_sketch = []  # the sketch that replaces a dropped factor ('auto')
 
-        def on_full():
+        def on_full(step, held):
+            hist.factor_dropped = {"step": step, "bytes": held}
             late_sketch.append(ResidualSketch(sys))
             return late_sketch[0]
 
@@ -385,9 +384,8 @@ def radi_lqr(sys, lam: float = 1.0, *, tol: float = 1e-10, maxiter: int = 3000, 
             record_phase(hist, "radi", sys.operator, mark)
             raise ConvergenceError(str(exc), history=hist) from None
         record_phase(hist, "radi", sys.operator, mark)
-        if Z is None and late_sketch:
+        if late_sketch:
             sketch = late_sketch[0]
-            hist.factor_dropped = strategy.pop("factor_dropped")
         rank = sum(b.shape[1] for b in Z) if Z is not None else 0
         hist.steps.append({"residual": residuals[-1], "kchange": float("nan"), "adi_steps": steps,
                            "adi_residual": residuals[-1], "adi_converged": residuals[-1] <= ITERATION_MARGIN * tol,
