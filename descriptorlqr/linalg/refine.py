@@ -4,7 +4,9 @@ A backend supplies its substitutions (``_substitute(b, transpose)``), the matrix
 (``_matrix``, CSR), ``dtype`` and ``_n``; :class:`RefinedSolves` adds ``solve``, which refines
 each column in double precision to a relative residual and reports the columns it could not
 bring there (``last_unrefined`` / ``last_residual``: never silently accepted, the saddle layer
-counts and logs them).
+counts and logs them).  The residual block of the returned solution is kept too
+(``last_residual_block``): the saddle layer derives the residual of a Sherman–Morrison–Woodbury
+solution from it instead of multiplying again.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ class RefinedSolves:
 
     refinements = 0
     last_unrefined, last_residual = 0, 0.0  # of the last solve, read by the saddle layer
-
+    last_residual_block: np.ndarray | None = None  # ``rhs − matrix @ x`` of the last solve
     def _substitute(self, b: np.ndarray, transpose: bool) -> np.ndarray:
         raise NotImplementedError
 
@@ -38,9 +40,10 @@ class RefinedSolves:
         rhs = np.asarray(rhs)
         if np.iscomplexobj(rhs) and self.dtype.kind != "c":
             xr = self.solve(rhs.real, refine_tol, transpose)
-            unrefined, worst = self.last_unrefined, self.last_residual
+            unrefined, worst, r_real = self.last_unrefined, self.last_residual, self.last_residual_block
             xi = self.solve(rhs.imag, refine_tol, transpose)
             self.last_unrefined, self.last_residual = self.last_unrefined + unrefined, max(worst, self.last_residual)
+            self.last_residual_block = r_real + 1j * self.last_residual_block
             return xr + 1j * xi
         self._check_live()
         tol = REFINE_TOL if refine_tol is None else refine_tol
@@ -48,6 +51,7 @@ class RefinedSolves:
         b = np.asarray(rhs.reshape(self._n, -1), dtype=self.dtype)
         if b.shape[1] == 0:  # no columns: nothing to substitute (PARDISO rejects nrhs = 0 as inconsistent)
             self.last_unrefined, self.last_residual = 0, 0.0
+            self.last_residual_block = np.zeros_like(b)
             return np.zeros_like(b)
         x = self._substitute(b, transpose)
         bnorm = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
@@ -62,4 +66,5 @@ class RefinedSolves:
             self.refinements += 1
         self.last_unrefined = int(bad.sum())
         self.last_residual = float(rel.max())
+        self.last_residual_block = r  # of the returned x: the loop ends right after computing it
         return np.ascontiguousarray(x[:, 0] if vec else x)

@@ -91,6 +91,8 @@ class CacheStats:
     superlu_fallbacks: int = 0
     worst_unrefined_residual: float = 0.0
     smw_refinements: int = 0
+    derived_residuals: int = 0  # SMW solves whose first residual check needed no product with F
+    derived_rejected: int = 0  # ... of which the rounding bound did not settle it (multiplied after all)
     shift_errors: int = 0
     shifts: list = field(default_factory=list)
 
@@ -111,6 +113,8 @@ class CacheStats:
             "superlu_fallbacks": self.superlu_fallbacks,
             "worst_unrefined_residual": self.worst_unrefined_residual,
             "smw_refinements": self.smw_refinements,
+            "derived_residuals": self.derived_residuals,
+            "derived_rejected": self.derived_rejected,
             "shift_errors": self.shift_errors,
         }
 
@@ -193,6 +197,8 @@ class SaddlePointSolver:
         self._tau = None  # ‖A‖₁ / ‖M‖₁, for the anchor shift of the PARDISO analyses
         self._norms = None  # ‖A‖₁, ‖M‖₁, ‖G‖₁: the scale of the backward errors of feedback solves
         self._AT = self._GT = None  # Aᵀ, Gᵀ as CSR, made for the first residual of a feedback solve
+        self._row_width = 0  # longest row of the saddle matrices, set with _norms
+        self._last_residual = None  # residual block of the last solve (full rows), None if not computed
         if mass_factor is not None:
             self._cache[self._cache_key("plain_mass", 0.0)] = mass_factor
 
@@ -340,6 +346,7 @@ class SaddlePointSolver:
         self.stats.solve_calls += 1
         if fac.last_unrefined:
             self._report_unrefined(form, q, fac)
+        self._last_residual = getattr(fac, "last_residual_block", None)  # full rows, or None (SuperLU)
         x = sol if full_solution else sol[: self.n_v]
         return x[:, 0] if vec else x
 
@@ -411,30 +418,51 @@ class SaddlePointSolver:
         vec = np.ndim(rhs) == 1
         rhs2 = np.asarray(rhs).reshape(self.n_v, -1)
         key = self._smw_key(form, q, U, V, refine_tol)
+        k = rhs2.shape[1]
         if key in self._smw:
             x = self._raw_solve(form, q, rhs2, refine_tol, full_solution=True)
+            r = self._last_residual
         else:  # a new feedback (every RADI step): one block solve for the right-hand side and U
             both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]), refine_tol,
                                    full_solution=True)
-            x = both[:, : rhs2.shape[1]]
-            self._store_smw(key, U, V, both[:, rhs2.shape[1]:])
-        x = self._smw_correct(key, U, V, x)
-        x = self._refine_smw(form, q, key, U, V, rhs2, x, refine_tol)
+            r_both = self._last_residual
+            x, r = both[:, :k], None if r_both is None else r_both[:, :k]
+            self._store_smw(key, U, V, both[:, k:], None if r_both is None else r_both[:, k:])
+        x, derived = self._smw_correct(key, U, V, x, r)
+        x = self._refine_smw(form, q, key, U, V, rhs2, x, refine_tol, derived)
         x = x[: self.n_v]
         return x[:, 0] if vec else x
 
-    def _smw_correct(self, key, U, V, x: np.ndarray) -> np.ndarray:
+    def _smw_correct(self, key, U, V, x: np.ndarray, r: np.ndarray | None = None):
         """``F⁻¹ b`` (full vectors) to ``(F − U Vᵀ)⁻¹ b`` by the stored SMW factor.
+
+        Returns the corrected ``x`` and, given the residual ``r = b − F x`` of the solve, the
+        residual of the corrected one without another product with ``F`` (or ``None``):
+
+            b − (F − Ū Vᵀ)(x + F_u s) = r + r_u s − Ū (W s − Vᵀ x),   W = I − Vᵀ F_u,
+
+        with ``r_u = Ū − F F_u`` the residual of the solve that made ``F_u = F⁻¹ Ū`` — an
+        identity for any ``x``, ``F_u`` and ``s``.  What it does not see is rounding at the scale
+        of ``x`` and ``F_u s`` instead of their sum; that is returned too (``spread``, per column
+        ``‖x‖ + Σ ‖F_u e_j‖ |s_j|``), and :meth:`_refine_smw` adds its rounding bound.
 
         A solve that replaced the shift's factorisation (refinement failed) dropped the SMW
         factor built on the old one: it is then made again with the new factorisation.
         """
         if key not in self._smw:
             form, q, _, refine_tol = key
-            self._store_smw(key, U, V, self._raw_solve(form, q, U.astype(x.dtype, copy=False), refine_tol,
-                                                       full_solution=True))
-        Fu, small = self._smw[key]
-        return x + Fu @ np.linalg.solve(small, V.T @ x[: self.n_v])
+            Fu = self._raw_solve(form, q, U.astype(x.dtype, copy=False), refine_tol, full_solution=True)
+            self._store_smw(key, U, V, Fu, self._last_residual)
+        Fu, small, r_u = self._smw[key]
+        Vx = V.T @ x[: self.n_v]
+        s = np.linalg.solve(small, Vx)
+        corrected = x + Fu @ s
+        if r is None or r_u is None:
+            return corrected, None
+        derived = r + r_u @ s
+        derived[: self.n_v] -= U @ (small @ s - Vx)
+        spread = np.linalg.norm(x, axis=0) + np.linalg.norm(Fu, axis=0) @ np.abs(s)
+        return corrected, (derived, spread)
 
     def _closed_loop_residual(self, form: str, q: complex, U, V, rhs: np.ndarray, x: np.ndarray) -> np.ndarray:
         """``[rhs; 0] − [[A(ᵀ) + qM − U Vᵀ, G], [Gᵀ, 0]] x`` for full solutions ``x``."""
@@ -445,16 +473,27 @@ class SaddlePointSolver:
         top = rhs - (Ax + q * (self.M @ xv) + self.G @ xp - U @ (V.T @ xv))
         return np.vstack([top, -(self._GT @ xv)])
 
-    def _refine_smw(self, form, q, key, U, V, rhs, x, refine_tol):
+    def _refine_smw(self, form, q, key, U, V, rhs, x, refine_tol, derived=None):
         """Refine SMW solutions to backward error ``refine_tol``, or raise :class:`ShiftError`.
 
         The backward error ``‖r‖ / (‖F‖ ‖x‖ + ‖b‖)`` of each column (``F`` the closed-loop saddle
         matrix, 1-norms of its blocks as its scale) is what a stable solve keeps at rounding level
         whatever the conditioning of ``F``; a cancelling SMW formula does not.
+
+        ``derived`` (residual and spread from :meth:`_smw_correct`) settles the first check
+        without a product with ``F`` when the residual plus the rounding it cannot see,
+        ``γ · ‖F‖ · spread`` (``γ`` the first-order rounding bound of an inner product as long as a
+        row of ``F`` or of the SMW sum), meets the tolerance; a cancelling formula has a large
+        spread, and the residual is then computed with the closed-loop matrix itself.
         """
         tol = REFINE_TOL if refine_tol is None else refine_tol
         if self._norms is None:
             self._norms = tuple(float(spla.norm(m, 1)) if m.nnz else 0.0 for m in (self.A, self.M, self.G))
+            def widest(counts):
+                return int(counts.max(initial=0))
+            # the longest row of [A(ᵀ) + qM, G] (an upper bound): the length of its inner products
+            self._row_width = (max(widest(np.diff(self.A.indptr)), widest(np.bincount(self.A.indices)))
+                               + widest(np.diff(self.M.indptr)) + widest(np.diff(self.G.indptr)))
         nA, nM, nG = self._norms
         scale = nA + abs(q) * nM + 2 * nG + np.abs(U).sum(axis=0).max() * np.abs(V).sum(axis=1).max()
         bnorm = np.linalg.norm(rhs, axis=0)
@@ -463,6 +502,15 @@ class SaddlePointSolver:
             return np.linalg.norm(r, axis=0) / np.maximum(scale * np.linalg.norm(x, axis=0) + bnorm,
                                                           np.finfo(float).tiny)
 
+        if derived is not None:
+            r, spread = derived
+            gamma = (self._row_width + U.shape[1] + 2) * np.finfo(float).eps
+            bound = (np.linalg.norm(r, axis=0) + gamma * (scale * spread + bnorm)) / np.maximum(
+                scale * np.linalg.norm(x, axis=0) + bnorm, np.finfo(float).tiny)
+            self.stats.derived_residuals += 1
+            if not np.any(bound > tol):
+                return x
+            self.stats.derived_rejected += 1
         for _ in range(REFINE_MAXITER):
             r = self._closed_loop_residual(form, q, U, V, rhs, x)
             bad = backward_error(r, x) > tol
@@ -470,7 +518,7 @@ class SaddlePointSolver:
                 return x
             self.stats.smw_refinements += 1
             dx = self._raw_solve(form, q, r[:, bad], refine_tol, full_solution=True)
-            x[:, bad] += self._smw_correct(key, U, V, dx)
+            x[:, bad] += self._smw_correct(key, U, V, dx)[0]
         eta = backward_error(self._closed_loop_residual(form, q, U, V, rhs, x), x)
         if np.any(eta > tol):
             self.stats.shift_errors += 1
@@ -486,14 +534,14 @@ class SaddlePointSolver:
         token = hashlib.sha1(np.ascontiguousarray(U).tobytes() + np.ascontiguousarray(V).tobytes()).hexdigest()
         return (form, q, token, refine_tol)  # an SMW factor from looser solves is not reused by stricter ones
 
-    def _store_smw(self, key, U, V, Fu) -> None:
+    def _store_smw(self, key, U, V, Fu, residual=None) -> None:
         form, q = key[:2]
         small = np.eye(U.shape[1]) - V.T @ Fu[: self.n_v]
         if not np.all(np.isfinite(small)) or np.linalg.cond(small) > 1e14:
             raise ShiftError(f"Sherman-Morrison-Woodbury capacitance matrix is singular at q={complex(q):.6g}", shift=q)
         # keep only entries for the current feedback (one K at a time per shift)
         self._smw = {k: v for k, v in self._smw.items() if k[:2] != (form, q)}
-        self._smw[key] = (Fu, small)
+        self._smw[key] = (Fu, small, residual)  # residual: Ū − F Fu, or None
 
     def solve_plain_mass(self, rhs: np.ndarray) -> np.ndarray:
         """``M⁻¹ rhs`` (no constraint); used for norms in the projected coordinates."""

@@ -32,6 +32,7 @@ class SuperLUFactor:
         self.dtype = self._lu.L.dtype
         self.nbytes = int((self._lu.L.nnz + self._lu.U.nnz) * self.dtype.itemsize * 1.5)
         self.last_unrefined, self.last_residual = 0, 0.0  # no refinement: same interface as PARDISO
+        self.last_residual_block = None  # no residual computed: the saddle layer multiplies itself
 
     def solve(self, rhs: np.ndarray, refine_tol: float | None = None, transpose: bool = False) -> np.ndarray:
         """Solve with the factors, or with their transpose (``refine_tol`` is accepted for
