@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["LowRankFactor", "compress_columns", "projected_norm", "compress_factor", "extend_basis", "mass_cholqr"]
+__all__ = ["LowRankFactor", "compress_columns", "projected_norm", "compress_factor", "extend_basis", "mass_cholqr",
+           "sparse_times"]
 
 #: Gram eigenvalues below this fraction of the largest are dropped when a factor is made
 #: M-orthonormal: ``X`` changes by at most that fraction of ``‖X‖`` per dropped direction.
@@ -109,11 +110,21 @@ def projected_norm(U: np.ndarray, d: np.ndarray, MinvU: np.ndarray, ord: str | i
     return float(np.max(np.abs(ev))) if ord == 2 else float(np.sqrt(np.sum(ev**2)))
 
 
+def sparse_times(M, X: np.ndarray) -> np.ndarray:
+    """``M @ X`` for a sparse ``M``, with ``X`` in row-major order first.
+
+    SciPy's sparse–dense product walks the rows of ``X``: on level 4 (n 64k) ``M`` times 475
+    columns took 1.4 s with ``X`` in column-major order (a view, or the transpose of a
+    triangular solve) and 0.19 s in row-major order.
+    """
+    return M @ np.ascontiguousarray(X)
+
+
 def mass_cholqr(Q: np.ndarray, M) -> tuple[np.ndarray, np.ndarray]:
     """``Q L⁻ᵀ`` with ``Qᵀ M Q = L Lᵀ``, and ``L``: one pass that makes a nearly M-orthonormal ``Q`` orthonormal."""
-    gram = Q.T @ (M @ Q)
+    gram = Q.T @ sparse_times(M, Q)
     L = np.linalg.cholesky(0.5 * (gram + gram.T))
-    return sla.solve_triangular(L, Q.T, lower=True).T, L
+    return np.ascontiguousarray(sla.solve_triangular(L, Q.T, lower=True).T), L
 
 
 def _chunks(Z, size: int):
@@ -155,14 +166,19 @@ def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple
     Y, w = np.zeros((n, 0)), np.zeros(0)  # Yᵀ M Y = diag(w)
     steps = max(len(cols), 1)
     for c in cols:
-        Mc = M @ c
+        Mc = sparse_times(M, c)
         cross = Y.T @ Mc
         gram = np.block([[np.diag(w), cross], [cross.T, c.T @ Mc]])
         gram = 0.5 * (gram + gram.T)
         mu, U = np.linalg.eigh(gram)
         # the errors of the dropped parts add up over the steps: each may drop drop/steps
         keep = mu > drop / steps * max(mu.max(), w.max(initial=0.0))
-        Y, w = np.hstack([Y, c]) @ U[:, keep], mu[keep]
+        # [Y, c] U without the copy of [Y, c] (on level 4 the copies alone took 4 s)
+        r = Y.shape[1]
+        Y_new = c @ U[r:, keep]
+        if r:
+            Y_new += Y @ U[:r, keep]
+        Y, w = Y_new, mu[keep]
     if not w.size:
         return Y, np.zeros((0, 0))
     big = w > NORMALISE_WEIGHT * w.max()
@@ -224,7 +240,7 @@ def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64) -> tuple[n
     basis = np.zeros((n, q0 + k), order="F")
     Mbasis = np.zeros((n, q0 + k), order="F")
     basis[:, :q0] = Q
-    Mbasis[:, :q0] = M @ Q
+    Mbasis[:, :q0] = sparse_times(M, Q)
     m = q0
     coef = np.zeros((q0 + k, k))
     tiny = np.finfo(float).tiny
@@ -243,7 +259,7 @@ def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64) -> tuple[n
         coef[:m, cols] += h @ S
         U, S2 = _mgs(U, M, np.full(U.shape[1], 0.5))  # a direction that collapsed was rounding error
         t = U.shape[1]
-        basis[:, m:m + t], Mbasis[:, m:m + t] = U, M @ U
+        basis[:, m:m + t], Mbasis[:, m:m + t] = U, sparse_times(M, U)
         coef[m:m + t, cols] = S2 @ S
         m += t
     return np.ascontiguousarray(basis[:, q0:m]), coef[:q0], coef[q0:m]
