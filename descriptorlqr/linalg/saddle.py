@@ -155,6 +155,11 @@ class ShiftedSaddle:
         return sp.csr_matrix((data, self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
 
 
+def _longest_row(matrix: sp.csr_matrix) -> int:
+    """The most stored entries in one row of a CSR matrix."""
+    return int(np.diff(matrix.indptr).max(initial=0))
+
+
 class SaddlePointSolver:
     """The index-2 :class:`~descriptorlqr.operators.Operator`: cached saddle-point solves.
 
@@ -489,11 +494,9 @@ class SaddlePointSolver:
         tol = REFINE_TOL if refine_tol is None else refine_tol
         if self._norms is None:
             self._norms = tuple(float(spla.norm(m, 1)) if m.nnz else 0.0 for m in (self.A, self.M, self.G))
-            def widest(counts):
-                return int(counts.max(initial=0))
             # the longest row of [A(ᵀ) + qM, G] (an upper bound): the length of its inner products
-            self._row_width = (max(widest(np.diff(self.A.indptr)), widest(np.bincount(self.A.indices)))
-                               + widest(np.diff(self.M.indptr)) + widest(np.diff(self.G.indptr)))
+            self._row_width = (max(_longest_row(self.A), _longest_row(self.A.T.tocsr()))
+                               + _longest_row(self.M) + _longest_row(self.G))
         nA, nM, nG = self._norms
         scale = nA + abs(q) * nM + 2 * nG + np.abs(U).sum(axis=0).max() * np.abs(V).sum(axis=1).max()
         bnorm = np.linalg.norm(rhs, axis=0)
