@@ -115,7 +115,7 @@ def sparse_times(M, X: np.ndarray) -> np.ndarray:
 
     SciPy's sparse–dense product walks the rows of ``X``: on level 4 (n 64k) ``M`` times 475
     columns took 1.4 s with ``X`` in column-major order (a view, or the transpose of a
-    triangular solve) and 0.19 s in row-major order.
+    triangular solve) and 0.19–0.70 s in row-major order.
     """
     return M @ np.ascontiguousarray(X)
 
@@ -173,7 +173,7 @@ def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple
         mu, U = np.linalg.eigh(gram)
         # the errors of the dropped parts add up over the steps: each may drop drop/steps
         keep = mu > drop / steps * max(mu.max(), w.max(initial=0.0))
-        # [Y, c] U without the copy of [Y, c] (on level 4 the copies alone took 4 s)
+        # [Y, c] U without the copy of [Y, c] (on level 4 about 1 s over the 11 chunks)
         r = Y.shape[1]
         Y_new = c @ U[r:, keep]
         if r:

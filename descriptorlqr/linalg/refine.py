@@ -27,6 +27,7 @@ class RefinedSolves:
     refinements = 0
     last_unrefined, last_residual = 0, 0.0  # of the last solve, read by the saddle layer
     last_residual_block: np.ndarray | None = None  # ``rhs − matrix @ x`` of the last solve
+
     def _substitute(self, b: np.ndarray, transpose: bool) -> np.ndarray:
         raise NotImplementedError
 
