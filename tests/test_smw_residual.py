@@ -80,3 +80,17 @@ def test_a_cancelling_formula_is_not_settled_by_the_derived_residual():
                                                           + np.linalg.norm(rhs, axis=0))
         assert backward.max() <= 1e-12, gap
     assert rejected == [0, 0, 1]  # measured: accepted at 1e-1 and 1e-2, not at 1e-3 (and at 3e-3)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.complex128])
+@pytest.mark.parametrize("order", ["C", "F", "view"])
+def test_column_norms_match_numpy(dtype, order):
+    from descriptorlqr.linalg.refine import column_norms
+
+    rng = np.random.default_rng(13)
+    X = rng.standard_normal((500, 6)) * np.logspace(-8, 8, 6)
+    if dtype is np.complex128:
+        X = X + 1j * rng.standard_normal((500, 6))
+    X = np.asfortranarray(X) if order == "F" else (X[::2, ::2] if order == "view" else X)
+    ref = np.linalg.norm(X, axis=0)
+    assert np.allclose(column_norms(X), ref, rtol=1e-13, atol=0)

@@ -37,6 +37,7 @@ from ..errors import ShiftError, SolverError
 from ..operators import FactorCost
 from .backends import REFINE_MAXITER, REFINE_TOL, factorize, resolve_backend
 from .pardiso import PardisoAnalysis, PardisoFactor
+from .refine import column_norms
 
 __all__ = ["SaddlePointSolver", "CacheStats", "default_memory_budget", "available_memory"]
 
@@ -466,7 +467,7 @@ class SaddlePointSolver:
             return corrected, None
         derived = r + r_u @ s
         derived[: self.n_v] -= U @ (small @ s - Vx)
-        spread = np.linalg.norm(x, axis=0) + np.linalg.norm(Fu, axis=0) @ np.abs(s)
+        spread = column_norms(x) + column_norms(Fu) @ np.abs(s)
         return corrected, (derived, spread)
 
     def _closed_loop_residual(self, form: str, q: complex, U, V, rhs: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -499,17 +500,17 @@ class SaddlePointSolver:
                                + _longest_row(self.M) + _longest_row(self.G))
         nA, nM, nG = self._norms
         scale = nA + abs(q) * nM + 2 * nG + np.abs(U).sum(axis=0).max() * np.abs(V).sum(axis=1).max()
-        bnorm = np.linalg.norm(rhs, axis=0)
+        bnorm = column_norms(rhs)
 
         def backward_error(r, x):
-            return np.linalg.norm(r, axis=0) / np.maximum(scale * np.linalg.norm(x, axis=0) + bnorm,
+            return column_norms(r) / np.maximum(scale * column_norms(x) + bnorm,
                                                           np.finfo(float).tiny)
 
         if derived is not None:
             r, spread = derived
             gamma = (self._row_width + U.shape[1] + 2) * np.finfo(float).eps
-            bound = (np.linalg.norm(r, axis=0) + gamma * (scale * spread + bnorm)) / np.maximum(
-                scale * np.linalg.norm(x, axis=0) + bnorm, np.finfo(float).tiny)
+            bound = (column_norms(r) + gamma * (scale * spread + bnorm)) / np.maximum(
+                scale * column_norms(x) + bnorm, np.finfo(float).tiny)
             self.stats.derived_residuals += 1
             if not np.any(bound > tol):
                 return x
