@@ -33,8 +33,8 @@ def test_derived_residual_is_the_closed_loop_residual(index2, q, transpose):
     form = "T" if transpose else "N"
     rhs = rng.standard_normal((index2.n_v, 3))
     key = sad._smw_key(form, q, U, V, None)
-    both = sad._raw_solve(form, q, np.hstack([rhs, U]).astype(complex), full_solution=True)
-    r_both = sad._last_residual
+    both, r_both = sad._raw_solve(form, q, np.hstack([rhs, U]).astype(complex), full_solution=True,
+                                  with_residual=True)
     assert r_both is not None  # PARDISO keeps the residual of its refinement
     sad._store_smw(key, U, V, both[:, 3:], r_both[:, 3:])
     x, (derived, spread) = sad._smw_correct(key, U, V, both[:, :3], r_both[:, :3])

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from ..errors import SolverError
 from .pardiso import PardisoFactor, pardiso_entry
 from .petsc import PetscFactor, petsc_available
-from .refine import REFINE_MAXITER, REFINE_TOL
+from .refine import REFINE_MAXITER, REFINE_TOL, column_norms
 from .superlu import SuperLUFactor, spd_factorize
 
 __all__ = ["available_backends", "factorize", "solve_once", "require_refined", "resolve_backend", "spd_factorize",
@@ -104,15 +104,17 @@ def solve_once(matrix: sp.spmatrix, rhs: np.ndarray, backend: str = "auto", *, w
     >>> solve_once(A, np.array([1.0, 2.0]), "superlu", what="a 2 x 2 system")
     array([0.09090909, 0.63636364])
     """
-    x = factorize(matrix, backend).solve(rhs)
-    worst = _worst_residual(matrix, rhs, x)
+    factor = factorize(matrix, backend)
+    x = factor.solve(rhs)
+    worst = _worst_residual(factor, matrix, rhs, x)
     if worst <= ACCEPT_RESIDUAL:
         return x
     first = resolve_backend(backend, matrix.shape[0])
     if first != "superlu":
         log.warning("%s: the %s solve has relative residual %.1e; solving again with SuperLU", what, first, worst)
-        x = factorize(matrix, "superlu").solve(rhs)
-        retry = _worst_residual(matrix, rhs, x)
+        factor = factorize(matrix, "superlu")
+        x = factor.solve(rhs)
+        retry = _worst_residual(factor, matrix, rhs, x)
         if retry <= ACCEPT_RESIDUAL:
             return x
         raise SolverError(f"{what}: the solve has relative residual {worst:.1e} with {first} and {retry:.1e} with "
@@ -120,10 +122,13 @@ def solve_once(matrix: sp.spmatrix, rhs: np.ndarray, backend: str = "auto", *, w
     raise SolverError(f"{what}: the SuperLU solve has relative residual {worst:.1e} (accepted: {ACCEPT_RESIDUAL:.0e})")
 
 
-def _worst_residual(matrix: sp.spmatrix, rhs: np.ndarray, x: np.ndarray) -> float:
-    """Largest ``‖b − A x‖ / ‖b‖`` over the columns."""
+def _worst_residual(factor, matrix: sp.spmatrix, rhs: np.ndarray, x: np.ndarray) -> float:
+    """Largest ``‖b − A x‖ / ‖b‖`` over the columns: the one the refinement of ``factor``
+    computed for ``x`` (PARDISO, PETSc), else computed here (SuperLU keeps none)."""
+    if getattr(factor, "last_residual_block", None) is not None:
+        return float(factor.last_residual)
     n = matrix.shape[0]
     b = np.reshape(rhs, (n, -1))
     r = b - matrix @ np.reshape(x, (n, -1))
-    scale = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
-    return float((np.linalg.norm(r, axis=0) / scale).max()) if b.shape[1] else 0.0
+    scale = np.maximum(column_norms(b), np.finfo(float).tiny)
+    return float((column_norms(r) / scale).max()) if b.shape[1] else 0.0

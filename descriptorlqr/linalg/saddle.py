@@ -204,7 +204,6 @@ class SaddlePointSolver:
         self._norms = None  # ‖A‖₁, ‖M‖₁, ‖G‖₁: the scale of the backward errors of feedback solves
         self._AT = self._GT = None  # Aᵀ, Gᵀ as CSR, made for the first residual of a feedback solve
         self._row_width = 0  # longest row of the saddle matrices, set with _norms
-        self._last_residual = None  # residual block of the last solve (full rows), None if not computed
         if mass_factor is not None:
             self._cache[self._cache_key("plain_mass", 0.0)] = mass_factor
 
@@ -327,10 +326,12 @@ class SaddlePointSolver:
 
     # -- solves ---------------------------------------------------------------------------
     def _raw_solve(self, form: str, q: complex, rhs: np.ndarray, refine_tol: float | None = None, *,
-                   full_solution: bool = False) -> np.ndarray:
+                   full_solution: bool = False, with_residual: bool = False):
         """Solve with the cached factorisation; ``rhs`` has ``n_v`` rows (zero constraint part) or all rows.
 
-        Returns the velocity part, or with ``full_solution`` the whole solution (velocity, pressure).
+        Returns the velocity part, or with ``full_solution`` the whole solution (velocity, pressure);
+        ``with_residual`` adds the residual block (all rows) that the refinement computed, or
+        ``None`` where the factorisation keeps none (SuperLU).
         """
         transposed = form == "N" and self._forms_share
         if transposed:
@@ -352,9 +353,9 @@ class SaddlePointSolver:
         self.stats.solve_calls += 1
         if fac.last_unrefined:
             self._report_unrefined(form, q, fac)
-        self._last_residual = getattr(fac, "last_residual_block", None)  # full rows, or None (SuperLU)
         x = sol if full_solution else sol[: self.n_v]
-        return x[:, 0] if vec else x
+        x = x[:, 0] if vec else x
+        return (x, getattr(fac, "last_residual_block", None)) if with_residual else x
 
     def _accurate_refactor(self, form: str, q: complex, fac):
         """Replace a PARDISO factorisation that refinement cannot make accurate.
@@ -426,12 +427,10 @@ class SaddlePointSolver:
         key = self._smw_key(form, q, U, V, refine_tol)
         k = rhs2.shape[1]
         if key in self._smw:
-            x = self._raw_solve(form, q, rhs2, refine_tol, full_solution=True)
-            r = self._last_residual
+            x, r = self._raw_solve(form, q, rhs2, refine_tol, full_solution=True, with_residual=True)
         else:  # a new feedback (every RADI step): one block solve for the right-hand side and U
-            both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]), refine_tol,
-                                   full_solution=True)
-            r_both = self._last_residual
+            both, r_both = self._raw_solve(form, q, np.hstack([rhs2, U.astype(rhs2.dtype, copy=False)]), refine_tol,
+                                           full_solution=True, with_residual=True)
             x, r = both[:, :k], None if r_both is None else r_both[:, :k]
             self._store_smw(key, U, V, both[:, k:], None if r_both is None else r_both[:, k:])
         x, derived = self._smw_correct(key, U, V, x, r)
@@ -457,8 +456,9 @@ class SaddlePointSolver:
         """
         if key not in self._smw:
             form, q, _, refine_tol = key
-            Fu = self._raw_solve(form, q, U.astype(x.dtype, copy=False), refine_tol, full_solution=True)
-            self._store_smw(key, U, V, Fu, self._last_residual)
+            Fu, r_u = self._raw_solve(form, q, U.astype(x.dtype, copy=False), refine_tol, full_solution=True,
+                                      with_residual=True)
+            self._store_smw(key, U, V, Fu, r_u)
         Fu, small, r_u = self._smw[key]
         Vx = V.T @ x[: self.n_v]
         s = np.linalg.solve(small, Vx)
