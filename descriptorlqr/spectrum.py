@@ -10,11 +10,13 @@ is ``ker Gᵀ`` and it vanishes on ``range(M⁻¹G)``, so the eigenvalue ``0`` i
 ARPACK never returns spurious eigenvalues from the infinite part.
 
 Systems with at most :data:`DENSE_EIG_MAX_STATES` states (``n_v − n_p``) are analysed densely
-on the projected model, which gives every finite eigenvalue.  Larger ones are searched: by
-shift-and-invert at the origin, at the system's own ``search_shifts`` (a flow model knows where
-its shedding modes are) and at the caller's, each search widened while the farthest eigenvalue
-it found is still unstable, and by a rightmost-eigenvalue search on the operator ``Πᵀ M⁻¹ A``
-itself, which finds unstable eigenvalues far out in the right half-plane.
+on the projected model, which gives every finite eigenvalue.  Larger ones are searched: near
+the origin, the system's own ``search_shifts`` (a flow model knows where its shedding modes are)
+and the caller's — all of them in one rational Krylov space with these shifts as poles
+(:mod:`~descriptorlqr.rational_krylov`; ARPACK shift-and-invert where that does not settle),
+each shift's search widened while the farthest eigenvalue it found is still unstable — and by a
+rightmost-eigenvalue search on the operator ``Πᵀ M⁻¹ A`` itself, which finds unstable
+eigenvalues far out in the right half-plane.
 
 The module is longer than the others (about 450 lines) because the open-loop search for ``K0``
 and the closed-loop certificate must use the same searches with the same safeguards (singular
@@ -34,6 +36,7 @@ import scipy.sparse.linalg as spla
 from .errors import ControlArgument, ConvergenceError, SolverError
 from .linalg.threads import openblas_all_threads, openblas_single_thread
 from .operators import feedback_update
+from .rational_krylov import rational_search
 from .validation import checked_arguments
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
@@ -202,12 +205,12 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
 
     Small systems (at most :data:`DENSE_EIG_MAX_STATES` states) are analysed densely on the
     projected model: the set is complete.  Larger ones are searched (see the module docstring)
-    at the origin, the system's ``search_shifts`` and ``search_shifts``; each search returns its
-    ``k`` nearest eigenvalues (ARPACK tolerance ``tol``) and is repeated with twice as many while
-    the farthest of them is unstable, and every unstable eigenpair is polished by inverse
-    iteration next to the eigenvalue (one factorisation per side), which gives eigenvectors to
-    working accuracy for a fraction of the ARPACK solves a tight ``tol`` costs (level 4: ARPACK
-    at 1e-12 needed 1600 refined solves).  Whether the set is complete is checked on the closed
+    at the origin, the system's ``search_shifts`` and ``search_shifts``; each shift gets its
+    ``k`` nearest eigenvalues (residual tolerance ``tol``), twice as many while the farthest of
+    them is unstable, and every unstable eigenpair is polished by inverse iteration next to the
+    eigenvalue (one factorisation per side), which gives eigenvectors to working accuracy for a
+    fraction of the solves a tight ``tol`` costs (level 4: ARPACK at 1e-12 needed 1600 refined
+    solves).  Whether the set is complete is checked on the closed
     loop by :func:`~descriptorlqr.equations.bernoulli.bernoulli`.
 
     Parameters
@@ -252,10 +255,8 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
     """
     if sys.nstates <= DENSE_EIG_MAX_STATES:
         return _dense_unstable(sys)
-    shifts = _search_shifts(sys, search_shifts)
     lams, Hs, dists = [], [], []
-    for s in shifts:
-        lam, V = _widening_search(sys, s, k, tol)
+    for s, lam, V in _searches(sys, _search_shifts(sys, search_shifts), k, tol, widen=True):
         for li, vi in ((lam, V), (lam.conj(), V.conj())) if complex(s).imag != 0 else ((lam, V),):
             lams.append(li)
             Hs.append(vi)
@@ -312,22 +313,44 @@ def _unique_shifts(shifts) -> list:
     return [s.real if s.imag == 0 else s for s in out]
 
 
+def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False):
+    """``(σ, lam, V)`` per shift: its ``k`` nearest eigenpairs (``k`` widened while all are unstable, with ``widen``).
+
+    All shifts are searched in one rational Krylov space
+    (:func:`~descriptorlqr.rational_krylov.rational_search`), and with ARPACK (one space per
+    shift) only where that does not settle.  ``σ`` is the shift used (moved off a singular one).
+    Measured on the four shifts of ``K0`` (Re 500): level 1 148 solves where ARPACK took 449, level
+    4 105 where it took 324; with the closed-loop check, level 1 1.9 → 1.7 s and level 2 5.9 →
+    3.6 s, in the same command (``docs/benchmarks.md``).
+    """
+    found = rational_search(sys, shifts, min(k, sys.nstates - 3), K=K, transpose=transpose, tol=tol,
+                            widen=widen).found
+    out = []
+    for s, f in zip(shifts, found, strict=True):
+        if f is None:
+            lam, V, s = (_widening_search(sys, s, k, tol) if widen
+                         else _eigs_avoiding_singular(sys, min(k, sys.nstates - 3), s, tol, K=K, transpose=transpose))
+            f = (s, lam, V)
+        out.append(f)
+    return out
+
+
 def _widening_search(sys, sigma, k: int, tol: float):
     """The ``k`` eigenpairs nearest ``sigma``, with ``k`` doubled while the farthest one is unstable."""
     k = min(k, sys.nstates - 3)
     while True:
-        lam, V = _eigs_avoiding_singular(sys, k, sigma, tol)
-        if lam.size == 0 or lam[np.argmax(np.abs(lam - sigma))].real <= 0 or k >= sys.nstates - 3:
-            return lam, V
+        lam, V, used = _eigs_avoiding_singular(sys, k, sigma, tol)
+        if lam.size == 0 or lam[np.argmax(np.abs(lam - used))].real <= 0 or k >= sys.nstates - 3:
+            return lam, V, used
         k = min(2 * k, sys.nstates - 3)
         log.info("all %d eigenvalues nearest %s are unstable: searching %d", lam.size, sigma, k)
 
 
 def _eigs_avoiding_singular(sys, k, sigma, tol, *, K=None, transpose=False):
-    """:func:`finite_eigs` at ``sigma``, moved a little if the shifted matrix is singular there."""
+    """:func:`finite_eigs` at ``sigma`` (eigenvalues, vectors, the shift used), moved a little if singular there."""
     for attempt in range(4):
         try:
-            return finite_eigs(sys, k=k, sigma=sigma, K=K, vectors=True, tol=tol, transpose=transpose)
+            return (*finite_eigs(sys, k=k, sigma=sigma, K=K, vectors=True, tol=tol, transpose=transpose), sigma)
         except SolverError:  # an eigenvalue at the shift (or, with K, one that K moves)
             if attempt == 3:
                 raise
@@ -412,8 +435,8 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
                          transpose: bool = True) -> ClosedLoopSpectrum:
     """Finite eigenvalues of ``A − BK`` on ``ker Gᵀ``, for the certificate of a feedback.
 
-    Small systems: every eigenvalue of the projected ``Â − B̂K̂``.  Large ones: shift-and-invert
-    at the origin and at ``shifts`` (the Riccati solvers give the mirrored ADI shifts nearest the
+    Small systems: every eigenvalue of the projected ``Â − B̂K̂``.  Large ones: the searches
+    near the origin and ``shifts`` (the Riccati solvers give the mirrored ADI shifts nearest the
     axis, whose transposed factorisations they have cached, and the caller's search shifts), and
     the rightmost-eigenvalue search on ``Πᵀ M⁻¹ (A − BK)``; none of them depends on the
     flow-tuned ``sys.search_shifts``, which only say where the open loop's instabilities are.
@@ -433,9 +456,8 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
         lam = lam[np.lexsort((-lam.imag, -lam.real))]
         return ClosedLoopSpectrum(lam, lam[lam.real >= 0], "dense")
     found = []
-    for s in _unique_shifts((0.0, *np.atleast_1d(np.asarray(shifts, dtype=complex)))):
-        k = min(SEARCH_COUNT, sys.nstates - 3)
-        lam, _ = _eigs_avoiding_singular(sys, k, s, 1e-8, K=K, transpose=transpose)
+    poles = _unique_shifts((0.0, *np.atleast_1d(np.asarray(shifts, dtype=complex))))
+    for s, lam, _ in _searches(sys, poles, SEARCH_COUNT, 1e-8, K=K, transpose=transpose):
         found.extend([lam, lam.conj()] if complex(s).imag else [lam])
     far, _ = rightmost_search(sys, K)
     found.extend([far, far.conj()])

@@ -1,0 +1,279 @@
+"""One rational Krylov space for the finite eigenvalues nearest several shifts at once.
+
+The searches for ``K0`` and the closed-loop check want the ``k`` eigenvalues nearest each of a
+few shifts (the origin, a flow's shedding shifts, the ADI shifts next to the axis).  ARPACK
+builds one shift-and-invert Krylov space per shift, and each needs at least its ``ncv`` solves;
+here one real space is built with the shifts as cyclic poles (Ruhe's rational Krylov method),
+so what one shift's solves see serves the others too.  With ``F = A − BK`` (or its transpose),
+each step solves ``(F − σ M) w = M v`` for the last basis vector ``v`` (a complex pole gives
+the real and imaginary parts of ``w``: two vectors from one solve), M-orthonormalises, and
+keeps the rational Arnoldi decomposition
+
+    F V H̲ = M V K̲,        V M-orthonormal, in ker Gᵀ.
+
+The eigenpairs nearest a shift ``s`` are its harmonic Ritz pairs (``x = V H̲ y`` with
+``(F − θM) x`` orthogonal to ``(F − sM) V H̲``): the plain Ritz values of ``(K, H)`` put spurious
+values between the clusters of a dense spectrum, and a shift whose nearest "eigenvalue" is
+spurious never settles (a 1500-state random ODE: 11 of 12 converged at dimension 400).  The
+residual ``F x − θ M x = M V (K̲ − θ H̲) y`` has the norm ``‖(K̲ − θH̲) y‖`` in the coordinates of
+``ker Gᵀ``: no solve is needed to test it.  Like the residual estimates of ARPACK it assumes exact
+solves; they are refined to a hundredth of ``tol``.
+
+A shift is settled when its ``k`` nearest harmonic Ritz pairs have converged (the rule of an
+ARPACK search: its ``k`` wanted Ritz pairs), and takes no more steps; with ``widen``, ``k``
+doubles while the farthest of them is unstable.  What does not settle within the size limit is
+reported, and the caller searches there with ARPACK.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from .errors import SolverError
+from .operators import feedback_update
+
+__all__ = ["rational_search", "RationalSearch"]
+
+log = logging.getLogger(__name__)
+
+#: Basis vectors at most (and at most what :data:`MEMORY_BYTES` holds): past this, unsettled
+#: shifts are left to ARPACK.
+MAX_DIMENSION = 400
+#: Memory for the basis (a real ``dimension × n`` array).
+MEMORY_BYTES = 1 << 30
+#: The settled test (one small dense eigenproblem per unsettled shift, ``O(dimension³)``: 25–70
+#: ms at dimension 250) runs when the space has grown by this factor: on level 1 (2–5 ms per
+#: solve) testing at every eighth of the dimension took 2 s of 3.8 s.
+CHECK_GROWTH = 1.2
+#: A solve whose orthogonalised remainder is below this fraction of its norm adds no vector and
+#: ends the space: the basis spans an invariant subspace (its Ritz values are eigenvalues).
+BREAKDOWN = 1e-12
+
+
+@dataclass
+class RationalSearch:
+    """Eigenpairs nearest each shift from one rational Krylov space.
+
+    Attributes
+    ----------
+    found : list
+        Per shift (in the order given): ``(sigma, lam, V)`` — the shift used (moved off an
+        eigenvalue if the shifted matrix was singular), its ``k`` nearest eigenvalues sorted by
+        decreasing real part and unit-norm velocity eigenvectors (columns) — or ``None`` where
+        the shift did not settle.
+    dimension : int
+        Basis vectors built.
+    solves : int
+        Shifted solves (one per real pole step, one per pair of vectors of a complex pole).
+    """
+
+    found: list = field(default_factory=list)
+    dimension: int = 0
+    solves: int = 0
+
+    @property
+    def unsettled(self) -> list:
+        """Indices of the shifts that did not settle."""
+        return [i for i, f in enumerate(self.found) if f is None]
+
+
+def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpose: bool = False,
+                    tol: float = 1e-8, widen: bool = False, seed: int = 0) -> RationalSearch:
+    """The ``k`` finite eigenvalues nearest each of ``shifts`` from one rational Krylov space.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        The system; the pencil is ``(A − BK, M)`` on ``ker Gᵀ`` (transposed with ``transpose``).
+    shifts : sequence of complex
+        The poles; a complex one also stands for its conjugate (the space is real), and its
+        eigenvalues are those nearest ``σ`` itself.
+    k : int
+        Eigenvalues wanted nearest each shift.
+    K : ndarray, optional
+        Feedback ``(n_r, n_v)``.
+    transpose : bool
+        Work with ``Aᵀ − KᵀBᵀ`` (whose shifted factorisations the Riccati iterations cache).
+    tol : float
+        A pair ``(θ, x)`` has converged when its residual, in the coordinates of ``ker Gᵀ`` and
+        with ``‖x‖_M = 1``, is at most ``tol · max(1, |θ|)``.
+    widen : bool
+        Double ``k`` for a shift while the farthest of its ``k`` nearest eigenvalues is unstable.
+    seed : int
+        Seed of the starting vector.
+
+    Returns
+    -------
+    RationalSearch
+        The eigenpairs nearest each settled shift.
+
+    Raises
+    ------
+    SolverError
+        If a shift stays singular after it has been moved three times.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> search = rational_search(random_ode(60, unstable=[0.4], seed=1), [0.0, 1 + 2j], k=4)
+    >>> sigma, lam, V = search.found[0]
+    >>> float(np.round(lam[0].real, 6))
+    0.4
+    """
+    shifts = [complex(s) for s in shifts]
+    limit = max(2, min(MAX_DIMENSION, sys.nstates, MEMORY_BYTES // (8 * sys.n_v)))
+    wanted = [min(k, sys.nstates - 3) for _ in shifts]
+    update = feedback_update(K, sys.B, transpose)
+    refine_tol = max(sys.operator.refine_tol, 1e-2 * tol)
+    space = _Space(sys, limit, seed)
+    active = list(range(len(shifts)))  # a settled shift takes no more steps
+    next_check = min(limit, 2 * len(shifts) * min(wanted, default=1))
+    step = 0
+    while active and not space.full:
+        i = active[step % len(active)]
+        shifts[i] = space.extend(shifts[i], update, transpose, refine_tol)
+        step += 1
+        if space.p < next_check and not space.full:
+            continue
+        next_check = max(space.p + len(active) + 1, int(CHECK_GROWTH * space.p))
+        active = [j for j in active if _settled(space, shifts[j], wanted, j, tol, widen, sys.nstates) is None]
+    out = RationalSearch(dimension=space.p, solves=space.solves)
+    for j, s in enumerate(shifts):  # all of them again: the space has grown since some were settled
+        near = _settled(space, s, wanted, j, tol, widen, sys.nstates)
+        sigma = s.real if s.imag == 0 else s
+        if near is None:
+            out.found.append(None)
+            continue
+        lam, V = near[0], space.vectors(near[1])
+        if s.imag == 0:
+            lam = np.where(np.abs(lam.imag) < 1e-10 * np.maximum(1, np.abs(lam)), lam.real, lam)
+        order = np.lexsort((-lam.imag, -lam.real))
+        out.found.append((sigma, lam[order], V[:, order]))
+    log.info("rational Krylov search at %s: dimension %d, %d solves, %d shift(s) unsettled",
+             shifts, out.dimension, out.solves, len(out.unsettled))
+    return out
+
+
+def _settled(space, s: complex, wanted: list, j: int, tol: float, widen: bool, nstates: int):
+    """``(θ, y)`` of the ``wanted[j]`` pairs nearest ``s`` if they have converged, else ``None``.
+
+    With ``widen``, ``wanted[j]`` doubles while the farthest of them is unstable.
+    """
+    theta, Y, converged = space.harmonic_ritz(s, tol)
+    while True:
+        near = np.argsort(np.abs(theta - s), kind="stable")[: wanted[j]]
+        if near.size < wanted[j] or not converged[near].all():
+            return None
+        if not widen or theta[near[-1]].real <= 0 or wanted[j] >= nstates - 3:
+            return theta[near], Y[:, near]
+        wanted[j] = min(2 * wanted[j], nstates - 3)
+        log.info("all %d eigenvalues nearest %s are unstable: searching %d", near.size, s, wanted[j])
+
+
+class _Space:
+    """The real basis ``V`` (rows, M-orthonormal) and the decomposition ``F V H̲ = M V K̲``.
+
+    ``p`` basis vectors and ``q`` columns of ``H̲`` and ``K̲``: ``p = q + 1`` while the space
+    grows; ``p = q`` after a breakdown (``V`` spans an invariant subspace, the residuals vanish).
+    """
+
+    def __init__(self, sys, limit: int, seed: int):
+        self.sys, self.limit = sys, limit
+        self.V = np.zeros((limit + 1, sys.n_v))
+        self.H = np.zeros((limit + 2, limit + 2))
+        self.K = np.zeros((limit + 2, limit + 2))
+        v = sys.operator.solve_mass(sys.M @ np.random.default_rng(seed).standard_normal(sys.n_v))
+        self.V[0] = v / np.sqrt(v @ (sys.M @ v))
+        self.p, self.q = 1, 0
+        self.solves = 0
+        self.full = False
+
+    def extend(self, s: complex, update, transpose: bool, refine_tol: float) -> complex:
+        """One step with the pole ``s`` (moved off an eigenvalue if singular there); returns the pole used."""
+        pair = s.imag != 0
+        # a space of the full state dimension takes one more step: it breaks down, and is invariant
+        if self.p + (2 if pair else 1) > self.limit and self.limit < self.sys.nstates:
+            self.full = True
+            return s
+        rhs = self.sys.M @ self.V[self.p - 1]
+        for attempt in range(4):
+            try:
+                w = self.sys.operator.solve(-s if pair else -s.real, rhs, transpose=transpose, update=update,
+                                            refine_tol=refine_tol)
+                break
+            except SolverError:  # an eigenvalue at the pole (or, with K, one that K moves)
+                if attempt == 3:
+                    raise
+                s = s + 1e-3 * (1 + abs(s)) * (1 + 0.5j)
+                pair = True
+                log.info("the shifted matrix is singular: pole moved to %s", s)
+        self.solves += 1
+        last, first = self.p - 1, self.q  # the vector solved with, the first new column
+        for part in ((w.real, w.imag) if pair else (w,)):
+            self._append(np.array(part, dtype=float))
+        H, K, rows = self.H, self.K, self.p
+        if pair:  # F [u1, u2] = M [u1, u2] [[a, b], [−b, a]] + M [v, 0]
+            a, b = s.real, s.imag
+            h1, h2 = H[:rows, first].copy(), H[:rows, first + 1].copy()
+            K[:rows, first], K[:rows, first + 1] = a * h1 - b * h2, b * h1 + a * h2
+        else:
+            K[:rows, first] = s.real * H[:rows, first]
+        K[last, first] += 1.0
+        self.q = min(self.q, self.p)  # two breakdowns in a pair: its second relation is redundant
+        return s
+
+    def _append(self, u: np.ndarray) -> None:
+        """A column of ``H̲``: ``u`` M-orthogonalised against the basis (twice), its remainder the next vector."""
+        p, V, M = self.p, self.V[: self.p], self.sys.M
+        h = np.zeros(p)
+        Mu = M @ u
+        start = np.sqrt(max(u @ Mu, 0.0))
+        for _ in range(2):
+            c = V @ Mu
+            u -= c @ V
+            h += c
+            Mu = M @ u
+        self.H[:p, self.q] = h
+        self.q += 1
+        beta = np.sqrt(max(u @ Mu, 0.0))
+        if beta <= BREAKDOWN * start or p >= self.sys.nstates:  # u lies in the span: the space is invariant
+            self.full = True
+            return
+        self.V[p] = u / beta
+        self.H[p, self.q - 1] = beta
+        self.p = p + 1
+
+    def harmonic_ritz(self, s: complex, tol: float):
+        """Harmonic Ritz values for the target ``s``, their coefficient vectors and which have converged.
+
+        ``Lᵀ L y = (θ − s) Lᵀ H̲ y`` with ``L = K̲ − s H̲`` (the orthogonality condition in the
+        coordinates of ``ker Gᵀ``), solved as ``R⁻¹ Qᵀ H̲ y = y / (θ − s)`` with ``L = Q R``: no
+        squared condition number, and a standard eigenproblem whose largest eigenvalues are the
+        ones wanted.
+        """
+        p, q = self.p, self.q
+        H, K = self.H[:p, :q], self.K[:p, :q]
+        L = K - s * H if s.imag else K - s.real * H
+        Q, R = np.linalg.qr(L)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            T = sla.solve_triangular(R, Q.conj().T @ H, check_finite=False)
+        if not np.all(np.isfinite(T)):  # s is an eigenvalue of the projected pencil: nothing to test
+            return np.zeros(0, complex), np.zeros((q, 0), complex), np.zeros(0, bool)
+        mu, Y = sla.eig(T)
+        keep = np.abs(mu) > np.finfo(float).eps * np.abs(mu).max(initial=0.0)
+        mu, Y = mu[keep], Y[:, keep]
+        theta = s + 1.0 / mu
+        X = H @ Y
+        residual = np.linalg.norm(K @ Y - theta * X, axis=0) / np.linalg.norm(X, axis=0)
+        return theta, Y, residual <= tol * np.maximum(1.0, np.abs(theta))
+
+    def vectors(self, Y: np.ndarray) -> np.ndarray:
+        """Unit-norm eigenvector columns ``V H̲ y`` (real products: ``V`` is never copied to complex)."""
+        C = self.H[: self.p, : self.q] @ Y
+        Vt = self.V[: self.p].T
+        X = Vt @ C.real + 1j * (Vt @ C.imag)
+        return X / np.linalg.norm(X, axis=0)

@@ -1,0 +1,106 @@
+"""The multi-shift rational Krylov search against dense eigenvalues of the projected model."""
+
+import numpy as np
+import pytest
+
+from descriptorlqr import rational_krylov, spectrum, synthetic
+from descriptorlqr.rational_krylov import rational_search
+
+
+def _dense(sys, K=None):
+    p = sys.projected()
+    return np.linalg.eigvals(p.A if K is None else p.A - p.B @ (K @ p.T))
+
+
+def _check_nearest(sys, search, shifts, k, K=None, transpose=False):
+    """Each settled shift holds the ``k`` dense eigenvalues nearest it, with eigenvectors in ``ker Gᵀ``."""
+    ev = _dense(sys, K)
+    F = sys.A.toarray() - (0 if K is None else sys.B @ K)
+    F = F.T if transpose else F
+    for s, f in zip(shifts, search.found, strict=True):
+        sigma, lam, V = f
+        assert sigma == s
+        nearest = ev[np.argsort(np.abs(ev - s))[:k]]
+        assert np.max(np.abs(np.sort(np.abs(lam - s)) - np.sort(np.abs(nearest - s)))) < 1e-8
+        assert max(np.min(np.abs(ev - z)) for z in lam) < 1e-8
+        for i in range(lam.size):
+            x = V[:, i]
+            residual = sys.operator.solve_mass(F @ x - lam[i] * (sys.M @ x))  # in ker Gᵀ coordinates
+            assert np.sqrt(abs(residual.conj() @ (sys.M @ residual))) < 1e-7 * max(1.0, abs(lam[i]))
+            if sys.n_p:
+                assert np.linalg.norm(sys.G.T @ x) < 1e-10
+
+
+def _counting_solves(sys):
+    count = [0]
+    solve = sys.operator.solve
+
+    def counted(*args, **kwargs):
+        count[0] += 1
+        return solve(*args, **kwargs)
+
+    sys.operator.solve = counted
+    return count
+
+
+@pytest.mark.parametrize("mass", ["identity", "spd"])
+def test_nearest_eigenvalues_of_every_shift_for_fewer_solves_than_arpack(mass):
+    """Shifts whose discs overlap (as a flow's do): one space serves them all."""
+    sys = synthetic.random_ode(300, unstable=[0.4, 0.1 + 2j, 0.3 + 1j], mass=mass, seed=1)
+    shifts = [0.0, 0.5 + 1j, 0.3 + 2.5j]
+    count = _counting_solves(sys)
+    search = rational_search(sys, shifts, k=8)
+    assert search.unsettled == [] and count[0] == search.solves
+    count[0] = 0
+    for s in shifts:
+        spectrum.finite_eigs(sys, k=8, sigma=s, tol=1e-8)
+    print(f"{mass}: dimension {search.dimension}, {search.solves} solves; ARPACK {count[0]}")  # 72 and 256
+    assert search.solves < count[0] / 2
+    _check_nearest(sys, search, shifts, 8)
+
+
+def test_index2_system_and_closed_loop_transposed():
+    sys = synthetic.random_index2(260, 40, unstable=[0.5, 0.2 + 1.5j], seed=3)
+    K = np.random.default_rng(0).standard_normal((sys.ninputs, sys.n_v)) * 0.1
+    shifts = [0.0, 0.3 + 1.0j]
+    search = rational_search(sys, shifts, k=6, K=K, transpose=True)
+    assert search.unsettled == []
+    _check_nearest(sys, search, shifts, 6, K=K, transpose=True)
+
+
+def test_widening_finds_every_unstable_eigenvalue_near_the_shift():
+    unstable = list(np.linspace(0.1, 1.2, 10))
+    sys = synthetic.random_ode(200, unstable=unstable, seed=4)
+    search = rational_search(sys, [0.65], k=4, widen=True)  # amid the unstable ones
+    sigma, lam, _ = search.found[0]
+    assert lam.size == 16 and lam[np.argmax(np.abs(lam - 0.65))].real <= 0  # 4 → 8 → 16: the farthest is stable
+    assert max(np.min(np.abs(lam - z)) for z in unstable) < 1e-8
+
+
+def test_a_pole_on_an_eigenvalue_is_moved():
+    sys = synthetic.far_diagonal_ode(200)  # diagonal: the shifted matrix is exactly singular there
+    on = -np.linspace(0.3, 4.0, 199)[50]
+    search = rational_search(sys, [on], k=5)
+    sigma, lam, _ = search.found[0]
+    assert sigma != on and abs(sigma - on) < 1e-2
+    assert np.min(np.abs(lam - on)) < 1e-10  # the eigenvalue at the old pole is found
+    _check_nearest(sys, search, [sigma], 5)
+
+
+def test_small_system_spans_its_whole_state_space():
+    """Dimension reaches the state count: the space is invariant and every eigenvalue exact."""
+    sys = synthetic.random_ode(30, unstable=[0.3, 0.2 + 1j], seed=0)
+    search = rational_search(sys, [0.0, 0.5 + 1j, 2.0], k=12)
+    assert search.dimension == 30 and search.unsettled == []
+    _check_nearest(sys, search, [0.0, 0.5 + 1j, 2.0], 12)
+
+
+def test_unsettled_shifts_fall_back_to_arpack(monkeypatch):
+    sys = synthetic.random_ode(300, unstable=[0.4, 0.1 + 2j], seed=1)
+    monkeypatch.setattr(rational_krylov, "MAX_DIMENSION", 12)
+    assert rational_search(sys, [0.0, 0.5 + 2j], k=8).unsettled == [0, 1]
+    found = spectrum._searches(sys, [0.0, 0.5 + 2j], 8, 1e-8)
+    ev = _dense(sys)
+    for s, lam, _ in found:
+        nearest = ev[np.argsort(np.abs(ev - s))[:8]]
+        assert np.max(np.abs(np.sort(np.abs(lam - s)) - np.sort(np.abs(nearest - s)))) < 1e-8
