@@ -5,8 +5,8 @@ default ``lqr(lam=1, tol=1e-10)`` on saved models (``benchmarks/floor.py`` build
 searches of :mod:`descriptorlqr.spectrum` wrapped, and writes one row per search: which (shift-
 and-invert at ``σ``, the rightmost-eigenvalue detector, the polish), with or without a feedback,
 its solve calls, its seconds and, for the shift-and-invert searches, the radius of the disc it
-searched (the distance from ``σ`` of the farthest eigenvalue found) and the unstable
-eigenvalues in it.
+searched (the distance from ``σ`` of the farthest eigenvalue found; for the one rational Krylov
+space of all shifts, the largest of them) and the unstable eigenvalues in it.
 
     python benchmarks/k0_breakdown.py --levels 1 4 --re 500
 
@@ -58,6 +58,12 @@ def instrumented_run(level: int, Re: float) -> dict:
                 row.update(sigma=[sigma.real, sigma.imag], k=kwargs.get("k"),
                            radius=float(np.abs(lam - sigma).max()) if lam.size else 0.0,
                            unstable=[[z.real, z.imag] for z in lam[lam.real > 0]])
+            if name == "rational_search":
+                settled = [f for f in out.found if f is not None]
+                row.update(shifts=[[complex(f[0]).real, complex(f[0]).imag] for f in settled],
+                           dimension=out.dimension, unsettled=len(out.unsettled),
+                           radius=max((float(np.abs(f[1] - f[0]).max()) for f in settled if f[1].size), default=0.0),
+                           unstable=[[z.real, z.imag] for f in settled for z in f[1][f[1].real > 0]])
             rows.append(row)
             return out
 
@@ -65,7 +71,7 @@ def instrumented_run(level: int, Re: float) -> dict:
         if hasattr(bernoulli_module, name):
             setattr(bernoulli_module, name, recorded)
 
-    for name in ("finite_eigs", "rightmost_search", "polish_unstable"):
+    for name in ("rational_search", "finite_eigs", "rightmost_search", "polish_unstable"):
         wrap(name)
     real_closed = spectrum.closed_loop_spectrum
 
@@ -99,7 +105,9 @@ def markdown(record: dict) -> str:
                   "|---|---|---|---|---|---|---|---|"]
         for r in run["rows"]:
             sigma = complex(*r["sigma"]) if "sigma" in r else None
-            lines.append(f"| {r['phase']} | {r['search']} | {'' if sigma is None else f'{sigma:.3g}'} | "
+            where = (f"{len(r['shifts'])} shifts, dimension {r['dimension']}, {r['unsettled']} unsettled"
+                     if "shifts" in r else "" if sigma is None else f"{sigma:.3g}")
+            lines.append(f"| {r['phase']} | {r['search']} | {where} | "
                          f"{'K' if r['feedback'] else ''} | {r['solve_calls']} | {r['seconds']:.2f} | "
                          f"{r.get('radius', float('nan')):.3f} | {len(r.get('unstable', []))} |")
         for phase, p in run["profile"].items():

@@ -49,6 +49,11 @@ MEMORY_BYTES = 1 << 30
 #: ms at dimension 250) runs when the space has grown by this factor: on level 1 (2–5 ms per
 #: solve) testing at every eighth of the dimension took 2 s of 3.8 s.
 CHECK_GROWTH = 1.2
+#: The infinite pole stands for the rightmost-eigenvalue search: it takes at most this many steps
+#: (the Krylov dimension of ARPACK's search in ``spectrum.rightmost_search``, without its restarts).
+RIGHTMOST_STEPS = 60
+#: The infinite pole.
+INFINITE = complex(np.inf, 0.0)
 #: A solve whose orthogonalised remainder is below this fraction of its norm adds no vector and
 #: ends the space: the basis spans an invariant subspace (its Ritz values are eigenvalues).
 BREAKDOWN = 1e-12
@@ -68,12 +73,16 @@ class RationalSearch:
     dimension : int
         Basis vectors built.
     solves : int
-        Shifted solves (one per real pole step, one per pair of vectors of a complex pole).
+        Shifted solves (one per real pole step, one per pair of vectors of a complex pole; the
+        mass solves of the infinite pole are not counted).
+    rightmost : tuple or None
+        With ``rightmost``: ``(lam, V)``, the converged Ritz pairs right of the imaginary axis.
     """
 
     found: list = field(default_factory=list)
     dimension: int = 0
     solves: int = 0
+    rightmost: tuple | None = None
 
     @property
     def unsettled(self) -> list:
@@ -82,7 +91,7 @@ class RationalSearch:
 
 
 def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpose: bool = False,
-                    tol: float = 1e-8, widen: bool = False, seed: int = 0) -> RationalSearch:
+                    tol: float = 1e-8, widen: bool = False, rightmost: int = 0, seed: int = 0) -> RationalSearch:
     """The ``k`` finite eigenvalues nearest each of ``shifts`` from one rational Krylov space.
 
     Parameters
@@ -103,6 +112,12 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         with ``‖x‖_M = 1``, is at most ``tol · max(1, |θ|)``.
     widen : bool
         Double ``k`` for a shift while the farthest of its ``k`` nearest eigenvalues is unstable.
+    rightmost : int
+        With ``rightmost > 0`` an infinite pole joins the cycle (a step solves with ``M``:
+        ``w = Πᵀ M⁻¹ F v``, the polynomial Krylov space of a rightmost-eigenvalue search) until
+        the ``rightmost`` Ritz values of largest real part have converged or it has taken
+        :data:`RIGHTMOST_STEPS` steps; the converged unstable Ritz pairs are returned in
+        :attr:`RationalSearch.rightmost`.
     seed : int
         Seed of the starting vector.
 
@@ -130,18 +145,26 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     update = feedback_update(K, sys.B, transpose)
     refine_tol = max(sys.operator.refine_tol, 1e-2 * tol)
     space = _Space(sys, limit, seed)
-    active = list(range(len(shifts)))  # a settled shift takes no more steps
-    next_check = min(limit, 2 * len(shifts) * min(wanted, default=1))
+    poles = shifts + ([INFINITE] if rightmost else [])  # the shifts, moved where singular, and ∞
+    active = list(range(len(poles)))  # a settled pole takes no more steps
+    next_check = min(limit, 2 * len(poles) * min(wanted, default=1))
+
+    def unsettled(j):
+        if j == len(shifts):  # the infinite pole: its rightmost Ritz values converged, or its steps spent
+            return space.infinite_steps < RIGHTMOST_STEPS and not _rightmost(space, tol, rightmost)[2]
+        return _settled(space, poles[j], wanted, j, tol, widen, sys.nstates) is None
+
     step = 0
     while active and not space.full:
         i = active[step % len(active)]
-        shifts[i] = space.extend(shifts[i], update, transpose, refine_tol)
+        poles[i] = space.extend(poles[i], update, transpose, refine_tol)
         step += 1
         if space.p < next_check and not space.full:
             continue
         next_check = max(space.p + len(active) + 1, int(CHECK_GROWTH * space.p))
-        active = [j for j in active if _settled(space, shifts[j], wanted, j, tol, widen, sys.nstates) is None]
+        active = [j for j in active if unsettled(j)]
     out = RationalSearch(dimension=space.p, solves=space.solves)
+    shifts = poles[: len(shifts)]  # as moved off singular ones
     for j, s in enumerate(shifts):  # all of them again: the space has grown since some were settled
         near = _settled(space, s, wanted, j, tol, widen, sys.nstates)
         sigma = s.real if s.imag == 0 else s
@@ -153,6 +176,9 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
             lam = np.where(np.abs(lam.imag) < 1e-10 * np.maximum(1, np.abs(lam)), lam.real, lam)
         order = np.lexsort((-lam.imag, -lam.real))
         out.found.append((sigma, lam[order], V[:, order]))
+    if rightmost:
+        theta, Y, _ = _rightmost(space, tol, rightmost)
+        out.rightmost = (theta, space.vectors(Y))
     log.info("rational Krylov search at %s: dimension %d, %d solves, %d shift(s) unsettled",
              shifts, out.dimension, out.solves, len(out.unsettled))
     return out
@@ -174,6 +200,15 @@ def _settled(space, s: complex, wanted: list, j: int, tol: float, widen: bool, n
         log.info("all %d eigenvalues nearest %s are unstable: searching %d", near.size, s, wanted[j])
 
 
+def _rightmost(space, tol: float, count: int):
+    """Converged Ritz pairs right of the axis ``(θ, y)``; whether the ``count`` rightmost Ritz values converged."""
+    theta, Y, converged = space.ritz(tol)
+    order = np.argsort(-theta.real, kind="stable")[:count]
+    done = order.size == count and bool(converged[order].all())
+    keep = converged & (theta.real > 0)
+    return theta[keep], Y[:, keep], done
+
+
 class _Space:
     """The real basis ``V`` (rows, M-orthonormal) and the decomposition ``F V H̲ = M V K̲``.
 
@@ -190,10 +225,14 @@ class _Space:
         self.V[0] = v / np.sqrt(v @ (sys.M @ v))
         self.p, self.q = 1, 0
         self.solves = 0
+        self.infinite_steps = 0
         self.full = False
 
     def extend(self, s: complex, update, transpose: bool, refine_tol: float) -> complex:
         """One step with the pole ``s`` (moved off an eigenvalue if singular there); returns the pole used."""
+        if np.isinf(s.real):
+            self._extend_infinite(update, transpose)
+            return s
         pair = s.imag != 0
         # a space of the full state dimension takes one more step: it breaks down, and is invariant
         if self.p + (2 if pair else 1) > self.limit and self.limit < self.sys.nstates:
@@ -225,6 +264,45 @@ class _Space:
         K[last, first] += 1.0
         self.q = min(self.q, self.p)  # two breakdowns in a pair: its second relation is redundant
         return s
+
+    def _extend_infinite(self, update, transpose: bool) -> None:
+        """A step with the infinite pole: ``M w = F v`` on ``ker Gᵀ``, so ``F V e_last = M V h``."""
+        if self.p + 1 > self.limit and self.limit < self.sys.nstates:
+            self.full = True
+            return
+        v = self.V[self.p - 1]
+        Fv = self.sys.A.T @ v if transpose else self.sys.A @ v
+        if update is not None:
+            U, W = update
+            Fv = Fv - U @ (W.T @ v)
+        w = self.sys.operator.solve_mass(Fv)
+        last, first = self.p - 1, self.q
+        self._append(np.array(w, dtype=float))
+        rows = self.p
+        self.K[:rows, first] = self.H[:rows, first]
+        self.H[:rows, first] = 0.0
+        self.H[last, first] = 1.0
+        self.infinite_steps += 1
+
+    def ritz(self, tol: float):
+        """Ritz values of the pencil ``(K, H)``, their coefficient vectors and which have converged.
+
+        The residual of ``x = V H̲ y`` is the last row of ``(K̲ − θ H̲) y`` (the others vanish);
+        after a breakdown it is zero.
+        """
+        p, q = self.p, self.q
+        theta, Y = sla.eig(self.K[:q, :q], self.H[:q, :q])
+        finite = np.isfinite(theta)
+        theta, Y = theta[finite], Y[:, finite]
+        X = self.H[:p, :q] @ Y
+        scale = np.linalg.norm(X, axis=0)
+        if p == q:
+            residual = np.zeros(theta.size)
+        else:
+            residual = np.abs((self.K[q, :q] @ Y) - theta * (self.H[q, :q] @ Y))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            converged = residual <= tol * np.maximum(1.0, np.abs(theta)) * scale
+        return theta, Y, converged & (scale > 0)
 
     def _append(self, u: np.ndarray) -> None:
         """A column of ``H̲``: ``u`` M-orthogonalised against the basis (twice), its remainder the next vector."""

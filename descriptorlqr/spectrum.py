@@ -313,8 +313,12 @@ def _unique_shifts(shifts) -> list:
     return [s.real if s.imag == 0 else s for s in out]
 
 
-def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False):
+def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False,
+              rightmost: int = 0):
     """``(σ, lam, V)`` per shift: its ``k`` nearest eigenpairs (``k`` widened while all are unstable, with ``widen``).
+
+    With ``rightmost``, also the converged unstable eigenvalues of the rational space's
+    rightmost-eigenvalue part (its infinite pole): ``(found, far)``.
 
     All shifts are searched in one rational Krylov space
     (:func:`~descriptorlqr.rational_krylov.rational_search`), and with ARPACK (one space per
@@ -323,16 +327,16 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     4 105 where it took 324; with the closed-loop check, level 1 1.9 → 1.7 s and level 2 5.9 →
     3.6 s, in the same command (``docs/benchmarks.md``).
     """
-    found = rational_search(sys, shifts, min(k, sys.nstates - 3), K=K, transpose=transpose, tol=tol,
-                            widen=widen).found
-    out = []
+    search = rational_search(sys, shifts, min(k, sys.nstates - 3), K=K, transpose=transpose, tol=tol, widen=widen,
+                             rightmost=rightmost)
+    found, out = search.found, []
     for s, f in zip(shifts, found, strict=True):
         if f is None:
             lam, V, s = (_widening_search(sys, s, k, tol) if widen
                          else _eigs_avoiding_singular(sys, min(k, sys.nstates - 3), s, tol, K=K, transpose=transpose))
             f = (s, lam, V)
         out.append(f)
-    return out
+    return (out, search.rightmost[0]) if rightmost else out
 
 
 def _widening_search(sys, sigma, k: int, tol: float):
@@ -438,8 +442,9 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
     Small systems: every eigenvalue of the projected ``Â − B̂K̂``.  Large ones: the searches
     near the origin and ``shifts`` (the Riccati solvers give the mirrored ADI shifts nearest the
     axis, whose transposed factorisations they have cached, and the caller's search shifts), and
-    the rightmost-eigenvalue search on ``Πᵀ M⁻¹ (A − BK)``; none of them depends on the
-    flow-tuned ``sys.search_shifts``, which only say where the open loop's instabilities are.
+    the rightmost-eigenvalue search on ``Πᵀ M⁻¹ (A − BK)`` — all in one rational Krylov space, the
+    last as its infinite pole; none of them depends on the flow-tuned ``sys.search_shifts``,
+    which only say where the open loop's instabilities are.
 
     Examples
     --------
@@ -457,9 +462,9 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
         return ClosedLoopSpectrum(lam, lam[lam.real >= 0], "dense")
     found = []
     poles = _unique_shifts((0.0, *np.atleast_1d(np.asarray(shifts, dtype=complex))))
-    for s, lam, _ in _searches(sys, poles, SEARCH_COUNT, 1e-8, K=K, transpose=transpose):
+    near, far = _searches(sys, poles, SEARCH_COUNT, 1e-8, K=K, transpose=transpose, rightmost=DETECTOR_COUNT)
+    for s, lam, _ in near:
         found.extend([lam, lam.conj()] if complex(s).imag else [lam])
-    far, _ = rightmost_search(sys, K)
     found.extend([far, far.conj()])
     lam = np.concatenate(found)
     lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from descriptorlqr import rational_krylov, spectrum, synthetic
+from descriptorlqr.operators import feedback_update
 from descriptorlqr.rational_krylov import rational_search
 
 
@@ -104,3 +105,29 @@ def test_unsettled_shifts_fall_back_to_arpack(monkeypatch):
     for s, lam, _ in found:
         nearest = ev[np.argsort(np.abs(ev - s))[:8]]
         assert np.max(np.abs(np.sort(np.abs(lam - s)) - np.sort(np.abs(nearest - s)))) < 1e-8
+
+
+def test_decomposition_holds_with_real_complex_and_infinite_poles():
+    """``F V H̲ = M V K̲`` with ``V`` M-orthonormal, for every kind of step, with a feedback."""
+    sys = synthetic.random_index2(200, 30, unstable=[0.5], seed=5)
+    K = np.random.default_rng(1).standard_normal((sys.ninputs, sys.n_v)) * 0.1
+    space = rational_krylov._Space(sys, 60, seed=0)
+    update = feedback_update(K, sys.B, False)
+    for step in range(24):
+        space.extend([0.0, 0.4 + 1.5j, rational_krylov.INFINITE][step % 3], update, False, 1e-12)
+    p, q = space.p, space.q
+    V, H, Kb = space.V[:p].T, space.H[:p, :q], space.K[:p, :q]
+    F = sys.A.toarray() - sys.B @ K
+    relation = sys.operator.solve_mass(F @ V @ H - sys.M @ V @ Kb)  # its part in ker Gᵀ
+    assert p == q + 1 == 33 and space.infinite_steps == 8
+    assert np.linalg.norm(relation) < 1e-10 * np.linalg.norm(V @ Kb)
+    assert np.linalg.norm(V.T @ sys.M @ V - np.eye(p)) < 1e-12
+
+
+def test_closed_loop_check_sees_a_far_unstable_eigenvalue(monkeypatch):
+    """+30 is far from every shift: the infinite pole of the closed-loop search finds it."""
+    monkeypatch.setattr(spectrum, "DENSE_EIG_MAX_STATES", 0)
+    sys = synthetic.far_diagonal_ode(300)
+    spec = spectrum.closed_loop_spectrum(sys, np.zeros((sys.ninputs, sys.n_v)), shifts=[-0.5 + 0.5j])
+    assert spec.unstable.size == 1 and abs(spec.unstable[0] - 30.0) < 1e-8
+    assert spec.eigenvalues[0] == spec.unstable[0]
