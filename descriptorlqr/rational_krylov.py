@@ -49,6 +49,9 @@ MEMORY_BYTES = 1 << 30
 #: ms at dimension 250) runs when the space has grown by this factor: on level 1 (2–5 ms per
 #: solve) testing at every eighth of the dimension took 2 s of 3.8 s.
 CHECK_GROWTH = 1.2
+#: A returned pair's recomputed residual may exceed the decomposition's test by this factor (the
+#: solves are refined to a hundredth of ``tol``).
+VERIFY_FACTOR = 10.0
 #: The infinite pole stands for the rightmost-eigenvalue search: it takes at most this many steps
 #: (the Krylov dimension of ARPACK's search in ``spectrum.rightmost_search``, without its restarts).
 RIGHTMOST_STEPS = 60
@@ -76,7 +79,8 @@ class RationalSearch:
         Shifted solves (one per real pole step, one per pair of vectors of a complex pole; the
         mass solves of the infinite pole are not counted).
     rightmost : tuple or None
-        With ``rightmost``: ``(lam, V)``, the converged Ritz pairs right of the imaginary axis.
+        With ``rightmost``: ``(lam, V)``, the converged Ritz pairs right of the imaginary axis
+        (``None`` if one of them failed the recomputed residual).
     """
 
     found: list = field(default_factory=list)
@@ -179,6 +183,7 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     if rightmost:
         theta, Y, _ = _rightmost(space, tol, rightmost)
         out.rightmost = (theta, space.vectors(Y))
+    _verify(sys, out, K, transpose, tol)
     log.info("rational Krylov search at %s: dimension %d, %d solves, %d shift(s) unsettled",
              shifts, out.dimension, out.solves, len(out.unsettled))
     return out
@@ -198,6 +203,51 @@ def _settled(space, s: complex, wanted: list, j: int, tol: float, widen: bool, n
             return theta[near], Y[:, near]
         wanted[j] = min(2 * wanted[j], nstates - 3)
         log.info("all %d eigenvalues nearest %s are unstable: searching %d", near.size, s, wanted[j])
+
+
+def _verify(sys, out: RationalSearch, K, transpose: bool, tol: float) -> None:
+    """Recompute the residual of every returned pair from ``A``, ``B``, ``K`` and ``M``; drop what fails.
+
+    The decomposition's residuals assume exact solves.  A solve with a large feedback is exact
+    only to its backward error: on a random ODE with 24 unstable modes (``‖K0‖ = 3e4``) the
+    decomposition was off by 2e-7 after one step, and at full dimension every Ritz value of the
+    closed loop "converged" while 17 of 19 of them were no eigenvalues (15.5 among them).  So each
+    pair is checked once more, ``‖Tᵀ (F x − θ M x)‖ ≤ VERIFY_FACTOR · tol · max(1, |θ|) ‖x‖_M``
+    (one block mass solve); a shift with a failing pair counts as unsettled, and failing
+    rightmost pairs leave ``out.rightmost`` ``None``.
+    """
+    groups = [f[1:] for f in out.found if f is not None] + ([out.rightmost] if out.rightmost else [])
+    if not groups:
+        return
+    lam = np.concatenate([g[0] for g in groups])
+    X = np.hstack([g[1] for g in groups])
+    if not lam.size:
+        ok = np.ones(0, bool)
+    else:
+        F = sys.A.T if transpose else sys.A
+        FX = F @ X.real + 1j * (F @ X.imag)
+        if K is not None:
+            U, W = (K.T, sys.B) if transpose else (sys.B, K.T)
+            FX -= U @ (W.T @ X)
+        R = FX - (sys.M @ X.real + 1j * (sys.M @ X.imag)) * lam
+        P = sys.operator.solve_mass(np.hstack([R.real, R.imag]))
+        P = P[:, : lam.size] + 1j * P[:, lam.size:]
+        norm = np.sqrt(np.abs(np.sum(P.conj() * (sys.M @ P), axis=0)))
+        scale = np.sqrt(np.abs(np.sum(X.conj() * (sys.M @ X), axis=0)))
+        ok = norm <= VERIFY_FACTOR * tol * np.maximum(1.0, np.abs(lam)) * scale
+    at = 0
+    for j, f in enumerate(out.found):
+        if f is None:
+            continue
+        passed = ok[at: at + f[1].size].all()
+        at += f[1].size
+        if not passed:
+            log.warning("rational Krylov search: a pair near %s fails the recomputed residual; searching again there",
+                        f[0])
+            out.found[j] = None
+    if out.rightmost is not None and not ok[at:].all():
+        log.warning("rational Krylov search: a rightmost pair fails the recomputed residual")
+        out.rightmost = None
 
 
 def _rightmost(space, tol: float, count: int):

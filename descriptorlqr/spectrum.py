@@ -40,7 +40,7 @@ from .rational_krylov import rational_search
 from .validation import checked_arguments
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
-           "ClosedLoopSpectrum", "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
+           "closed_loop_unstable", "ClosedLoopSpectrum", "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
 
 log = logging.getLogger(__name__)
 
@@ -272,6 +272,32 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
     return polish_unstable(sys, lam, H, dist)
 
 
+def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
+    """Unstable eigenvalues of ``A − BK`` near the search shifts or among the rightmost, from one rational Krylov space.
+
+    What the rounds of :func:`~descriptorlqr.equations.bernoulli.bernoulli` look for on the
+    closed loop with ``K0``: the shifts are those of :func:`unstable_eigenpairs` (the origin,
+    ``sys.search_shifts`` and ``search_shifts``), whose factorisations its search cached (the
+    feedback enters by Sherman–Morrison–Woodbury), and the infinite pole is the
+    rightmost-eigenvalue search.  On the flows, where ARPACK's rightmost search on its own never
+    converged (277 mass solves for nothing on level 4), the rightmost Ritz values of the shared
+    space converge with those near the shifts.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import far_diagonal_ode
+    >>> sys = far_diagonal_ode(1200)                   # +30, far from every shift
+    >>> closed_loop_unstable(sys, np.zeros((2, 1200)))
+    array([30.+0.j])
+    """
+    shifts = _search_shifts(sys, search_shifts)
+    near, far = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT)
+    lam = np.concatenate([far] + [z[z.real > 0] for _, z, _ in near])
+    lam = np.concatenate([lam, lam.conj()])
+    lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)
+    return lam
+
+
 def polish_unstable(sys, lam: np.ndarray, H: np.ndarray, dist: np.ndarray | None = None):
     """The unstable ones of the eigenpairs ``(lam, H)`` without duplicates, polished, with left eigenvectors.
 
@@ -336,7 +362,10 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
                          else _eigs_avoiding_singular(sys, min(k, sys.nstates - 3), s, tol, K=K, transpose=transpose))
             f = (s, lam, V)
         out.append(f)
-    return (out, search.rightmost[0]) if rightmost else out
+    if not rightmost:
+        return out
+    far = search.rightmost[0] if search.rightmost is not None else rightmost_search(sys, K)[0]
+    return out, far
 
 
 def _widening_search(sys, sigma, k: int, tol: float):

@@ -131,3 +131,18 @@ def test_closed_loop_check_sees_a_far_unstable_eigenvalue(monkeypatch):
     spec = spectrum.closed_loop_spectrum(sys, np.zeros((sys.ninputs, sys.n_v)), shifts=[-0.5 + 0.5j])
     assert spec.unstable.size == 1 and abs(spec.unstable[0] - 30.0) < 1e-8
     assert spec.eigenvalues[0] == spec.unstable[0]
+
+
+def test_pairs_from_inexact_solves_are_not_returned(caplog):
+    """The decomposition's residuals trust the solves; the recomputed ones do not."""
+    sys = synthetic.random_ode(200, unstable=[0.4, 0.1 + 2j], seed=1)
+    solve, rng = sys.operator.solve, np.random.default_rng(0)
+
+    def inexact(*args, **kwargs):  # a relative error of 1e-4 in every solve
+        x = solve(*args, **kwargs)
+        return x + 1e-4 * np.linalg.norm(x) * rng.standard_normal(x.shape) / np.sqrt(x.size)
+
+    sys.operator.solve = inexact
+    search = rational_search(sys, [0.0, 0.5 + 2j], k=6, rightmost=4)
+    assert search.unsettled == [0, 1] and search.rightmost is None
+    assert caplog.text.count("fails the recomputed residual") == 3  # settled by the decomposition, then refused

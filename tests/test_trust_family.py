@@ -193,21 +193,25 @@ def test_search_finds_all_24_unstable_modes(large_paths):
 
 
 def test_search_adds_what_the_first_round_missed(large_paths, monkeypatch):
-    """An unstable mode the shift-and-invert searches do not reach is found on the closed loop.
+    """An unstable mode the searches at the shifts do not reach is found on the closed loop.
 
-    The detector runs on the closed loop with the first ``K0`` only (not also on the open loop)."""
+    The closed loop with the first ``K0`` (0.3 mirrored) is searched, then the one with the second;
+    ARPACK's rightmost search on the open loop does not run."""
     sys = synthetic.random_ode(40, unstable=[0.3, 60.0], seed=9)
     calls = []
-    real_search = spectrum.rightmost_search
+    real_search = spectrum.closed_loop_unstable
 
-    def recorded(s, K=None, k=spectrum.DETECTOR_COUNT):
-        calls.append(K is not None and np.any(K))
-        return real_search(s, K, k)
+    def recorded(s, K, **kwargs):
+        calls.append(bool(np.any(K)))
+        return real_search(s, K, **kwargs)
 
-    monkeypatch.setattr(spectrum, "rightmost_search", recorded)
-    monkeypatch.setattr(bernoulli_module, "rightmost_search", recorded)
+    def open_loop_detector(*args, **kwargs):
+        raise AssertionError("the open loop's rightmost search ran")
+
+    monkeypatch.setattr(bernoulli_module, "closed_loop_unstable", recorded)
+    monkeypatch.setattr(bernoulli_module, "rightmost_search", open_loop_detector)
     b = sys.bernoulli()
-    assert len(calls) == 2 and all(calls)  # the closed loop with the first K0 (0.3 mirrored), then with the second
+    assert calls == [True, True]
     assert b.eigenvalues.size == 2 and np.min(np.abs(b.eigenvalues - 60.0)) < 1e-8
 
 

@@ -17,7 +17,14 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import ConvergenceError, StabilityError
-from ..spectrum import DENSE_EIG_MAX_STATES, inverse_iteration, polish_unstable, rightmost_search, unstable_eigenpairs
+from ..spectrum import (
+    DENSE_EIG_MAX_STATES,
+    closed_loop_unstable,
+    inverse_iteration,
+    polish_unstable,
+    rightmost_search,
+    unstable_eigenpairs,
+)
 from ..validation import checked_arguments
 
 __all__ = ["BernoulliResult", "bernoulli", "stabilize", "sign_function", "bernoulli_sign"]
@@ -179,8 +186,10 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
 
     Notes
     -----
-    On large systems the shift-and-invert searches give the first ``K0``, and the closed loop
-    with it (the open loop when they found nothing) is searched for rightmost eigenvalues (see
+    On large systems the searches at the shifts give the first ``K0``, and the closed loop with
+    it is searched again at the same shifts and for its rightmost eigenvalues, in one rational
+    Krylov space (:func:`~descriptorlqr.spectrum.closed_loop_unstable`; when the searches found
+    nothing, the open loop's rightmost eigenvalues by
     :func:`~descriptorlqr.spectrum.rightmost_search`); unstable ones that the searches missed
     are added and ``K0`` recomputed, up to :data:`MAX_ROUNDS` times.  The right
     eigenvector of such an eigenvalue is the same for the open and the closed loop (``K0``
@@ -202,7 +211,10 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
         if sys.nstates <= DENSE_EIG_MAX_STATES:  # dense: the set is complete
             return result
         # the searches at the shifts saw their discs; what K0 leaves unstable elsewhere is now extreme
-        missed, _ = rightmost_search(sys, result.K0 if lam.size else None)
+        if lam.size:
+            missed = closed_loop_unstable(sys, result.K0, search_shifts=search_shifts)
+        else:  # the open loop again: only the rightmost eigenvalues are new
+            missed, _ = rightmost_search(sys)
         if missed.size == 0:
             return result
         if lam.size and all(np.min(np.abs(lam - z)) <= 1e-6 * abs(z) for z in missed):
