@@ -95,7 +95,8 @@ class RationalSearch:
 
 
 def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpose: bool = False,
-                    tol: float = 1e-8, widen: bool = False, rightmost: int = 0, seed: int = 0) -> RationalSearch:
+                    tol: float = 1e-8, widen: bool = False, rightmost: int = 0, verify: str = "all",
+                    seed: int = 0) -> RationalSearch:
     """The ``k`` finite eigenvalues nearest each of ``shifts`` from one rational Krylov space.
 
     Parameters
@@ -122,6 +123,10 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         the ``rightmost`` Ritz values of largest real part have converged or it has taken
         :data:`RIGHTMOST_STEPS` steps; the converged unstable Ritz pairs are returned in
         :attr:`RationalSearch.rightmost`.
+    verify : {'all', 'unstable'}
+        Which returned pairs have their residual recomputed from the operators (see
+        :func:`_verify`): all of them (a certificate), or the unstable ones and each shift's
+        farthest (where a later check stands behind the result, the farthest deciding a widening).
     seed : int
         Seed of the starting vector.
 
@@ -183,7 +188,7 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     if rightmost:
         theta, Y, _ = _rightmost(space, tol, rightmost)
         out.rightmost = (theta, space.vectors(Y))
-    _verify(sys, out, K, transpose, tol)
+    _verify(sys, out, K, transpose, tol, only_unstable=verify == "unstable")
     log.info("rational Krylov search at %s: dimension %d, %d solves, %d shift(s) unsettled",
              shifts, out.dimension, out.solves, len(out.unsettled))
     return out
@@ -205,15 +210,15 @@ def _settled(space, s: complex, wanted: list, j: int, tol: float, widen: bool, n
         log.info("all %d eigenvalues nearest %s are unstable: searching %d", near.size, s, wanted[j])
 
 
-def _verify(sys, out: RationalSearch, K, transpose: bool, tol: float) -> None:
+def _verify(sys, out: RationalSearch, K, transpose: bool, tol: float, *, only_unstable: bool = False) -> None:
     """Recompute the residual of every returned pair from ``A``, ``B``, ``K`` and ``M``; drop what fails.
 
     The decomposition's residuals assume exact solves.  A solve with a large feedback is exact
     only to its backward error: on a random ODE with 24 unstable modes (``‖K0‖ = 3e4``) the
     decomposition was off by 2e-7 after one step, and at full dimension every Ritz value of the
     closed loop "converged" while 17 of 19 of them were no eigenvalues (15.5 among them).  So each
-    pair is checked once more, ``‖Tᵀ (F x − θ M x)‖ ≤ VERIFY_FACTOR · tol · max(1, |θ|) ‖x‖_M``
-    (one block mass solve); a shift with a failing pair counts as unsettled, and failing
+    pair is checked once more (:func:`_residuals_pass`; with ``only_unstable`` the unstable ones
+    and each shift's farthest); a shift with a failing pair counts as unsettled, and failing
     rightmost pairs leave ``out.rightmost`` ``None``.
     """
     groups = [f[1:] for f in out.found if f is not None] + ([out.rightmost] if out.rightmost else [])
@@ -221,20 +226,16 @@ def _verify(sys, out: RationalSearch, K, transpose: bool, tol: float) -> None:
         return
     lam = np.concatenate([g[0] for g in groups])
     X = np.hstack([g[1] for g in groups])
-    if not lam.size:
-        ok = np.ones(0, bool)
-    else:
-        F = sys.A.T if transpose else sys.A
-        FX = F @ X.real + 1j * (F @ X.imag)
-        if K is not None:
-            U, W = (K.T, sys.B) if transpose else (sys.B, K.T)
-            FX -= U @ (W.T @ X)
-        R = FX - (sys.M @ X.real + 1j * (sys.M @ X.imag)) * lam
-        P = sys.operator.solve_mass(np.hstack([R.real, R.imag]))
-        P = P[:, : lam.size] + 1j * P[:, lam.size:]
-        norm = np.sqrt(np.abs(np.sum(P.conj() * (sys.M @ P), axis=0)))
-        scale = np.sqrt(np.abs(np.sum(X.conj() * (sys.M @ X), axis=0)))
-        ok = norm <= VERIFY_FACTOR * tol * np.maximum(1.0, np.abs(lam)) * scale
+    checked = np.ones(lam.size, bool)
+    if only_unstable:
+        checked = lam.real > 0
+        at = 0
+        for f in out.found:
+            if f is not None and f[1].size:
+                checked[at + np.argmax(np.abs(f[1] - f[0]))] = True
+                at += f[1].size
+    ok = np.ones(lam.size, bool)
+    ok[checked] = _residuals_pass(sys, lam[checked], X[:, checked], K, transpose, tol)
     at = 0
     for j, f in enumerate(out.found):
         if f is None:
@@ -248,6 +249,23 @@ def _verify(sys, out: RationalSearch, K, transpose: bool, tol: float) -> None:
     if out.rightmost is not None and not ok[at:].all():
         log.warning("rational Krylov search: a rightmost pair fails the recomputed residual")
         out.rightmost = None
+
+
+def _residuals_pass(sys, lam, X, K, transpose: bool, tol: float) -> np.ndarray:
+    """``‖Tᵀ (F x − θ M x)‖ ≤ VERIFY_FACTOR · tol · max(1, |θ|) ‖x‖_M`` for each pair (one block mass solve)."""
+    if not lam.size:
+        return np.ones(0, bool)
+    F = sys.A.T if transpose else sys.A
+    FX = F @ X.real + 1j * (F @ X.imag)
+    if K is not None:
+        U, W = (K.T, sys.B) if transpose else (sys.B, K.T)
+        FX -= U @ (W.T @ X)
+    R = FX - (sys.M @ X.real + 1j * (sys.M @ X.imag)) * lam
+    P = sys.operator.solve_mass(np.hstack([R.real, R.imag]))
+    P = P[:, : lam.size] + 1j * P[:, lam.size:]
+    norm = np.sqrt(np.abs(np.sum(P.conj() * (sys.M @ P), axis=0)))
+    scale = np.sqrt(np.abs(np.sum(X.conj() * (sys.M @ X), axis=0)))
+    return norm <= VERIFY_FACTOR * tol * np.maximum(1.0, np.abs(lam)) * scale
 
 
 def _rightmost(space, tol: float, count: int):

@@ -256,7 +256,8 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
     if sys.nstates <= DENSE_EIG_MAX_STATES:
         return _dense_unstable(sys)
     lams, Hs, dists = [], [], []
-    for s, lam, V in _searches(sys, _search_shifts(sys, search_shifts), k, tol, widen=True):
+    # the closed-loop rounds of K0 and the final closed-loop check stand behind this search
+    for s, lam, V in _searches(sys, _search_shifts(sys, search_shifts), k, tol, widen=True, verify="unstable"):
         for li, vi in ((lam, V), (lam.conj(), V.conj())) if complex(s).imag != 0 else ((lam, V),):
             lams.append(li)
             Hs.append(vi)
@@ -291,7 +292,7 @@ def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
     array([30.+0.j])
     """
     shifts = _search_shifts(sys, search_shifts)
-    near, far = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT)
+    near, far = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT, verify="unstable")
     lam = np.concatenate([far] + [z[z.real > 0] for _, z, _ in near])
     lam = np.concatenate([lam, lam.conj()])
     lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)
@@ -340,7 +341,7 @@ def _unique_shifts(shifts) -> list:
 
 
 def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False,
-              rightmost: int = 0):
+              rightmost: int = 0, verify: str = "all"):
     """``(σ, lam, V)`` per shift: its ``k`` nearest eigenpairs (``k`` widened while all are unstable, with ``widen``).
 
     With ``rightmost``, also the converged unstable eigenvalues of the rational space's
@@ -354,7 +355,7 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     3.6 s, in the same command (``docs/benchmarks.md``).
     """
     search = rational_search(sys, shifts, min(k, sys.nstates - 3), K=K, transpose=transpose, tol=tol, widen=widen,
-                             rightmost=rightmost)
+                             rightmost=rightmost, verify=verify)
     found, out = search.found, []
     for s, f in zip(shifts, found, strict=True):
         if f is None:
