@@ -21,8 +21,14 @@ solves; they are refined to a hundredth of ``tol``.
 
 A shift is settled when its ``k`` nearest harmonic Ritz pairs have converged (the rule of an
 ARPACK search: its ``k`` wanted Ritz pairs), and takes no more steps; with ``widen``, ``k``
-doubles while the farthest of them is unstable.  What does not settle within the size limit is
-reported, and the caller searches there with ARPACK.
+doubles while the farthest of them is unstable.  An infinite pole (a mass solve per step) adds
+the rightmost-eigenvalue search to the same space; it reads the plain Ritz values.  What does not
+settle within the size limit is reported, and the caller searches there with ARPACK; so is
+every shift when their factorisations do not fit the cache together (:data:`CACHE_SHARE`).
+
+The decomposition's residuals are only as good as the solves: with a large feedback they were
+not (see :func:`_verify`), so the pairs returned have their residuals recomputed from the
+operators, and a pair that fails sends its shift to ARPACK.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from .errors import SolverError
+from .errors import ControlArgument, SolverError
 from .operators import feedback_update
 
 __all__ = ["rational_search", "RationalSearch"]
@@ -57,6 +63,12 @@ VERIFY_FACTOR = 10.0
 RIGHTMOST_STEPS = 60
 #: The infinite pole.
 INFINITE = complex(np.inf, 0.0)
+#: The poles' factorisations and the mass matrix's must fit this share of the operator's cache
+#: budget together (as a RADI shift cycle must, ``equations.start.CACHE_FILL``): a cycle through
+#: more evicts, on every step, the factorisation needed next.  Level 6, Re 500 (one real
+#: factorisation 0.83 GB, budget 5.9 GB), the four shifts of ``K0`` (seven units): 152
+#: factorisations and 748 s where ARPACK, one shift at a time, took 6 and 168 s.
+CACHE_SHARE = 0.9
 #: A solve whose orthogonalised remainder is below this fraction of its norm adds no vector and
 #: ends the space: the basis spans an invariant subspace (its Ritz values are eigenvalues).
 BREAKDOWN = 1e-12
@@ -137,6 +149,8 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
 
     Raises
     ------
+    ControlArgument
+        If ``verify`` is not one of its two values.
     SolverError
         If a shift stays singular after it has been moved three times.
 
@@ -148,7 +162,12 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     >>> float(np.round(lam[0].real, 6))
     0.4
     """
+    if verify not in ("all", "unstable"):
+        raise ControlArgument(f"verify must be 'all' or 'unstable', got {verify!r}")
     shifts = [complex(s) for s in shifts]
+    if not _poles_fit(sys, shifts):
+        log.info("the factorisations of the poles %s do not fit the cache together: no rational search", shifts)
+        return RationalSearch(found=[None] * len(shifts))
     limit = max(2, min(MAX_DIMENSION, sys.nstates, MEMORY_BYTES // (8 * sys.n_v)))
     wanted = [min(k, sys.nstates - 3) for _ in shifts]
     update = feedback_update(K, sys.B, transpose)
@@ -192,6 +211,13 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     log.info("rational Krylov search at %s: dimension %d, %d solves, %d shift(s) unsettled",
              shifts, out.dimension, out.solves, len(out.unsettled))
     return out
+
+
+def _poles_fit(sys, shifts) -> bool:
+    """Whether the factorisations at ``shifts`` and the mass matrix's fit :data:`CACHE_SHARE` of the cache."""
+    cost = sys.operator.factor_cost()
+    units = 1.0 + sum(cost.complex_ratio if s.imag else 1.0 for s in shifts)  # 1: the mass matrix
+    return units * cost.factor_bytes + 2 * cost.shared_bytes <= CACHE_SHARE * cost.budget_bytes
 
 
 def _settled(space, s: complex, wanted: list, j: int, tol: float, widen: bool, nstates: int):

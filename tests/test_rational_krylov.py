@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from descriptorlqr import rational_krylov, spectrum, synthetic
+from descriptorlqr.errors import ControlArgument
 from descriptorlqr.operators import feedback_update
 from descriptorlqr.rational_krylov import rational_search
 
@@ -146,3 +147,24 @@ def test_pairs_from_inexact_solves_are_not_returned(caplog):
     search = rational_search(sys, [0.0, 0.5 + 2j], k=6, rightmost=4)
     assert search.unsettled == [0, 1] and search.rightmost is None
     assert caplog.text.count("fails the recomputed residual") == 3  # settled by the decomposition, then refused
+
+
+def test_an_unknown_verify_is_named():
+    with pytest.raises(ControlArgument, match="verify must be 'all' or 'unstable', got 'some'"):
+        rational_search(synthetic.random_ode(30, seed=0), [0.0], k=4, verify="some")
+
+
+def test_poles_that_do_not_fit_the_cache_are_left_to_arpack():
+    """Cycling through more factorisations than the cache holds would refactorise on every step."""
+    sys = synthetic.random_ode(300, unstable=[0.4, 0.1 + 2j], seed=1)
+    cost = sys.operator.factor_cost()
+    # room for the mass matrix and one real pole, not for a complex one besides
+    sys.operator.memory_budget = int((2.5 * cost.factor_bytes + 2 * cost.shared_bytes) / rational_krylov.CACHE_SHARE)
+    assert rational_search(sys, [0.0], k=6).unsettled == []
+    search = rational_search(sys, [0.0, 0.5 + 2j], k=6, rightmost=4)
+    assert search.unsettled == [0, 1] and search.dimension == 0 and search.rightmost is None
+    near, far = spectrum._searches(sys, [0.0, 0.5 + 2j], 6, 1e-8, rightmost=4)  # ARPACK, one shift at a time
+    ev = _dense(sys)
+    for s, lam, _ in near:
+        nearest = ev[np.argsort(np.abs(ev - s))[:6]]
+        assert np.max(np.abs(np.sort(np.abs(lam - s)) - np.sort(np.abs(nearest - s)))) < 1e-8
