@@ -292,7 +292,11 @@ def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
     array([30.+0.j])
     """
     shifts = _search_shifts(sys, search_shifts)
-    near, far = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT, verify="unstable")
+    # the shifts are extra strength here (the rounds once ran the rightmost search alone): a shift
+    # the space does not settle, or all of them where their factorisations do not fit the cache
+    # (level 6: ARPACK at the four shifts of the closed loop added 370 solves, 4 factorisations)
+    near, far = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT, verify="unstable",
+                          fallback=False)
     lam = np.concatenate([far] + [z[z.real > 0] for _, z, _ in near])
     lam = np.concatenate([lam, lam.conj()])
     lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)
@@ -341,11 +345,12 @@ def _unique_shifts(shifts) -> list:
 
 
 def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False,
-              rightmost: int = 0, verify: str = "all"):
+              rightmost: int = 0, verify: str = "all", fallback: bool = True):
     """``(σ, lam, V)`` per shift: its ``k`` nearest eigenpairs (``k`` widened while all are unstable, with ``widen``).
 
     With ``rightmost``, also the converged unstable eigenvalues of the rational space's
-    rightmost-eigenvalue part (its infinite pole): ``(found, far)``.
+    rightmost-eigenvalue part (its infinite pole): ``(found, far)``.  ``fallback=False`` leaves
+    out the shifts the rational space did not settle instead of searching them with ARPACK.
 
     All shifts are searched in one rational Krylov space
     (:func:`~descriptorlqr.rational_krylov.rational_search`), and with ARPACK (one space per
@@ -358,6 +363,8 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
                              rightmost=rightmost, verify=verify)
     found, out = search.found, []
     for s, f in zip(shifts, found, strict=True):
+        if f is None and not fallback:
+            continue
         if f is None:
             lam, V, s = (_widening_search(sys, s, k, tol) if widen
                          else _eigs_avoiding_singular(sys, min(k, sys.nstates - 3), s, tol, K=K, transpose=transpose))

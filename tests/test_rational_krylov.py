@@ -168,3 +168,17 @@ def test_poles_that_do_not_fit_the_cache_are_left_to_arpack():
     for s, lam, _ in near:
         nearest = ev[np.argsort(np.abs(ev - s))[:6]]
         assert np.max(np.abs(np.sort(np.abs(lam - s)) - np.sort(np.abs(nearest - s)))) < 1e-8
+
+
+def test_closed_loop_rounds_without_room_run_only_the_rightmost_search(monkeypatch):
+    """As before the rational space: no ARPACK search at the shifts of the closed loop with K0."""
+    sys = synthetic.far_diagonal_ode(300)
+    cost = sys.operator.factor_cost()
+    sys.operator.memory_budget = int(1.5 * cost.factor_bytes / rational_krylov.CACHE_SHARE)  # the mass matrix only
+
+    def no_arpack(*args, **kwargs):
+        raise AssertionError("ARPACK searched a shift")
+
+    monkeypatch.setattr(spectrum, "finite_eigs", no_arpack)
+    lam = spectrum.closed_loop_unstable(sys, np.zeros((sys.ninputs, sys.n_v)), search_shifts=[-1 + 1j])
+    assert lam.size == 1 and abs(lam[0] - 30.0) < 1e-8  # ARPACK's rightmost search found it
