@@ -356,10 +356,9 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     (:func:`~descriptorlqr.rational_krylov.rational_search`), and with ARPACK (one space per
     shift) only where that does not settle.  ``σ`` is the shift used (moved off a singular one).
     Measured on the four shifts of ``K0`` (Re 500): level 1 148 solves where ARPACK took 449, level
-    4 105 where it took 324; with the closed-loop check, level 1 1.9 → 1.7 s and level 2 5.9 →
-    3.6 s, in the same command (``docs/benchmarks.md``).
+    4 105 where it took 324 (``docs/benchmarks.md``).
     """
-    search = rational_search(sys, shifts, min(k, sys.nstates - 3), K=K, transpose=transpose, tol=tol, widen=widen,
+    search = rational_search(sys, shifts, k, K=K, transpose=transpose, tol=tol, widen=widen,
                              rightmost=rightmost, verify=verify)
     found, out = search.found, []
     for s, f in zip(shifts, found, strict=True):
