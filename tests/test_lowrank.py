@@ -41,3 +41,23 @@ def test_extend_basis_splits_v_along_the_basis_and_new_directions():
     assert np.linalg.norm(W.T @ (M @ W) - np.eye(W.shape[1])) <= 1e-12
     assert np.abs(S[:, :5]).max() <= 1e-13 * np.abs(V[:, :5]).max()  # their new parts are rounding
     assert np.linalg.norm(Q @ C + Q2 @ S - V) <= 1e-12 * np.linalg.norm(V)
+
+
+def test_extend_basis_last_pass_where_a_block_needs_it_and_the_mass_products():
+    rng = np.random.default_rng(9)
+    n = 300
+    M = _mass(n, rng)
+    Q, _ = compress_factor(rng.standard_normal((n, 20)), M)
+    # pairs of columns whose remainders against Q nearly coincide (1e-10 apart): within the block
+    # the second one's direction is normalised from 1e-10 of its size, and without the last pass
+    # it is orthogonal to Q only to 5e-6; plain random columns skip that pass
+    R = rng.standard_normal((n, 8))
+    first = R + Q @ rng.standard_normal((20, 8))
+    second = R + 1e-10 * rng.standard_normal((n, 8)) + Q @ rng.standard_normal((20, 8))
+    V = np.hstack([first, second, rng.standard_normal((n, 32))])
+    Q2, C, S, MQ2 = extend_basis(Q, V, M, block=16, MQ=M @ Q, with_mass=True)
+    assert Q2.shape[1] == 48
+    W = np.hstack([Q, Q2])
+    assert np.linalg.norm(W.T @ (M @ W) - np.eye(W.shape[1])) <= 1e-12
+    assert np.linalg.norm(Q @ C + Q2 @ S - V) <= 1e-12 * np.linalg.norm(V)
+    assert np.linalg.norm(MQ2 - M @ Q2) <= 1e-13 * np.linalg.norm(MQ2)

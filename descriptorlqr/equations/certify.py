@@ -28,7 +28,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import ConvergenceError, SolverError, StabilityError
-from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr
+from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr, sparse_times
 from ..linalg.threads import openblas_all_threads
 from ..spectrum import closed_loop_spectrum
 from .profile import phase_mark, record_phase
@@ -82,7 +82,7 @@ def _residual(sys, Z, C_velocity, apply_F, B):
 
     ``B = None``: no quadratic term.  ``C_velocity`` is ``T Ĉ`` (velocity vectors in
     ``ker Gᵀ``), ``apply_F(V)`` the velocity operator whose Leray part is ``T F̂ Tᵀ M``.
-    Returns the two norms, the floor (absolute), the rank and ``Q, X̃`` with ``X = Q X̃ Qᵀ``.
+    Returns the two norms, the floor (absolute), the rank, ``Q, X̃`` with ``X = Q X̃ Qᵀ`` and ``M Q``.
 
     The floor is the first-order effect on ``R̂`` of a perturbation of ``X̂`` by
     ``(GRAM_DROP + 4 eps) ‖X̂‖`` — what representing ``X`` in a basis can resolve: on an ODE with
@@ -92,9 +92,9 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     M = sys.M
     Q, Xs = compress_factor(Z, M)
     r = Q.shape[1]
-    Q2, H, S2 = extend_basis(Q, sys.operator.solve_mass(apply_F(Q)), M)
-    QQ2 = np.hstack([Q, Q2])
-    Q3, c12, c3 = extend_basis(QQ2, C_velocity, M)
+    MQ = sparse_times(M, Q)
+    Q2, H, S2, MQ2 = extend_basis(Q, sys.operator.solve_mass(apply_F(Q)), M, MQ=MQ, with_mass=True)
+    Q3, c12, c3 = extend_basis(np.hstack([Q, Q2]), C_velocity, M, MQ=np.hstack([MQ, MQ2]))
     r2, r3 = Q2.shape[1], Q3.shape[1]
     c = np.vstack([c12, c3])
     FQ = np.vstack([H, S2, np.zeros((r3, r))])  # F̂ Q̂ in the basis [Q, Q2, Q3]
@@ -102,7 +102,7 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     small = c @ c.T
     small[:, :r] += FX
     small[:r, :] += FX.T
-    sensitivity = 2 * np.linalg.norm(FQ, 2) if r else 0.0
+    sensitivity = 2 * _norm2(FQ) if r else 0.0
     if B is not None:
         QB = Q.T @ B
         XB = Xs @ QB
@@ -113,8 +113,15 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     norm = float(np.abs(sla.eigvalsh(small)).max()) if rho else 0.0
     ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
     eps = np.finfo(float).eps
-    floor = (GRAM_DROP + 4 * eps) * (np.linalg.norm(Xs, 2) if r else 0.0) * sensitivity + 4 * eps * ref
-    return norm, ref, float(floor), r, Q, Xs
+    floor = (GRAM_DROP + 4 * eps) * (_norm2(Xs) if r else 0.0) * sensitivity + 4 * eps * ref
+    return norm, ref, float(floor), r, Q, Xs, MQ
+
+
+def _norm2(A: np.ndarray) -> float:
+    """``‖A‖₂`` from the largest eigenvalue of the smaller Gram matrix (no SVD: level 1 spent 0.13 s in them)."""
+    G = A.T @ A if A.shape[0] >= A.shape[1] else A @ A.T
+    k = G.shape[0]
+    return float(np.sqrt(max(sla.eigvalsh(G, subset_by_index=[k - 1, k - 1])[0], 0.0))) if k else 0.0
 
 
 def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
@@ -142,8 +149,8 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
     True
     """
     t0 = time.perf_counter()
-    norm, ref, floor, r, Q, Xs = _residual(sys, Z, sys.operator.solve_mass(Cp), lambda V: sys.A.T @ V, sys.B)
-    K = (sys.B.T @ Q) @ Xs @ (sys.M @ Q).T if r else np.zeros((sys.ninputs, sys.n_v))
+    norm, ref, floor, r, Q, Xs, MQ = _residual(sys, Z, sys.operator.solve_mass(Cp), lambda V: sys.A.T @ V, sys.B)
+    K = (sys.B.T @ Q) @ Xs @ MQ.T if r else np.zeros((sys.ninputs, sys.n_v))
     ref = max(ref, np.finfo(float).tiny)
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K)
 
@@ -174,7 +181,7 @@ def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None
         return out if K is None else out - B @ (K @ V)
 
     Wv = sys.operator.solve_mass(np.asarray(W, dtype=float))
-    norm, ref, floor, r, _, _ = _residual(sys, Z, Wv, apply_F, None)
+    norm, ref, floor, r, _, _, _ = _residual(sys, Z, Wv, apply_F, None)
     ref = max(ref, np.finfo(float).tiny)
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0)
 

@@ -21,6 +21,9 @@ GRAM_DROP = 1e-15
 #: through the Gram matrix; smaller ones (whose normalisation its rounding would spoil) are
 #: orthogonalised column by column.
 NORMALISE_WEIGHT = 1e-8
+#: New directions whose M-inner products with the basis are all below this are orthogonal to it
+#: to rounding (:func:`extend_basis` then skips its last pass for them).
+ORTHOGONAL = 8 * np.finfo(float).eps
 
 
 class LowRankFactor:
@@ -166,7 +169,10 @@ def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple
     Y, w = np.zeros((n, 0)), np.zeros(0)  # Yᵀ M Y = diag(w)
     steps = max(len(cols), 1)
     for c in cols:
-        Mc = sparse_times(M, c)
+        # one row-major copy of a strided chunk serves the sparse product and both BLAS products
+        # (level 4: a view cost 0.33 s in ``c @ U`` where the copy took 0.14 s)
+        c = np.ascontiguousarray(c)
+        Mc = M @ c
         cross = Y.T @ Mc
         gram = np.block([[np.diag(w), cross], [cross.T, c.T @ Mc]])
         gram = 0.5 * (gram + gram.T)
@@ -196,8 +202,8 @@ def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple
     return np.hstack([Q, Q2]), out
 
 
-def _mgs(V: np.ndarray, M, keep_above: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``V = U S`` with M-orthonormal ``U``: Gram–Schmidt column by column, each twice.
+def _mgs(V: np.ndarray, M, keep_above: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``V = U S`` with M-orthonormal ``U``, and ``M U``: Gram–Schmidt column by column, each twice.
 
     A column whose remainder has M-norm at most ``keep_above[j]`` adds no direction (its part
     along the earlier ones is kept in ``S``).
@@ -220,10 +226,11 @@ def _mgs(V: np.ndarray, M, keep_above: np.ndarray) -> tuple[np.ndarray, np.ndarr
         U[:, t], MU[:, t] = v / norm, Mv / norm
         S[t, j] = norm
         t += 1
-    return U[:, :t], S[:t]
+    return U[:, :t], S[:t], MU[:, :t]
 
 
-def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64, MQ: np.ndarray | None = None,
+                 with_mass: bool = False) -> tuple[np.ndarray, ...]:
     """``V = Q C + Q_new S`` with ``[Q, Q_new]`` M-orthonormal (``Q`` M-orthonormal on entry).
 
     A block of columns at a time: classical Gram–Schmidt against the basis so far, twice ("twice
@@ -233,14 +240,18 @@ def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64) -> tuple[n
     the span after that last pass): in a residual the small parts of ``F̂ Q̂`` meet the large
     entries of ``X̂``, so the eigendecomposition of a Gram matrix, which resolves singular values
     only down to ``√eps`` of the largest, lost up to three digits of the residual on an ODE with
-    ``‖X‖ = 10⁶``.  The passes against the basis are matrix–matrix products.
+    ``‖X‖ = 10⁶``.  The passes against the basis are matrix–matrix products.  A block whose
+    normalised directions are already orthogonal to the basis to :data:`ORTHOGONAL` skips the
+    last pass (on level 4 five blocks of eight).
+
+    ``MQ`` is ``M Q`` if the caller has it; with ``with_mass`` the return has ``M Q_new`` last.
     """
     n, k = V.shape
     q0 = Q.shape[1]
     basis = np.zeros((n, q0 + k), order="F")
     Mbasis = np.zeros((n, q0 + k), order="F")
     basis[:, :q0] = Q
-    Mbasis[:, :q0] = sparse_times(M, Q)
+    Mbasis[:, :q0] = sparse_times(M, Q) if MQ is None else MQ
     m = q0
     coef = np.zeros((q0 + k, k))
     tiny = np.finfo(float).tiny
@@ -251,15 +262,18 @@ def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64) -> tuple[n
             h = Mbasis[:, :m].T @ Vb
             Vb -= basis[:, :m] @ h
             coef[:m, cols] += h
-        U, S = _mgs(Vb, M, np.full(Vb.shape[1], tiny))
+        U, S, MU = _mgs(Vb, M, np.full(Vb.shape[1], tiny))
         if not U.shape[1]:
             continue
         h = Mbasis[:, :m].T @ U  # the last pass, on normalised directions
-        U -= basis[:, :m] @ h
-        coef[:m, cols] += h @ S
-        U, S2 = _mgs(U, M, np.full(U.shape[1], 0.5))  # a direction that collapsed was rounding error
+        if np.abs(h).max(initial=0.0) > ORTHOGONAL:
+            U -= basis[:, :m] @ h
+            coef[:m, cols] += h @ S
+            U, S2, MU = _mgs(U, M, np.full(U.shape[1], 0.5))  # a direction that collapsed was rounding error
+            S = S2 @ S
         t = U.shape[1]
-        basis[:, m:m + t], Mbasis[:, m:m + t] = U, sparse_times(M, U)
-        coef[m:m + t, cols] = S2 @ S
+        basis[:, m:m + t], Mbasis[:, m:m + t] = U, MU
+        coef[m:m + t, cols] = S
         m += t
-    return np.ascontiguousarray(basis[:, q0:m]), coef[:q0], coef[q0:m]
+    out = (np.ascontiguousarray(basis[:, q0:m]), coef[:q0], coef[q0:m])
+    return out + (np.ascontiguousarray(Mbasis[:, q0:m]),) if with_mass else out
