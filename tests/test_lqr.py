@@ -485,7 +485,9 @@ def test_radi_by_default_drops_a_factor_that_outgrows_the_memory_and_certifies_b
     sys = dl.synthetic.random_index2(300, 40, unstable=[0.3], seed=2)
     kept = sys.lqr(lam=1.0, method="radi", progress=False)
     assert kept.S is not None and kept.history.factor_dropped == {}
-    monkeypatch.setattr(iteration_module, "FACTOR_MEMORY_SHARE", 1e-9)
+    monkeypatch.setattr(iteration_module, "AUTO_FACTOR_SHARE", 1e-9)
+    # factor=True keeps it up to the guard's larger share, 'auto' gives it up at its own
+    assert sys.lqr(lam=1.0, method="radi", factor=True, progress=False).S is not None
     res = sys.lqr(lam=1.0, method="radi", progress=False)  # factor='auto'
     h = res.history
     assert res.S is None and h.converged and h.certificate["method"] == "sketch"

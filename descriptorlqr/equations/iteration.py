@@ -16,13 +16,18 @@ from ..errors import ControlArgument, ConvergenceError
 from ..linalg.saddle import available_memory
 
 __all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard", "FactorMemoryGuard",
-           "FactorOutgrewMemory", "FACTOR_MEMORY_SHARE"]
+           "FactorOutgrewMemory", "FACTOR_MEMORY_SHARE", "AUTO_FACTOR_SHARE"]
 
 #: With ``factor=True`` RADI and the ADI of each Newton step stop (``ConvergenceError``) once
 #: their factor holds more than this share of the memory available when they started: the
 #: factor grows by a block per step, and the certificate needs about as much again.  On level 6
 #: the default RADI run (factor about 14 GB) was killed by the kernel at 24 GiB instead.
 FACTOR_MEMORY_SHARE = 0.4
+#: With ``factor='auto'`` (RADI's default) the factor is given up for the sketch estimate already
+#: at this share: with the factorisation cache's 25 % (``linalg.saddle.default_memory_budget``)
+#: half the memory available at the start stays free.  Level 6, Re 500, with the factor given up
+#: at 40 % (step 467, 7.2 GiB): peak 14.9 GiB of the machine's 24.
+AUTO_FACTOR_SHARE = 0.25
 
 
 def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:
@@ -110,7 +115,9 @@ class FactorOutgrewMemory(ConvergenceError):
 class FactorMemoryGuard:
     """Bytes of a growing low-rank factor, against :data:`FACTOR_MEMORY_SHARE` of the memory available at the start.
 
-    ``what`` names the iteration in the error.  With ``keep=False`` (no factor kept) it never raises.
+    ``what`` names the iteration in the error.  With ``keep=False`` (no factor kept) it never raises;
+    with ``auto`` (a run that goes on without the factor when it is full) the share is
+    :data:`AUTO_FACTOR_SHARE`.
 
     Example
     -------
@@ -119,8 +126,9 @@ class FactorMemoryGuard:
     160
     """
 
-    def __init__(self, what: str, *, keep: bool, held: int = 0):
-        self.what, self.held, self.share = what, int(held), FACTOR_MEMORY_SHARE
+    def __init__(self, what: str, *, keep: bool, held: int = 0, auto: bool = False):
+        self.what, self.held = what, int(held)
+        self.share = AUTO_FACTOR_SHARE if auto else FACTOR_MEMORY_SHARE
         self.limit = self.share * available_memory() if keep else np.inf
 
     def add(self, block: np.ndarray, steps: int) -> int:

@@ -106,7 +106,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         Receives what :class:`~descriptorlqr.equations.cached_shifts.CachedHamiltonian` chose.
     on_full : callable, optional
         With ``keep_factor``: when the factor outgrows
-        :class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`, ``on_full(step, bytes)``
+        :class:`~descriptorlqr.equations.iteration.FactorMemoryGuard` (at its ``auto`` share), ``on_full(step, bytes)``
         makes a :class:`~descriptorlqr.equations.certify.ResidualSketch`, which gets ``factor_head`` and
         every block so far, and the run goes on without the factor (``Z`` is then ``None``).
         Without ``on_full`` it raises :class:`~descriptorlqr.equations.iteration.FactorOutgrewMemory`.
@@ -149,7 +149,8 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
         if "recent_widths" in state and state["recent_widths"].size:
             recent.extend(np.split(state["recent"], np.cumsum(state["recent_widths"])[:-1], axis=1))
     w = R.shape[1]
-    memory = FactorMemoryGuard("RADI", keep=keep_factor, held=0 if factor_head is None else factor_head.nbytes)
+    memory = FactorMemoryGuard("RADI", keep=keep_factor, held=0 if factor_head is None else factor_head.nbytes,
+                               auto=on_full is not None)
     last_save = time.perf_counter()
     while steps < maxiter:
         if i >= shifts.size:
