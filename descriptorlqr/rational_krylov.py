@@ -24,7 +24,8 @@ ARPACK search: its ``k`` wanted Ritz pairs), and takes no more steps; with ``wid
 doubles while the farthest of them is unstable.  An infinite pole (a mass solve per step) adds
 the rightmost-eigenvalue search to the same space; it reads the plain Ritz values.  What does not
 settle within the size limit is reported, and the caller searches there with ARPACK; so is
-every shift when their factorisations do not fit the cache together (:data:`CACHE_SHARE`).
+every shift when their factorisations do not fit the cache together (:data:`CACHE_SHARE`);
+:func:`pole_groups` splits the shifts into groups that do.
 
 The decomposition's residuals are only as good as the solves: with a large feedback they were
 not (see :func:`_verify`), so the pairs returned have their residuals recomputed from the
@@ -42,7 +43,7 @@ import scipy.linalg as sla
 from .errors import ControlArgument, SolverError
 from .operators import feedback_update
 
-__all__ = ["rational_search", "RationalSearch"]
+__all__ = ["rational_search", "RationalSearch", "pole_groups"]
 
 log = logging.getLogger(__name__)
 
@@ -220,6 +221,36 @@ def _poles_fit(sys, shifts) -> bool:
     return units * cost.factor_bytes + 2 * cost.shared_bytes <= CACHE_SHARE * cost.budget_bytes
 
 
+def pole_groups(sys, shifts) -> list[list[int]]:
+    """Indices of ``shifts``, in order, packed into groups whose factorisations fit the cache together.
+
+    A group is the poles of one :func:`rational_search` (:data:`CACHE_SHARE` of the cache holds
+    their factorisations and the mass matrix's); consecutive shifts share a group while they fit,
+    so neighbouring discs stay in one space.  A shift that does not fit even alone is a group of
+    its own, which :func:`rational_search` leaves unsettled.  Level 6, Re 500: the four shifts of
+    ``K0`` (seven units of 0.83 GB with the mass matrix, 5.2 GB of room) as ``[0, 0.5, 0.5 + 3i]``
+    and ``[0.5 + 6i]``.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> pole_groups(random_ode(30, seed=0), [0.0, 0.5, 1 + 2j])
+    [[0, 1, 2]]
+    """
+    cost = sys.operator.factor_cost()
+    room = CACHE_SHARE * cost.budget_bytes - 2 * cost.shared_bytes - cost.factor_bytes  # the mass matrix's
+    groups, used = [], 0.0
+    for i, s in enumerate(complex(s) for s in shifts):
+        need = (cost.complex_ratio if s.imag else 1.0) * cost.factor_bytes
+        if groups and used + need <= room:
+            groups[-1].append(i)
+            used += need
+        else:
+            groups.append([i])
+            used = need
+    return groups
+
+
 def _settled(space, s: complex, wanted: list, j: int, tol: float, widen: bool, nstates: int):
     """``(θ, y)`` of the ``wanted[j]`` pairs nearest ``s`` if they have converged, else ``None``.
 
@@ -321,6 +352,7 @@ class _Space:
         self.solves = 0
         self.infinite_steps = 0
         self.full = False
+        self._pairs = {}  # target -> ((p, q), pairs): the last check's, reused while the space has not grown
 
     def extend(self, s: complex, update, transpose: bool, refine_tol: float) -> complex:
         """One step with the pole ``s`` (moved off an eigenvalue if singular there); returns the pole used."""
@@ -385,6 +417,8 @@ class _Space:
         after a breakdown it is zero.
         """
         p, q = self.p, self.q
+        if self._pairs.get(INFINITE, (None,))[0] == (p, q):
+            return self._pairs[INFINITE][1]
         theta, Y = sla.eig(self.K[:q, :q], self.H[:q, :q])
         finite = np.isfinite(theta)
         theta, Y = theta[finite], Y[:, finite]
@@ -396,7 +430,8 @@ class _Space:
             residual = np.abs((self.K[q, :q] @ Y) - theta * (self.H[q, :q] @ Y))
         with np.errstate(divide="ignore", invalid="ignore"):
             converged = residual <= tol * np.maximum(1.0, np.abs(theta)) * scale
-        return theta, Y, converged & (scale > 0)
+        self._pairs[INFINITE] = ((p, q), (theta, Y, converged & (scale > 0)))
+        return self._pairs[INFINITE][1]
 
     def _append(self, u: np.ndarray) -> None:
         """A column of ``H̲``: ``u`` M-orthogonalised against the basis (twice), its remainder the next vector."""
@@ -428,6 +463,8 @@ class _Space:
         ones wanted.
         """
         p, q = self.p, self.q
+        if self._pairs.get(s, (None,))[0] == (p, q):
+            return self._pairs[s][1]
         H, K = self.H[:p, :q], self.K[:p, :q]
         L = K - s * H if s.imag else K - s.real * H
         Q, R = np.linalg.qr(L)
@@ -441,7 +478,8 @@ class _Space:
         theta = s + 1.0 / mu
         X = H @ Y
         residual = np.linalg.norm(K @ Y - theta * X, axis=0) / np.linalg.norm(X, axis=0)
-        return theta, Y, residual <= tol * np.maximum(1.0, np.abs(theta))
+        self._pairs[s] = ((p, q), (theta, Y, residual <= tol * np.maximum(1.0, np.abs(theta))))
+        return self._pairs[s][1]
 
     def vectors(self, Y: np.ndarray) -> np.ndarray:
         """Unit-norm eigenvector columns ``V H̲ y`` (real products: ``V`` is never copied to complex)."""

@@ -36,7 +36,7 @@ import scipy.sparse.linalg as spla
 from .errors import ControlArgument, ConvergenceError, SolverError
 from .linalg.threads import openblas_all_threads, openblas_single_thread
 from .operators import feedback_update
-from .rational_krylov import rational_search
+from .rational_krylov import pole_groups, rational_search
 from .validation import checked_arguments
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
@@ -352,15 +352,22 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     rightmost-eigenvalue part (its infinite pole): ``(found, far)``.  ``fallback=False`` leaves
     out the shifts the rational space did not settle instead of searching them with ARPACK.
 
-    All shifts are searched in one rational Krylov space
-    (:func:`~descriptorlqr.rational_krylov.rational_search`), and with ARPACK (one space per
-    shift) only where that does not settle.  ``σ`` is the shift used (moved off a singular one).
-    Measured on the four shifts of ``K0`` (Re 500): level 1 148 solves where ARPACK took 449, level
-    4 105 where it took 324 (``docs/benchmarks.md``).
+    The shifts are searched in rational Krylov spaces
+    (:func:`~descriptorlqr.rational_krylov.rational_search`), as few as the factorisation cache
+    allows (:func:`~descriptorlqr.rational_krylov.pole_groups`; the rightmost part joins the
+    first), and with ARPACK (one space per shift) only where that does not settle.  ``σ`` is the
+    shift used (moved off a singular one).  Measured on the four shifts of ``K0`` (Re 500): level 1
+    148 solves where ARPACK took 449, level 4 105 where it took 324 (``docs/benchmarks.md``).
     """
-    search = rational_search(sys, shifts, k, K=K, transpose=transpose, tol=tol, widen=widen,
-                             rightmost=rightmost, verify=verify)
-    found, out = search.found, []
+    found, rightmost_pairs = [None] * len(shifts), None
+    for g, group in enumerate(pole_groups(sys, shifts) or [[]]):
+        search = rational_search(sys, [shifts[i] for i in group], k, K=K, transpose=transpose, tol=tol,
+                                 widen=widen, rightmost=rightmost if g == 0 else 0, verify=verify)
+        for i, f in zip(group, search.found, strict=True):
+            found[i] = f
+        if g == 0:
+            rightmost_pairs = search.rightmost
+    out = []
     for s, f in zip(shifts, found, strict=True):
         if f is None and not fallback:
             continue
@@ -371,7 +378,7 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
         out.append(f)
     if not rightmost:
         return out
-    far = search.rightmost[0] if search.rightmost is not None else rightmost_search(sys, K)[0]
+    far = rightmost_pairs[0] if rightmost_pairs is not None else rightmost_search(sys, K)[0]
     return out, far
 
 

@@ -163,11 +163,35 @@ def test_poles_that_do_not_fit_the_cache_are_left_to_arpack():
     assert rational_search(sys, [0.0], k=6).unsettled == []
     search = rational_search(sys, [0.0, 0.5 + 2j], k=6, rightmost=4)
     assert search.unsettled == [0, 1] and search.dimension == 0 and search.rightmost is None
-    near, far = spectrum._searches(sys, [0.0, 0.5 + 2j], 6, 1e-8, rightmost=4)  # ARPACK, one shift at a time
+    assert rational_krylov.pole_groups(sys, [0.0, 0.5 + 2j]) == [[0], [1]]
+    near, far = spectrum._searches(sys, [0.0, 0.5 + 2j], 6, 1e-8, rightmost=4)  # a space at 0, ARPACK at 0.5 + 2i
     ev = _dense(sys)
     for s, lam, _ in near:
         nearest = ev[np.argsort(np.abs(ev - s))[:6]]
         assert np.max(np.abs(np.sort(np.abs(lam - s)) - np.sort(np.abs(nearest - s)))) < 1e-8
+
+
+def test_shifts_that_do_not_fit_together_are_searched_in_groups_that_do(monkeypatch):
+    """Level 6 held three of K0's four shifts: two spaces instead of ARPACK at every shift."""
+    sys = synthetic.random_ode(300, unstable=[0.4, 0.1 + 2j], seed=1)
+    cost = sys.operator.factor_cost()
+    # room for the mass matrix and three real units: 0 and 0.5 together, each complex pole alone
+    sys.operator.memory_budget = int((4.5 * cost.factor_bytes + 2 * cost.shared_bytes) / rational_krylov.CACHE_SHARE)
+    shifts = [0.0, 0.5, 0.5 + 2j, 0.5 + 4j]
+    assert rational_krylov.pole_groups(sys, shifts) == [[0, 1], [2], [3]]
+
+    def no_arpack(*args, **kwargs):
+        raise AssertionError("ARPACK searched a shift")
+
+    monkeypatch.setattr(spectrum, "finite_eigs", no_arpack)
+    monkeypatch.setattr(spectrum, "rightmost_search", no_arpack)
+    near, far = spectrum._searches(sys, shifts, 6, 1e-8, rightmost=4)
+    ev = _dense(sys)
+    assert [s for s, _, _ in near] == shifts
+    for s, lam, _ in near:
+        nearest = ev[np.argsort(np.abs(ev - s))[:6]]
+        assert np.max(np.abs(np.sort(np.abs(lam - s)) - np.sort(np.abs(nearest - s)))) < 1e-8
+    assert np.allclose(np.sort_complex(far), np.sort_complex(ev[ev.real > 0]), atol=1e-8)
 
 
 def test_closed_loop_rounds_without_room_run_only_the_rightmost_search(monkeypatch):
