@@ -120,6 +120,9 @@ class Operator(Protocol):
     def release(self, q: complex, *, transpose: bool = True) -> None:
         """Free the factorisation at shift ``q`` now (a shift that will not be used again)."""
 
+    def prefer(self, shifts, *, transpose: bool = True) -> None:
+        """Keep the factorisations at ``shifts`` (and the mass matrix's) cached before the others."""
+
     def clear(self) -> None:
         """Free every cached factorisation."""
 

@@ -169,6 +169,7 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     if not _poles_fit(sys, shifts):
         log.info("the factorisations of the poles %s do not fit the cache together: no rational search", shifts)
         return RationalSearch(found=[None] * len(shifts))
+    sys.operator.prefer([-s if s.imag else -s.real for s in shifts], transpose=transpose)
     limit = max(2, min(MAX_DIMENSION, sys.nstates, MEMORY_BYTES // (8 * sys.n_v)))
     wanted = [min(k, sys.nstates - 3) for _ in shifts]
     update = feedback_update(K, sys.B, transpose)

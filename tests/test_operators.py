@@ -150,11 +150,30 @@ class DenseOperator:
     def release(self, q, *, transpose=True):
         pass
 
+    def prefer(self, shifts, *, transpose=True):
+        pass
+
     def clear(self):
         pass
 
     def anchor_shift(self, dtype):
         return -1.0
+
+
+def test_preferred_factorisations_are_evicted_last():
+    sys = synthetic.random_index2(60, 9, unstable=[0.3], seed=4)
+    op = sys.operator
+    cost = op.factor_cost()  # the factorisation at 0
+    op.solve_mass(np.ones(sys.n_v))
+    op.memory_budget = int(cost.shared_bytes + 2.6 * cost.factor_bytes)  # two shifts and the mass matrix's
+    for q in (1.0, 2.0):
+        op.solve(q, np.ones(sys.n_v))
+    op.prefer([1.0])  # LRU alone would evict the mass matrix's and 1 for the next
+    misses = op.stats.misses
+    op.solve(3.0, np.ones(sys.n_v))
+    op.solve(1.0, np.ones(sys.n_v))
+    op.solve_mass(np.ones(sys.n_v))
+    assert op.stats.misses == misses + 1  # only 2 went
 
 
 @pytest.mark.parametrize("method", ["radi", "newton-adi"])

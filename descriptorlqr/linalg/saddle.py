@@ -317,6 +317,18 @@ class SaddlePointSolver:
         if key in self._cache:
             self._discard(key)
 
+    def prefer(self, shifts, *, transpose: bool = True) -> None:
+        """Mark the cached factorisations at ``shifts`` and the mass matrix's as the most recently used.
+
+        A search about to cycle through ``shifts`` calls this first, so that its first
+        factorisation evicts the others (a previous group's) rather than one it needs next: on
+        level 6 the closed-loop rounds of ``K0`` refactorised three shifts of the four instead of one.
+        """
+        form = "T" if transpose or self._forms_share else "N"
+        for key in [self._cache_key(form, q) for q in shifts] + [self._cache_key("mass", 0.0)]:
+            if key in self._cache:
+                self._cache.move_to_end(key)
+
     def clear(self) -> None:
         """Drop all cached factorisations."""
         for fac in self._cache.values():
