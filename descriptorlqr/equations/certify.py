@@ -253,13 +253,13 @@ class ResidualSketch:
         self.XAO = np.zeros((n, probes))
         self.K = np.zeros((sys.ninputs, n))
 
-    def add(self, Z: np.ndarray) -> None:
-        """Add the columns ``Z`` of the factor (``X += Z Zᵀ``)."""
+    def add(self, Z: np.ndarray, MZ: np.ndarray | None = None) -> None:
+        """Add the columns ``Z`` of the factor (``X += Z Zᵀ``); ``MZ`` is ``M Z`` if the caller has it."""
         if Z.shape[1] == 0:
             return
         self.XMO += Z @ (Z.T @ self._MO)
         self.XAO += Z @ (Z.T @ self._AO)
-        self.K += (self._sys.B.T @ Z) @ (self._sys.M @ Z).T
+        self.K += (self._sys.B.T @ Z) @ (self._sys.M @ Z if MZ is None else MZ).T
 
     def state(self) -> dict:
         """Arrays that :meth:`restore` takes back (for checkpoints)."""

@@ -177,12 +177,14 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             VB = V.T @ sys.B
             Yt = np.eye(w) - (VB @ VB.T) / (2.0 * s)
             Yi = np.linalg.inv(Yt)
-            EVY = (sys.M @ V) @ Yi
+            MV = sys.M @ V
+            EVY = MV @ Yi
             R = R + np.sqrt(-2.0 * s) * EVY
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
             K = K + (EVY @ VB).T
-            sketch, keep_factor = _keep(blocks, sketch, V @ _inv_chol_t(Yt), memory, steps + 1, keep_factor, on_full,
-                                         factor_head)
+            L = _inv_chol_t(Yt)
+            sketch, keep_factor = _keep(blocks, sketch, V @ L, memory, steps + 1, keep_factor, on_full,
+                                         factor_head, mass=MV @ L)
             recent.append(V)
             steps += 1
             i += 1
@@ -197,12 +199,14 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
                   - (F2 @ F2.T) / (4 * s.real) - (F3 @ F3.T) / 2)
             VV = np.hstack([Vr, Vi])
             Yi = np.linalg.inv(Yt)
-            EVY = (sys.M @ VV) @ Yi
+            MVV = sys.M @ VV
+            EVY = MVV @ Yi
             R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])
             K = K + (EVY @ F2).T
-            sketch, keep_factor = _keep(blocks, sketch, VV @ _inv_chol_t(Yt), memory, steps + 2, keep_factor, on_full,
-                                         factor_head)
+            L = _inv_chol_t(Yt)
+            sketch, keep_factor = _keep(blocks, sketch, VV @ L, memory, steps + 2, keep_factor, on_full,
+                                         factor_head, mass=MVV @ L)
             recent.append(VV)
             steps += 2
             i += 2
@@ -253,8 +257,11 @@ def solve_moving_shift(sys, shifts: np.ndarray, i: int, rhs: np.ndarray, *, tran
 
 
 def _keep(blocks: list, sketch, block: np.ndarray, memory: FactorMemoryGuard, steps: int, keep_factor: bool,
-          on_full, head):
+          on_full, head, mass: np.ndarray | None = None):
     """Hand a new factor block to the block list (if ``keep_factor``) and the sketch; ``(sketch, keep_factor)`` after.
+
+    ``mass`` is ``M block``, which the step has made (the sketch needs it; on level 6 multiplying
+    again took 40 ms a step).
 
     When the list outgrows ``memory``: :class:`FactorOutgrewMemory`, or with ``on_full`` the sketch
     ``on_full(steps, bytes)`` makes gets ``head`` and every block, and the list is emptied (the run
@@ -276,10 +283,10 @@ def _keep(blocks: list, sketch, block: np.ndarray, memory: FactorMemoryGuard, st
             blocks.clear()
             return sketch, False
         if sketch is not None:
-            sketch.add(block)
+            sketch.add(block, mass)
         return sketch, True
     if sketch is not None:
-        sketch.add(block)
+        sketch.add(block, mass)
     return sketch, False
 
 
