@@ -232,6 +232,18 @@ def pole_groups(sys, shifts) -> list[list[int]]:
     ``K0`` (seven units of 0.83 GB with the mass matrix, 5.2 GB of room) as ``[0, 0.5, 0.5 + 3i]``
     and ``[0.5 + 6i]``.
 
+    Parameters
+    ----------
+    sys : DescriptorSystem
+        Its operator's :meth:`factor_cost` gives the sizes and the budget.
+    shifts : sequence of complex
+        The poles (a complex one costs ``complex_ratio`` real factorisations).
+
+    Returns
+    -------
+    list of list of int
+        Every index once, in order.
+
     Example
     -------
     >>> from descriptorlqr.synthetic import random_ode
