@@ -69,3 +69,23 @@ def test_the_builder_repairs_wrong_pardiso_solves(monkeypatch):
     again = dl.von_karman(level=0, Re=100.0, backend="pardiso")
     assert again is not good and used.count("pardiso") >= 2 and "superlu" in used  # the Stokes start and the lifting
     assert np.linalg.norm(again.sys.B - good.sys.B) <= 1e-10 * np.linalg.norm(good.sys.B)
+
+
+@pytest.mark.skipif("pardiso" not in backends.available_backends(), reason="MKL PARDISO not available")
+def test_residual_products_split_over_the_cores_give_the_same_solves(monkeypatch):
+    from descriptorlqr import synthetic
+    from descriptorlqr.linalg import refine
+
+    monkeypatch.setattr(refine, "_cores", lambda: 3)
+    sys = synthetic.random_index2(400, 60, unstable=[0.3], seed=3).with_backend("pardiso")
+    rhs = np.random.default_rng(3).standard_normal((sys.n_v, 5))
+    plain = [sys.operator.solve(q, rhs) for q in (0.5, 0.5 + 2j)]
+    plain_residual = sys.operator.factor("T", 0.5 + 2j).last_residual_block.copy()
+    sys.operator.clear()
+    monkeypatch.setattr(refine, "SPLIT_ROWS", 0)  # every residual product in three row blocks
+    split = [sys.operator.solve(q, rhs) for q in (0.5, 0.5 + 2j)]
+    fac = sys.operator.factor("T", 0.5 + 2j)
+    assert isinstance(fac._row_blocks, refine.RowBlocks) and len(fac._row_blocks.blocks) == 3
+    for a, b in zip(plain, split, strict=True):
+        assert np.array_equal(a, b)  # the same sums, row by row
+    assert np.array_equal(fac.last_residual_block, plain_residual)

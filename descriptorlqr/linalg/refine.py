@@ -11,14 +11,77 @@ solution from it instead of multiplying again.
 
 from __future__ import annotations
 
-import numpy as np
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["RefinedSolves", "REFINE_TOL", "REFINE_MAXITER", "column_norms"]
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["RefinedSolves", "REFINE_TOL", "REFINE_MAXITER", "SPLIT_ROWS", "column_norms", "RowBlocks"]
 
 #: Relative residual (per right-hand side) that PARDISO and PETSc solves are refined to.
 REFINE_TOL = 1e-12
 #: Refinement steps at most; each costs one more forward/backward substitution.
 REFINE_MAXITER = 3
+#: Matrices with at least this many rows have their residual products split over the cores
+#: (SciPy's sparse products use one): level 6's complex saddle matrix (333k rows) times 11
+#: columns took 0.17–0.22 s on one core and 0.094 s on two; level 1's (5.4k) gains nothing.
+SPLIT_ROWS = 50_000
+
+
+def _cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@functools.cache
+def _workers(count: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(count, thread_name_prefix="descriptorlqr-product")
+
+
+class RowBlocks:
+    """A CSR matrix as row blocks of about equal nonzeros that share its arrays; ``@`` runs one per core.
+
+    SciPy's sparse–dense products release the GIL, so the blocks multiply in threads (the first
+    on the calling one).
+
+    Example
+    -------
+    >>> A = sp.random(60, 60, density=0.1, format="csr", random_state=0)
+    >>> X = np.ones((60, 3))
+    >>> bool(np.allclose(RowBlocks(A, 2) @ X, A @ X))
+    True
+    """
+
+    def __init__(self, A: sp.csr_matrix, parts: int):
+        self.shape, self.dtype = A.shape, A.dtype
+        cuts = np.searchsorted(A.indptr, np.linspace(0, A.nnz, parts + 1)[1:-1])
+        bounds = [0, *sorted(set(int(c) for c in cuts) - {0, A.shape[0]}), A.shape[0]]
+        self.rows = list(zip(bounds[:-1], bounds[1:], strict=True))
+        self.blocks = []
+        for a, b in self.rows:
+            s, e = A.indptr[a], A.indptr[b]
+            block = sp.csr_matrix((b - a, A.shape[1]), dtype=A.dtype)  # then views of A's arrays, no copy
+            block.data, block.indices, block.indptr = A.data[s:e], A.indices[s:e], A.indptr[a:b + 1] - s
+            self.blocks.append(block)
+
+    def __matmul__(self, X: np.ndarray) -> np.ndarray:
+        X = np.ascontiguousarray(X)  # once, not once per block (SciPy ravels an F-ordered operand)
+        out = np.empty((self.shape[0],) + X.shape[1:], dtype=np.result_type(self.dtype, X.dtype))
+
+        def part(j):
+            a, b = self.rows[j]
+            out[a:b] = self.blocks[j] @ X
+
+        pending = [_workers(len(self.blocks) - 1).submit(part, j) for j in range(1, len(self.blocks))]
+        part(0)
+        for f in pending:
+            f.result()
+        return out
 
 
 def column_norms(X: np.ndarray) -> np.ndarray:
@@ -56,6 +119,16 @@ class RefinedSolves:
 
     refinements = 0
     last_unrefined, last_residual = 0, 0.0  # of the last solve, read by the saddle layer
+    _row_blocks = None
+
+    def _product(self, x: np.ndarray, transpose: bool) -> np.ndarray:
+        """``matrix @ x`` (or with its transpose) for the residual, split over the cores where it pays."""
+        if transpose or self._matrix.shape[0] < SPLIT_ROWS or _cores() < 2 or not sp.issparse(self._matrix) \
+                or self._matrix.format != "csr":
+            return (self._matrix.T if transpose else self._matrix) @ x
+        if self._row_blocks is None:
+            self._row_blocks = RowBlocks(self._matrix, _cores())
+        return self._row_blocks @ x
     last_residual_block: np.ndarray | None = None  # ``rhs − matrix @ x`` of the last solve
 
     def _substitute(self, b: np.ndarray, transpose: bool) -> np.ndarray:
@@ -86,9 +159,8 @@ class RefinedSolves:
             return np.zeros_like(b)
         x = self._substitute(b, transpose)
         bnorm = np.maximum(column_norms(b), np.finfo(float).tiny)
-        matrix = self._matrix.T if transpose else self._matrix
         for step in range(REFINE_MAXITER + 1):
-            r = b - matrix @ x
+            r = b - self._product(x, transpose)
             rel = column_norms(r) / bnorm
             bad = rel > tol
             if not bad.any() or step == REFINE_MAXITER:
