@@ -12,11 +12,12 @@ solution from it instead of multiplying again.
 from __future__ import annotations
 
 import functools
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.sparse as sp
+
+from .threads import thread_budget
 
 __all__ = ["RefinedSolves", "REFINE_TOL", "REFINE_MAXITER", "SPLIT_ROWS", "column_norms", "RowBlocks"]
 
@@ -31,11 +32,9 @@ SPLIT_ROWS = 50_000
 
 
 def _cores() -> int:
-    """Cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+    """Threads a product may use (:func:`~descriptorlqr.linalg.threads.thread_budget`: ranks of
+    ``mpirun`` that set ``OMP_NUM_THREADS=1`` stay on one)."""
+    return thread_budget()
 
 
 @functools.cache

@@ -11,7 +11,8 @@ from __future__ import annotations
 import functools
 import os
 
-__all__ = ["openblas_single_thread", "openblas_all_threads", "every_library_single_thread", "thread_controller"]
+__all__ = ["openblas_single_thread", "openblas_all_threads", "every_library_single_thread", "thread_controller",
+           "thread_budget"]
 
 
 @functools.cache
@@ -60,16 +61,27 @@ def openblas_all_threads():
     >>> with openblas_all_threads():
     ...     pass
     """
-    return _openblas().limit(limits=_thread_budget())
+    return _openblas().limit(limits=thread_budget())
 
 
-def _thread_budget() -> int:
-    """The threads dense work may use: the user's ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS``, else every core."""
+def thread_budget() -> int:
+    """The threads dense work may use: the user's ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS``, else every core.
+
+    The cores are those this process may run on (its CPU affinity where the system reports it).
+
+    Example
+    -------
+    >>> thread_budget() >= 1
+    True
+    """
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
         value = os.environ.get(name, "")
         if value.isdigit() and int(value) > 0:
             return int(value)
-    return os.cpu_count() or 1
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def every_library_single_thread():
