@@ -169,7 +169,7 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     if not _poles_fit(sys, shifts):
         log.info("the factorisations of the poles %s do not fit the cache together: no rational search", shifts)
         return RationalSearch(found=[None] * len(shifts))
-    sys.operator.prefer([-s if s.imag else -s.real for s in shifts], transpose=transpose)
+    sys.operator.prefer([_solve_shift(s) for s in shifts], transpose=transpose)
     limit = max(2, min(MAX_DIMENSION, sys.nstates, MEMORY_BYTES // (8 * sys.n_v)))
     wanted = [min(k, sys.nstates - 3) for _ in shifts]
     update = feedback_update(K, sys.B, transpose)
@@ -215,11 +215,25 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     return out
 
 
+def _solve_shift(s: complex) -> complex:
+    """The ``q`` of the solves with ``F − sM``: the operator solves ``A(ᵀ) + qM`` (real for a real pole)."""
+    return -s if s.imag else -s.real
+
+
+def _room(cost) -> float:
+    """Bytes :data:`CACHE_SHARE` of the cache leaves to the poles beside the mass matrix and the analyses."""
+    return CACHE_SHARE * cost.budget_bytes - 2 * cost.shared_bytes - cost.factor_bytes
+
+
+def _need(cost, s: complex) -> float:
+    """Bytes of the factorisation at the pole ``s``."""
+    return (cost.complex_ratio if s.imag else 1.0) * cost.factor_bytes
+
+
 def _poles_fit(sys, shifts) -> bool:
     """Whether the factorisations at ``shifts`` and the mass matrix's fit :data:`CACHE_SHARE` of the cache."""
     cost = sys.operator.factor_cost()
-    units = 1.0 + sum(cost.complex_ratio if s.imag else 1.0 for s in shifts)  # 1: the mass matrix
-    return units * cost.factor_bytes + 2 * cost.shared_bytes <= CACHE_SHARE * cost.budget_bytes
+    return sum(_need(cost, s) for s in shifts) <= _room(cost)
 
 
 def pole_groups(sys, shifts) -> list[list[int]]:
@@ -251,10 +265,10 @@ def pole_groups(sys, shifts) -> list[list[int]]:
     [[0, 1, 2]]
     """
     cost = sys.operator.factor_cost()
-    room = CACHE_SHARE * cost.budget_bytes - 2 * cost.shared_bytes - cost.factor_bytes  # the mass matrix's
+    room = _room(cost)
     groups, used = [], 0.0
     for i, s in enumerate(complex(s) for s in shifts):
-        need = (cost.complex_ratio if s.imag else 1.0) * cost.factor_bytes
+        need = _need(cost, s)
         if groups and used + need <= room:
             groups[-1].append(i)
             used += need
@@ -380,7 +394,7 @@ class _Space:
         rhs = self.sys.M @ self.V[self.p - 1]
         for attempt in range(4):
             try:
-                w = self.sys.operator.solve(-s if pair else -s.real, rhs, transpose=transpose, update=update,
+                w = self.sys.operator.solve(_solve_shift(s), rhs, transpose=transpose, update=update,
                                             refine_tol=refine_tol)
                 break
             except SolverError:  # an eigenvalue at the pole (or, with K, one that K moves)

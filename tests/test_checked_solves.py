@@ -76,7 +76,7 @@ def test_residual_products_split_over_the_cores_give_the_same_solves(monkeypatch
     from descriptorlqr import synthetic
     from descriptorlqr.linalg import refine
 
-    monkeypatch.setattr(refine, "_cores", lambda: 3)
+    monkeypatch.setattr(refine, "thread_budget", lambda: 3)
     sys = synthetic.random_index2(400, 60, unstable=[0.3], seed=3).with_backend("pardiso")
     rhs = np.random.default_rng(3).standard_normal((sys.n_v, 5))
     plain = [sys.operator.solve(q, rhs) for q in (0.5, 0.5 + 2j)]

@@ -31,12 +31,6 @@ REFINE_MAXITER = 3
 SPLIT_ROWS = 50_000
 
 
-def _cores() -> int:
-    """Threads a product may use (:func:`~descriptorlqr.linalg.threads.thread_budget`: ranks of
-    ``mpirun`` that set ``OMP_NUM_THREADS=1`` stay on one)."""
-    return thread_budget()
-
-
 @functools.cache
 def _workers(count: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(count, thread_name_prefix="descriptorlqr-product")
@@ -121,12 +115,17 @@ class RefinedSolves:
     _row_blocks = None
 
     def _product(self, x: np.ndarray, transpose: bool) -> np.ndarray:
-        """``matrix @ x`` (or with its transpose) for the residual, split over the cores where it pays."""
-        if transpose or self._matrix.shape[0] < SPLIT_ROWS or _cores() < 2 or not sp.issparse(self._matrix) \
+        """``matrix @ x`` (or with its transpose) for the residual, split over the cores where it pays.
+
+        As many blocks as :func:`~descriptorlqr.linalg.threads.thread_budget` allows (ranks of
+        ``mpirun`` that set ``OMP_NUM_THREADS=1`` stay on one thread).
+        """
+        threads = thread_budget()
+        if transpose or self._matrix.shape[0] < SPLIT_ROWS or threads < 2 or not sp.issparse(self._matrix) \
                 or self._matrix.format != "csr":
             return (self._matrix.T if transpose else self._matrix) @ x
         if self._row_blocks is None:
-            self._row_blocks = RowBlocks(self._matrix, _cores())
+            self._row_blocks = RowBlocks(self._matrix, threads)
         return self._row_blocks @ x
     last_residual_block: np.ndarray | None = None  # ``rhs − matrix @ x`` of the last solve
 
