@@ -76,6 +76,7 @@ def child(level: int, Re: float, tag: str, expect: str) -> dict:
     np.save(OUT / f"K_{tag}.npy", res.K)
     return {"lqr_seconds": seconds, "method": h.method, "timings": h.timings, "profile": getattr(h, "profile", {}),
             "solver": h.solver, "steps": [s.get("adi_steps") for s in h.steps], "shifts": int(len(h.shifts)),
+            "shift_strategy": [s.get("shift_strategy") for s in h.steps],
             "shift_memory": h.shift_memory, "certified_residual": h.certified_residual, "converged": h.converged,
             "closed_loop_max_real": float(res.E.real.max()), "K0": h.K0_source,
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}

@@ -51,3 +51,80 @@ def test_policy_falls_back_to_penzl_and_gives_up_after_two_slow_snapped_passes()
     # from now on Penzl passes only, however fast the last one was
     assert np.array_equal(policy.next_pass(propose, steps=11, residual=1e-12), penzl)
     assert policy.info["penzl_passes"] == 3
+
+
+class _Counted:
+    """An operator whose counters say a factorisation cost ``ratio`` solve calls."""
+
+    def __init__(self):
+        self.counts = {}
+        self.stats = self
+
+    def as_dict(self):
+        return dict(self.counts)
+
+    def cost(self, calls, factorizations, ratio):
+        self.counts = {"solve_calls": calls, "solve_seconds": 0.01 * calls, "factorizations": factorizations,
+                       "factor_seconds": 0.01 * ratio * factorizations}
+
+
+def _give_up(policy, propose):
+    """Two snapped passes slower than the Penzl pass before each: snapping gives up."""
+    penzl = policy.penzl
+    policy.next_pass(propose, steps=3, residual=1e-3)
+    policy.next_pass(propose, steps=4, residual=5e-4)
+    policy.next_pass(propose, steps=7, residual=5e-7)
+    return policy.next_pass(propose, steps=8, residual=4e-7), penzl
+
+
+@pytest.mark.parametrize("ratio, renews", [(2.0, True), (20.0, False)])
+def test_policy_renews_its_shifts_after_giving_up_where_factorisations_are_cheap(ratio, renews):
+    from descriptorlqr.equations.cached_shifts import RENEW_PAYS, RENEW_SNAP_RADIUS, CachedHamiltonian
+
+    operator = _Counted()
+    penzl = np.array([-1.0, -2.0, -3.0])
+    policy = CachedHamiltonian(penzl, operator)
+    for s in penzl:
+        policy.solved(s)
+    operator.cost(calls=3, factorizations=3, ratio=ratio)  # the first pass: three shifts, three calls
+    proposals = [np.array([-2.1])] * 2 + [np.array([-10.0, -2.0 * (1 + RENEW_SNAP_RADIUS / 3)]),
+                                          np.array([-10.5, -30.0])]
+
+    def propose():
+        return proposals.pop(0)
+
+    after, _ = _give_up(policy, propose)
+    assert policy.info["gave_up_snapping"] and policy.info["factor_solve_ratio"] == pytest.approx(ratio)
+    assert (ratio <= RENEW_PAYS) == renews
+    if not renews:  # Penzl to the end
+        assert np.array_equal(after, penzl) and "renewed_from" not in policy.info
+        return
+    assert policy.info["renewed_from"] == 8
+    # -10 is far from every cached shift: its own factorisation; the other lies within the radius of -2
+    assert np.array_equal(after, [-10.0, -2.0])
+    # the next pass may snap to the last renewed pass's -10, not to a far one
+    assert np.array_equal(policy.next_pass(propose, steps=10, residual=1e-9), [-10.0, -30.0])
+    state = policy.state()
+    again = CachedHamiltonian(np.array([-1.0]), operator)
+    again.restore(state)
+    assert again.renewing and np.array_equal(again.last, [-10.0, -30.0])
+
+
+def test_renewal_after_giving_up_converges_to_the_dense_answer_with_fewer_steps(monkeypatch):
+    """Where snapping to the few cached shifts falls behind, renewal ends with fewer steps than Penzl."""
+    from descriptorlqr.equations import cached_shifts
+
+    def run(renew_pays):
+        monkeypatch.setattr(cached_shifts, "RENEW_PAYS", renew_pays)
+        sys = random_index2(300, 40, unstable=[0.3, 0.2 + 2j], seed=1)
+        return _run(sys, "cached-hamiltonian")
+
+    renewed, h = run(np.inf)  # any factorisation cost pays
+    penzl, h_penzl = run(0.0)  # none does: Penzl to the end
+    assert h.steps[0]["shift_strategy"]["gave_up_snapping"] and h_penzl.steps[0]["shift_strategy"]["gave_up_snapping"]
+    assert "renewed_from" in h.steps[0]["shift_strategy"] and "renewed_from" not in h_penzl.steps[0]["shift_strategy"]
+    K_dense = lqr_dense(random_index2(300, 40, unstable=[0.3, 0.2 + 2j], seed=1), 1.0)[0]
+    for res, hist in ((renewed, h), (penzl, h_penzl)):
+        assert hist.converged and hist.certified_residual <= 1e-10
+        assert np.linalg.norm(res.K - K_dense) / np.linalg.norm(K_dense) < 1e-8
+    assert h.steps[0]["adi_steps"] < 0.9 * h_penzl.steps[0]["adi_steps"]  # 121 against 160

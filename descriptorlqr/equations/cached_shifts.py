@@ -12,9 +12,15 @@ guards keep it at least as good as cycling the Penzl shifts:
   to the shifts that fit the cache).
 - **A Penzl pass when snapping falls behind.**  A snapped pass whose residual fell per step by
   less than the last Penzl pass did (in log terms, :data:`SNAP_MIN_RATE`) is followed by a whole
-  Penzl pass, and after :data:`MAX_SNAP_FAILURES` such passes the run cycles the Penzl shifts to
-  the end: with the 6 shifts that fit a small cache on level 0, snapped proposals alone
+  Penzl pass: with the 6 shifts that fit a small cache on level 0, snapped proposals alone
   stagnated at 7.5e-5, and on level 4 (Re 500) they took 469-473 steps against Penzl's 368.
+- **After** :data:`MAX_SNAP_FAILURES` **such passes, renewal or Penzl to the end.**  Where a
+  factorisation costs at most :data:`RENEW_PAYS` solve calls, each later pass takes the
+  Hamiltonian's proposals themselves, a new factorisation each (as ``shifts='hamiltonian'``)
+  unless one lies within :data:`RENEW_SNAP_RADIUS` of a shift still cached; otherwise the run
+  cycles the Penzl shifts.  Fewer steps mean a factor of fewer columns, and
+  the certificate's compression costs ``O(n · columns · rank)``, so renewal pays even where the
+  iteration alone breaks even.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ import numpy as np
 from .profile import phase_cost, phase_mark
 from .shifts import snap_to_cached
 
-__all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_RATE", "MAX_SNAP_FAILURES"]
+__all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_RATE", "MAX_SNAP_FAILURES",
+           "RENEW_PAYS", "RENEW_SNAP_RADIUS"]
 
 #: A new shift is factorised only where a factorisation costs less than this many solve calls of
 #: the iteration.  On level 1 (Re 500), where one cost 2.2 solve calls, the proposals snapped to
@@ -46,6 +53,20 @@ SNAP_MIN_RATE = 1.0
 #: below half the Penzl rate: 66, 328, 227; 74, –, 351; 473.  Below the full rate: 74, 277, 253;
 #: 74, –, –; 469.  Giving up after two such passes (this rule): 74, 271, 306; 74, 116, 435; 382.
 MAX_SNAP_FAILURES = 2
+#: Once snapping has given up, the passes renew their shifts (each a new factorisation) where a
+#: factorisation costs at most this many solve calls, and cycle the Penzl shifts where it costs
+#: more.  Whole runs (RADI and certificate) that gave up snapping, Penzl to the end against
+#: renewal (factorisation / solve call measured in the first pass): level 1 at Re 300 (2.1) 3.98
+#: → 3.01 s, Re 500 (2.4) 4.51 → 3.96 s; level 2 at Re 500 (2.8) 12.35 → 8.74 s; level 4 at Re 500
+#: (4.7) 69.8 → 66.7 s (RADI 30.6 → 33.2 s, certificate 21.9 → 14.2 s: 2678 → 753 columns).
+#: Level 6 at Re 500 (7.9), renewal forced: 459.7 s (RADI 210 s with 51 factorisations, 150 s of
+#: them) against about 430 s with the Penzl shifts, and a peak of 21.1 GiB: its factor of 868
+#: columns stays within ``factor='auto'``'s share and the factored certificate's bases join it.
+RENEW_PAYS = 6.0
+#: Renewed proposals within this share of their modulus of a shift still cached (the Penzl shifts
+#: and the last pass's) take its factorisation: level 2 at Re 500 50 → 30 factorisations in 127 →
+#: 123 steps, level 1 at Re 500 34 → 23 in 118 → 126, level 4 at Re 500 41 → 38 (0.1: 41).
+RENEW_SNAP_RADIUS = 0.3
 
 
 class CachedHamiltonian:
@@ -60,8 +81,9 @@ class CachedHamiltonian:
     max_cached : int, optional
         Shifts whose factorisations fit the cache: none are added beyond.
     info : dict, optional
-        Receives ``factor_solve_ratio``, ``snap_radius`` and ``penzl_passes`` (passes run with the
-        Penzl shifts after the first).
+        Receives ``factor_solve_ratio``, ``snap_radius``, ``penzl_passes`` (passes run with the
+        Penzl shifts after the first) and, once snapping gives up, ``gave_up_snapping`` and
+        ``renewed_from`` (the step from which each pass renews its shifts; absent: Penzl to the end).
 
     Example
     -------
@@ -83,6 +105,8 @@ class CachedHamiltonian:
         self.pass_start = (0, 1.0)  # steps and residual when the current pass began
         self.snapped = False  # whether the current pass is a snapped one
         self.failures = 0  # snapped passes that fell behind the Penzl pass before them
+        self.renewing = False  # snapping gave up and factorisations are cheap: new shifts each pass
+        self.last = np.zeros(0, dtype=complex)  # the last renewed pass (still cached)
 
     def solved(self, shift: complex) -> None:
         """Note a shift the iteration solved with (its factorisation is cached)."""
@@ -97,6 +121,12 @@ class CachedHamiltonian:
             self.penzl_rate = rate
         elif rate > SNAP_MIN_RATE * self.penzl_rate:  # the snapped pass fell behind the Penzl pass
             self.failures += 1
+        if self.renewing:
+            return self._renewed(propose)
+        if self.failures >= MAX_SNAP_FAILURES and self.info.get("factor_solve_ratio", np.inf) <= RENEW_PAYS:
+            self.renewing, self.snapped = True, False
+            self.info.update(gave_up_snapping=True, renewed_from=int(steps))
+            return self._renewed(propose)
         if self.failures >= MAX_SNAP_FAILURES or (self.snapped and rate > SNAP_MIN_RATE * self.penzl_rate):
             self.snapped = False
             self.info["penzl_passes"] += 1
@@ -108,6 +138,13 @@ class CachedHamiltonian:
         new = snap_to_cached(propose(), list(self.used), np.inf if full else self.radius)
         self.snapped = bool(new.size)
         return new if new.size else self.penzl
+
+    def _renewed(self, propose) -> np.ndarray:
+        """The Hamiltonian's proposals, each snapped to a cached shift only when close (Penzl where none)."""
+        kept = np.concatenate([self.penzl, self.last])
+        new = snap_to_cached(propose(), kept, RENEW_SNAP_RADIUS)
+        self.last = new if new.size else self.penzl
+        return self.last
 
     def _choose_radius(self) -> float:
         """The snap radius from the first pass's factorisations and solve calls (see :data:`REFACTOR_PAYS`)."""
@@ -125,7 +162,8 @@ class CachedHamiltonian:
         return {"snap_used": np.array(sorted(self.used, key=lambda z: (z.real, z.imag)), dtype=complex),
                 "snap_radius": np.nan if self.radius is None else self.radius, "snap_penzl": self.penzl,
                 "snap_penzl_rate": self.penzl_rate, "snap_pass_start": np.array(self.pass_start, dtype=float),
-                "snap_snapped": self.snapped, "snap_failures": self.failures}
+                "snap_snapped": self.snapped, "snap_failures": self.failures, "snap_renewing": self.renewing,
+                "snap_last": self.last}
 
     def restore(self, state) -> None:
         """Continue from the arrays of :meth:`state` (a checkpoint without them leaves the policy fresh)."""
@@ -138,3 +176,5 @@ class CachedHamiltonian:
         self.pass_start = (int(state["snap_pass_start"][0]), float(state["snap_pass_start"][1]))
         self.snapped = bool(state["snap_snapped"])
         self.failures = int(state["snap_failures"])
+        self.renewing = bool(state.get("snap_renewing", False))
+        self.last = np.asarray(state.get("snap_last", np.zeros(0)), dtype=complex)

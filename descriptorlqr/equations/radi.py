@@ -157,14 +157,16 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             def propose(K=K, R=R):
                 return normalize_shifts(keep_away(hamiltonian_shifts(sys, np.hstack(recent), K, R), avoid))
 
+            new, renewing = np.zeros(0, dtype=complex), False
             if policy is not None and recent:
-                shifts = policy.next_pass(propose, steps=steps, residual=residuals[-1])
+                new, renewing = policy.next_pass(propose, steps=steps, residual=residuals[-1]), policy.renewing
             elif renew == "hamiltonian" and recent:
-                new = propose()
-                if new.size:
+                new, renewing = propose(), True
+            if new.size:
+                if renewing:
                     for old in set(shifts.tolist()) - set(new.tolist()) - initial:  # used once: free them
                         sys.operator.release(old)
-                    shifts = new
+                shifts = new
             i = 0
         V, shifts = solve_moving_shift(sys, shifts, i, R, transpose=True, K=K)
         s = shifts[i]
