@@ -61,3 +61,21 @@ def test_extend_basis_last_pass_where_a_block_needs_it_and_the_mass_products():
     assert np.linalg.norm(W.T @ (M @ W) - np.eye(W.shape[1])) <= 1e-12
     assert np.linalg.norm(Q @ C + Q2 @ S - V) <= 1e-12 * np.linalg.norm(V)
     assert np.linalg.norm(MQ2 - M @ Q2) <= 1e-13 * np.linalg.norm(MQ2)
+
+
+def test_extend_basis_takes_the_basis_as_blocks():
+    rng = np.random.default_rng(10)
+    n = 300
+    M = _mass(n, rng)
+    Q, _ = compress_factor(rng.standard_normal((n, 20)), M)
+    Q2, _, _ = extend_basis(Q, rng.standard_normal((n, 15)), M)
+    V = np.hstack([np.hstack([Q, Q2]) @ rng.standard_normal((35, 4)), rng.standard_normal((n, 6))])
+    stacked = extend_basis(np.hstack([Q, Q2]), V, M, block=4)
+    Q3, C, S = extend_basis([Q, Q2], V, M, block=4, MQ=[M @ Q, M @ Q2])
+    assert 6 <= Q3.shape[1] <= 10 and C.shape == (35, 10)  # the first four lie in the span (up to rounding)
+    assert np.abs(S[:, :4]).max() <= 1e-13 * np.abs(V[:, :4]).max()
+    W = np.hstack([Q, Q2, Q3])
+    assert np.linalg.norm(W.T @ (M @ W) - np.eye(W.shape[1])) <= 1e-12
+    assert np.linalg.norm(np.hstack([Q, Q2]) @ C + Q3 @ S - V) <= 1e-12 * np.linalg.norm(V)
+    assert np.linalg.norm(C - stacked[1]) <= 1e-12 * np.linalg.norm(C)  # the same split as the stacked basis
+

@@ -94,7 +94,7 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     r = Q.shape[1]
     MQ = sparse_times(M, Q)
     Q2, H, S2, MQ2 = extend_basis(Q, sys.operator.solve_mass(apply_F(Q)), M, MQ=MQ, with_mass=True)
-    Q3, c12, c3 = extend_basis(np.hstack([Q, Q2]), C_velocity, M, MQ=np.hstack([MQ, MQ2]))
+    Q3, c12, c3 = extend_basis([Q, Q2], C_velocity, M, MQ=[MQ, MQ2])
     r2, r3 = Q2.shape[1], Q3.shape[1]
     c = np.vstack([c12, c3])
     FQ = np.vstack([H, S2, np.zeros((r3, r))])  # F̂ Q̂ in the basis [Q, Q2, Q3]

@@ -229,7 +229,7 @@ def _mgs(V: np.ndarray, M, keep_above: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return U[:, :t], S[:t], MU[:, :t]
 
 
-def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64, MQ: np.ndarray | None = None,
+def extend_basis(Q, V: np.ndarray, M, *, block: int = 64, MQ=None,
                  with_mass: bool = False) -> tuple[np.ndarray, ...]:
     """``V = Q C + Q_new S`` with ``[Q, Q_new]`` M-orthonormal (``Q`` M-orthonormal on entry).
 
@@ -244,36 +244,54 @@ def extend_basis(Q: np.ndarray, V: np.ndarray, M, *, block: int = 64, MQ: np.nda
     normalised directions are already orthogonal to the basis to :data:`ORTHOGONAL` skips the
     last pass (on level 4 five blocks of eight).
 
-    ``MQ`` is ``M Q`` if the caller has it; with ``with_mass`` the return has ``M Q_new`` last.
+    ``Q`` is an array or a list of column blocks (``[Q, Q2]`` needs no stacked copy: on level 4
+    a copy of ``Q`` and ``M Q`` into one array, 0.9 GB of fresh pages, took 2 s of a 2.2-s
+    call for seven columns).  ``MQ`` is ``M Q`` (as ``Q``) if the caller has it; with
+    ``with_mass`` the return has ``M Q_new`` last.  ``Q_new`` and ``M Q_new`` are column-major.
     """
+    Qs = list(Q) if isinstance(Q, (list, tuple)) else [Q]
+    if MQ is None:
+        MQs = [sparse_times(M, U) for U in Qs]
+    else:
+        MQs = list(MQ) if isinstance(MQ, (list, tuple)) else [MQ]
     n, k = V.shape
-    q0 = Q.shape[1]
-    basis = np.zeros((n, q0 + k), order="F")
-    Mbasis = np.zeros((n, q0 + k), order="F")
-    basis[:, :q0] = Q
-    Mbasis[:, :q0] = sparse_times(M, Q) if MQ is None else MQ
-    m = q0
+    q0 = sum(U.shape[1] for U in Qs)
+    new = np.zeros((n, k), order="F")
+    Mnew = np.zeros((n, k), order="F")
+    m = 0  # new directions so far
+
+    def coefficients(W):
+        """``[Q, new]ᵀ M W``, block by block."""
+        return np.vstack([MU.T @ W for MU in (*MQs, Mnew[:, :m])])
+
+    def subtract(W, h):
+        """``W −= [Q, new] h`` in place."""
+        at = 0
+        for U in (*Qs, new[:, :m]):
+            W -= U @ h[at:at + U.shape[1]]
+            at += U.shape[1]
+
     coef = np.zeros((q0 + k, k))
     tiny = np.finfo(float).tiny
     for j0 in range(0, k, block):
         cols = slice(j0, min(j0 + block, k))
         Vb = np.array(V[:, cols], order="F")
         for _ in range(2):
-            h = Mbasis[:, :m].T @ Vb
-            Vb -= basis[:, :m] @ h
-            coef[:m, cols] += h
+            h = coefficients(Vb)
+            subtract(Vb, h)
+            coef[:q0 + m, cols] += h
         U, S, MU = _mgs(Vb, M, np.full(Vb.shape[1], tiny))
         if not U.shape[1]:
             continue
-        h = Mbasis[:, :m].T @ U  # the last pass, on normalised directions
+        h = coefficients(U)  # the last pass, on normalised directions
         if np.abs(h).max(initial=0.0) > ORTHOGONAL:
-            U -= basis[:, :m] @ h
-            coef[:m, cols] += h @ S
+            subtract(U, h)
+            coef[:q0 + m, cols] += h @ S
             U, S2, MU = _mgs(U, M, np.full(U.shape[1], 0.5))  # a direction that collapsed was rounding error
             S = S2 @ S
         t = U.shape[1]
-        basis[:, m:m + t], Mbasis[:, m:m + t] = U, MU
-        coef[m:m + t, cols] = S
+        new[:, m:m + t], Mnew[:, m:m + t] = U, MU
+        coef[q0 + m:q0 + m + t, cols] = S
         m += t
-    out = (np.ascontiguousarray(basis[:, q0:m]), coef[:q0], coef[q0:m])
-    return out + (np.ascontiguousarray(Mbasis[:, q0:m]),) if with_mass else out
+    out = (new[:, :m], coef[:q0], coef[q0:q0 + m])  # column-major: a row-major copy cost 0.3 s on level 4
+    return out + (Mnew[:, :m],) if with_mass else out
