@@ -496,3 +496,22 @@ def test_radi_by_default_drops_a_factor_that_outgrows_the_memory_and_certifies_b
     assert np.linalg.norm(res.K - without.K) <= 1e-12 * np.linalg.norm(without.K)
     assert np.linalg.norm(res.K - kept.K) <= 1e-8 * np.linalg.norm(kept.K)
     assert h.certified_residual <= 1e-10 and res.E.real.max() < 0
+
+
+def test_the_certificate_frees_the_cached_factorisations_where_its_arrays_do_not_fit(monkeypatch):
+    from descriptorlqr.equations import certify
+
+    sys = dl.synthetic.random_index2(300, 40, unstable=[0.3], seed=2)
+    res = sys.lqr(lam=1.0, method="radi", progress=False)
+    Cp = sys.project_dual(sys.C.T)
+    cleared = []
+    clear = sys.operator.clear
+    monkeypatch.setattr(sys.operator, "clear", lambda: (cleared.append(True), clear())[1])
+    roomy = certify.riccati_residual(sys, res.S.Z, Cp)
+    assert not cleared
+    monkeypatch.setattr(certify, "available_memory", lambda: 1)  # nothing fits
+    with pytest.warns(RuntimeWarning, match="factor=False"):
+        short = certify.riccati_residual(sys, res.S.Z, Cp)
+    assert cleared == [True]
+    assert short.residual == pytest.approx(roomy.residual, rel=1e-6) and short.residual <= 1e-10
+    assert np.linalg.norm(short.K - roomy.K) <= 1e-12 * np.linalg.norm(roomy.K)

@@ -19,6 +19,7 @@ factor of ``r`` columns (measured in ``docs/benchmarks.md``); no dense ``n × n`
 from __future__ import annotations
 
 import inspect
+import logging
 import time
 import warnings
 from dataclasses import dataclass
@@ -29,6 +30,7 @@ import scipy.linalg as sla
 
 from ..errors import ConvergenceError, SolverError, StabilityError
 from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr, sparse_times
+from ..linalg.saddle import available_memory
 from ..linalg.threads import openblas_all_threads
 from ..spectrum import closed_loop_spectrum
 from .profile import phase_mark, record_phase
@@ -44,6 +46,15 @@ ITERATION_MARGIN = 0.5
 #: A certified residual within this factor of the rounding floor is limited by rounding, not by
 #: the iteration: the error message then says which tolerance can be certified.
 FLOOR_LIMITED = 100.0
+#: Arrays of the size of the M-orthonormal basis ``Q`` (``n × rank``) that the factored
+#: certificate holds at once after compressing the factor (``M Q``, ``F̂ Q`` and its solve, the
+#: new directions and their mass products): where they do not fit the memory available, the
+#: cached factorisations are freed first.  Measured with ``tracemalloc``: 9.8 ``n × rank``
+#: arrays on level 4 and 7.7 on level 1 for the whole certificate, compression included; on
+#: level 6 (rank about 450, a factor of 868 columns kept) the run peaked at 21.1 GiB of 24.
+CERTIFICATE_WORKSPACE = 8
+
+log = logging.getLogger(__name__)
 
 
 
@@ -91,6 +102,7 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     """
     M = sys.M
     Q, Xs = compress_factor(Z, M)
+    _make_room(sys, Q)
     r = Q.shape[1]
     MQ = sparse_times(M, Q)
     Q2, H, S2, MQ2 = extend_basis(Q, sys.operator.solve_mass(apply_F(Q)), M, MQ=MQ, with_mass=True)
@@ -115,6 +127,23 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     eps = np.finfo(float).eps
     floor = (GRAM_DROP + 4 * eps) * (_norm2(Xs) if r else 0.0) * sensitivity + 4 * eps * ref
     return norm, ref, float(floor), r, Q, Xs, MQ
+
+
+def _make_room(sys, Q: np.ndarray) -> None:
+    """Free the cached factorisations if :data:`CERTIFICATE_WORKSPACE` arrays like ``Q`` do not fit the memory.
+
+    The closed-loop check and later solves factorise again what they need; a warning says when
+    even the freed memory is short (``factor=False`` certifies by the sketch in far less).
+    """
+    need = CERTIFICATE_WORKSPACE * Q.nbytes
+    if need <= available_memory():
+        return
+    log.info("the certificate needs about %.1f GiB: freeing the cached factorisations", need / 2**30)
+    sys.operator.clear()
+    if need > available_memory():
+        warnings.warn(f"the certificate of a factor of rank {Q.shape[1]} needs about {need / 2**30:.1f} GiB, more "
+                      "than the memory available; pass factor=False to certify by the sketch estimate instead",
+                      RuntimeWarning, stacklevel=_caller_level())
 
 
 def _norm2(A: np.ndarray) -> float:
