@@ -25,7 +25,7 @@ def test_cached_hamiltonian_is_the_default_and_agrees_with_penzl(make):
     assert np.linalg.norm(res.K - K_dense) / np.linalg.norm(K_dense) < 1e-8
     ref, h_penzl = _run(make(), "penzl")
     assert np.linalg.norm(res.K - ref.K) / np.linalg.norm(ref.K) < 1e-8
-    if strategy["snap_radius"] == np.inf:  # no factorisation beyond the Penzl pass
+    if strategy["snap_radius"] == np.inf and "renewed_from" not in strategy:  # none beyond the Penzl pass
         assert h.profile["radi"]["factorizations"] <= h_penzl.profile["radi"]["factorizations"]
 
 

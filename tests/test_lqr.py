@@ -445,11 +445,15 @@ def test_shift_count_fits_the_factor_cache():
     sys.operator.memory_budget = int(6.5 * unit / 0.9)
     res = sys.lqr(lam=1.0, method="radi")
     mem = res.history.shift_memory
-    print(mem, res.history.solver)
     assert mem["num_shifts"] == 6 and len(res.history.shifts) <= 7
-    # every shift factorised once: no cyclic eviction
-    assert res.history.solver["factorizations"] <= len(res.history.shifts) + 10
     assert res.history.converged
+    # cycling the shifts that fit factorises each once: no cyclic eviction (the default may
+    # renew its shifts instead, each a factorisation of its own)
+    sys.operator.clear()
+    before = sys.operator.stats.as_dict()["factorizations"]
+    cyclic = sys.lqr(lam=1.0, method="radi", shifts="penzl")
+    assert cyclic.history.converged
+    assert sys.operator.stats.as_dict()["factorizations"] - before <= len(cyclic.history.shifts) + 10
 
 
 def test_newton_checkpoint_resumes(model_factory, tmp_path):
@@ -515,3 +519,18 @@ def test_the_certificate_frees_the_cached_factorisations_where_its_arrays_do_not
     assert cleared == [True]
     assert short.residual == pytest.approx(roomy.residual, rel=1e-6) and short.residual <= 1e-10
     assert np.linalg.norm(short.K - roomy.K) <= 1e-12 * np.linalg.norm(roomy.K)
+
+
+def test_auto_counts_the_certificates_arrays_with_the_factor(monkeypatch):
+    from descriptorlqr.equations import iteration
+    from descriptorlqr.equations.iteration import CERTIFICATE_WORKSPACE, FactorMemoryGuard, FactorOutgrewMemory
+
+    monkeypatch.setattr(iteration, "available_memory", lambda: 10_000)
+    block = np.zeros((10, 2))  # 160 bytes
+    plain = FactorMemoryGuard("RADI", keep=True)  # 40 %: 4000 bytes for the factor alone
+    auto = FactorMemoryGuard("RADI", keep=True, auto=True)  # 25 %: 2500 bytes for the factor and its certificate
+    assert 2500 // (160 * (1 + CERTIFICATE_WORKSPACE)) == 1
+    assert plain.add(block, steps=1) == auto.add(block, steps=1) == 160
+    with pytest.raises(FactorOutgrewMemory):
+        auto.add(block, steps=2)
+    assert plain.add(block, steps=2) == 320

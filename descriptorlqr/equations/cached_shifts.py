@@ -59,10 +59,10 @@ MAX_SNAP_FAILURES = 2
 #: renewal (factorisation / solve call measured in the first pass): level 1 at Re 300 (2.1) 3.98
 #: → 3.01 s, Re 500 (2.4) 4.51 → 3.96 s; level 2 at Re 500 (2.8) 12.35 → 8.74 s; level 4 at Re 500
 #: (4.7) 69.8 → 66.7 s (RADI 30.6 → 33.2 s, certificate 21.9 → 14.2 s: 2678 → 753 columns).
-#: Level 6 at Re 500 (7.9), renewal forced: 459.7 s (RADI 210 s with 51 factorisations, 150 s of
-#: them) against about 430 s with the Penzl shifts, and a peak of 21.1 GiB: its factor of 868
-#: columns stays within ``factor='auto'``'s share and the factored certificate's bases join it.
-RENEW_PAYS = 6.0
+#: Level 6 at Re 500 (7.9): RADI 275 → 210 s (702 → 124 steps; 10 → 51 factorisations, 150 s
+#: of them), but the factor of 868 columns was kept and certified in 89 s (the sketch: 5.5 s)
+#: at a peak of 21.1 GiB, before ``factor='auto'`` counted the certificate's arrays.
+RENEW_PAYS = 10.0
 #: Renewed proposals within this share of their modulus of a shift still cached (the Penzl shifts
 #: and the last pass's) take its factorisation: level 2 at Re 500 50 → 30 factorisations in 127 →
 #: 123 steps, level 1 at Re 500 34 → 23 in 118 → 126, level 4 at Re 500 41 → 38 (0.1: 41).

@@ -33,6 +33,7 @@ from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_b
 from ..linalg.saddle import available_memory
 from ..linalg.threads import openblas_all_threads
 from ..spectrum import closed_loop_spectrum
+from .iteration import CERTIFICATE_WORKSPACE
 from .profile import phase_mark, record_phase
 from .results import LQRResult
 
@@ -46,13 +47,6 @@ ITERATION_MARGIN = 0.5
 #: A certified residual within this factor of the rounding floor is limited by rounding, not by
 #: the iteration: the error message then says which tolerance can be certified.
 FLOOR_LIMITED = 100.0
-#: Arrays of the size of the M-orthonormal basis ``Q`` (``n × rank``) that the factored
-#: certificate holds at once after compressing the factor (``M Q``, ``F̂ Q`` and its solve, the
-#: new directions and their mass products): where they do not fit the memory available, the
-#: cached factorisations are freed first.  Measured with ``tracemalloc``: 9.8 ``n × rank``
-#: arrays on level 4 and 7.7 on level 1 for the whole certificate, compression included; on
-#: level 6 (rank about 450, a factor of 868 columns kept) the run peaked at 21.1 GiB of 24.
-CERTIFICATE_WORKSPACE = 8
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +124,9 @@ def _residual(sys, Z, C_velocity, apply_F, B):
 
 
 def _make_room(sys, Q: np.ndarray) -> None:
-    """Free the cached factorisations if :data:`CERTIFICATE_WORKSPACE` arrays like ``Q`` do not fit the memory.
+    """Free the cached factorisations if ``CERTIFICATE_WORKSPACE`` arrays like ``Q`` do not fit the memory.
+
+    (:data:`~descriptorlqr.equations.iteration.CERTIFICATE_WORKSPACE`.)
 
     The closed-loop check and later solves factorise again what they need; a warning says when
     even the freed memory is short (``factor=False`` certifies by the sketch in far less).

@@ -16,7 +16,7 @@ from ..errors import ControlArgument, ConvergenceError
 from ..linalg.saddle import available_memory
 
 __all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard", "FactorMemoryGuard",
-           "FactorOutgrewMemory", "FACTOR_MEMORY_SHARE", "AUTO_FACTOR_SHARE"]
+           "FactorOutgrewMemory", "FACTOR_MEMORY_SHARE", "AUTO_FACTOR_SHARE", "CERTIFICATE_WORKSPACE"]
 
 #: With ``factor=True`` RADI and the ADI of each Newton step stop (``ConvergenceError``) once
 #: their factor holds more than this share of the memory available when they started: the
@@ -25,10 +25,19 @@ __all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard"
 #: the default RADI run (factor about 14 GB) was killed by the kernel at 24 GiB instead.
 FACTOR_MEMORY_SHARE = 0.4
 #: With ``factor='auto'`` (RADI's default) the factor is given up for the sketch estimate already
-#: at this share: with the factorisation cache's 25 % (``linalg.saddle.default_memory_budget``)
-#: half the memory available at the start stays free.  Level 6, Re 500, with the factor given up
-#: at 40 % (step 467, 7.2 GiB): peak 14.9 GiB of the machine's 24.
+#: when it and the factored certificate's arrays (:data:`CERTIFICATE_WORKSPACE` times the factor
+#: at most) would pass this share: with the factorisation cache's 25 %
+#: (``linalg.saddle.default_memory_budget``) half the memory available at the start stays free.
+#: Level 6, Re 500, with the factor given up at 40 % (step 467, 7.2 GiB): peak 14.9 GiB of the
+#: machine's 24; with renewed shifts a factor of 868 columns (2.0 GiB) was kept and the run
+#: peaked at 21.1 GiB in the certificate.
 AUTO_FACTOR_SHARE = 0.25
+#: Arrays of the size of the M-orthonormal basis ``Q`` (``n × rank``, never larger than the factor)
+#: that the factored certificate holds at once after compressing the factor (``M Q``, ``F̂ Q`` and
+#: its solve, the new directions and their mass products).  Measured with ``tracemalloc``: 9.8
+#: ``n × rank`` arrays on level 4 and 7.7 on level 1 for the whole certificate, compression
+#: included.
+CERTIFICATE_WORKSPACE = 8
 
 
 def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:
@@ -117,8 +126,8 @@ class FactorMemoryGuard:
     """Bytes of a growing low-rank factor, against :data:`FACTOR_MEMORY_SHARE` of the memory available at the start.
 
     ``what`` names the iteration in the error.  With ``keep=False`` (no factor kept) it never raises;
-    with ``auto`` (a run that goes on without the factor when it is full) the share is
-    :data:`AUTO_FACTOR_SHARE`.
+    with ``auto`` (a run that goes on without the factor when it is full) the factor counts with
+    the certificate's arrays (:data:`CERTIFICATE_WORKSPACE`) against :data:`AUTO_FACTOR_SHARE`.
 
     Example
     -------
@@ -130,12 +139,13 @@ class FactorMemoryGuard:
     def __init__(self, what: str, *, keep: bool, held: int = 0, auto: bool = False):
         self.what, self.held = what, int(held)
         self.share = AUTO_FACTOR_SHARE if auto else FACTOR_MEMORY_SHARE
+        self.weight = 1 + CERTIFICATE_WORKSPACE if auto else 1  # bytes counted per byte of the factor
         self.limit = self.share * available_memory() if keep else np.inf
 
     def add(self, block: np.ndarray, steps: int) -> int:
         """Count ``block``; raise :class:`FactorOutgrewMemory` past the limit.  Bytes held."""
         self.held += block.nbytes
-        if self.held > self.limit:
+        if self.weight * self.held > self.limit:
             raise FactorOutgrewMemory(f"{self.what} stopped after {steps} steps: its factor holds "
                                       f"{self.held / 2**30:.2f} GiB, more than {self.share:.0%} of the memory "
                                       "available at its start; pass factor=False to keep only K (the certificate is "
