@@ -77,9 +77,15 @@ def _give_up(policy, propose):
     return policy.next_pass(propose, steps=8, residual=4e-7), penzl
 
 
-@pytest.mark.parametrize("ratio, renews", [(2.0, True), (20.0, False)])
+@pytest.mark.parametrize("ratio, renews", [(2.0, True), (5.0, True), (20.0, False)])
 def test_policy_renews_its_shifts_after_giving_up_where_factorisations_are_cheap(ratio, renews):
-    from descriptorlqr.equations.cached_shifts import RENEW_PAYS, RENEW_SNAP_RADIUS, CachedHamiltonian
+    from descriptorlqr.equations.cached_shifts import (
+        RENEW_PAYS,
+        RENEW_SNAP_RADIUS,
+        WIDE_SNAP_FROM,
+        WIDE_SNAP_RADIUS,
+        CachedHamiltonian,
+    )
 
     operator = _Counted()
     penzl = np.array([-1.0, -2.0, -3.0])
@@ -88,7 +94,7 @@ def test_policy_renews_its_shifts_after_giving_up_where_factorisations_are_cheap
         policy.solved(s)
     operator.cost(calls=3, factorizations=3, ratio=ratio)  # the first pass: three shifts, three calls
     proposals = [np.array([-2.1])] * 2 + [np.array([-10.0, -2.0 * (1 + RENEW_SNAP_RADIUS / 3)]),
-                                          np.array([-10.5, -30.0])]
+                                          np.array([-14.5, -30.0])]
 
     def propose():
         return proposals.pop(0)
@@ -102,12 +108,16 @@ def test_policy_renews_its_shifts_after_giving_up_where_factorisations_are_cheap
     assert policy.info["renewed_from"] == 8
     # -10 is far from every cached shift: its own factorisation; the other lies within the radius of -2
     assert np.array_equal(after, [-10.0, -2.0])
-    # the next pass may snap to the last renewed pass's -10, not to a far one
-    assert np.array_equal(policy.next_pass(propose, steps=10, residual=1e-9), [-10.0, -30.0])
+    # the next pass may snap to the last renewed pass's -10 (31 % from -14.5: only with the wide
+    # radius of expensive factorisations), never to a far one (-30)
+    wide = ratio >= WIDE_SNAP_FROM
+    assert RENEW_SNAP_RADIUS < 4.5 / 14.5 < WIDE_SNAP_RADIUS < 20 / 30
+    expected = [-10.0 if wide else -14.5, -30.0]
+    assert np.array_equal(policy.next_pass(propose, steps=10, residual=1e-9), expected)
     state = policy.state()
     again = CachedHamiltonian(np.array([-1.0]), operator)
     again.restore(state)
-    assert again.renewing and np.array_equal(again.last, [-10.0, -30.0])
+    assert again.renewing and np.array_equal(again.last, expected)
 
 
 def test_renewal_after_giving_up_converges_to_the_dense_answer_with_fewer_steps(monkeypatch):

@@ -17,8 +17,9 @@ guards keep it at least as good as cycling the Penzl shifts:
 - **After** :data:`MAX_SNAP_FAILURES` **such passes, renewal or Penzl to the end.**  Where a
   factorisation costs at most :data:`RENEW_PAYS` solve calls, each later pass takes the
   Hamiltonian's proposals themselves, a new factorisation each (as ``shifts='hamiltonian'``)
-  unless one lies within :data:`RENEW_SNAP_RADIUS` of a shift still cached; otherwise the run
-  cycles the Penzl shifts.  Fewer steps mean a factor of fewer columns, and
+  unless one lies within :data:`RENEW_SNAP_RADIUS` (:data:`WIDE_SNAP_RADIUS` where a
+  factorisation costs :data:`WIDE_SNAP_FROM` solve calls or more) of a shift still cached;
+  otherwise the run cycles the Penzl shifts.  Fewer steps mean a factor of fewer columns, and
   the certificate's compression costs ``O(n · columns · rank)``, so renewal pays even where the
   iteration alone breaks even.
 """
@@ -31,7 +32,7 @@ from .profile import phase_cost, phase_mark
 from .shifts import snap_to_cached
 
 __all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_RATE", "MAX_SNAP_FAILURES",
-           "RENEW_PAYS", "RENEW_SNAP_RADIUS"]
+           "RENEW_PAYS", "RENEW_SNAP_RADIUS", "WIDE_SNAP_RADIUS", "WIDE_SNAP_FROM"]
 
 #: A new shift is factorised only where a factorisation costs less than this many solve calls of
 #: the iteration.  On level 1 (Re 500), where one cost 2.2 solve calls, the proposals snapped to
@@ -67,6 +68,14 @@ RENEW_PAYS = 10.0
 #: and the last pass's) take its factorisation: level 2 at Re 500 50 → 30 factorisations in 127 →
 #: 123 steps, level 1 at Re 500 34 → 23 in 118 → 126, level 4 at Re 500 41 → 38 (0.1: 41).
 RENEW_SNAP_RADIUS = 0.3
+#: Where a factorisation costs at least :data:`WIDE_SNAP_FROM` solve calls the radius is this:
+#: level 6 at Re 500 (7.5) 385.8 → 338.9 s (RADI 212.6 → 167.8 s: 53 → 40 factorisations, 124 →
+#: 168 steps), level 4 (5.0) 57.2 → 39.6 s (38 → 20 factorisations, 129 → 202 steps; with 1414
+#: columns ``factor='auto'`` gave the factor up and the sketch certified in 0.8 s).  Below, 0.6
+#: took more steps where factorisations cost little: level 1 at Re 500 (2.4) 3.38 → 3.85 s (126
+#: → 200 steps), though level 1 at Re 300 3.47 → 3.21 and level 2 at Re 500 7.96 → 6.98 s.
+WIDE_SNAP_RADIUS = 0.6
+WIDE_SNAP_FROM = 4.0
 
 
 class CachedHamiltonian:
@@ -142,7 +151,8 @@ class CachedHamiltonian:
     def _renewed(self, propose) -> np.ndarray:
         """The Hamiltonian's proposals, each snapped to a cached shift only when close (Penzl where none)."""
         kept = np.concatenate([self.penzl, self.last])
-        new = snap_to_cached(propose(), kept, RENEW_SNAP_RADIUS)
+        wide = self.info.get("factor_solve_ratio", np.inf) >= WIDE_SNAP_FROM
+        new = snap_to_cached(propose(), kept, WIDE_SNAP_RADIUS if wide else RENEW_SNAP_RADIUS)
         self.last = new if new.size else self.penzl
         return self.last
 
