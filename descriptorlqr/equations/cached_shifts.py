@@ -73,9 +73,10 @@ RENEW_SNAP_RADIUS = 0.3
 #: 168 steps), level 4 (5.0) 57.2 → 39.6 s (38 → 20 factorisations, 129 → 202 steps; with 1414
 #: columns ``factor='auto'`` gave the factor up and the sketch certified in 0.8 s).  Below, 0.6
 #: took more steps where factorisations cost little: level 1 at Re 500 (2.4) 3.38 → 3.85 s (126
-#: → 200 steps), though level 1 at Re 300 3.47 → 3.21 and level 2 at Re 500 7.96 → 6.98 s.
+#: → 200 steps), though level 1 at Re 300 3.47 → 3.21 and level 2 at Re 500 7.96 → 6.98 s.  The
+#: ratios measured: levels 1–2 2.1–2.9, level 4 4.1–5.0 (once below 4), level 6 7.5–8.4.
 WIDE_SNAP_RADIUS = 0.6
-WIDE_SNAP_FROM = 4.0
+WIDE_SNAP_FROM = 3.5
 
 
 class CachedHamiltonian:
