@@ -117,7 +117,7 @@ def test_policy_renews_its_shifts_after_giving_up_where_factorisations_are_cheap
     state = policy.state()
     again = CachedHamiltonian(np.array([-1.0]), operator)
     again.restore(state)
-    assert again.renewing and np.array_equal(again.last, expected)
+    assert again.renewing and np.array_equal(again.last, expected) and again.ratio == pytest.approx(ratio)
 
 
 def test_renewal_after_giving_up_converges_to_the_dense_answer_with_fewer_steps(monkeypatch):

@@ -115,6 +115,7 @@ class CachedHamiltonian:
         self.pass_start = (0, 1.0)  # steps and residual when the current pass began
         self.snapped = False  # whether the current pass is a snapped one
         self.failures = 0  # snapped passes that fell behind the Penzl pass before them
+        self.ratio = float("inf")  # factorisation / solve call, measured in the first pass
         self.renewing = False  # snapping gave up and factorisations are cheap: new shifts each pass
         self.last = np.zeros(0, dtype=complex)  # the last renewed pass (still cached)
 
@@ -133,7 +134,7 @@ class CachedHamiltonian:
             self.failures += 1
         if self.renewing:
             return self._renewed(propose)
-        if self.failures >= MAX_SNAP_FAILURES and self.info.get("factor_solve_ratio", np.inf) <= RENEW_PAYS:
+        if self.failures >= MAX_SNAP_FAILURES and self.ratio <= RENEW_PAYS:
             self.renewing, self.snapped = True, False
             self.info.update(gave_up_snapping=True, renewed_from=int(steps))
             return self._renewed(propose)
@@ -152,8 +153,8 @@ class CachedHamiltonian:
     def _renewed(self, propose) -> np.ndarray:
         """The Hamiltonian's proposals, each snapped to a cached shift only when close (Penzl where none)."""
         kept = np.concatenate([self.penzl, self.last])
-        wide = self.info.get("factor_solve_ratio", np.inf) >= WIDE_SNAP_FROM
-        new = snap_to_cached(propose(), kept, WIDE_SNAP_RADIUS if wide else RENEW_SNAP_RADIUS)
+        radius = WIDE_SNAP_RADIUS if self.ratio >= WIDE_SNAP_FROM else RENEW_SNAP_RADIUS
+        new = snap_to_cached(propose(), kept, radius)
         self.last = new if new.size else self.penzl
         return self.last
 
@@ -164,8 +165,9 @@ class CachedHamiltonian:
             ratio = (cost["factor_seconds"] / cost["factorizations"]) / (cost["solve_seconds"] / cost["solve_calls"])
         else:  # every factorisation of the first pass was cached already
             ratio = float("inf")
+        self.ratio = float(ratio)
         radius = np.inf if ratio >= REFACTOR_PAYS else CHEAP_SNAP_RADIUS
-        self.info.update(factor_solve_ratio=float(ratio), snap_radius=float(radius))
+        self.info.update(factor_solve_ratio=self.ratio, snap_radius=float(radius))
         return radius
 
     def state(self) -> dict:
@@ -174,7 +176,7 @@ class CachedHamiltonian:
                 "snap_radius": np.nan if self.radius is None else self.radius, "snap_penzl": self.penzl,
                 "snap_penzl_rate": self.penzl_rate, "snap_pass_start": np.array(self.pass_start, dtype=float),
                 "snap_snapped": self.snapped, "snap_failures": self.failures, "snap_renewing": self.renewing,
-                "snap_last": self.last}
+                "snap_last": self.last, "snap_ratio": self.ratio}
 
     def restore(self, state) -> None:
         """Continue from the arrays of :meth:`state` (a checkpoint without them leaves the policy fresh)."""
@@ -189,3 +191,4 @@ class CachedHamiltonian:
         self.failures = int(state["snap_failures"])
         self.renewing = bool(state.get("snap_renewing", False))
         self.last = np.asarray(state.get("snap_last", np.zeros(0)), dtype=complex)
+        self.ratio = float(state.get("snap_ratio", np.inf))

@@ -124,10 +124,9 @@ def _residual(sys, Z, C_velocity, apply_F, B):
 
 
 def _make_room(sys, Q: np.ndarray) -> None:
-    """Free the cached factorisations if ``CERTIFICATE_WORKSPACE`` arrays like ``Q`` do not fit the memory.
+    """Free the cached factorisations if the certificate's arrays do not fit the memory available.
 
-    (:data:`~descriptorlqr.equations.iteration.CERTIFICATE_WORKSPACE`.)
-
+    They are :data:`~descriptorlqr.equations.iteration.CERTIFICATE_WORKSPACE` arrays like ``Q``.
     The closed-loop check and later solves factorise again what they need; a warning says when
     even the freed memory is short (``factor=False`` certifies by the sketch in far less).
     """

@@ -21,7 +21,7 @@ __all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard"
 #: With ``factor=True`` RADI and the ADI of each Newton step stop (``ConvergenceError``) once
 #: their factor holds more than this share of the memory available when they started: the
 #: factor grows by a block per step, and the certificate needs several arrays of its rank
-#: (:data:`~descriptorlqr.equations.certify.CERTIFICATE_WORKSPACE`).  On level 6
+#: (:data:`CERTIFICATE_WORKSPACE`).  On level 6
 #: the default RADI run (factor about 14 GB) was killed by the kernel at 24 GiB instead.
 FACTOR_MEMORY_SHARE = 0.4
 #: With ``factor='auto'`` (RADI's default) the factor is given up for the sketch estimate already

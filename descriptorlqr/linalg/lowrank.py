@@ -130,9 +130,14 @@ def mass_cholqr(Q: np.ndarray, M) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(sla.solve_triangular(L, Q.T, lower=True).T), L
 
 
+def _as_blocks(X) -> list[np.ndarray]:
+    """Column blocks: an array is one block; a list (or other iterable) of arrays gives its own."""
+    return [X] if isinstance(X, np.ndarray) else list(X)
+
+
 def _chunks(Z, size: int):
     """The columns of ``Z`` (an array or a list of column blocks) in pieces of about ``size`` columns."""
-    blocks = [Z] if isinstance(Z, np.ndarray) else list(Z)
+    blocks = _as_blocks(Z)
     pending, width = [], 0
     for b in blocks:
         for i in range(0, b.shape[1], size):
@@ -249,11 +254,8 @@ def extend_basis(Q, V: np.ndarray, M, *, block: int = 64, MQ=None,
     call for seven columns).  ``MQ`` is ``M Q`` (as ``Q``) if the caller has it; with
     ``with_mass`` the return has ``M Q_new`` last.  ``Q_new`` and ``M Q_new`` are column-major.
     """
-    Qs = list(Q) if isinstance(Q, (list, tuple)) else [Q]
-    if MQ is None:
-        MQs = [sparse_times(M, U) for U in Qs]
-    else:
-        MQs = list(MQ) if isinstance(MQ, (list, tuple)) else [MQ]
+    Qs = _as_blocks(Q)
+    MQs = [sparse_times(M, U) for U in Qs] if MQ is None else _as_blocks(MQ)
     n, k = V.shape
     q0 = sum(U.shape[1] for U in Qs)
     new = np.zeros((n, k), order="F")
