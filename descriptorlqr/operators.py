@@ -38,12 +38,20 @@ class FactorCost:
     complex_ratio : float
         Bytes of a complex factorisation over those of a real one (default 2: the values double).
         MUMPS factorises a complex matrix in the real form of twice the size: 3.6–3.7.
+    factor_flops : float or None
+        Floating-point operations of that real factorisation, where the solver counts them
+        (PARDISO); ``None`` otherwise.
+    substitution_flops : float or None
+        Operations of one forward and backward substitution with it per right-hand side column
+        (two per factor entry); ``None`` where ``factor_flops`` is.
     """
 
     factor_bytes: int
     shared_bytes: int
     budget_bytes: int
     complex_ratio: float = 2.0
+    factor_flops: float | None = None
+    substitution_flops: float | None = None
 
 
 def feedback_update(K: np.ndarray | None, B: np.ndarray, transpose: bool):

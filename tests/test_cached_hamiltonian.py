@@ -3,7 +3,10 @@
 import numpy as np
 import pytest
 
+from descriptorlqr.equations.cached_shifts import FLOP_TIME_SCALE, MIN_COUNTED_FLOPS, WIDE_SNAP_FROM, CachedHamiltonian
 from descriptorlqr.equations.dense import lqr_dense
+from descriptorlqr.linalg.backends import available_backends
+from descriptorlqr.operators import FactorCost
 from descriptorlqr.synthetic import oseen_square, random_index2
 
 
@@ -54,18 +57,22 @@ def test_policy_falls_back_to_penzl_and_gives_up_after_two_slow_snapped_passes()
 
 
 class _Counted:
-    """An operator whose counters say a factorisation cost ``ratio`` solve calls."""
+    """An operator whose counters say a factorisation cost ``ratio`` solve calls (its solver counts no operations)."""
 
-    def __init__(self):
+    def __init__(self, flops=None, substitution_flops=None):
         self.counts = {}
         self.stats = self
+        self.flops, self.substitution_flops = flops, substitution_flops
 
     def as_dict(self):
         return dict(self.counts)
 
-    def cost(self, calls, factorizations, ratio):
-        self.counts = {"solve_calls": calls, "solve_seconds": 0.01 * calls, "factorizations": factorizations,
-                       "factor_seconds": 0.01 * ratio * factorizations}
+    def factor_cost(self):
+        return FactorCost(1000, 0, 10**9, factor_flops=self.flops, substitution_flops=self.substitution_flops)
+
+    def cost(self, calls, factorizations, ratio, columns=1):
+        self.counts = {"solve_calls": calls, "solved_columns": columns * calls, "solve_seconds": 0.01 * calls,
+                       "factorizations": factorizations, "factor_seconds": 0.01 * ratio * factorizations}
 
 
 def _give_up(policy, propose):
@@ -118,6 +125,42 @@ def test_policy_renews_its_shifts_after_giving_up_where_factorisations_are_cheap
     again = CachedHamiltonian(np.array([-1.0]), operator)
     again.restore(state)
     assert again.renewing and np.array_equal(again.last, expected) and again.ratio == pytest.approx(ratio)
+
+
+@pytest.mark.parametrize("flops, source", [(4e9, "operations"), (MIN_COUNTED_FLOPS / 2, "timings"), (None, "timings")])
+def test_a_factorisations_cost_is_counted_from_operations_where_the_solver_reports_them(flops, source):
+    """The count decides, whatever the timings say; a solver without counts (or too few to trust) is timed."""
+    substitution, columns = 2 * 1.6e7, 9  # a level-4-sized factor: 254 flops per entry, nine columns per call
+    operator = _Counted(flops, substitution)
+    policy = CachedHamiltonian(np.array([-1.0, -2.0, -3.0]), operator)
+    for s in policy.penzl:
+        policy.solved(s)
+    operator.cost(calls=3, factorizations=3, ratio=1.5, columns=columns)  # timed: below WIDE_SNAP_FROM
+    _give_up(policy, lambda: np.array([-2.1]))
+    counted = FLOP_TIME_SCALE * 4e9 / (substitution * columns)
+    assert counted > WIDE_SNAP_FROM > 1.5
+    assert policy.info["factor_solve_ratio_from"] == source and policy.info["timed_factor_solve_ratio"] == 1.5
+    assert policy.ratio == pytest.approx(counted if source == "operations" else 1.5)
+
+
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
+def test_with_pardiso_the_shift_path_does_not_depend_on_the_timings():
+    """Two runs on PARDISO: the same counted ratio, the same steps, the dense K."""
+    def run():
+        sys = random_index2(300, 40, unstable=[0.3, 0.2 + 2j], seed=1).with_backend("pardiso")
+        res, h = _run(sys, "cached-hamiltonian")
+        return sys, res, h
+
+    (sys, res, h), (_, again, h2) = run(), run()
+    strategy = h.steps[0]["shift_strategy"]
+    assert strategy["factor_solve_ratio_from"] == "operations"
+    assert strategy["factor_solve_ratio"] == h2.steps[0]["shift_strategy"]["factor_solve_ratio"]
+    assert sys.operator.factor_cost().factor_flops >= MIN_COUNTED_FLOPS
+    assert h.steps[0]["adi_steps"] == h2.steps[0]["adi_steps"]
+    assert np.linalg.norm(res.K - again.K) <= 1e-12 * np.linalg.norm(res.K)
+    assert h.converged and h.certified_residual <= 1e-10
+    K_dense = lqr_dense(random_index2(300, 40, unstable=[0.3, 0.2 + 2j], seed=1), 1.0)[0]
+    assert np.linalg.norm(res.K - K_dense) / np.linalg.norm(K_dense) < 1e-8
 
 
 def test_renewal_after_giving_up_converges_to_the_dense_answer_with_fewer_steps(monkeypatch):

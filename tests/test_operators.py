@@ -8,6 +8,7 @@ import scipy.sparse as sp
 
 import descriptorlqr as dl
 from descriptorlqr import synthetic
+from descriptorlqr.linalg.backends import available_backends
 from descriptorlqr.linalg.ode import ODEOperator
 from descriptorlqr.linalg.saddle import SaddlePointSolver, ShiftedSaddle
 from descriptorlqr.operators import FactorCost, Operator, feedback_update
@@ -102,6 +103,24 @@ def test_factor_cost_release_and_a_backend_copy(systems):
     K1 = sys.lqr(lam=1.0, method="radi", backend="superlu").K
     assert sys.operator is before  # lqr(backend=...) leaves the caller's system alone
     assert np.linalg.norm(K1 - sys.lqr(lam=1.0, method="radi").K) <= 1e-10 * np.linalg.norm(K1)
+
+
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="MKL PARDISO not available")
+@pytest.mark.parametrize("kind", ["real", "complex"])
+def test_pardiso_counts_the_operations_of_its_factorisations(kind):
+    """On a dense pattern the counts are those of dense LU: 2n³/3 flops, n² factor entries (×4 complex)."""
+    from descriptorlqr.linalg.pardiso import PardisoFactor
+
+    n, rng = 600, np.random.default_rng(0)
+    A = rng.standard_normal((n, n)) + n * np.eye(n) + (1j * rng.standard_normal((n, n)) if kind == "complex" else 0)
+    fac = PardisoFactor.of(sp.csr_matrix(A))
+    unit = 4 if kind == "complex" else 1  # a complex multiply-add is four real ones
+    assert fac.flops == pytest.approx(unit * 2 * n**3 / 3, rel=0.02)  # counted in whole millions: 143e6 of 144e6
+    assert fac.substitution_flops == pytest.approx(unit * 2 * n**2, rel=1e-3)
+    sys = synthetic.random_index2(300, 40, unstable=[0.3], seed=1)
+    cost = sys.with_backend("pardiso").operator.factor_cost()
+    assert cost.factor_flops >= 1e7 and cost.substitution_flops > 0  # the saddle matrices' counts reach the cost
+    assert sys.with_backend("superlu").operator.factor_cost().factor_flops is None  # SuperLU does not count
 
 
 class DenseOperator:

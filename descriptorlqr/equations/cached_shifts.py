@@ -6,8 +6,9 @@ and each proposal is replaced by the nearest shift solved with so far
 (:func:`~descriptorlqr.equations.shifts.snap_to_cached`), so the factorisations are reused.  Two
 guards keep it at least as good as cycling the Penzl shifts:
 
-- **New factorisations only where they pay.**  The first pass measures a factorisation against a
-  solve call; only below :data:`REFACTOR_PAYS` does a proposal farther than
+- **New factorisations only where they pay.**  A factorisation's cost is measured in solve calls
+  (from the solver's operation counts where it reports them, :data:`FLOP_TIME_SCALE`; else timed
+  in the first pass); only below :data:`REFACTOR_PAYS` does a proposal farther than
   :data:`CHEAP_SNAP_RADIUS` of its modulus from every cached shift get its own factorisation (up
   to the shifts that fit the cache).
 - **A Penzl pass when snapping falls behind.**  A snapped pass whose residual fell per step by
@@ -32,7 +33,8 @@ from .profile import phase_cost, phase_mark
 from .shifts import snap_to_cached
 
 __all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_RATE", "MAX_SNAP_FAILURES",
-           "RENEW_PAYS", "RENEW_SNAP_RADIUS", "WIDE_SNAP_RADIUS", "WIDE_SNAP_FROM"]
+           "RENEW_PAYS", "RENEW_SNAP_RADIUS", "WIDE_SNAP_RADIUS", "WIDE_SNAP_FROM", "FLOP_TIME_SCALE",
+           "MIN_COUNTED_FLOPS"]
 
 #: A new shift is factorised only where a factorisation costs less than this many solve calls of
 #: the iteration.  On level 1 (Re 500), where one cost 2.2 solve calls, the proposals snapped to
@@ -77,6 +79,18 @@ RENEW_SNAP_RADIUS = 0.3
 #: ratios measured: levels 1–2 2.1–2.9, level 4 4.1–5.0 (once below 4), level 6 7.5–8.4.
 WIDE_SNAP_RADIUS = 0.6
 WIDE_SNAP_FROM = 3.5
+#: Where the solver counts its operations (PARDISO), a factorisation's cost in solve calls is
+#: ``FLOP_TIME_SCALE · factor flops / (substitution flops · columns per call)``, not a timing: the
+#: factorisation does this much more arithmetic per second than the substitutions.  Counted on
+#: the real factorisation at ``q = 0`` (flops per factor entry: levels 1, 2, 4, 6 93, 126, 254,
+#: 448; nine columns per RADI call): levels 1, 2, 4, 6 → 1.81, 2.44, 4.94, 8.72.  Timed in the
+#: first pass (the choice before): 2.1–3.0, 2.1–3.0, 3.3–5.0 and 7.5–8.4 solve calls, the VM's
+#: state moving level 4 across :data:`WIDE_SNAP_FROM` from day to day (49.8 s wide, 73.0 s narrow).
+#: Counted, each level has one path on every machine.
+FLOP_TIME_SCALE = 0.35
+#: Counts below this many operations are not used (PARDISO counts whole millions: from here on
+#: the count is good to 5 %); such a factorisation takes about a millisecond and is timed.
+MIN_COUNTED_FLOPS = 1e7
 
 
 class CachedHamiltonian:
@@ -91,7 +105,8 @@ class CachedHamiltonian:
     max_cached : int, optional
         Shifts whose factorisations fit the cache: none are added beyond.
     info : dict, optional
-        Receives ``factor_solve_ratio``, ``snap_radius``, ``penzl_passes`` (passes run with the
+        Receives ``factor_solve_ratio`` (and ``factor_solve_ratio_from``: ``'operations'`` or
+        ``'timings'``; ``timed_factor_solve_ratio``), ``snap_radius``, ``penzl_passes`` (passes run with the
         Penzl shifts after the first) and, once snapping gives up, ``gave_up_snapping`` and
         ``renewed_from`` (the step from which each pass renews its shifts; absent: Penzl to the end).
 
@@ -159,16 +174,32 @@ class CachedHamiltonian:
         return self.last
 
     def _choose_radius(self) -> float:
-        """The snap radius from the first pass's factorisations and solve calls (see :data:`REFACTOR_PAYS`)."""
+        """The snap radius from the first pass's factorisations and solve calls (see :data:`REFACTOR_PAYS`).
+
+        A factorisation's cost in solve calls is counted from the solver's operations where it
+        reports them (:data:`FLOP_TIME_SCALE`), else timed in the first pass.
+        """
         cost = phase_cost(self.operator, self.mark)
         if cost["factorizations"] and cost["solve_calls"]:
-            ratio = (cost["factor_seconds"] / cost["factorizations"]) / (cost["solve_seconds"] / cost["solve_calls"])
+            timed = (cost["factor_seconds"] / cost["factorizations"]) / (cost["solve_seconds"] / cost["solve_calls"])
         else:  # every factorisation of the first pass was cached already
-            ratio = float("inf")
-        self.ratio = float(ratio)
-        radius = np.inf if ratio >= REFACTOR_PAYS else CHEAP_SNAP_RADIUS
-        self.info.update(factor_solve_ratio=self.ratio, snap_radius=float(radius))
+            timed = float("inf")
+        counted = self._counted_ratio(cost)
+        self.ratio = float(timed if counted is None else counted)
+        radius = np.inf if self.ratio >= REFACTOR_PAYS else CHEAP_SNAP_RADIUS
+        self.info.update(factor_solve_ratio=self.ratio, factor_solve_ratio_from="timings" if counted is None else
+                         "operations", timed_factor_solve_ratio=float(timed), snap_radius=float(radius))
         return radius
+
+    def _counted_ratio(self, cost: dict) -> float | None:
+        """:data:`FLOP_TIME_SCALE` times a factorisation's operations over a solve call's; ``None`` uncounted."""
+        if self.operator is None or not cost["solve_calls"]:
+            return None
+        factors = self.operator.factor_cost()
+        if factors.factor_flops is None or factors.factor_flops < MIN_COUNTED_FLOPS or not factors.substitution_flops:
+            return None
+        columns = cost["solved_columns"] / cost["solve_calls"]
+        return FLOP_TIME_SCALE * factors.factor_flops / (factors.substitution_flops * columns)
 
     def state(self) -> dict:
         """Arrays for a checkpoint (:meth:`restore` reads them back)."""

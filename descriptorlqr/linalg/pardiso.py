@@ -131,6 +131,10 @@ class PardisoAnalysis:
         self._analysed = False
         #: Bytes of the analysis itself (PARDISO's permanent memory), shared by its factorisations.
         self.nbytes = 0
+        #: Floating-point operations of one numerical factorisation (PARDISO's count, ``iparm(19)``),
+        #: and the nonzeros of its factors: the same for every factorisation of this analysis.
+        self.factor_flops = 0.0
+        self.factor_nnz = 0
 
     @property
     def analysed(self) -> bool:
@@ -194,10 +198,12 @@ class PardisoAnalysis:
         self._check_pattern(matrix)
         data = np.ascontiguousarray(matrix.data, dtype=self.dtype)
         self._iparm[17] = -1  # report the nonzeros of the factors in iparm(18)
+        self._iparm[18] = -1  # report the factorisation's operations (millions) in iparm(19)
         self.call(11, 1, data, np.zeros((self._n, 1), dtype=self.dtype))
         self._analysed = True
         self.nbytes = int(self._iparm[15]) * 1024  # iparm(16): permanent memory of the analysis
-        self._factor_nnz = int(self._iparm[17])  # the same for every factorisation (static pivoting)
+        self.factor_nnz = int(self._iparm[17])  # the same for every factorisation (static pivoting)
+        self.factor_flops = 1e6 * float(self._iparm[18])
 
     def factorize(self, matrix: sp.csr_matrix) -> PardisoFactor:
         """Numerical factorisation of ``matrix`` (this analysis's pattern) in a free slot."""
@@ -215,7 +221,7 @@ class PardisoAnalysis:
         except SolverError:
             self._free.append(mnum)
             raise
-        return PardisoFactor(self, mnum, data, self._factor_nnz * self.dtype.itemsize)
+        return PardisoFactor(self, mnum, data, self.factor_nnz * self.dtype.itemsize)
 
     def release(self, mnum: int) -> None:
         """Free the factors of matrix ``mnum``; the last one frees the analysis too."""
@@ -259,6 +265,10 @@ class PardisoFactor(RefinedSolves):
         #: own analysis counts that too, a shared one leaves it to the analysis.
         self.nbytes = factor_bytes + data.nbytes + (analysis.nbytes if analysis.max_factors == 1 else 0)
         self.shared = analysis.max_factors > 1
+        #: Operations of the factorisation and of one forward and backward substitution per column
+        #: (two per factor entry; a complex multiply-add counts four real ones, as PARDISO counts).
+        self.flops = analysis.factor_flops
+        self.substitution_flops = (8.0 if self.dtype.kind == "c" else 2.0) * analysis.factor_nnz
         self._released = False
 
     @classmethod

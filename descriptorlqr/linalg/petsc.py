@@ -110,6 +110,10 @@ class PetscFactor(RefinedSolves):
     True
     """
 
+    #: The operations of the factorisation and of a substitution are not counted here (PARDISO counts them).
+    flops: float | None = None
+    substitution_flops: float | None = None
+
     def __init__(self, matrix: sp.spmatrix):
         PETSc = _petsc()
         if PETSc is None or not PETSc.Sys.hasExternalPackage("mumps"):

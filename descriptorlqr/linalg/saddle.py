@@ -224,7 +224,7 @@ class SaddlePointSolver:
         self._norms = None  # ‖A‖₁, ‖M‖₁, ‖G‖₁: the scale of the backward errors of feedback solves
         self._AT = self._GT = None  # Aᵀ, Gᵀ as CSR, made for the first residual of a feedback solve
         self._row_width = 0  # longest row of the saddle matrices, set with _norms
-        self._real_factor_bytes = None  # of the first real factorisation: one shared analysis sizes them all
+        self._real_factor = None  # bytes and operations of the first real factorisation (one analysis sizes all)
         if mass_factor is not None:
             self._cache[self._cache_key("plain_mass", 0.0)] = mass_factor
 
@@ -613,6 +613,8 @@ class SaddlePointSolver:
         level 6, between the rounds of ``K0``, the complex factorisation the next search began with).
         """
         ratio = PETSC_COMPLEX_RATIO if self.backend == "petsc" else 2.0
-        if self._real_factor_bytes is None:
-            self._real_factor_bytes = self.factor("T", 0.0).nbytes
-        return FactorCost(self._real_factor_bytes, self.analysis_bytes("T"), self.memory_budget, ratio)
+        if self._real_factor is None:
+            fac = self.factor("T", 0.0)
+            self._real_factor = (fac.nbytes, fac.flops, fac.substitution_flops)
+        nbytes, flops, substitution = self._real_factor
+        return FactorCost(nbytes, self.analysis_bytes("T"), self.memory_budget, ratio, flops, substitution)

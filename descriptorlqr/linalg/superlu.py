@@ -19,6 +19,10 @@ __all__ = ["SuperLUFactor", "spd_factorize"]
 class SuperLUFactor:
     """SuperLU factorisation (COLAMD, one BLAS thread)."""
 
+    #: The operations of the factorisation and of a substitution are not counted here (PARDISO counts them).
+    flops: float | None = None
+    substitution_flops: float | None = None
+
     def __init__(self, matrix: sp.spmatrix, *, symmetric: bool = False):
         with openblas_single_thread():
             try:
