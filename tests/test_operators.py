@@ -123,6 +123,24 @@ def test_pardiso_counts_the_operations_of_its_factorisations(kind):
     assert sys.with_backend("superlu").operator.factor_cost().factor_flops is None  # SuperLU does not count
 
 
+def test_the_default_cache_budget_follows_the_machines_memory_not_what_is_free(monkeypatch):
+    """A quarter of the machine's memory, at most 6 GiB; a third of the free memory only where little is free."""
+    from descriptorlqr.linalg import saddle
+
+    GiB = 2**30
+    memory = {"MemTotal": 16 * GiB}
+    monkeypatch.setattr(saddle, "_meminfo", lambda field: memory[field])
+    budgets = []
+    for free in (15.8, 14.1, 12.0):  # other processes take and free memory: the budget stays
+        memory["MemAvailable"] = int(free * GiB)
+        budgets.append(saddle.default_memory_budget())
+    assert budgets == [4 * GiB] * 3
+    memory["MemAvailable"] = 6 * GiB  # little is free: a third of it
+    assert saddle.default_memory_budget() == 2 * GiB
+    memory.update(MemTotal=64 * GiB, MemAvailable=60 * GiB)
+    assert saddle.default_memory_budget() == 6 * GiB
+
+
 class DenseOperator:
     """A third operator, written outside the package: dense saddle-point solves, no caching, no SMW."""
 

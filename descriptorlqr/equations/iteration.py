@@ -26,8 +26,9 @@ __all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard"
 FACTOR_MEMORY_SHARE = 0.4
 #: With ``factor='auto'`` (RADI's default) the factor is given up for the sketch estimate already
 #: when it and the factored certificate's arrays (:data:`CERTIFICATE_WORKSPACE` times the factor
-#: at most) would pass this share: with the factorisation cache's 25 %
-#: (``linalg.saddle.default_memory_budget``) half the memory available at the start stays free.
+#: at most) would pass this share: with the factorisation cache (a quarter of the machine's
+#: memory, at most a third of the available, ``linalg.saddle.default_memory_budget``) about half
+#: the memory available at the start stays free on an otherwise idle machine.
 #: Level 6, Re 500, with the factor given up at 40 % (step 467, 7.2 GiB): peak 14.9 GiB of the
 #: machine's 24; with renewed shifts a factor of 868 columns (2.0 GiB) was kept and the run
 #: peaked at 21.1 GiB in the certificate.

@@ -49,6 +49,16 @@ log = logging.getLogger(__name__)
 PETSC_COMPLEX_RATIO = 3.7
 
 
+def _meminfo(field: str) -> int:
+    """A ``/proc/meminfo`` field in bytes; 8 GiB where it cannot be read."""
+    try:
+        with open("/proc/meminfo") as fh:
+            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh}
+        return int(info.get(field, 8 * 2**30))
+    except OSError:
+        return 8 * 2**30
+
+
 def available_memory() -> int:
     """Bytes the kernel reports as available (``MemAvailable``); 8 GiB where it cannot be read.
 
@@ -57,21 +67,22 @@ def available_memory() -> int:
     >>> available_memory() > 0
     True
     """
-    try:
-        with open("/proc/meminfo") as fh:
-            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh}
-        return int(info.get("MemAvailable", 8 * 2**30))
-    except OSError:
-        return 8 * 2**30
+    return _meminfo("MemAvailable")
 
 
 def default_memory_budget() -> int:
-    """Default factor-cache budget: 25 % of the machine's available memory, at most 6 GiB.
+    """Default factor-cache budget: a quarter of the machine's memory, at most 6 GiB and at most a
+    third of the memory available.
 
-    The rest is left for the low-rank factors (level 4 at Re 500: ~2 GiB) and for the
-    factorisations themselves while they are computed.
+    The machine's memory sets it, not what happens to be free: the budget decides how many shifts
+    fit the cache and how the eigenvalue searches group their poles, and a quarter of the
+    available memory (the rule before) moved with what other processes held — level 6 on one
+    24 GiB machine got 5.80–5.91 GB, 4 or 5 shifts and 156–162 or 118 solve calls in its
+    closed-loop check.  Only where less than three quarters of the machine's memory is free does
+    the third of the available memory decide.  The rest is left for the low-rank factors and for
+    the factorisations while they are computed.
     """
-    return int(min(0.25 * available_memory(), 6 * 2**30))
+    return int(min(0.25 * _meminfo("MemTotal"), available_memory() / 3, 6 * 2**30))
 
 
 @dataclass
