@@ -80,13 +80,13 @@ RENEW_SNAP_RADIUS = 0.3
 WIDE_SNAP_RADIUS = 0.6
 WIDE_SNAP_FROM = 3.5
 #: Where the solver counts its operations (PARDISO), a factorisation's cost in solve calls is
-#: ``FLOP_TIME_SCALE · factor flops / (substitution flops · columns per call)``, not a timing: the
-#: factorisation does this much more arithmetic per second than the substitutions.  Counted on
-#: the real factorisation at ``q = 0`` (flops per factor entry: levels 1, 2, 4, 6 93, 126, 254,
-#: 448; nine columns per RADI call): levels 1, 2, 4, 6 → 1.81, 2.44, 4.94, 8.72.  Timed in the
-#: first pass (the choice before): 2.1–3.0, 2.1–3.0, 3.3–5.0 and 7.5–8.4 solve calls, the VM's
-#: state moving level 4 across :data:`WIDE_SNAP_FROM` from day to day (49.8 s wide, 73.0 s narrow).
-#: Counted, each level has one path on every machine.
+#: ``FLOP_TIME_SCALE · factor flops / (substitution flops · columns per call)``, not a timing:
+#: the factorisation does about three times more arithmetic per second than the substitutions.
+#: Counted on the real factorisation at ``q = 0`` (flops per factor entry on levels 1, 2, 4, 6:
+#: 93, 126, 254, 448; about nine columns per call in RADI's first pass), at Re 500: 1.84, 2.48,
+#: 5.00, 9.11.  Timed in the first pass (the choice before): 2.1–3.0, 2.1–3.0, 3.3–5.0 and
+#: 7.5–8.4 solve calls, the VM's state moving level 4 across :data:`WIDE_SNAP_FROM` from day to
+#: day (49.8 s wide, 73.0 s narrow).  Counted, a model takes one path on every machine.
 FLOP_TIME_SCALE = 0.35
 #: Counts below this many operations are not used (PARDISO counts whole millions: from here on
 #: the count is good to 5 %); such a factorisation takes about a millisecond and is timed.
