@@ -40,7 +40,7 @@ class FactorCost:
         MUMPS factorises a complex matrix in the real form of twice the size: 3.6–3.7.
     factor_flops : float or None
         Floating-point operations of that real factorisation, where the solver counts them
-        (PARDISO); ``None`` otherwise.
+        (PARDISO, MUMPS); ``None`` otherwise.
     substitution_flops : float or None
         Operations of one forward and backward substitution with it per right-hand side column
         (two per factor entry); ``None`` where ``factor_flops`` is.

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from descriptorlqr.equations.cached_shifts import FLOP_TIME_SCALE, MIN_COUNTED_FLOPS, WIDE_SNAP_FROM, CachedHamiltonian
+from descriptorlqr.equations.cached_shifts import FLOP_TIME_SCALE, WIDE_SNAP_FROM, CachedHamiltonian
 from descriptorlqr.equations.dense import lqr_dense
 from descriptorlqr.linalg.backends import available_backends
 from descriptorlqr.operators import FactorCost
@@ -127,9 +127,9 @@ def test_policy_renews_its_shifts_after_giving_up_where_factorisations_are_cheap
     assert again.renewing and np.array_equal(again.last, expected) and again.ratio == pytest.approx(ratio)
 
 
-@pytest.mark.parametrize("flops, source", [(4e9, "operations"), (MIN_COUNTED_FLOPS / 2, "timings"), (None, "timings")])
+@pytest.mark.parametrize("flops, source", [(4e9, "operations"), (None, "timings")])
 def test_a_factorisations_cost_is_counted_from_operations_where_the_solver_reports_them(flops, source):
-    """The count decides, whatever the timings say; a solver without counts (or too few to trust) is timed."""
+    """The count decides, whatever the timings say; a solver without counts is timed."""
     substitution, columns = 2 * 1.6e7, 9  # a level-4-sized factor: 254 flops per entry, nine columns per call
     operator = _Counted(flops, substitution)
     policy = CachedHamiltonian(np.array([-1.0, -2.0, -3.0]), operator)
@@ -155,7 +155,7 @@ def test_with_pardiso_the_shift_path_does_not_depend_on_the_timings():
     strategy = h.steps[0]["shift_strategy"]
     assert strategy["factor_solve_ratio_from"] == "operations"
     assert strategy["factor_solve_ratio"] == h2.steps[0]["shift_strategy"]["factor_solve_ratio"]
-    assert sys.operator.factor_cost().factor_flops >= MIN_COUNTED_FLOPS
+    assert sys.operator.factor_cost().factor_flops > 0
     assert h.steps[0]["adi_steps"] == h2.steps[0]["adi_steps"]
     assert np.linalg.norm(res.K - again.K) <= 1e-12 * np.linalg.norm(res.K)
     assert h.converged and h.certified_residual <= 1e-10

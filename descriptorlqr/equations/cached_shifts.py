@@ -33,8 +33,7 @@ from .profile import phase_cost, phase_mark
 from .shifts import snap_to_cached
 
 __all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_RATE", "MAX_SNAP_FAILURES",
-           "RENEW_PAYS", "RENEW_SNAP_RADIUS", "WIDE_SNAP_RADIUS", "WIDE_SNAP_FROM", "FLOP_TIME_SCALE",
-           "MIN_COUNTED_FLOPS"]
+           "RENEW_PAYS", "RENEW_SNAP_RADIUS", "WIDE_SNAP_RADIUS", "WIDE_SNAP_FROM", "FLOP_TIME_SCALE"]
 
 #: A new shift is factorised only where a factorisation costs less than this many solve calls of
 #: the iteration.  On level 1 (Re 500), where one cost 2.2 solve calls, the proposals snapped to
@@ -79,18 +78,19 @@ RENEW_SNAP_RADIUS = 0.3
 #: ratios measured: levels 1–2 2.1–2.9, level 4 4.1–5.0 (once below 4), level 6 7.5–8.4.
 WIDE_SNAP_RADIUS = 0.6
 WIDE_SNAP_FROM = 3.5
-#: Where the solver counts its operations (PARDISO), a factorisation's cost in solve calls is
+#: Where the solver counts its operations (PARDISO, MUMPS), a factorisation's cost in solve calls is
 #: ``FLOP_TIME_SCALE · factor flops / (substitution flops · columns per call)``, not a timing:
 #: the factorisation does about three times more arithmetic per second than the substitutions.
 #: Counted on the real factorisation at ``q = 0`` (flops per factor entry on levels 1, 2, 4, 6:
 #: 93, 126, 254, 448; about nine columns per call in RADI's first pass), at Re 500: 1.84, 2.48,
 #: 5.00, 9.11.  Timed in the first pass (the choice before): 2.1–3.0, 2.1–3.0, 3.3–5.0 and
 #: 7.5–8.4 solve calls, the VM's state moving level 4 across :data:`WIDE_SNAP_FROM` from day to
-#: day (49.8 s wide, 73.0 s narrow).  Counted, a model takes one path on every machine.
+#: day (49.8 s wide, 73.0 s narrow); under MPI the ranks timed different costs and their runs
+#: went apart.  Counted, a model takes one path on every machine and every rank.  The scale was
+#: fitted to PARDISO; MUMPS's count leaves out the analysis each of its factorisations repeats
+#: (level 0: counted 0.79, timed 3.59), so a PETSc run factorises more shifts than its timing
+#: would ask for (there 107 RADI steps against 390).
 FLOP_TIME_SCALE = 0.35
-#: Counts below this many operations are not used (PARDISO counts whole millions: from here on
-#: the count is good to 5 %); such a factorisation takes about a millisecond and is timed.
-MIN_COUNTED_FLOPS = 1e7
 
 
 class CachedHamiltonian:
@@ -196,7 +196,7 @@ class CachedHamiltonian:
         if self.operator is None or not cost["solve_calls"]:
             return None
         factors = self.operator.factor_cost()
-        if factors.factor_flops is None or factors.factor_flops < MIN_COUNTED_FLOPS or not factors.substitution_flops:
+        if not factors.factor_flops or not factors.substitution_flops:
             return None
         columns = cost["solved_columns"] / cost["solve_calls"]
         return FLOP_TIME_SCALE * factors.factor_flops / (factors.substitution_flops * columns)

@@ -131,9 +131,10 @@ class PardisoAnalysis:
         self._analysed = False
         #: Bytes of the analysis itself (PARDISO's permanent memory), shared by its factorisations.
         self.nbytes = 0
-        #: Floating-point operations of one numerical factorisation (PARDISO's count, ``iparm(19)``),
-        #: and the nonzeros of its factors: the same for every factorisation of this analysis.
-        self.factor_flops = 0.0
+        #: Floating-point operations of one numerical factorisation (PARDISO's count, ``iparm(19)``,
+        #: in whole millions: ``None`` below half a million), and the nonzeros of its factors: the
+        #: same for every factorisation of this analysis.
+        self.factor_flops: float | None = None
         self.factor_nnz = 0
 
     @property
@@ -203,7 +204,7 @@ class PardisoAnalysis:
         self._analysed = True
         self.nbytes = int(self._iparm[15]) * 1024  # iparm(16): permanent memory of the analysis
         self.factor_nnz = int(self._iparm[17])  # the same for every factorisation (static pivoting)
-        self.factor_flops = 1e6 * float(self._iparm[18])
+        self.factor_flops = 1e6 * float(self._iparm[18]) if self._iparm[18] > 0 else None
 
     def factorize(self, matrix: sp.csr_matrix) -> PardisoFactor:
         """Numerical factorisation of ``matrix`` (this analysis's pattern) in a free slot."""

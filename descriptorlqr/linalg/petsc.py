@@ -110,10 +110,6 @@ class PetscFactor(RefinedSolves):
     True
     """
 
-    #: The operations of the factorisation and of a substitution are not counted here (PARDISO counts them).
-    flops: float | None = None
-    substitution_flops: float | None = None
-
     def __init__(self, matrix: sp.spmatrix):
         PETSc = _petsc()
         if PETSc is None or not PETSc.Sys.hasExternalPackage("mumps"):
@@ -155,6 +151,15 @@ class PetscFactor(RefinedSolves):
         #: shift 812 MB, where the factor entries, ``INFOG(29)``, are 431 MB) and the matrix kept
         #: for the residuals on every rank.
         self.nbytes = int(factor.getMumpsInfog(19) * 10**6 + petsc_ranks() * (a.data.nbytes + a.indices.nbytes))
+        #: Operations of the factorisation (``RINFOG(3)``) and of one forward and backward
+        #: substitution per column (two per factor entry, ``INFOG(29)``; negative: millions), in the
+        #: real form of a complex matrix.  MUMPS reports them for all ranks alike, so the decisions
+        #: made from them are the same on every rank (timings are not: on level 0 the timed cost,
+        #: 3.61 and 3.74 solve calls on two ranks, straddled ``WIDE_SNAP_FROM``, and the ranks'
+        #: RADI runs went apart and waited for each other).
+        entries = factor.getMumpsInfog(29)
+        self.flops = float(factor.getMumpsRinfog(3))
+        self.substitution_flops = 2.0 * (entries if entries >= 0 else -entries * 10**6)
         self.refinements = 0
         self.last_unrefined, self.last_residual = 0, 0.0
         self.shared = False  # an analysis of its own, as PARDISO's ``PardisoFactor.of``

@@ -19,7 +19,7 @@ __all__ = ["SuperLUFactor", "spd_factorize"]
 class SuperLUFactor:
     """SuperLU factorisation (COLAMD, one BLAS thread)."""
 
-    #: The operations of the factorisation and of a substitution are not counted here (PARDISO counts them).
+    #: The operations of the factorisation and of a substitution are not counted (PARDISO and MUMPS count them).
     flops: float | None = None
     substitution_flops: float | None = None
 

@@ -37,6 +37,20 @@ def test_solves_real_and_complex_matrices_and_their_transposes(complex_matrix, t
     fac.release()
 
 
+def test_mumps_counts_the_operations_of_its_factorisations_alike_on_every_rank():
+    """Dense LU's counts (2n³/3 flops, n² entries) on a dense pattern; the same numbers on all ranks."""
+    from petsc4py import PETSc
+
+    n = 600
+    A = np.random.default_rng(0).standard_normal((n, n)) + n * np.eye(n)
+    fac = PetscFactor(sp.csr_matrix(A))
+    assert fac.flops == pytest.approx(2 * n**3 / 3, rel=0.02)
+    assert fac.substitution_flops == pytest.approx(2 * n**2, rel=1e-3)
+    counts = PETSc.COMM_WORLD.tompi4py().allgather((fac.flops, fac.substitution_flops))
+    assert len(set(counts)) == 1
+    fac.release()
+
+
 def test_a_singular_matrix_is_a_solver_error():
     from descriptorlqr.errors import SolverError
 
@@ -52,6 +66,8 @@ def test_lqr_on_level0_matches_the_default_backend(model_factory, method):
     ref = sys.lqr(lam=1.0, method=method, progress=False)
     res = sys.with_backend("petsc").lqr(lam=1.0, method=method, progress=False)
     assert np.linalg.norm(res.K - ref.K) / np.linalg.norm(ref.K) < 1e-9
+    if method == "radi":  # decided from MUMPS's counts, alike on every rank, not from each rank's timings
+        assert res.history.steps[0]["shift_strategy"]["factor_solve_ratio_from"] == "operations"
     assert res.history.certified_residual < 1e-10
     assert res.E.real.max() < 0
 
