@@ -83,10 +83,10 @@ WIDE_SNAP_FROM = 3.5
 #: the factorisation does about three times more arithmetic per second than the substitutions.
 #: Counted on the real factorisation at ``q = 0`` (flops per factor entry on levels 1, 2, 4, 6:
 #: 93, 126, 254, 448; about nine columns per call in RADI's first pass), at Re 500: 1.84, 2.48,
-#: 5.00, 9.11.  Timed in the first pass (the choice before): 2.1–3.0, 2.1–3.0, 3.3–5.0 and
-#: 7.5–8.4 solve calls, the VM's state moving level 4 across :data:`WIDE_SNAP_FROM` from day to
-#: day (49.8 s wide, 73.0 s narrow); under MPI the ranks timed different costs and their runs
-#: went apart.  Counted, a model takes one path on every machine and every rank.  The scale was
+#: 5.00, 9.11.  Timed in RADI's first pass they are 2.1–3.0, 2.1–3.0, 3.3–5.0 and 7.5–8.4 solve
+#: calls, the VM's state moving level 4 across :data:`WIDE_SNAP_FROM` from day to day (49.8 s
+#: wide, 73.0 s narrow), and under MPI each rank times its own (see ``linalg.petsc``).
+#: Counted, a model takes one path on every machine and every rank.  The scale was
 #: fitted to PARDISO; MUMPS's count leaves out the analysis each of its factorisations repeats
 #: (level 0: counted 0.79, timed 3.59), so a PETSc run factorises more shifts than its timing
 #: would ask for (there 107 RADI steps against 390).

@@ -76,9 +76,9 @@ def default_memory_budget() -> int:
 
     The machine's memory sets it, not what happens to be free: the budget decides how many shifts
     fit the cache and how the eigenvalue searches group their poles, and a quarter of the
-    available memory (the rule before) moved with what other processes held — level 6 on one
-    24 GiB machine got 5.80–5.91 GB, 4 or 5 shifts and 156–162 or 118 solve calls in its
-    closed-loop check.  Only where less than three quarters of the machine's memory is free does
+    available memory moves with what other processes hold — level 6 on one 24 GiB machine
+    would get 5.80–5.91 GB, 4 or 5 shifts and 156–162 or 118 solve calls in its closed-loop
+    check from run to run.  Only where less than three quarters of the machine's memory is free does
     the third of the available memory decide.  The rest is left for the low-rank factors and for
     the factorisations while they are computed.
     """
