@@ -71,15 +71,14 @@ def available_memory() -> int:
 
 
 def default_memory_budget() -> int:
-    """Default factor-cache budget: a quarter of the machine's memory, at most 6 GiB and at most a
-    third of the memory available.
+    """Default factor-cache budget: a quarter of the machine's memory, at most 6 GiB and a third of the free memory.
 
     The machine's memory sets it, not what happens to be free: the budget decides how many shifts
     fit the cache and how the eigenvalue searches group their poles, and a quarter of the
     available memory moves with what other processes hold — level 6 on one 24 GiB machine
     would get 5.80–5.91 GB, 4 or 5 shifts and 156–162 or 118 solve calls in its closed-loop
-    check from run to run.  Only where less than three quarters of the machine's memory is free does
-    the third of the available memory decide.  The rest is left for the low-rank factors and for
+    check from run to run.  Only where less than three quarters of the machine's memory is free
+    does the third of the free memory decide.  The rest is left for the low-rank factors and for
     the factorisations while they are computed.
     """
     return int(min(0.25 * _meminfo("MemTotal"), available_memory() / 3, 6 * 2**30))
