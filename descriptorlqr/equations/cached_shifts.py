@@ -186,14 +186,15 @@ class CachedHamiltonian:
             timed = float("inf")
         counted = self._counted_ratio(cost)
         self.ratio = float(timed if counted is None else counted)
+        source = "timings" if counted is None else "operations"
         radius = np.inf if self.ratio >= REFACTOR_PAYS else CHEAP_SNAP_RADIUS
-        self.info.update(factor_solve_ratio=self.ratio, factor_solve_ratio_from="timings" if counted is None else
-                         "operations", timed_factor_solve_ratio=float(timed), snap_radius=float(radius))
+        self.info.update(factor_solve_ratio=self.ratio, factor_solve_ratio_from=source,
+                         timed_factor_solve_ratio=float(timed), snap_radius=float(radius))
         return radius
 
     def _counted_ratio(self, cost: dict) -> float | None:
         """:data:`FLOP_TIME_SCALE` times a factorisation's operations over a solve call's; ``None`` uncounted."""
-        if self.operator is None or not cost["solve_calls"]:
+        if self.operator is None or not cost["solve_calls"]:  # no operator (a bare policy) or no call to divide by
             return None
         factors = self.operator.factor_cost()
         if not factors.factor_flops or not factors.substitution_flops:
