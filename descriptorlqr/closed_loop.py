@@ -79,11 +79,6 @@ def decay_rate(result: SimulationResult, start_fraction: float = 0.3) -> float:
         ``−slope`` of the least-squares line through ``log ‖y(t)‖``; ``inf`` when fewer than
         three samples are non-zero there (the output has vanished).
 
-    Raises
-    ------
-    None
-        Samples at or below rounding level are left out of the fit, not refused.
-
     Examples
     --------
     >>> from descriptorlqr.flows.simulate import SimulationResult

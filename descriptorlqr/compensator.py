@@ -86,11 +86,6 @@ class LQGCompensator:
     def reset(self) -> None:
         """Zero observer state and restart the noise sequence.
 
-        Raises
-        ------
-        None
-            It only resets two attributes.
-
         Examples
         --------
         >>> from descriptorlqr.synthetic import random_ode
@@ -111,11 +106,6 @@ class LQGCompensator:
         -------
         ndarray, (n_r,)
             The control of the current observer state.
-
-        Raises
-        ------
-        None
-            It is one matrix-vector product.
 
         Examples
         --------
@@ -256,11 +246,6 @@ class ReducedCompensator:
     xi : ndarray, (r,)
         The compensator state.
 
-    Raises
-    ------
-    None
-        The constructor only stores the matrices; shapes are checked by their use in :meth:`step`.
-
     Examples
     --------
     >>> comp = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2)))
@@ -284,11 +269,6 @@ class ReducedCompensator:
     def reset(self) -> None:
         """Zero the compensator state and restart the noise sequence.
 
-        Raises
-        ------
-        None
-            It only resets two attributes.
-
         Examples
         --------
         >>> comp = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2)))
@@ -307,11 +287,6 @@ class ReducedCompensator:
         -------
         ndarray, (n_r,)
             The control of the current state.
-
-        Raises
-        ------
-        None
-            It is one matrix-vector product.
 
         Examples
         --------
@@ -363,11 +338,6 @@ class ReducedCompensator:
         -------
         control.StateSpace
             ``(Ar, Br, Cr, 0)``.
-
-        Raises
-        ------
-        None
-            python-control checks the shapes, which :func:`reduce_lqg` makes consistent.
 
         Examples
         --------

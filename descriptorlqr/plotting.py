@@ -71,11 +71,6 @@ def plot_spectrum(spectra: dict, title: str = "Finite eigenvalues near iR"):
     matplotlib.figure.Figure
         The figure (not shown or closed: see :func:`save`).
 
-    Raises
-    ------
-    None
-        Any sets of complex numbers can be plotted.
-
     Examples
     --------
     >>> from descriptorlqr.synthetic import random_ode
@@ -174,11 +169,6 @@ def plot_outputs(results: dict, title: str = "Closed-loop outputs and controls")
     -------
     matplotlib.figure.Figure
         Three panels sharing the time axis.
-
-    Raises
-    ------
-    None
-        Every :class:`~descriptorlqr.flows.simulate.SimulationResult` can be plotted.
 
     Examples
     --------

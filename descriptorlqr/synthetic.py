@@ -348,11 +348,6 @@ def far_diagonal_ode(n: int = 40, *, unstable: float = 30.0, seed: int = 0) -> D
     DescriptorSystem
         The ODE with ``M = I``.
 
-    Raises
-    ------
-    None
-        Any ``n >= 1`` gives a valid system.
-
     Examples
     --------
     >>> far_diagonal_ode().nstates
@@ -378,11 +373,6 @@ def family() -> dict:
     -------
     dict
         ``{name: (DescriptorSystem, lam)}``, eleven members.
-
-    Raises
-    ------
-    None
-        The members are fixed.
 
     Examples
     --------

@@ -3,9 +3,10 @@
 The same rule as the ``make docs`` build (numpydoc's validation, see ``docs/conf.py``), checked
 with the standard library so that ``make test`` keeps it without numpydoc installed: a function
 that takes arguments documents them (Parameters), one that returns a value says what (Returns),
-every one says what it raises (Raises) and shows its use (Examples).  Classes document their
-constructor the same way; exception classes and dataclasses need no Raises (their constructors
-only store their arguments).
+one that raises says what (Raises), and every one shows its use (Examples).  A Raises section
+exists where something is raised: one is required where the function's own body has a ``raise``,
+and a section that lists nothing (``None``) is refused.  Classes document their constructor the
+same way.
 """
 
 from __future__ import annotations
@@ -86,19 +87,28 @@ def _takes_arguments(func) -> bool:
     return bool(params[1:] if params and params[0] in ("self", "cls") else params)
 
 
-def _returns_value(func) -> bool:
-    """Whether the function's own body (not a nested one) has ``return <value>``."""
+def _own_nodes(func):
+    """The AST nodes of the function's own body, without those of nested functions and classes."""
     tree = ast.parse(textwrap.dedent(inspect.getsource(inspect.unwrap(func))))
     todo = list(ast.iter_child_nodes(tree.body[0]))
     while todo:
         node = todo.pop()
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda | ast.ClassDef):
             continue
-        if isinstance(node, ast.Return) and node.value is not None and \
-                not (isinstance(node.value, ast.Constant) and node.value.value is None):
-            return True
+        yield node
         todo.extend(ast.iter_child_nodes(node))
-    return False
+
+
+def _returns_value(func) -> bool:
+    """Whether the function's own body (not a nested one) has ``return <value>``."""
+    return any(isinstance(node, ast.Return) and node.value is not None
+               and not (isinstance(node.value, ast.Constant) and node.value.value is None)
+               for node in _own_nodes(func))
+
+
+def _raises(func) -> bool:
+    """Whether the function's own body (not a nested one) has a ``raise`` statement."""
+    return any(isinstance(node, ast.Raise) for node in _own_nodes(func))
 
 
 def required_sections(obj, kind: str) -> set[str]:
@@ -108,15 +118,24 @@ def required_sections(obj, kind: str) -> set[str]:
         if _takes_arguments(obj):
             need.add("Parameters")
         own_init = "__init__" in vars(obj) and not dataclasses.is_dataclass(obj)
-        if own_init and not issubclass(obj, BaseException):
+        if own_init and not issubclass(obj, BaseException) and _raises(obj.__init__):
             need.add("Raises")
         return need
-    need = {"Raises", "Examples"}
+    need = {"Examples"}
     if _takes_arguments(obj):
         need.add("Parameters")
     if _returns_value(obj):
         need.add("Returns")
+    if _raises(obj):
+        need.add("Raises")
     return need
+
+
+def empty_raises(doc: str | None) -> bool:
+    """Whether the docstring has a Raises section that names no exception (``None``)."""
+    lines = inspect.cleandoc(doc or "").splitlines()
+    return any(a.strip() == "Raises" and set(b.strip()) == {"-"} and c.strip() == "None"
+               for a, b, c in zip(lines, lines[1:], lines[2:], strict=False))
 
 
 TARGETS = _targets()
@@ -126,6 +145,7 @@ TARGETS = _targets()
 def test_docstring_has_the_numpydoc_sections(name, obj, kind):
     missing = required_sections(obj, kind) - sections(obj.__doc__)
     assert not missing, f"{name}: the docstring lacks the section(s) {sorted(missing)}"
+    assert not empty_raises(obj.__doc__), f"{name}: a Raises section that lists no exception"
 
 
 def test_the_reference_lists_every_public_name():
@@ -148,3 +168,5 @@ def test_the_section_parser():
     -----
     """
     assert sections(doc) == {"Parameters"}
+    assert empty_raises("Summary.\n\nRaises\n------\nNone\n    It computes.\n")
+    assert not empty_raises("Summary.\n\nRaises\n------\nValueError\n    If it fails.\n")

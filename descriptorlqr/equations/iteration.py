@@ -1,8 +1,7 @@
 """What the iterative drivers share: remaining-time estimates, checkpoints, the stall rule, a memory guard.
 
-Their progress goes through :class:`descriptorlqr.progress.Progress`.  A checkpoint is an ``.npz``
-written atomically (to a temporary file, then renamed), so that a killed run never leaves a
-half-written one.
+Their progress goes through :class:`descriptorlqr.progress.Progress`; checkpoint files are
+written and read by :mod:`descriptorlqr.checkpoint`.
 """
 
 from __future__ import annotations
@@ -12,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checkpoint import read_checkpoint
 from ..errors import ControlArgument, ConvergenceError
 from ..linalg.saddle import available_memory
 
-__all__ = ["remaining_steps", "save_checkpoint", "load_checkpoint", "StallGuard", "FactorMemoryGuard",
+__all__ = ["remaining_steps", "load_checkpoint", "StallGuard", "FactorMemoryGuard",
            "FactorOutgrewMemory", "FACTOR_MEMORY_SHARE", "AUTO_FACTOR_SHARE", "CERTIFICATE_WORKSPACE"]
 
 #: With ``factor=True`` RADI and the ADI of each Newton step stop (``ConvergenceError``) once
@@ -55,33 +55,11 @@ def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:
     return f", ~{steps} more step{'s' * (steps > 1)}, ~{steps * seconds:.0f} s at this step's cost"
 
 
-def save_checkpoint(path, **arrays) -> Path:
-    """Write ``arrays`` to the ``.npz`` file ``path`` atomically (a killed run never leaves a half-written one).
-
-    The Riccati drivers store ``kind`` and ``lam`` among the arrays (:func:`load_checkpoint`
-    checks them); :func:`descriptorlqr.flows.simulate.simulate` stores its time-stepping state.
-
-    Example
-    -------
-    >>> import tempfile, pathlib
-    >>> path = save_checkpoint(pathlib.Path(tempfile.mkdtemp()) / "ck.npz", step=3)
-    >>> int(np.load(path)["step"])
-    3
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
-    return path
-
-
 def load_checkpoint(path, sys, lam, kind: str):
     """The arrays of a checkpoint of this ``kind`` written for ``sys`` and ``lam``, or ``None``."""
     if path is None or not Path(path).exists():
         return None
-    with np.load(path) as f:
-        data = {k: f[k] for k in f.files}
+    data = read_checkpoint(path)
     K = data.get("K")
     if str(data.get("kind")) != kind or K is None or K.shape != (sys.ninputs, sys.n_v) \
             or float(data["lam"]) != float(lam):

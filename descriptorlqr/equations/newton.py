@@ -23,12 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..checkpoint import save_checkpoint
 from ..errors import ControlArgument, ConvergenceError
 from ..linalg.lowrank import projected_norm
 from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import FactorOutgrewMemory, StallGuard, load_checkpoint, remaining_steps, save_checkpoint
+from .iteration import FactorOutgrewMemory, StallGuard, load_checkpoint, remaining_steps
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
 from .lyapunov import ADIResult, lradi

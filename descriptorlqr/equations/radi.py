@@ -17,6 +17,7 @@ from collections import deque
 import numpy as np
 import scipy.linalg as sla
 
+from ..checkpoint import save_checkpoint
 from ..errors import ControlArgument, ConvergenceError, ShiftError
 from ..linalg.lowrank import projected_norm
 from ..operators import feedback_update
@@ -24,7 +25,7 @@ from ..progress import Progress, residual_digits
 from ..spectrum import check_shifts
 from .cached_shifts import CachedHamiltonian
 from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import FactorMemoryGuard, FactorOutgrewMemory, StallGuard, load_checkpoint, save_checkpoint
+from .iteration import FactorMemoryGuard, FactorOutgrewMemory, StallGuard, load_checkpoint
 from .line_search import SymmetricFactor
 from .profile import phase_mark, record_phase
 from .results import LQRHistory, LQRResult

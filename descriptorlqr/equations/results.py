@@ -116,11 +116,6 @@ class LQRHistory:
             One line per step (residual, change of ``K``, ADI steps, rank, seconds), then the
             certified residual and the method.
 
-        Raises
-        ------
-        None
-            The steps of every solver carry the columns printed.
-
         Examples
         --------
         >>> from descriptorlqr.synthetic import random_ode

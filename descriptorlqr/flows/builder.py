@@ -80,11 +80,6 @@ class Parabolic:
         ndarray, (2, n)
             ``peak · 4 s (1 − s) · normal``.
 
-        Raises
-        ------
-        None
-            It evaluates the formula.
-
         Examples
         --------
         >>> Parabolic(2.0).values(np.array([0.0, 0.5, 1.0]), np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]))
@@ -201,11 +196,6 @@ class FlowSetup:
         -------
         tuple of float
             ``(ν, s)``: the profiles are multiplied by ``s``.
-
-        Raises
-        ------
-        None
-            It evaluates the scaling.
 
         Examples
         --------

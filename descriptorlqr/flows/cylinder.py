@@ -149,11 +149,6 @@ class CylinderGeometry:
         tuple
             ``((0.15, 0.2), (0.25, 0.2))`` for the benchmark geometry.
 
-        Raises
-        ------
-        None
-            It computes two points.
-
         Examples
         --------
         >>> CylinderGeometry().pressure_points()
@@ -236,11 +231,6 @@ def cylinder_setup(geom: CylinderGeometry) -> FlowSetup:
         Parabolic inflow of mean velocity ``Re / 100`` (peak 1.5 at Re 100), no-slip ``walls`` and
         ``cylinder``, controls ``jet1`` (top) and ``jet2`` (bottom) with parabolic normal profiles
         of peak 1, do-nothing ``outflow``, the forces on ``cylinder``, ``ν = 10⁻³``.
-
-    Raises
-    ------
-    None
-        It assembles the set-up.
 
     Examples
     --------

@@ -63,11 +63,6 @@ def channel_sides(length: float, height: float) -> list[int]:
     list of int
         gmsh line tags ``[bottom, outflow, top, inflow]``, counter-clockwise.
 
-    Raises
-    ------
-    None
-        gmsh reports its own errors.
-
     Examples
     --------
     >>> bottom, outflow, top, inflow = channel_sides(2.2, 0.41)  # doctest: +SKIP
@@ -97,11 +92,6 @@ def surface_with_hole(sides: Sequence[int], body: Sequence[int], probes) -> tupl
     tuple
         The surface tag and the probe point tags (the geometry is synchronised).
 
-    Raises
-    ------
-    None
-        gmsh reports its own errors.
-
     Examples
     --------
     >>> surface, probe_tags = surface_with_hole(sides, arcs, [(2.0, 0.5)])  # doctest: +SKIP
@@ -127,11 +117,6 @@ def name_groups(groups) -> None:
     Returns
     -------
     None
-
-    Raises
-    ------
-    None
-        gmsh reports its own errors.
 
     Examples
     --------
@@ -162,11 +147,6 @@ def distance_threshold(curves: Sequence[int], size_min: float, size_max: float, 
     -------
     int
         The field tag.
-
-    Raises
-    ------
-    None
-        gmsh reports its own errors.
 
     Examples
     --------
@@ -202,11 +182,6 @@ def box_size(box: tuple[float, float, float, float], size_in: float, size_out: f
     int
         The field tag.
 
-    Raises
-    ------
-    None
-        gmsh reports its own errors.
-
     Examples
     --------
     >>> wake = box_size((0.8, 2.5, 0.2, 0.8), 0.05, 0.2, 0.3)  # doctest: +SKIP
@@ -233,11 +208,6 @@ def background_mesh_only(fields: Sequence[int]) -> None:
     Returns
     -------
     None
-
-    Raises
-    ------
-    None
-        gmsh reports its own errors.
 
     Examples
     --------

@@ -42,11 +42,6 @@ def p2_mesh(model) -> tuple[np.ndarray, np.ndarray]:
     cells : ndarray of int, shape (n_triangles, 6)
         Counter-clockwise quadratic triangles in VTK's node order.
 
-    Raises
-    ------
-    None
-        It only reads the mesh.
-
     Examples
     --------
     >>> import descriptorlqr as dl

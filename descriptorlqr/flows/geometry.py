@@ -165,11 +165,6 @@ def channel_source(geom: ChannelGeometry) -> Callable[[], None]:
         (upper rear arc), ``feed2`` (lower rear arc), the surface ``fluid`` and the points
         ``probes``; with the mesh-size fields of the level.
 
-    Raises
-    ------
-    None
-        It only defines the function.
-
     Examples
     --------
     >>> from descriptorlqr.flows.mesh import mesh_from_gmsh

@@ -329,11 +329,6 @@ class FlowModel:
             ``level``, ``n_v``, ``n_p`` and the published ``paper_n_v``, ``paper_n_p`` (``None``
             where the publication has no such level, e.g. level 0 of the paper's Table 1).
 
-        Raises
-        ------
-        None
-            It reads the sizes.
-
         Examples
         --------
         >>> import descriptorlqr as dl
@@ -356,11 +351,6 @@ class FlowModel:
         str
             Name, level, Reynolds number, sizes (with the published ones where known), inputs and
             outputs.
-
-        Raises
-        ------
-        None
-            It formats the sizes.
 
         Examples
         --------

@@ -53,7 +53,7 @@ import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 from skfem import asm
 
-from ..equations.iteration import save_checkpoint
+from ..checkpoint import save_checkpoint
 from ..linalg.backends import factorize, require_refined, solve_once
 from ..progress import Progress
 from ..validation import checked_arguments
@@ -524,11 +524,6 @@ def convective_step_limit(model) -> float:
     -------
     float
         The step limit of the IMEX scheme.
-
-    Raises
-    ------
-    None
-        It only measures the mesh and the steady velocity.
 
     Examples
     --------

@@ -36,11 +36,6 @@ def inflow_profile(x: np.ndarray) -> np.ndarray:
     ndarray, (2, n)
         The inflow velocity.
 
-    Raises
-    ------
-    None
-        It evaluates the formula.
-
     Examples
     --------
     >>> inflow_profile(np.array([[0.0, 0.0], [0.5, 1.0]]))
@@ -64,11 +59,6 @@ def von_karman_setup(geom: ChannelGeometry) -> FlowSetup:
         Inflow ``inflow``, no-slip ``walls`` and ``obstacle``, controls ``feed1`` and ``feed2``,
         outflow ``outflow``, probes at ``geom.probe_points()``; ``Re = 1/ν`` (unit channel width
         and peak inflow).
-
-    Raises
-    ------
-    None
-        It assembles the set-up.
 
     Examples
     --------

@@ -70,11 +70,6 @@ class SweepResult:
         str
             The table.
 
-        Raises
-        ------
-        None
-            Failed rows show their message instead of numbers.
-
         Examples
         --------
         >>> row = {"status": "failed", "error": "ValueError: no", "attempt": 1, "worker": None, "seconds": {}}

@@ -137,11 +137,6 @@ class SweepTask:
         dict
             ``model``, ``level``, ``Re``, ``lam``, ``method``, ``tol``, ``backend``, ``options``.
 
-        Raises
-        ------
-        None
-            The fields were checked when the task was made.
-
         Examples
         --------
         >>> SweepTask(level=0, Re=100).params()["Re"]
@@ -261,11 +256,6 @@ class SweepGrid:
         -------
         dict
             The fields, sequences as lists.
-
-        Raises
-        ------
-        None
-            The fields are numbers and strings.
 
         Examples
         --------

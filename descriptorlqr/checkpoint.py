@@ -1,0 +1,85 @@
+"""Checkpoint files of long runs (Riccati iterations, simulations): written atomically, read with checks.
+
+A checkpoint is an ``.npz`` file of named arrays.  :func:`save_checkpoint` writes it to a
+temporary file and renames it, so a run killed while writing never leaves a half-written one;
+:func:`read_checkpoint` reads one back as a plain dict, and a file that is not a readable
+``.npz`` raises :class:`~descriptorlqr.errors.ControlArgument` naming the file.  What a checkpoint
+must hold to be resumed is checked by the run that reads it.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ControlArgument
+
+__all__ = ["save_checkpoint", "read_checkpoint"]
+
+
+def save_checkpoint(path, **arrays) -> Path:
+    """Write ``arrays`` to the ``.npz`` file ``path`` atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        The checkpoint file (its folder is made if missing).
+    **arrays
+        The named arrays (anything ``numpy.savez`` takes; no object arrays).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Example
+    -------
+    >>> import tempfile, pathlib
+    >>> path = save_checkpoint(pathlib.Path(tempfile.mkdtemp()) / "ck.npz", step=3)
+    >>> int(read_checkpoint(path)["step"])
+    3
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+    return path
+
+
+def read_checkpoint(path) -> dict:
+    """The arrays of the checkpoint ``path`` as a dict (no pickled objects are loaded).
+
+    Parameters
+    ----------
+    path : str or Path
+        An existing checkpoint file.
+
+    Returns
+    -------
+    dict
+        ``{name: ndarray}``.
+
+    Raises
+    ------
+    ControlArgument
+        If the file is not a readable ``.npz`` archive of plain arrays.
+
+    Example
+    -------
+    >>> import tempfile, pathlib
+    >>> bad = pathlib.Path(tempfile.mkdtemp()) / "ck.npz"
+    >>> _ = bad.write_text("not a checkpoint")
+    >>> read_checkpoint(bad)
+    Traceback (most recent call last):
+    ...
+    descriptorlqr.errors.ControlArgument: checkpoint ... is not a readable .npz file ...
+    """
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ControlArgument(f"checkpoint {path} is not a readable .npz file ({type(exc).__name__}: {exc}); "
+                              "delete it to start afresh") from None
