@@ -20,7 +20,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Operator", "FactorCost", "feedback_update"]
+__all__ = ["Operator", "FactorCost", "TransposedOperator", "feedback_update", "mass_product"]
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,30 @@ def feedback_update(K: np.ndarray | None, B: np.ndarray, transpose: bool):
     if K is None:
         return None
     return (K.T, B) if transpose else (B, K.T)
+
+
+class _MassProduct:
+    """``M @ X`` by an operator's ``apply_M``, for routines written for a matrix."""
+
+    def __init__(self, operator):
+        self._apply = operator.apply_M
+
+    def __matmul__(self, X: np.ndarray) -> np.ndarray:
+        return self._apply(X)
+
+
+def mass_product(operator) -> _MassProduct:
+    """An object whose ``@`` is the operator's ``apply_M``: the mass matrix for the low-rank routines of ``linalg``.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(5, mass="spd", seed=0)
+    >>> x = np.ones(5)
+    >>> bool(np.allclose(mass_product(sys.operator) @ x, sys.M @ x))
+    True
+    """
+    return _MassProduct(operator)
 
 
 @runtime_checkable
@@ -136,3 +160,90 @@ class Operator(Protocol):
 
     def anchor_shift(self, dtype) -> complex:
         """A shift on the scale of the matrices, at which ``A + qM`` is regular in practice."""
+
+
+class TransposedOperator:
+    """The operator of the transposed pencil ``(Aᵀ, M)`` from that of ``(A, M)``: products and solves swap their form.
+
+    The dual system of :meth:`~descriptorlqr.system.DescriptorSystem.dual` has ``Aᵀ`` for ``A``;
+    with an operator of the user's it solves through this view, which shares the operator's
+    factorisations.
+
+    Parameters
+    ----------
+    operator : Operator
+        The operator of the original system.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(6, seed=0)
+    >>> x = np.ones(6)
+    >>> bool(np.allclose(TransposedOperator(sys.operator).apply_A(x), sys.A.T @ x))
+    True
+    """
+
+    def __init__(self, operator):
+        self._op = operator
+        self.n, self.backend = operator.n, operator.backend
+
+    @property
+    def memory_budget(self) -> int:
+        return self._op.memory_budget
+
+    @property
+    def refine_tol(self) -> float:
+        return self._op.refine_tol
+
+    @property
+    def stats(self):
+        return self._op.stats
+
+    def apply_A(self, V: np.ndarray, *, transpose: bool = False) -> np.ndarray:
+        """``Aᵀ V`` (or ``A V``) of the original ``A``."""
+        return self._op.apply_A(V, transpose=not transpose)
+
+    def apply_M(self, V: np.ndarray) -> np.ndarray:
+        """``M V``."""
+        return self._op.apply_M(V)
+
+    def solve(self, q: complex, rhs: np.ndarray, *, transpose: bool = True, update=None,
+              refine_tol: float | None = None) -> np.ndarray:
+        """The original operator's solve of the other form."""
+        return self._op.solve(q, rhs, transpose=not transpose, update=update, refine_tol=refine_tol)
+
+    def solve_mass(self, rhs: np.ndarray) -> np.ndarray:
+        """``T Tᵀ rhs`` (the mass matrix is symmetric: the same for both forms)."""
+        return self._op.solve_mass(rhs)
+
+    def solve_plain_mass(self, rhs: np.ndarray) -> np.ndarray:
+        """``M⁻¹ rhs``."""
+        return self._op.solve_plain_mass(rhs)
+
+    def project_velocity(self, v: np.ndarray) -> np.ndarray:
+        """``Πᵀ v``."""
+        return self._op.project_velocity(v)
+
+    def project_dual(self, f: np.ndarray) -> np.ndarray:
+        """``Π f``."""
+        return self._op.project_dual(f)
+
+    def factor_cost(self) -> FactorCost:
+        """The original operator's."""
+        return self._op.factor_cost()
+
+    def release(self, q: complex, *, transpose: bool = True) -> None:
+        """Free the original operator's factorisation of the other form at ``q``."""
+        self._op.release(q, transpose=not transpose)
+
+    def prefer(self, shifts, *, transpose: bool = True) -> None:
+        """Keep the original operator's factorisations of the other form at ``shifts``."""
+        self._op.prefer(shifts, transpose=not transpose)
+
+    def clear(self) -> None:
+        """Free every cached factorisation of the original operator."""
+        self._op.clear()
+
+    def anchor_shift(self, dtype) -> complex:
+        """The original operator's."""
+        return self._op.anchor_shift(dtype)

@@ -360,16 +360,16 @@ def _residuals_pass(sys, lam, X, K, transpose: bool, tol: float) -> np.ndarray:
     """``‖Tᵀ (F x − θ M x)‖ ≤ VERIFY_FACTOR · tol · max(1, |θ|) ‖x‖_M`` for each pair (one block mass solve)."""
     if not lam.size:
         return np.ones(0, bool)
-    F = sys.A.T if transpose else sys.A
-    FX = F @ X.real + 1j * (F @ X.imag)
+    op = sys.operator
+    FX = op.apply_A(X.real, transpose=transpose) + 1j * op.apply_A(X.imag, transpose=transpose)
     if K is not None:
         U, W = (K.T, sys.B) if transpose else (sys.B, K.T)
         FX -= U @ (W.T @ X)
-    R = FX - (sys.M @ X.real + 1j * (sys.M @ X.imag)) * lam
+    R = FX - (op.apply_M(X.real) + 1j * op.apply_M(X.imag)) * lam
     P = sys.operator.solve_mass(np.hstack([R.real, R.imag]))
     P = P[:, : lam.size] + 1j * P[:, lam.size:]
-    norm = np.sqrt(np.abs(np.sum(P.conj() * (sys.M @ P), axis=0)))
-    scale = np.sqrt(np.abs(np.sum(X.conj() * (sys.M @ X), axis=0)))
+    norm = np.sqrt(np.abs(np.sum(P.conj() * op.apply_M(P), axis=0)))
+    scale = np.sqrt(np.abs(np.sum(X.conj() * op.apply_M(X), axis=0)))
     return norm <= VERIFY_FACTOR * tol * np.maximum(1.0, np.abs(lam)) * scale
 
 
@@ -394,8 +394,8 @@ class _Space:
         self.V = np.zeros((limit + 1, sys.n_v))
         self.H = np.zeros((limit + 2, limit + 2))
         self.K = np.zeros((limit + 2, limit + 2))
-        v = sys.operator.solve_mass(sys.M @ np.random.default_rng(seed).standard_normal(sys.n_v))
-        self.V[0] = v / np.sqrt(v @ (sys.M @ v))
+        v = sys.operator.solve_mass(sys.operator.apply_M(np.random.default_rng(seed).standard_normal(sys.n_v)))
+        self.V[0] = v / np.sqrt(v @ sys.operator.apply_M(v))
         self.p, self.q = 1, 0
         self.solves = 0
         self.infinite_steps = 0
@@ -412,7 +412,7 @@ class _Space:
         if self.p + (2 if pair else 1) > self.limit and self.limit < self.sys.nstates:
             self.full = True
             return s
-        rhs = self.sys.M @ self.V[self.p - 1]
+        rhs = self.sys.operator.apply_M(self.V[self.p - 1])
         for attempt in range(4):
             try:
                 w = self.sys.operator.solve(_solve_shift(s), rhs, transpose=transpose, update=update,
@@ -445,7 +445,7 @@ class _Space:
             self.full = True
             return
         v = self.V[self.p - 1]
-        Fv = self.sys.A.T @ v if transpose else self.sys.A @ v
+        Fv = self.sys.operator.apply_A(v, transpose=transpose)
         if update is not None:
             U, W = update
             Fv = Fv - U @ (W.T @ v)
@@ -483,15 +483,15 @@ class _Space:
 
     def _append(self, u: np.ndarray) -> None:
         """A column of ``H̲``: ``u`` M-orthogonalised against the basis (twice), its remainder the next vector."""
-        p, V, M = self.p, self.V[: self.p], self.sys.M
+        p, V, apply_M = self.p, self.V[: self.p], self.sys.operator.apply_M
         h = np.zeros(p)
-        Mu = M @ u
+        Mu = apply_M(u)
         start = np.sqrt(max(u @ Mu, 0.0))
         for _ in range(2):
             c = V @ Mu
             u -= c @ V
             h += c
-            Mu = M @ u
+            Mu = apply_M(u)
         self.H[:p, self.q] = h
         self.q += 1
         beta = np.sqrt(max(u @ Mu, 0.0))

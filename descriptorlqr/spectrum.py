@@ -91,7 +91,8 @@ def _operator(sys, sigma: complex, K, transpose: bool, tol: float):
 
     def matvec(x):
         x = np.asarray(x).reshape(n)
-        return sys.operator.solve(q, sys.M @ x, transpose=transpose, update=update, refine_tol=refine_tol)
+        return sys.operator.solve(q, sys.operator.apply_M(x), transpose=transpose, update=update,
+                                  refine_tol=refine_tol)
 
     return spla.LinearOperator((n, n), matvec=matvec, dtype=dtype)
 
@@ -153,7 +154,7 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
             raise ControlArgument(f"K must have shape {(sys.ninputs, sys.n_v)}, got {K.shape}")
     op = _operator(sys, sigma, K, transpose, tol)
     rng = np.random.default_rng(seed)
-    v0 = sys.operator.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(op.dtype)
+    v0 = sys.operator.solve_mass(sys.operator.apply_M(rng.standard_normal(sys.n_v))).astype(op.dtype)
     ncv = min(n_fin - 1, max(NCV_PER_EIGENVALUE * k, 20))
     try:
         with openblas_single_thread():
@@ -416,13 +417,13 @@ def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
 
     def matvec(x):
         x = np.asarray(x).reshape(n)
-        y = sys.A @ x
+        y = sys.operator.apply_A(x)
         if K is not None:
             y = y - sys.B @ (K @ x)
         return sys.operator.solve_mass(y)
 
     op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
-    v0 = sys.operator.solve_mass(sys.M @ np.random.default_rng(1).standard_normal(n))
+    v0 = sys.operator.solve_mass(sys.operator.apply_M(np.random.default_rng(1).standard_normal(n)))
     ncv = min(sys.nstates - 1, DETECTOR_NCV)
     try:
         with openblas_single_thread():
@@ -446,8 +447,9 @@ def _dense_unstable(sys):
     order = np.lexsort((-lam.imag, -lam.real))
     lam, vl, vr = lam[order], vl[:, order], vr[:, order]
     H, W = p.T @ vr, p.T @ vl
-    scale = np.sum(W.conj() * (sys.M @ H), axis=0)
-    if lam.size and np.any(np.abs(scale) < 1e-12 * np.linalg.norm(W, axis=0) * np.linalg.norm(sys.M @ H, axis=0)):
+    MH = sys.operator.apply_M(H)
+    scale = np.sum(W.conj() * MH, axis=0)
+    if lam.size and np.any(np.abs(scale) < 1e-12 * np.linalg.norm(W, axis=0) * np.linalg.norm(MH, axis=0)):
         raise ConvergenceError(f"left and right eigenvectors of the unstable eigenvalues {np.round(lam, 6)} are "
                                "M-orthogonal: a defective eigenvalue?")
     return lam.astype(complex), H.astype(complex), (W / np.conj(scale)).astype(complex)
@@ -533,7 +535,7 @@ def inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, s
     update = feedback_update(K, sys.B, transpose)
     y = x / np.linalg.norm(x)
     for _ in range(steps):
-        y = sys.operator.solve(q, sys.M @ y, transpose=transpose, update=update,
+        y = sys.operator.solve(q, sys.operator.apply_M(y), transpose=transpose, update=update,
                                refine_tol=INVERSE_ITERATION_REFINE_TOL)
         y /= np.linalg.norm(y)
     return y
@@ -541,10 +543,10 @@ def inverse_iteration(sys, lam: complex, x: np.ndarray, K, *, transpose: bool, s
 
 def _rayleigh_quotient(sys, right: np.ndarray, left: np.ndarray, K) -> complex:
     """Two-sided Rayleigh quotient ``ωᴴ (A − BK) h / ωᴴ M h`` (both vectors in ``ker Gᵀ``)."""
-    Ah = sys.A @ right
+    Ah = sys.operator.apply_A(right)
     if K is not None:
         Ah = Ah - sys.B @ (K @ right)
-    return complex(left.conj() @ Ah / (left.conj() @ (sys.M @ right)))
+    return complex(left.conj() @ Ah / (left.conj() @ sys.operator.apply_M(right)))
 
 
 def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 5) -> np.ndarray:
@@ -554,10 +556,12 @@ def _left_eigenvector(sys, lam: complex, right: np.ndarray, K, steps: int = 5) -
     the right eigenvector (not close to ``ω`` for the non-normal flow operator).  ``ω`` is scaled
     so that ``ωᴴ M right = 1``.
     """
-    y = inverse_iteration(sys, lam, sys.operator.solve_mass(sys.M @ right.conj()), K, transpose=True, steps=steps)
+    y = inverse_iteration(sys, lam, sys.operator.solve_mass(sys.operator.apply_M(right.conj())), K, transpose=True,
+                          steps=steps)
     omega = y.conj()
-    scale = omega.conj() @ (sys.M @ right)
-    if abs(scale) < 1e-12 * np.linalg.norm(omega) * np.linalg.norm(sys.M @ right):
+    Mright = sys.operator.apply_M(right)
+    scale = omega.conj() @ Mright
+    if abs(scale) < 1e-12 * np.linalg.norm(omega) * np.linalg.norm(Mright):
         raise ConvergenceError(f"left and right eigenvectors of {lam} are M-orthogonal: defective eigenvalue?")
     return omega / np.conj(scale)
 

@@ -19,7 +19,7 @@ from .linalg import projection
 from .linalg.backends import spd_factorize
 from .linalg.ode import ODEOperator
 from .linalg.saddle import SaddlePointSolver
-from .operators import Operator
+from .operators import Operator, TransposedOperator
 from .spectrum import finite_eigs
 from .validation import as_dense, as_sparse, checked_arguments, positive
 
@@ -77,6 +77,11 @@ class DescriptorSystem:
         boundary control has one (:attr:`~descriptorlqr.flows.model.FlowModel.feedthrough`).
         It is carried by :meth:`to_statespace` and the file formats; the LQR cost weighs
         ``C z`` as in the paper, so the Riccati solvers do not use it.
+    operator : Operator or callable, optional
+        The :class:`~descriptorlqr.operators.Operator` the algorithms multiply and solve through,
+        instead of the built-in one (``backend`` and ``memory_budget`` are then not taken): an
+        instance, or a callable that makes one from the validated system (``operator(sys)``).
+        Its ``apply_A`` and ``apply_M`` are checked against ``A`` and ``M`` on a random vector.
 
     Attributes
     ----------
@@ -88,8 +93,9 @@ class DescriptorSystem:
         Velocity and pressure unknowns.
     nstates, ninputs, noutputs : int
         ``n_v − n_p`` (the dimension of ``ker Gᵀ``), ``n_r`` and ``n_a``.
-    operator : SaddlePointSolver
-        The cached shifted solves of the saddle-point layer.
+    operator : Operator
+        Products, shifted solves and projections (``SaddlePointSolver`` for the index-2 system,
+        ``ODEOperator`` for an ODE, or the one given).
     search_shifts : tuple of complex
         Where the large-scale eigenvalue searches look besides their own places.
 
@@ -111,7 +117,7 @@ class DescriptorSystem:
 
     @checked_arguments
     def __init__(self, M, A, G, B, C, *, backend: str = "auto", memory_budget: int | None = None,
-                 check_rank: bool = True, search_shifts=(), D=None):
+                 check_rank: bool = True, search_shifts=(), D=None, operator=None):
         self.M = as_sparse("M", M)
         self.A = as_sparse("A", A)
         self.G = as_sparse("G", G)
@@ -146,8 +152,78 @@ class DescriptorSystem:
         except (TypeError, ValueError):
             raise ControlArgument(f"search_shifts must be complex numbers, got {search_shifts!r}") from None
         self._mass_factor = mass_factor
-        self.operator = self._make_operator(backend, memory_budget)
         self._projected = None
+        self._builtin_operator = operator is None
+        if operator is None:
+            self._operator = self._make_operator(backend, memory_budget)
+        elif backend != "auto" or memory_budget is not None:
+            raise ControlArgument("backend and memory_budget configure the built-in operators: give them to your "
+                                  "operator instead of together with operator=")
+        else:
+            self._operator = self._checked_operator(operator)
+
+    @property
+    def operator(self) -> Operator:
+        """The :class:`~descriptorlqr.operators.Operator` every algorithm multiplies and solves through."""
+        return self._operator
+
+    def _checked_operator(self, operator) -> Operator:
+        """``operator`` (or ``operator(self)`` for a factory), checked to multiply by this system's ``A`` and ``M``."""
+        op = operator if isinstance(operator, Operator) or not callable(operator) else operator(self)
+        if not isinstance(op, Operator):
+            missing = [name for name in Operator.__protocol_attrs__ if not hasattr(op, name)] \
+                if hasattr(Operator, "__protocol_attrs__") else []
+            raise ControlArgument(f"operator must implement descriptorlqr.operators.Operator (or be a callable that "
+                                  f"returns one for the system), got {type(op).__name__}"
+                                  + (f" without {sorted(missing)}" if missing else ""))
+        if getattr(op, "n", None) != self.n_v:
+            raise ControlDimension(f"operator.n must be n_v = {self.n_v}, got {getattr(op, 'n', None)!r}")
+        x = np.random.default_rng(0).standard_normal(self.n_v)
+        for name, product, matrix in (("apply_A", lambda: op.apply_A(x), self.A),
+                                      ("apply_A(transpose=True)", lambda: op.apply_A(x, transpose=True), self.A.T),
+                                      ("apply_M", lambda: op.apply_M(x), self.M)):
+            y = np.asarray(product())
+            bound = 1e-12 * np.linalg.norm(abs(matrix) @ np.abs(x)) + np.finfo(float).tiny
+            if y.shape != x.shape or not np.linalg.norm(y - matrix @ x) <= bound:
+                raise ControlArgument(f"operator.{name} does not multiply by this system's matrix (checked on a random "
+                                      "vector): an operator must act on the system it is given to")
+        return op
+
+    def with_operator(self, operator) -> DescriptorSystem:
+        """The same system with another :class:`~descriptorlqr.operators.Operator` (``self`` is unchanged).
+
+        Parameters
+        ----------
+        operator : Operator or callable
+            An operator for this system's matrices, or a callable that makes one from the system
+            (``operator(sys)``); its ``apply_A`` and ``apply_M`` are checked against ``A`` and ``M``.
+
+        Returns
+        -------
+        DescriptorSystem
+            A shallow copy that shares the matrices and uses ``operator``.
+
+        Raises
+        ------
+        ControlArgument
+            If ``operator`` lacks a method of the interface or multiplies by other matrices.
+        ControlDimension
+            If ``operator.n`` is not ``n_v``.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> from descriptorlqr.linalg.ode import ODEOperator
+        >>> sys = random_ode(10, seed=0)
+        >>> other = sys.with_operator(lambda s: ODEOperator(s.M, s.A, backend="superlu"))
+        >>> other.operator.backend, sys.operator.backend
+        ('superlu', 'superlu')
+        """
+        other = copy.copy(self)
+        other._mass_factor = None
+        other._operator = other._checked_operator(operator)
+        other._builtin_operator = False
+        return other
 
     def _make_operator(self, backend: str, memory_budget: int | None) -> Operator:
         """The operator of these matrices: saddle-point solves, or plain ones without constraint."""
@@ -186,7 +262,8 @@ class DescriptorSystem:
         """
         other = copy.copy(self)
         other._mass_factor = None  # each operator owns its factorisations: one may evict or release them
-        other.operator = other._make_operator(backend, self.operator.memory_budget)
+        other._operator = other._make_operator(backend, self.operator.memory_budget)
+        other._builtin_operator = True
         return other
 
     def with_io(self, B=None, C=None) -> DescriptorSystem:
@@ -636,9 +713,12 @@ class DescriptorSystem:
         """
         qw, rv = positive("qw", qw), positive("rv", rv)
         Bw = self.B if Bw is None else as_dense("Bw", Bw, self.n_v, rows=True)
+        if self._builtin_operator:
+            options = {"backend": self.operator.backend, "memory_budget": self.operator.memory_budget}
+        else:  # a user's operator: the dual's solves are its non-transposed ones
+            options = {"operator": TransposedOperator(self.operator)}
         return DescriptorSystem(self.M, self.A.T, self.G, self.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
-                                backend=self.operator.backend, memory_budget=self.operator.memory_budget,
-                                check_rank=False, search_shifts=self.search_shifts)
+                                check_rank=False, search_shifts=self.search_shifts, **options)
 
     # -- control (thin wrappers) ---------------------------------------------------------
     def lqr(self, Q=None, R=None, **kwargs):

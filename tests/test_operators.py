@@ -216,17 +216,51 @@ def test_preferred_factorisations_are_evicted_last():
     assert op.stats.misses == misses + 1  # only 2 went
 
 
+def _with_dense_operator(sys):
+    """``sys`` rebuilt from its matrices with the dense test operator, given to the constructor."""
+    return dl.DescriptorSystem(sys.M, sys.A, sys.G, sys.B, sys.C, operator=DenseOperator)
+
+
 @pytest.mark.parametrize("method", ["radi", "newton-adi"])
 def test_a_third_operator_plugs_in_without_changing_the_solvers(method):
     reference = synthetic.random_index2(60, 9, unstable=[0.3, 0.1 + 1j], seed=5)
-    sys = synthetic.random_index2(60, 9, unstable=[0.3, 0.1 + 1j], seed=5)
-    sys.operator = DenseOperator(sys)
-    assert isinstance(sys.operator, Operator)
+    sys = _with_dense_operator(reference)
+    assert isinstance(sys.operator, DenseOperator) and isinstance(sys.operator, Operator)
     res = dl.lqr(sys, lam=1.0, method=method)
     ref = dl.lqr(reference, lam=1.0, method=method)
     assert res.history.converged and res.history.certified_residual <= 1e-10 and sys.operator.solves > 0
     assert np.linalg.norm(res.K - ref.K) <= 1e-9 * np.linalg.norm(ref.K)
     assert res.history.solver == {"solves": sys.operator.solves}
+
+
+def test_the_dual_of_a_system_with_its_own_operator_solves_through_it():
+    """``lqe`` solves the dual system, whose solves are the non-transposed ones of the given operator."""
+    reference = synthetic.random_index2(60, 9, unstable=[0.3], seed=6)
+    sys = _with_dense_operator(reference)
+    L, _, E = dl.lqe(sys, rv=0.1, method="radi")
+    L_ref = dl.lqe(reference, rv=0.1, method="radi").K
+    assert sys.operator.solves > 0 and E.real.max() < 0
+    assert np.linalg.norm(L - L_ref) <= 1e-9 * np.linalg.norm(L_ref)
+
+
+def test_an_operator_is_given_by_the_constructor_or_a_copy_and_checked_against_the_matrices():
+    sys = synthetic.random_index2(40, 6, unstable=[0.3], seed=7)
+    other = sys.with_operator(DenseOperator(sys))
+    assert isinstance(other.operator, DenseOperator) and type(sys.operator) is SaddlePointSolver
+    with pytest.raises(AttributeError):
+        sys.operator = DenseOperator(sys)  # not by overwriting an attribute
+
+    wrong = DenseOperator(sys)
+    wrong.A = 2.0 * wrong.A  # an operator with its own A would be inconsistent with the system
+    with pytest.raises(dl.ControlArgument, match="apply_A does not multiply by this system's matrix"):
+        sys.with_operator(wrong)
+    with pytest.raises(dl.ControlArgument, match="must implement descriptorlqr.operators.Operator"):
+        sys.with_operator(object())
+    with pytest.raises(dl.ControlArgument, match="backend and memory_budget"):
+        dl.DescriptorSystem(sys.M, sys.A, sys.G, sys.B, sys.C, operator=DenseOperator, backend="superlu")
+    small = synthetic.random_index2(30, 5, seed=1)
+    with pytest.raises(dl.ControlDimension, match="operator.n must be n_v"):
+        sys.with_operator(DenseOperator(small))
 
 
 def test_the_shifted_saddle_pattern_holds_duplicates_explicit_zeros_and_cancelling_entries():

@@ -231,7 +231,7 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
 def _right_eigenvector(sys, z: complex) -> np.ndarray:
     """Right eigenvector of the open loop at the eigenvalue ``z`` (an eigenvalue the search missed)."""
     rng = np.random.default_rng(0)
-    x = sys.operator.solve_mass(sys.M @ rng.standard_normal(sys.n_v)).astype(complex)
+    x = sys.operator.solve_mass(sys.operator.apply_M(rng.standard_normal(sys.n_v))).astype(complex)
     return inverse_iteration(sys, z, x, None, transpose=False, steps=4)
 
 
@@ -241,15 +241,16 @@ def _bernoulli_feedback(sys, lam, H, W) -> BernoulliResult:
     if lam.size == 0:
         z = np.zeros((0, 0))
         return BernoulliResult(lam, H, W, z, z, np.zeros((0, n_r)), z, np.zeros((n_r, n_v)))
-    Mt = W.conj().T @ (sys.M @ H)
+    op = sys.operator
+    Mt = W.conj().T @ op.apply_M(H)
     if np.linalg.cond(Mt) > EIGENVECTOR_COND_MAX:
         raise ConvergenceError("the unstable eigenvectors are nearly dependent "
                                f"(cond(Wᴴ M H) = {np.linalg.cond(Mt):.1e}); eigenvalues found: {np.round(lam, 6)}")
-    At = W.conj().T @ (sys.A @ H)
+    At = W.conj().T @ op.apply_A(H)
     Bt = W.conj().T @ sys.B
     check_reachable(sys, lam, W)
     X0 = bernoulli_sign(At, Bt, Mt)
-    K0c = Bt.conj().T @ X0 @ (W.conj().T @ sys.M)
+    K0c = Bt.conj().T @ X0 @ op.apply_M(W).conj().T  # (Wᴴ M) = (M W)ᴴ: M is symmetric
     imag = np.abs(K0c.imag).max() / max(np.abs(K0c.real).max(), np.finfo(float).tiny)
     if imag > 1e-8:
         raise ConvergenceError(f"K0 is not real (relative imaginary part {imag:.1e}): eigenpairs incomplete")
@@ -267,7 +268,7 @@ def check_reachable(sys, lam: np.ndarray, W: np.ndarray) -> None:
         return
     Bt = W.conj().T @ sys.B
     Bhat = np.sqrt(max(np.linalg.eigvalsh(sys.B.T @ sys.operator.solve_mass(sys.B)).max(), 0.0))  # ‖TᵀB‖₂
-    wnorm = np.sqrt(np.abs(np.sum(W.conj() * (sys.M @ W), axis=0)))
+    wnorm = np.sqrt(np.abs(np.sum(W.conj() * sys.operator.apply_M(W), axis=0)))
     rows = Bt / (wnorm[:, None] * max(Bhat, np.finfo(float).tiny))
     done = np.zeros(lam.size, bool)
     for i, z in enumerate(lam):

@@ -32,6 +32,7 @@ from ..errors import ConvergenceError, SolverError, StabilityError
 from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr, sparse_times
 from ..linalg.saddle import available_memory
 from ..linalg.threads import openblas_all_threads
+from ..operators import mass_product
 from ..spectrum import closed_loop_spectrum
 from .iteration import CERTIFICATE_WORKSPACE
 from .profile import phase_mark, record_phase
@@ -94,7 +95,7 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     ``‖X‖ = 10⁶`` and ``‖K‖ = 770`` it was 4e-8 relative (the residual of the same ``X``,
     computed densely in extended precision, was 7e-10; in double precision 1e-8).
     """
-    M = sys.M
+    M = mass_product(sys.operator)
     Q, Xs = compress_factor(Z, M)
     _make_room(sys, Q)
     r = Q.shape[1]
@@ -173,7 +174,8 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
     True
     """
     t0 = time.perf_counter()
-    norm, ref, floor, r, Q, Xs, MQ = _residual(sys, Z, sys.operator.solve_mass(Cp), lambda V: sys.A.T @ V, sys.B)
+    norm, ref, floor, r, Q, Xs, MQ = _residual(sys, Z, sys.operator.solve_mass(Cp),
+                                                lambda V: sys.operator.apply_A(V, transpose=True), sys.B)
     K = (sys.B.T @ Q) @ Xs @ MQ.T if r else np.zeros((sys.ninputs, sys.n_v))
     ref = max(ref, np.finfo(float).tiny)
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K)
@@ -199,9 +201,9 @@ def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None
 
     def apply_F(V):
         if transpose:
-            out = sys.A.T @ V
+            out = sys.operator.apply_A(V, transpose=True)
             return out if K is None else out - K.T @ (B.T @ V)
-        out = sys.A @ V
+        out = sys.operator.apply_A(V)
         return out if K is None else out - B @ (K @ V)
 
     Wv = sys.operator.solve_mass(np.asarray(W, dtype=float))
@@ -226,7 +228,7 @@ def force_norms(sys, F: np.ndarray) -> np.ndarray:
     array([ True])
     """
     x = sys.operator.solve_mass(F)
-    return np.sqrt(np.maximum(np.sum(x * (sys.M @ x), axis=0), 0.0))
+    return np.sqrt(np.maximum(np.sum(x * sys.operator.apply_M(x), axis=0), 0.0))
 
 
 #: Probe vectors of :class:`ResidualSketch`.
@@ -265,14 +267,15 @@ class ResidualSketch:
         n = sys.n_v
         probes = min(probes, sys.nstates)
         rng = np.random.default_rng(seed)
-        g = sys.M @ rng.standard_normal((n, probes))
+        op = sys.operator
+        g = op.apply_M(rng.standard_normal((n, probes)))
         try:
             omega = sys.operator.solve(0.0, g, transpose=False)
         except SolverError:  # A singular: any other real shift smooths as well
             omega = sys.operator.solve(sys.operator.anchor_shift(np.float64), g, transpose=False)
-        self.omega, _ = mass_cholqr(omega, sys.M)
+        self.omega, _ = mass_cholqr(omega, mass_product(op))
         self._sys = sys
-        self._MO, self._AO = sys.M @ self.omega, sys.A @ self.omega
+        self._MO, self._AO = op.apply_M(self.omega), op.apply_A(self.omega)
         self.XMO = np.zeros((n, probes))
         self.XAO = np.zeros((n, probes))
         self.K = np.zeros((sys.ninputs, n))
@@ -283,7 +286,7 @@ class ResidualSketch:
             return
         self.XMO += Z @ (Z.T @ self._MO)
         self.XAO += Z @ (Z.T @ self._AO)
-        self.K += (self._sys.B.T @ Z) @ (self._sys.M @ Z if MZ is None else MZ).T
+        self.K += (self._sys.B.T @ Z) @ (self._sys.operator.apply_M(Z) if MZ is None else MZ).T
 
     def state(self) -> dict:
         """Arrays that :meth:`restore` takes back (for checkpoints)."""
@@ -300,7 +303,8 @@ class ResidualSketch:
         """
         sys = self._sys
         O = self.omega
-        R = Cp @ (Cp.T @ O) + sys.A.T @ self.XMO + sys.M @ self.XAO - self.K.T @ (self.K @ O)
+        op = sys.operator
+        R = Cp @ (Cp.T @ O) + op.apply_A(self.XMO, transpose=True) + op.apply_M(self.XAO) - self.K.T @ (self.K @ O)
         diff = np.sqrt(sys.nstates / O.shape[1]) * np.linalg.norm(force_norms(sys, R - recurrence_apply(O)))
         ref = float(np.linalg.eigvalsh(Cp.T @ sys.operator.solve_mass(Cp)).max())
         return (recurrence_norm + diff) / max(ref, np.finfo(float).tiny)

@@ -85,7 +85,7 @@ def lqr_dense(sys, lam: float = 1.0):
     Khat = np.asarray(Khat)
     # python-control's eigenvalues come back in single precision (complex64) with slycot
     E = np.linalg.eigvals(A - B @ Khat)
-    return Khat @ (T.T @ sys.M), np.asarray(X), E
+    return Khat @ sys.operator.apply_M(T).T, np.asarray(X), E
 
 
 def lyap_dense(sys, W: np.ndarray, transpose: bool = True) -> np.ndarray:
@@ -158,7 +158,7 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
         E = np.linalg.eigvals(A - B @ Khat)
     residual = None
     if S is not None:
-        ZT = T.T @ (sys.M @ S.Z)
+        ZT = T.T @ sys.operator.apply_M(S.Z)
         X = ZT @ ZT.T
         R = lam * C.T @ C + A.T @ X + X @ A - X @ B @ B.T @ X
         residual = float(np.linalg.norm(R, 2) / np.linalg.norm(lam * C.T @ C, 2))
@@ -224,7 +224,7 @@ def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str 
     w, U = np.linalg.eigh(X)
     keep = w > 0
     Z = p.T @ (U[:, keep] * np.sqrt(w[keep]))
-    K = (B.T @ X) @ (sys.M @ p.T).T
+    K = (B.T @ X) @ sys.operator.apply_M(p.T).T
     hist = LQRHistory(method="dense", K0_source="none", converged=True, open_loop_unstable=lam_u)
     record_phase(hist, "dense", sys.operator, mark)
     hist.steps.append({"residual": best, "kchange": float("nan"), "adi_steps": 0, "adi_residual": float("nan"),

@@ -157,7 +157,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
         p = shifts[i % shifts.size]
         if p.imag == 0:
             p = p.real
-            Wj = Wj - 2.0 * p * (sys.M @ V.real)
+            Wj = Wj - 2.0 * p * sys.operator.apply_M(V.real)
             MinvW = MinvW - 2.0 * p * V.real
             blk = np.sqrt(-2.0 * p) * V.real
             steps += 1
@@ -166,7 +166,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             gamma = 2.0 * np.sqrt(-p.real)
             delta = p.real / p.imag
             re = V.real + delta * V.imag
-            Wj = Wj + gamma**2 * (sys.M @ re)
+            Wj = Wj + gamma**2 * sys.operator.apply_M(re)
             MinvW = MinvW + gamma**2 * re
             blk = np.hstack([gamma * re, gamma * np.sqrt(delta**2 + 1.0) * V.imag])
             steps += 2
@@ -180,7 +180,7 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             del blocks[0]
         res.shifts_used.append(complex(p))
         if Kacc is not None:
-            dK = (accumulate.T @ blk) @ (sys.M @ blk).T
+            dK = (accumulate.T @ blk) @ sys.operator.apply_M(blk).T
             Kacc = Kacc + dK
             rel_k = np.linalg.norm(dK) / max(np.linalg.norm(Kacc), np.finfo(float).tiny)
             res.kchange.append(float(rel_k))

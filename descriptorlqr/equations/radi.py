@@ -58,10 +58,10 @@ def hamiltonian_shifts(sys, Q: np.ndarray, K: np.ndarray, R: np.ndarray, num: in
     mu, U = np.linalg.eigh(scale[:, None] * gram * scale)
     keep = mu > BASIS_DROP * mu.max(initial=0.0)
     T = scale[:, None] * U[:, keep] / np.sqrt(mu[keep])
-    Fp = T.T @ (Q.T @ (sys.A.T @ Q) - (Q.T @ K.T) @ (sys.B.T @ Q)) @ T
+    Fp = T.T @ (Q.T @ sys.operator.apply_A(Q, transpose=True) - (Q.T @ K.T) @ (sys.B.T @ Q)) @ T
     QB = T.T @ (Q.T @ sys.B)
     QR = T.T @ (Q.T @ R)
-    Ep = T.T @ (Q.T @ (sys.M @ Q)) @ T
+    Ep = T.T @ (Q.T @ sys.operator.apply_M(Q)) @ T
     H = np.block([[Fp, -QB @ QB.T], [-QR @ QR.T, -Fp.T]])
     E = sla.block_diag(Ep, Ep)
     w, V = sla.eig(H, E)
@@ -195,7 +195,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
             VB = V.T @ sys.B
             Yt = np.eye(w) - (VB @ VB.T) / (2.0 * s)
             Yi = np.linalg.inv(Yt)
-            MV = sys.M @ V
+            MV = sys.operator.apply_M(V)
             EVY = MV @ Yi
             R = R + np.sqrt(-2.0 * s) * EVY
             MinvR = MinvR + np.sqrt(-2.0 * s) * (V @ Yi)
@@ -217,7 +217,7 @@ def radi(sys, Cp: np.ndarray, K0: np.ndarray, shifts, *, tol: float = 1e-10, max
                   - (F2 @ F2.T) / (4 * s.real) - (F3 @ F3.T) / 2)
             VV = np.hstack([Vr, Vi])
             Yi = np.linalg.inv(Yt)
-            MVV = sys.M @ VV
+            MVV = sys.operator.apply_M(VV)
             EVY = MVV @ Yi
             R = R + np.sqrt(-2.0 * s.real) * EVY[:, :w]
             MinvR = MinvR + np.sqrt(-2.0 * s.real) * (VV @ Yi[:, :w])

@@ -52,20 +52,20 @@ def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = RITZ_FORWARD_S
     B = sys.B if K is not None else None
     if transpose:
         def op(x):
-            ax = sys.A.T @ x - (K.T @ (B.T @ x) if K is not None else 0)
+            ax = sad.apply_A(x, transpose=True) - (K.T @ (B.T @ x) if K is not None else 0)
             return sad.solve_mass(ax)
     else:
         def op(x):
-            ax = sys.A @ x - (B @ (K @ x) if K is not None else 0)
+            ax = sad.apply_A(x) - (B @ (K @ x) if K is not None else 0)
             return sad.solve_mass(ax)
 
     update = feedback_update(K, sys.B, transpose)
 
     def inv(x):
-        return sad.solve(0.0, sys.M @ x, transpose=transpose, update=update)
+        return sad.solve(0.0, sad.apply_M(x), transpose=transpose, update=update)
 
     rng = np.random.default_rng(seed)
-    v0 = sad.solve_mass(sys.M @ rng.standard_normal(sys.n_v))
+    v0 = sad.solve_mass(sad.apply_M(rng.standard_normal(sys.n_v)))
     rp = _arnoldi_ritz(op, v0, kp)
     rm = _arnoldi_ritz(inv, v0, km)
     rm = rm[np.abs(rm) > np.finfo(float).tiny]
@@ -200,10 +200,11 @@ def projection_shifts(sys, V: np.ndarray, *, K=None, transpose: bool = True, max
     Q, R = np.linalg.qr(V)
     d = np.abs(np.diag(R))
     Q = Q[:, d > 1e-12 * d.max()] if d.size else Q
-    AQ = (sys.A.T @ Q if transpose else sys.A @ Q)
+    op = sys.operator
+    AQ = op.apply_A(Q, transpose=transpose)
     if K is not None:
         AQ = AQ - (K.T @ (sys.B.T @ Q) if transpose else sys.B @ (K @ Q))
-    theta = sla.eigvals(Q.T @ AQ, Q.T @ (sys.M @ Q))
+    theta = sla.eigvals(Q.T @ AQ, Q.T @ op.apply_M(Q))
     theta = theta[np.isfinite(theta)]
     theta = np.where(theta.real >= 0, -np.abs(theta.real) + 1j * theta.imag, theta)
     theta = theta[np.argsort(-np.abs(theta))]
