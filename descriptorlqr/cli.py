@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .choices import ADI_TOLERANCES, BACKENDS, DEFAULT_SHIFTS, METHODS, SHIFT_STRATEGIES
 from .flows.catalog import MODELS
 from .flows.schemes import DEFAULT_STEP, SCHEMES
 
@@ -65,9 +66,8 @@ def cmd_lqr(args) -> int:
     output = _writable(Path(args.out) / f"K.{args.format}")
     model = _model(args)
     t0 = time.perf_counter()
-    extra = {"adi_tol": args.adi_tol} if args.method == "newton-adi" else {}
-    res = model.sys.lqr(lam=args.lam, method=args.method, tol=args.tol, shifts=args.shifts, on_failure="warn",
-                        **extra)
+    res = model.sys.lqr(lam=args.lam, method=args.method, tol=args.tol, shifts=args.shifts, adi_tol=args.adi_tol,
+                        on_failure="warn")
     hist = res.history
     print(hist.table())
     print(f"method {hist.method}; K0: {hist.K0_source}; certified relative residual {hist.certified_residual:.3e}; "
@@ -218,8 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--level", type=int, default=None, help=f"refinement level (default: {defaults})")
         defaults = ", ".join(f"{k} {v.Re:g}" for k, v in MODELS.items())
         p.add_argument("--re", type=float, default=None, help=f"Reynolds number (default: {defaults})")
-        p.add_argument("--backend", default="auto", choices=["auto", "pardiso", "superlu", "petsc"],
-                       help="sparse direct solver (default auto)")
+        p.add_argument("--backend", default="auto", choices=BACKENDS, help="sparse direct solver (default auto)")
         p.add_argument("--out", default=f"out/{name}", help=f"output folder (default out/{name})")
         return p
 
@@ -261,14 +260,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("lqr", "compute the Riccati feedback K and write it (OUT/K.npz, or K.mtx)")
     p.add_argument("--lam", type=float, default=1.0, help="output weight lambda (default 1)")
-    p.add_argument("--method", default="auto", choices=["auto", "newton-adi", "radi", "dense"],
+    p.add_argument("--method", default="auto", choices=METHODS,
                    help="algorithm (default auto: dense for small systems, else RADI)")
     p.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual tolerance (default 1e-10)")
-    p.add_argument("--adi-tol", default="quadratic", choices=["quadratic", "superlinear", "linear", "exact"],
-                   help="Newton-ADI: inexact forcing rule with line search, or exact ADI (default quadratic)")
-    p.add_argument("--shifts", default="auto",
-                   choices=["auto", "penzl", "projection", "hamiltonian", "cached-hamiltonian"],
-                   help="ADI shift strategy (default auto: cached-hamiltonian for RADI, penzl for Newton-ADI)")
+    p.add_argument("--adi-tol", default=None, choices=ADI_TOLERANCES,
+                   help="Newton-ADI only: inexact forcing rule with line search, or exact ADI (default quadratic)")
+    strategies = sorted({s for known in SHIFT_STRATEGIES.values() for s in known})
+    p.add_argument("--shifts", default="auto", choices=["auto", *strategies],
+                   help="ADI shift strategy (default auto: " + ", ".join(f"{DEFAULT_SHIFTS[m]} for {m}"
+                                                                          for m in DEFAULT_SHIFTS) + ")")
     p.add_argument("--format", default="npz", choices=["npz", "mtx"],
                    help="npz (default): K, the factor, the history and level/Re/lambda/tol, for `simulate --K`; "
                         "mtx: K alone as Matrix Market")
@@ -286,11 +286,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--re", dest="res", type=float, nargs="+", default=None,
                    help="Reynolds numbers (default: the model's)")
     p.add_argument("--lam", dest="lams", type=float, nargs="+", default=[1.0], help="output weights (default 1)")
-    p.add_argument("--method", dest="methods", nargs="+", default=["radi"], choices=["auto", "newton-adi", "radi",
-                   "dense"], help="algorithms (default radi)")
+    p.add_argument("--method", dest="methods", nargs="+", default=["radi"], choices=METHODS,
+                   help="algorithms (default radi)")
     p.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual tolerance (default 1e-10)")
-    p.add_argument("--backend", default="auto", choices=["auto", "pardiso", "superlu", "petsc"],
-                   help="sparse direct solver (default auto)")
+    p.add_argument("--backend", default="auto", choices=BACKENDS, help="sparse direct solver (default auto)")
     p.add_argument("--workers", type=int, default=0,
                    help="Dask worker processes of a local cluster, one BLAS thread each (default 0: one row after "
                         "another in this process, with its BLAS threads)")

@@ -17,7 +17,7 @@ import scipy.linalg as sla
 
 from .equations.api import lqr
 from .equations.filter import lqe
-from .errors import ControlDimension
+from .errors import ControlArgument, ControlDimension
 from .linalg.lowrank import compress_columns
 from .operators import feedback_update
 from .validation import checked_arguments
@@ -158,7 +158,7 @@ class LQGCompensator:
         y_model = y - self.D @ u
         sys = self.sys
         # (M/dt − A + BK + LC) x⁺ = M x/dt + L y   <=>   (A − M/dt − [B L][K; C]) x⁺ = −(M x/dt + L y)
-        rhs = -(sys.M @ self.xhat / dt + self.L @ y_model)
+        rhs = -(sys.operator.apply_M(self.xhat) / dt + self.L @ y_model)
         Bs = np.hstack([sys.B, self.L])
         Ks = np.vstack([self.K, sys.C])
         self.xhat = sys.operator.solve(-1.0 / dt, rhs, transpose=False, update=feedback_update(Ks, Bs, False))
@@ -189,7 +189,8 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
     method : str
         Riccati solver for both equations (as in :func:`~descriptorlqr.lqr`, default ``'auto'``).
     **kwargs
-        Further options of :func:`~descriptorlqr.lqr`, passed to both solves.
+        Further options of :func:`~descriptorlqr.lqr`, passed to both solves (not the ones that
+        belong to one of them: ``Q``, ``R``, ``N``, ``K0``, ``checkpoint``).
 
     Returns
     -------
@@ -212,6 +213,11 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
     >>> comp.order
     20
     """
+    one_of_the_two = sorted(set(kwargs) & {"Q", "R", "N", "K0", "checkpoint"})
+    if one_of_the_two:
+        raise ControlArgument(f"lqg() passes its options to both Riccati solves, so it takes no {one_of_the_two} "
+                              "(an option of one of them): compute K with lqr and L with lqe and give them to "
+                              "LQGCompensator")
     K = lqr(sys, lam=lam, method=method, **kwargs).K
     L = lqe(sys, Bw=Bw, qw=qw, rv=rv, method=method, **kwargs).K
     return LQGCompensator(sys, K, L, feedthrough=feedthrough, noise=noise, seed=seed)
@@ -404,12 +410,12 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
     (4, True)
     """
     ZX, ZP = compress_columns(ZX), compress_columns(ZP)
-    Um, s, Vh = np.linalg.svd(ZX.T @ (sys.M @ ZP), full_matrices=False)
+    Um, s, Vh = np.linalg.svd(ZX.T @ sys.operator.apply_M(ZP), full_matrices=False)
     if not 1 <= order <= s.size:
         raise ValueError(f"order must be in [1, {s.size}], got {order}")
     sr = s[:order] ** -0.5
     Vr = ZP @ (Vh[:order].T * sr)
     Wr = ZX @ (Um[:, :order] * sr)
-    AVr = sys.A @ Vr - sys.B @ (K @ Vr) - L @ (sys.C @ Vr)
+    AVr = sys.operator.apply_A(Vr) - sys.B @ (K @ Vr) - L @ (sys.C @ Vr)
     return ReducedCompensator(Wr.T @ AVr, Wr.T @ L, -K @ Vr, feedthrough=feedthrough, hsv=s, noise=noise,
                               seed=seed)

@@ -37,10 +37,11 @@ from .errors import ControlArgument, ConvergenceError, SolverError
 from .linalg.threads import openblas_all_threads, openblas_single_thread
 from .operators import feedback_update
 from .rational_krylov import pole_groups, rational_search
-from .validation import checked_arguments
+from .validation import checked_arguments, complex_points, flag, positive, positive_integer
 
-__all__ = ["finite_eigs", "unstable_eigenpairs", "eigs_near", "check_shifts", "closed_loop_spectrum",
-           "closed_loop_unstable", "ClosedLoopSpectrum", "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
+__all__ = ["finite_eigs", "unstable_eigenpairs", "find_unstable", "analysed_densely", "refuse_search_options",
+           "eigs_near", "check_shifts", "closed_loop_spectrum", "closed_loop_unstable", "ClosedLoopSpectrum",
+           "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
 
 log = logging.getLogger(__name__)
 
@@ -200,8 +201,45 @@ def eigs_near(sys, shifts=None, k: int = 12, *, K: np.ndarray | None = None,
     return lam
 
 
+def analysed_densely(sys) -> bool:
+    """Whether ``sys`` is analysed densely (at most :data:`DENSE_EIG_MAX_STATES` states): every eigenvalue at once.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> analysed_densely(random_ode(20, seed=0))
+    True
+    """
+    return sys.nstates <= DENSE_EIG_MAX_STATES
+
+
+def refuse_search_options(sys, **given) -> None:
+    """Refuse options of the large-scale searches (those not ``None`` or empty) for a system analysed densely.
+
+    Such a system's eigenvalues are all computed at once, so search shifts, search counts and
+    tolerances would be ignored: a clear error says so instead.
+
+    Example
+    -------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> refuse_search_options(random_ode(20, seed=0), search_shifts=(2j,))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    descriptorlqr.errors.ControlArgument: search_shifts guides the eigenvalue searches of systems with more than ...
+    """
+    if not analysed_densely(sys):
+        return
+    named = [name for name, value in given.items() if value is not None and not (np.ndim(value) and not np.size(value))]
+    if named:
+        which = ", ".join(named)
+        raise ControlArgument(f"{which} guide{'s' if len(named) == 1 else ''} the eigenvalue searches of systems with "
+                              f"more than {DENSE_EIG_MAX_STATES} states; this one's {sys.nstates} states are analysed "
+                              f"densely, which finds every eigenvalue: leave {which} out")
+
+
 @checked_arguments
-def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8, detector: bool = True):
+def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: float | None = None,
+                        detector: bool | None = None):
     """All finite eigenvalues with positive real part, with right and left eigenvectors.
 
     Small systems (at most :data:`DENSE_EIG_MAX_STATES` states) are analysed densely on the
@@ -219,15 +257,18 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
     sys : DescriptorSystem
         The system.
     search_shifts : sequence of complex
-        Where to search besides the origin and ``sys.search_shifts`` (large systems only).
-    k : int
-        Eigenvalues per search to begin with.
-    tol : float
-        ARPACK tolerance of the searches.
-    detector : bool
-        Also run :func:`rightmost_search` on the open loop (large systems).
+        Where to search besides the origin and ``sys.search_shifts``.
+    k : int, optional
+        Eigenvalues per search to begin with (default :data:`SEARCH_COUNT`).
+    tol : float, optional
+        ARPACK tolerance of the searches (default 1e-8).
+    detector : bool, optional
+        Also run :func:`rightmost_search` on the open loop (default ``True``).
         :func:`~descriptorlqr.equations.bernoulli.bernoulli` runs it on the closed loop with
         ``K0`` instead, where it sees the same unstable eigenvalues that the searches missed.
+
+    The four options are those of the searches: for a system analysed densely
+    (:func:`analysed_densely`) they are refused.
 
     Returns
     -------
@@ -240,7 +281,7 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
     Raises
     ------
     ControlArgument
-        If an argument is unknown.
+        If an argument is unknown or invalid, or a search option is given for a system analysed densely.
     ConvergenceError
         If the left and right eigenvectors of an unstable eigenvalue are M-orthogonal (a
         defective eigenvalue), or an ARPACK search does not converge.
@@ -254,7 +295,17 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: fl
     >>> np.round(lam, 6)
     array([0.4+0.j, 0.1+2.j, 0.1-2.j])
     """
-    if sys.nstates <= DENSE_EIG_MAX_STATES:
+    search_shifts = complex_points("search_shifts", search_shifts)
+    refuse_search_options(sys, search_shifts=search_shifts, k=k, tol=tol, detector=detector)
+    k = SEARCH_COUNT if k is None else positive_integer("k", k)
+    tol = 1e-8 if tol is None else positive("tol", tol, below_one=True)
+    detector = True if detector is None else flag("detector", detector)
+    return find_unstable(sys, search_shifts=search_shifts, k=k, tol=tol, detector=detector)
+
+
+def find_unstable(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8, detector: bool = True):
+    """:func:`unstable_eigenpairs` without its argument checks (for the solvers, which checked theirs)."""
+    if analysed_densely(sys):
         return _dense_unstable(sys)
     lams, Hs, dists = [], [], []
     # the closed-loop rounds of K0 and the final closed-loop check stand behind this search

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 import numbers
 from dataclasses import dataclass
 
@@ -24,6 +25,17 @@ from .spectrum import finite_eigs
 from .validation import as_dense, as_sparse, checked_arguments, positive
 
 __all__ = ["DescriptorSystem", "ProjectedModel"]
+
+
+def _delegate(func, name: str | None = None):
+    """``func`` as a method: the system is its first argument, and its documentation and signature are ``func``'s."""
+    @functools.wraps(func)
+    def method(self, *args, **kwargs):
+        return func(self, *args, **kwargs)
+
+    if name is not None:
+        method.__name__ = method.__qualname__ = name
+    return method
 
 
 @dataclass(frozen=True)
@@ -166,6 +178,11 @@ class DescriptorSystem:
     def operator(self) -> Operator:
         """The :class:`~descriptorlqr.operators.Operator` every algorithm multiplies and solves through."""
         return self._operator
+
+    @property
+    def operator_is_builtin(self) -> bool:
+        """Whether the operator is one of the package's (chosen by ``backend``), not one given by the user."""
+        return self._builtin_operator
 
     def _checked_operator(self, operator) -> Operator:
         """``operator`` (or ``operator(self)`` for a factory), checked to multiply by this system's ``A`` and ``M``."""
@@ -462,49 +479,6 @@ class DescriptorSystem:
             raise ControlArgument(f"{name} has non-finite entries")
         return x
 
-    # -- spectrum -----------------------------------------------------------------------
-    def eigs(self, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None = None,
-             vectors: bool = False):
-        """Finite eigenvalues of the pencil (2.5) nearest ``sigma``.
-
-        See :func:`~descriptorlqr.finite_eigs`; ``K`` gives the closed loop (2.12).
-
-        Parameters
-        ----------
-        k : int
-            Number of eigenvalues (``1 <= k < n_v − n_p − 1``).
-        sigma : complex
-            Shift; the eigenvalues nearest it are returned.
-        K : ndarray, (n_r, n_v), optional
-            Feedback: eigenvalues of the closed-loop pencil with ``A − BK``.
-        vectors : bool
-            Also return the velocity parts of the right eigenvectors.
-
-        Returns
-        -------
-        lam : ndarray
-            Eigenvalues sorted by decreasing real part.
-        V : ndarray
-            Eigenvectors (columns), if ``vectors``.
-
-        Raises
-        ------
-        ControlArgument
-            If ``k`` is out of range or ``K`` has the wrong shape.
-        SolverError
-            If ``A − σM`` is singular on ``ker Gᵀ`` (``sigma`` is an eigenvalue).
-        ConvergenceError
-            If ARPACK does not converge.
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_index2
-        >>> lam = random_index2(60, 10, unstable=[0.5]).eigs(k=3, sigma=0.5)
-        >>> complex(np.round(lam[0], 6))
-        (0.5+0j)
-        """
-        return finite_eigs(self, k=k, sigma=sigma, K=K, vectors=vectors)
-
     # -- dense projected model ----------------------------------------------------------
     def projected(self, max_states: int = 3000) -> ProjectedModel:
         """Dense projected model (cached) on an M-orthonormal basis ``T`` of ``ker Gᵀ``.
@@ -720,234 +694,12 @@ class DescriptorSystem:
         return DescriptorSystem(self.M, self.A.T, self.G, self.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
                                 check_rank=False, search_shifts=self.search_shifts, **options)
 
-    # -- control (thin wrappers) ---------------------------------------------------------
-    def lqr(self, Q=None, R=None, **kwargs):
-        """Riccati feedback; see :func:`descriptorlqr.lqr` (``sys.lqr(lam=2)`` is the paper's weight).
-
-        Parameters
-        ----------
-        Q : float or ndarray, optional
-            Output or state weight (see :func:`~descriptorlqr.lqr`).
-        R : ndarray, optional
-            Input weight.
-        **kwargs
-            The other arguments of :func:`~descriptorlqr.lqr` (``lam``, ``method``, ``tol``, ...).
-
-        Returns
-        -------
-        LQRResult
-            ``(K, S, E)`` with ``.history``.
-
-        Raises
-        ------
-        ControlArgument, ControlDimension
-            For invalid arguments (named in the message).
-        ConvergenceError
-            If the certified residual misses ``tol`` (``on_failure='raise'``).
-        StabilityError
-            If the system is not stabilisable, ``K0`` does not stabilise, or the result does not.
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_ode
-        >>> random_ode(20, unstable=[0.5], seed=0).lqr(lam=2.0).K.shape
-        (2, 20)
-        """
-        return lqr(self, Q, R, **kwargs)
-
-    def lqe(self, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, **kwargs):
-        """Observer (Kalman) gain; see :func:`descriptorlqr.lqe`.
-
-        Parameters
-        ----------
-        Bw : ndarray, (n_v, k), optional
-            Process-noise input (default ``B``).
-        qw, rv : float
-            Process- and measurement-noise intensities.
-        **kwargs
-            The other arguments of :func:`~descriptorlqr.lqe` (``QN``, ``RN``, ``method``, ...).
-
-        Returns
-        -------
-        LQRResult
-            ``(L, P, E)`` with ``.history``.
-
-        Raises
-        ------
-        ControlArgument, ControlDimension
-            For invalid arguments (named in the message).
-        ConvergenceError
-            If the dual Riccati solve misses its tolerance.
-        StabilityError
-            If the system is not detectable from ``C`` (the dual is not stabilisable).
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_ode
-        >>> random_ode(20, unstable=[0.5], seed=0).lqe(rv=0.1).K.shape
-        (20, 3)
-        """
-        return lqe(self, Bw, qw, rv, **kwargs)
-
-    def lqg(self, lam: float = 1.0, **kwargs):
-        """LQG compensator (K and L); see :func:`descriptorlqr.lqg`.
-
-        Parameters
-        ----------
-        lam : float
-            Output weight of the regulator.
-        **kwargs
-            The other arguments of :func:`~descriptorlqr.lqg` (``qw``, ``rv``, ``method``, ...).
-
-        Returns
-        -------
-        LQGCompensator
-            The full-order observer-based compensator.
-
-        Raises
-        ------
-        ControlArgument, ControlDimension
-            For invalid arguments (named in the message).
-        ConvergenceError
-            If one of the two Riccati solves misses its tolerance.
-        StabilityError
-            If the system is not stabilisable or not detectable.
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_ode
-        >>> random_ode(20, unstable=[0.5], seed=0).lqg(lam=1.0, rv=0.1).order
-        20
-        """
-        return lqg(self, lam=lam, **kwargs)
-
-    def care(self, Q=None, R=None, **kwargs):
-        """Solve the projected GARE; see :func:`descriptorlqr.care`.
-
-        Parameters
-        ----------
-        Q : float or ndarray, optional
-            Output or state weight (see :func:`~descriptorlqr.lqr`).
-        R : ndarray, optional
-            Input weight.
-        **kwargs
-            The other arguments of :func:`~descriptorlqr.lqr`.
-
-        Returns
-        -------
-        S : LowRankFactor or None
-            ``X ≈ S.Z S.Zᵀ``.
-        E : ndarray
-            Closed-loop finite eigenvalues.
-        K : ndarray, (n_r, n_v)
-            The feedback.
-
-        Raises
-        ------
-        ControlArgument, ControlDimension
-            For invalid arguments (named in the message).
-        ConvergenceError
-            If the certified residual misses ``tol``.
-        StabilityError
-            If the system is not stabilisable or the result does not stabilise.
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_ode
-        >>> S, E, K = random_ode(20, unstable=[0.5], seed=0).care(lam=1.0)
-        >>> bool(E.real.max() < 0)
-        True
-        """
-        return care(self, Q, R, **kwargs)
-
-    def lyap(self, W: np.ndarray, **kwargs):
-        """Projected Lyapunov equation; see :func:`descriptorlqr.lyap`.
-
-        Parameters
-        ----------
-        W : ndarray, (n_v, w)
-            Right-hand side factor.
-        **kwargs
-            The other arguments of :func:`~descriptorlqr.lyap` (``transpose``, ``K``, ``tol``, ...).
-
-        Returns
-        -------
-        LowRankFactor
-            ``X ≈ S.Z S.Zᵀ`` with its certificate.
-
-        Raises
-        ------
-        ControlArgument, ControlDimension
-            For invalid arguments (named in the message).
-        ConvergenceError
-            If the ADI or its certificate misses the tolerance.
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_ode
-        >>> sys = random_ode(20, seed=0)
-        >>> sys.lyap(sys.C.T).Z.shape[0]
-        20
-        """
-        return lyap(self, W, **kwargs)
-
-    def bernoulli(self, **kwargs):
-        """Projected Bernoulli equation on the unstable eigenspace; see :func:`descriptorlqr.bernoulli`.
-
-        Parameters
-        ----------
-        **kwargs
-            The arguments of :func:`~descriptorlqr.bernoulli` (``search_shifts``, ``k``).
-
-        Returns
-        -------
-        BernoulliResult
-            The unstable eigenpairs, the small Bernoulli solution and ``K0``.
-
-        Raises
-        ------
-        ControlArgument
-            If an argument is unknown.
-        StabilityError
-            If an unstable eigenvalue cannot be reached from ``B``.
-        ConvergenceError
-            If the unstable eigenvectors are nearly dependent or an eigenvalue search fails.
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_ode
-        >>> random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1).bernoulli().eigenvalues.size
-        3
-        """
-        return bernoulli(self, **kwargs)
-
-    def stabilize(self, **kwargs) -> np.ndarray:
-        """Initial stabilising feedback ``K0``; see :func:`descriptorlqr.stabilize`.
-
-        Parameters
-        ----------
-        **kwargs
-            The arguments of :func:`~descriptorlqr.stabilize` (``search_shifts``, ``k``).
-
-        Returns
-        -------
-        ndarray, (n_r, n_v)
-            ``K0`` (zero for a stable system).
-
-        Raises
-        ------
-        ControlArgument
-            If an argument is unknown.
-        StabilityError
-            If an unstable eigenvalue cannot be reached from ``B``.
-        ConvergenceError
-            If the unstable eigenvectors are nearly dependent or an eigenvalue search fails.
-
-        Examples
-        --------
-        >>> from descriptorlqr.synthetic import random_ode
-        >>> K0 = random_ode(30, unstable=[0.4], seed=1).stabilize()
-        >>> K0.shape
-        (2, 30)
-        """
-        return stabilize(self, **kwargs)
+    # -- the solvers, with this system as their first argument --------------------------------
+    lqr = _delegate(lqr)
+    care = _delegate(care)
+    lqe = _delegate(lqe)
+    lqg = _delegate(lqg)
+    lyap = _delegate(lyap)
+    bernoulli = _delegate(bernoulli)
+    stabilize = _delegate(stabilize)
+    eigs = _delegate(finite_eigs, "eigs")

@@ -16,7 +16,8 @@ import scipy.sparse as sp
 
 from .errors import ControlArgument, ControlDimension
 
-__all__ = ["as_sparse", "as_dense", "positive", "feedback_matrix", "checked_arguments"]
+__all__ = ["as_sparse", "as_dense", "positive", "positive_integer", "flag", "complex_points", "feedback_matrix",
+           "checked_arguments"]
 
 
 def _real(name: str, out):
@@ -98,11 +99,58 @@ def positive(name: str, value, *, below_one: bool = False) -> float:
     >>> positive("tol", 1e-10, below_one=True)
     1e-10
     """
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value <= 0 \
-            or (below_one and value >= 1):
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real) or not np.isfinite(value) \
+            or value <= 0 or (below_one and value >= 1):
         what = "a number in (0, 1)" if below_one else "a positive finite number"
         raise ControlArgument(f"{name} must be {what}, got {value!r}")
     return float(value)
+
+
+def positive_integer(name: str, value, *, minimum: int = 1) -> int:
+    """``value`` as an int if it is an integer (not a bool) of at least ``minimum``.
+
+    Example
+    -------
+    >>> positive_integer("maxiter", 3)
+    3
+    """
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ControlArgument(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def flag(name: str, value, *, optional: bool = False) -> bool | None:
+    """``value`` as a bool if it is one (``None`` too with ``optional``); strings such as ``'no'`` are refused.
+
+    Example
+    -------
+    >>> flag("verbose", "no")
+    Traceback (most recent call last):
+    ...
+    descriptorlqr.errors.ControlArgument: verbose must be True or False, got 'no'
+    """
+    if value is None and optional:
+        return None
+    if not isinstance(value, bool | np.bool_):
+        raise ControlArgument(f"{name} must be {'None, ' if optional else ''}True or False, got {value!r}")
+    return bool(value)
+
+
+def complex_points(name: str, value) -> tuple[complex, ...]:
+    """``value`` (a number or a sequence of them) as a tuple of finite complex numbers.
+
+    Example
+    -------
+    >>> complex_points("search_shifts", [0.5, 2j])
+    ((0.5+0j), 2j)
+    """
+    try:
+        points = tuple(complex(s) for s in np.atleast_1d(np.asarray(value, dtype=complex)).ravel())
+    except (TypeError, ValueError):
+        raise ControlArgument(f"{name} must be complex numbers, got {value!r}") from None
+    if not all(np.isfinite(s) for s in points):
+        raise ControlArgument(f"{name} must be finite, got {points}")
+    return points
 
 
 def feedback_matrix(sys, K0, name: str = "K0") -> np.ndarray:
@@ -143,20 +191,24 @@ def checked_arguments(func):
     >>> @checked_arguments
     ... def solve(sys, *, tol=1e-10):
     ...     return tol
-    >>> solve(None, tolerance=1e-8)
+    >>> solve(None, tolerance=1e-8)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    descriptorlqr.errors.ControlArgument: solve(): got an unexpected keyword argument 'tolerance' (it takes sys, tol)
+    descriptorlqr.errors.ControlArgument: solve(): got an unexpected keyword argument 'tolerance' (it takes sys; ...)
     """
     signature = inspect.signature(func)
+    kinds = inspect.Parameter
+    positional = [n for n, p in signature.parameters.items() if n != "self"
+                  and p.kind in (kinds.POSITIONAL_ONLY, kinds.POSITIONAL_OR_KEYWORD)]
+    keywords = [n for n, p in signature.parameters.items() if p.kind is kinds.KEYWORD_ONLY]
+    takes = "it takes " + ", ".join(positional) + (f"; keyword-only: {', '.join(keywords)}" if keywords else "")
 
     @functools.wraps(func)
     def checked(*args, **kwargs):
         try:
             signature.bind(*args, **kwargs)
         except TypeError as exc:
-            names = ", ".join(n for n in signature.parameters if n != "self")
-            raise ControlArgument(f"{func.__qualname__}(): {exc} (it takes {names})") from None
+            raise ControlArgument(f"{func.__qualname__}(): {exc} ({takes})") from None
         return func(*args, **kwargs)
 
     return checked

@@ -80,7 +80,7 @@ def _resolve(dotted: str):
 
 def test_names_in_the_guide_exist():
     import descriptorlqr as dl
-    from descriptorlqr.equations.api import METHOD_OPTIONS, lqr
+    from descriptorlqr.equations.api import lqr
     from descriptorlqr.equations.results import LQRHistory
     from descriptorlqr.synthetic import random_index2
 
@@ -95,7 +95,7 @@ def test_names_in_the_guide_exist():
     history = LQRHistory()
     for name in sorted(set(re.findall(r"\bhistory\.(\w+)", text))):
         assert hasattr(history, name), f"history.{name}"
-    # the options table of section 5: every option is an argument of lqr or of one of its methods
+    # the options table of section 5: every option is an argument of lqr
     options = set(re.findall(r"^\| `(\w+)` \|", text, re.M))
-    known = set(inspect.signature(lqr).parameters) | set().union(*METHOD_OPTIONS.values())
+    known = set(inspect.signature(lqr).parameters)
     assert len(options) >= 15 and options <= known, sorted(options - known)

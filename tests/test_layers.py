@@ -9,7 +9,7 @@ ROOT = pathlib.Path(descriptorlqr.__file__).parent
 
 #: Layer of each module or subpackage, lowest first; a module may import only from its own layer or below.
 LAYERS = [
-    {"_version", "errors", "validation", "progress", "checkpoint", "operators", "linalg"},
+    {"_version", "choices", "errors", "validation", "progress", "checkpoint", "operators", "linalg"},
     {"spectrum", "rational_krylov"},
     {"equations"},
     {"system", "compensator"},

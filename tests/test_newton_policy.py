@@ -77,3 +77,13 @@ def test_failed_steps_from_unsafe_iterates_go_back_to_the_safe_one_twice(system,
     assert all(s["adi_tol"] == pytest.approx(1e-11) for s in steps[classical:])
     assert all(s["fallback"] for s in steps[classical:])
     assert res.history.converged and _kerr(res.K, Kd) <= 1e-8
+
+
+def test_the_remaining_steps_estimate_needs_a_rate():
+    """Two residuals whose logarithms agree give no estimate (it was a division by zero, then an overflow)."""
+    from descriptorlqr.equations.iteration import remaining_steps
+
+    r = np.nextafter(1e-3, 0.0)
+    assert r < 1e-3 and np.log(r) == np.log(1e-3)
+    assert remaining_steps([1e-3, r], 1e-10, 1.0) == ""
+    assert "more step" in remaining_steps([1e-2, 1e-3], 1e-10, 1.0)

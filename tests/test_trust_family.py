@@ -131,7 +131,7 @@ def test_shifts_keep_away_from_the_singular_points(family):
 
 def test_a_failing_feedback_solve_moves_the_shift(family):
     """Right on −λ_u the SMW formula cancels: the solve raises ShiftError and RADI moves the shift."""
-    from descriptorlqr.equations.radi import solve_moving_shift
+    from descriptorlqr.equations.shift_cycle import solve_moving_shift
 
     sys, lam, _ = family["ode-issue-seed0"]
     bern = sys.bernoulli()

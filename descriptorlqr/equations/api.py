@@ -7,46 +7,32 @@ closed loop is checked to have no eigenvalue in the closed right half-plane.
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 
+from ..choices import BACKENDS, METHODS
 from ..errors import ControlArgument, ConvergenceError
 from ..linalg.threads import openblas_single_thread
-from ..validation import checked_arguments, feedback_matrix, positive
+from ..spectrum import refuse_search_options
+from ..validation import checked_arguments, feedback_matrix
 from .dense import dense_riccati
 from .newton import newton_adi
+from .options import RunOptions, method_options
 from .radi import radi_lqr
 from .results import LQRResult
 from .weights import Weights, weights
 
-__all__ = ["lqr", "care", "METHODS", "DENSE_LQR_MAX_STATES", "choose_method"]
+__all__ = ["lqr", "care", "DENSE_LQR_MAX_STATES", "choose_method"]
 
-METHODS = ("auto", "newton-adi", "radi", "dense")
 #: ``method='auto'`` solves systems with at most this many states densely (``control.care`` on
-#: the projected model, ``O(n³)``) and larger ones by RADI.  Measured on the benchmark machine
-#: (``benchmarks/dense_crossover.py``, see ``docs/benchmarks.md``): see there for the crossover.
+#: the projected model, ``O(n³)``) and larger ones by RADI: the crossover measured by
+#: ``benchmarks/dense_crossover.py`` (``docs/benchmarks.md``).
 DENSE_LQR_MAX_STATES = 250
-#: Options that only one method takes (besides the common arguments of :func:`lqr`).
-METHOD_OPTIONS = {
-    "newton-adi": {"kchange_tol", "adi_tol", "line_search", "adi_maxiter", "adi_kchange_tol", "num_shifts",
-                   "checkpoint"},
-    "radi": {"num_shifts", "checkpoint"},
-    "dense": set(),
-}
-#: Shift strategies each method knows (an array of shifts works for both iterative methods).
-SHIFT_STRATEGIES = {"newton-adi": ("auto", "penzl", "projection"),
-                    "radi": ("auto", "cached-hamiltonian", "penzl", "hamiltonian"), "dense": ("auto", "penzl")}
-#: What ``shifts='auto'`` means for each method.
-DEFAULT_SHIFTS = {"newton-adi": "penzl", "radi": "cached-hamiltonian", "dense": "auto"}
-#: Steps at most when ``maxiter`` is not given: Newton steps, RADI steps.
-DEFAULT_MAXITER = {"newton-adi": 30, "radi": 3000}
 
 
 def choose_method(sys, method: str, K0=None) -> str:
     """The method ``lqr`` runs: ``method`` itself, or for ``'auto'`` newton-adi with a ``K0``,
     dense up to :data:`DENSE_LQR_MAX_STATES` states and RADI beyond."""
-    if method not in METHODS:
+    if not isinstance(method, str) or method not in METHODS:
         raise ControlArgument(f"method must be one of {METHODS}, got {method!r}")
     if method != "auto":
         return method
@@ -55,28 +41,13 @@ def choose_method(sys, method: str, K0=None) -> str:
     return "dense" if sys.nstates <= DENSE_LQR_MAX_STATES else "radi"
 
 
-def _shifts(method: str, shifts):
-    if isinstance(shifts, str):
-        if shifts not in SHIFT_STRATEGIES[method]:
-            raise ControlArgument(f"shifts={shifts!r} is not a strategy of method={method!r} (it knows "
-                                  f"{SHIFT_STRATEGIES[method]} or an array of shifts)")
-        return DEFAULT_SHIFTS[method] if shifts == "auto" else shifts
-    if method == "dense":
-        raise ControlArgument("method='dense' uses no shifts: leave shifts at its default")
-    try:
-        p = np.asarray(shifts, dtype=complex).ravel()
-    except (TypeError, ValueError):
-        raise ControlArgument(f"shifts must be a strategy name or complex numbers, got {shifts!r}") from None
-    if p.size == 0 or not np.all(np.isfinite(p)) or np.any(p.real >= 0):
-        raise ControlArgument(f"shifts must be finite and in the open left half-plane, got {p}")
-    return p
-
-
 @checked_arguments
 def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray | None = None,
         method: str = "auto", tol: float = 1e-10, maxiter: int | None = None, shifts="auto",
-        backend: str | None = None, verbose: bool = False, progress: bool | None = None, on_failure: str = "raise",
-        factor: bool | str = "auto", search_shifts=(), **options) -> LQRResult:
+        num_shifts: int | None = None, kchange_tol: float | None = None, line_search: bool | None = None,
+        adi_tol: float | str | None = None, adi_maxiter: int | None = None, adi_kchange_tol: float | None = None,
+        checkpoint=None, backend: str | None = None, verbose: bool = False, progress: bool | None = None,
+        on_failure: str = "raise", factor: bool | str = "auto", search_shifts=()) -> LQRResult:
     """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
 
     The cost is ``½∫ yᵀ Q y + uᵀ R u dt``, by default the paper's ``½∫ λ‖y‖² + ‖u‖² dt``.
@@ -121,10 +92,10 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
         given shifts in the open left half-plane.
     backend : {'auto', 'pardiso', 'superlu', 'petsc'}, optional
         Solve with this sparse direct solver (a copy of the system with a fresh operator;
-        ``sys`` itself is not changed).
+        ``sys`` itself is not changed).  Not for a system with an operator of the user's.
     verbose : bool
-        Print a line per Newton step (every 50 RADI steps) instead of the progress bar; the dense
-        method prints none.  The lines go to ``logging`` (logger ``descriptorlqr``, INFO) either way.
+        Print a line per Newton step (every 50 RADI steps; one for the dense method) instead of
+        the progress bar.  The lines go to ``logging`` (logger ``descriptorlqr``, INFO) either way.
     progress : bool, optional
         Progress bar of the iterative methods (residual digits gained): ``None`` (default) when
         standard error is a terminal or in a Jupyter kernel, ``True`` always, ``False`` never
@@ -139,15 +110,33 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
         the memory available at its start and goes on as with ``False``
         (``history.factor_dropped``; with a ``checkpoint`` it keeps none).  Otherwise (``True``,
         or Newton–ADI) such a run stops with a :class:`ConvergenceError` that names ``factor=False``.
+    num_shifts : int, optional
+        Shifts a strategy computes at most (default 20; fewer where the factorisation cache
+        cannot hold them).  Not with given shifts.
+    kchange_tol : float, optional
+        Newton–ADI: also stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's
+        rule); the result counts as converged only if its certified residual meets ``tol`` too.
+    line_search : bool, optional
+        Newton–ADI: exact line search on each Newton step (default: on for the forcing rules of
+        ``adi_tol``, off for a fixed one).
+    adi_tol : float or {'quadratic', 'superlinear', 'linear', 'exact'}, optional
+        Newton–ADI: the inner ADI's tolerance, a number in (0, 1), ``'exact'`` (``tol / 10``, the
+        paper's Algorithm 2) or an inexact-Newton forcing rule (default ``'quadratic'``, with line
+        search); see :func:`~descriptorlqr.equations.newton.newton_adi`.
+    adi_maxiter : int, optional
+        Newton–ADI: ADI steps per Newton step at most (default 2000).
+    adi_kchange_tol : float, optional
+        Newton–ADI: also stop each ADI when the relative change of its accumulated ``K`` is below
+        this (the paper's ``tol_ADI``).
+    checkpoint : path, optional
+        The iterative methods: an ``.npz`` file written as the run goes (Newton–ADI after every
+        step, RADI every minute and when it stops unconverged; RADI needs ``factor=False``) and
+        resumed when it exists and fits this system and weight (``K0_source = 'checkpoint'``).
     search_shifts : sequence of complex
-        Where else to look for unstable eigenvalues (large systems; see
-        :func:`~descriptorlqr.spectrum.unstable_eigenpairs`) and closed-loop ones.  Not taken
-        by ``method='dense'``, which computes every eigenvalue (under ``'auto'`` they are not needed).
-    **options
-        Options of one method: Newton–ADI takes ``adi_tol``, ``kchange_tol``, ``line_search``,
-        ``adi_maxiter``, ``adi_kchange_tol``, ``num_shifts``, ``checkpoint``
-        (:func:`~descriptorlqr.equations.newton.newton_adi`); RADI takes ``num_shifts`` and
-        ``checkpoint`` (:func:`~descriptorlqr.equations.radi.radi_lqr`).
+        Where else to look for unstable eigenvalues (see
+        :func:`~descriptorlqr.spectrum.unstable_eigenpairs`) and closed-loop ones: systems of more
+        than :data:`~descriptorlqr.spectrum.DENSE_EIG_MAX_STATES` states only (smaller ones are
+        analysed densely, every eigenvalue found, and refuse them), and not the dense method.
 
     Returns
     -------
@@ -175,6 +164,13 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     ValueError
         If no ADI shifts can be chosen (the pencil has no stable Ritz values).
 
+    Notes
+    -----
+    The keywords become :mod:`~descriptorlqr.equations.options` objects once; a keyword that the
+    method which runs would not use (an option of Newton–ADI for RADI, ``maxiter`` for the dense
+    method, ``num_shifts`` with given shifts, ...) is refused by name, saying when
+    ``method='auto'`` chose the method.
+
     Examples
     --------
     >>> from descriptorlqr.synthetic import random_ode
@@ -184,59 +180,40 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     ('dense', True, True)
     """
     weight = weights(sys, Q, R, lam, N)
-    tol = positive("tol", tol, below_one=True)
-    if on_failure not in ("raise", "warn"):
-        raise ControlArgument(f"on_failure must be 'raise' or 'warn', got {on_failure!r}")
-    if not (isinstance(factor, bool | np.bool_) or (isinstance(factor, str) and factor == "auto")):
-        raise ControlArgument(f"factor must be 'auto', True or False, got {factor!r}")
-    factor = factor if isinstance(factor, str) else bool(factor)
-    if progress is not None and not isinstance(progress, bool | np.bool_):
-        raise ControlArgument(f"progress must be None, True or False, got {progress!r}")
+    run_options = RunOptions(tol=tol, factor=factor, checkpoint=checkpoint, progress=progress, verbose=verbose,
+                             on_failure=on_failure, search_shifts=search_shifts)
     K0 = None if K0 is None else feedback_matrix(sys, K0)
     name = choose_method(sys, method, K0)
     if K0 is not None and name != "newton-adi":
         raise ControlArgument(f"method={name!r} computes its own start: pass K0 with method='newton-adi'")
-    unknown = set(options) - set().union(*METHOD_OPTIONS.values())
-    if unknown:
-        known = sorted(set().union(*METHOD_OPTIONS.values()))
-        raise ControlArgument(f"lqr(): unknown option(s) {sorted(unknown)}; besides its arguments (sys, Q, R, lam, N, "
-                              "K0, method, tol, maxiter, shifts, backend, verbose, progress, on_failure, factor, "
-                              f"search_shifts) it takes the method options {known}")
-    foreign = set(options) - METHOD_OPTIONS[name]
-    if foreign:
-        chosen = f" (method='auto' chose {name!r} for this system)" if method == "auto" else ""
-        raise ControlArgument(f"option(s) {sorted(foreign)} are not used by method={name!r}{chosen}")
-    shifts = _shifts(name, shifts)
-    if maxiter is not None and (isinstance(maxiter, bool) or not isinstance(maxiter, numbers.Integral) or maxiter < 1):
-        raise ControlArgument(f"maxiter must be an integer >= 1, got {maxiter!r}")
-    try:
-        search_shifts = tuple(complex(s) for s in np.atleast_1d(search_shifts))
-    except (TypeError, ValueError):
-        raise ControlArgument(f"search_shifts must be complex numbers, got {search_shifts!r}") from None
-    if not all(np.isfinite(s) for s in search_shifts):
-        raise ControlArgument(f"search_shifts must be finite, got {search_shifts}")
-    if name == "dense":
-        if maxiter is not None:
-            raise ControlArgument("method='dense' takes no maxiter")
-        if search_shifts and method == "dense":
-            raise ControlArgument("method='dense' computes every eigenvalue: it takes no search_shifts")
+    options = method_options(name, chosen_by_auto=method == "auto", shifts=shifts, maxiter=maxiter,
+                             num_shifts=num_shifts, kchange_tol=kchange_tol, line_search=line_search, adi_tol=adi_tol,
+                             adi_maxiter=adi_maxiter, adi_kchange_tol=adi_kchange_tol)
+    if name != "dense":
+        refuse_search_options(sys, search_shifts=run_options.search_shifts)
+    else:
+        for keyword in ("checkpoint", "search_shifts"):
+            if getattr(run_options, keyword):
+                chosen = " (method='auto' chose 'dense' for this system)" if method == "auto" else ""
+                raise ControlArgument(f"the dense method computes every eigenvalue in one step: it takes no "
+                                      f"{keyword}{chosen}")
     if backend is not None:
+        if not sys.operator_is_builtin:
+            raise ControlArgument("backend chooses the solver of the built-in operators: this system has an operator "
+                                  "of its own (sys.with_backend(name) makes a copy with a built-in one)")
+        if backend not in BACKENDS:
+            raise ControlArgument(f"backend must be one of {BACKENDS}, got {backend!r}")
         sys = sys.with_backend(backend)  # a new operator: the caller's system keeps its own
     problem = weight.system(sys)  # the same operator, outputs and inputs carrying Q and R
     try:
         with openblas_single_thread():
             if name == "dense":
-                res = dense_riccati(problem, weight.lam, tol=tol, on_failure=on_failure)
-                res = res if factor else LQRResult(res.K, None, res.E, res.history)
+                res = dense_riccati(problem, weight.lam, run_options)
+            elif name == "radi":
+                res = radi_lqr(problem, weight.lam, options, run_options)
             else:
-                common = dict(tol=tol, maxiter=maxiter or DEFAULT_MAXITER[name], shifts=shifts, verbose=verbose,
-                              progress=progress, on_failure=on_failure, search_shifts=search_shifts,
-                              factor=factor if name == "radi" else factor is not False)  # only RADI drops one
-                if name == "radi":
-                    res = radi_lqr(problem, weight.lam, **common, **options)
-                else:
-                    K0 = None if K0 is None else weight.scaled_feedback(K0)
-                    res = newton_adi(problem, weight.lam, K0=K0, **common, **options)
+                res = newton_adi(problem, weight.lam, options, run_options,
+                                 K0=None if K0 is None else weight.scaled_feedback(K0))
     except ConvergenceError as exc:
         if exc.result is not None:
             exc.result = _unscaled(exc.result, weight)

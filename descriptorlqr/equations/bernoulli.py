@@ -16,18 +16,20 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .. import spectrum
 from ..errors import ConvergenceError, StabilityError
 from ..spectrum import (
+    SEARCH_COUNT,
+    analysed_densely,
     closed_loop_unstable,
+    find_unstable,
     inverse_iteration,
     polish_unstable,
+    refuse_search_options,
     rightmost_search,
-    unstable_eigenpairs,
 )
-from ..validation import checked_arguments
+from ..validation import checked_arguments, complex_points, positive_integer
 
-__all__ = ["BernoulliResult", "bernoulli", "stabilize", "sign_function", "bernoulli_sign"]
+__all__ = ["BernoulliResult", "bernoulli", "bernoulli_feedback", "stabilize", "sign_function", "bernoulli_sign"]
 
 log = logging.getLogger(__name__)
 
@@ -149,7 +151,7 @@ MAX_ROUNDS = 6
 
 
 @checked_arguments
-def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
+def bernoulli(sys, *, search_shifts=(), k: int | None = None) -> BernoulliResult:
     """Solve (2.14) on the unstable eigenspace of ``sys`` and build ``K0``; check that it stabilises.
 
     Parameters
@@ -157,11 +159,14 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     sys : DescriptorSystem
         The system.
     search_shifts : sequence of complex
-        Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``
-        (large systems; small ones are analysed densely, see
-        :func:`~descriptorlqr.spectrum.unstable_eigenpairs`).
-    k : int
-        Eigenvalues per shift-and-invert search to begin with.
+        Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``.
+    k : int, optional
+        Eigenvalues per shift-and-invert search to begin with (default
+        :data:`~descriptorlqr.spectrum.SEARCH_COUNT`).
+
+    Both are options of the large-scale searches: a system analysed densely (at most
+    :data:`~descriptorlqr.spectrum.DENSE_EIG_MAX_STATES` states, every eigenvalue computed)
+    refuses them.
 
     Returns
     -------
@@ -173,7 +178,8 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     Raises
     ------
     ControlArgument
-        If an argument is unknown (the message lists those it takes).
+        If an argument is unknown (the message lists those it takes) or invalid, or a search
+        option is given for a system analysed densely.
     StabilityError
         If an unstable eigenvalue cannot be reached from ``B`` (the system is not stabilisable),
         or ``K0`` leaves an unstable closed-loop eigenvalue that no search round removes.
@@ -205,10 +211,18 @@ def bernoulli(sys, *, search_shifts=(), k: int = 12) -> BernoulliResult:
     # the rightmost-eigenvalue detector runs on the closed loop only (with K0 = 0 that is the open
     # loop): it sees there what the searches missed, and on stiff flows, where it never converges,
     # it runs once instead of twice (level 4: 277 mass solves, 6 s of a 110 s LQR)
-    lam, H, W = unstable_eigenpairs(sys, search_shifts=search_shifts, k=k, detector=False)
+    search_shifts = complex_points("search_shifts", search_shifts)
+    refuse_search_options(sys, search_shifts=search_shifts, k=k)
+    k = SEARCH_COUNT if k is None else positive_integer("k", k)
+    return bernoulli_feedback(sys, search_shifts=search_shifts, k=k)
+
+
+def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT) -> BernoulliResult:
+    """:func:`bernoulli` without its argument checks (for the solvers, which checked theirs)."""
+    lam, H, W = find_unstable(sys, search_shifts=search_shifts, k=k, detector=False)
     for _ in range(MAX_ROUNDS):
         result = _bernoulli_feedback(sys, lam, H, W)
-        if sys.nstates <= spectrum.DENSE_EIG_MAX_STATES:  # dense: the set is complete (spectrum's own rule)
+        if analysed_densely(sys):  # dense: the set is complete
             return result
         # the searches at the shifts saw their discs; what K0 leaves unstable elsewhere is now extreme
         if lam.size:
@@ -283,7 +297,7 @@ def check_reachable(sys, lam: np.ndarray, W: np.ndarray) -> None:
 
 
 @checked_arguments
-def stabilize(sys, *, search_shifts=(), k: int = 12) -> np.ndarray:
+def stabilize(sys, *, search_shifts=(), k: int | None = None) -> np.ndarray:
     """Initial stabilising feedback ``K0`` (zero if ``sys`` has no unstable finite eigenvalue).
 
     ``bernoulli(sys, search_shifts=search_shifts, k=k).K0``.
@@ -293,9 +307,10 @@ def stabilize(sys, *, search_shifts=(), k: int = 12) -> np.ndarray:
     sys : DescriptorSystem
         The system.
     search_shifts : sequence of complex
-        Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``.
-    k : int
-        Eigenvalues per shift-and-invert search to begin with.
+        Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``
+        (large systems, as for :func:`bernoulli`).
+    k : int, optional
+        Eigenvalues per shift-and-invert search to begin with (large systems).
 
     Returns
     -------
@@ -305,7 +320,7 @@ def stabilize(sys, *, search_shifts=(), k: int = 12) -> np.ndarray:
     Raises
     ------
     ControlArgument
-        If an argument is unknown.
+        If an argument is unknown or invalid, or a search option is given for a small system.
     StabilityError
         If an unstable eigenvalue cannot be reached from ``B``, or ``K0`` does not stabilise.
     ConvergenceError

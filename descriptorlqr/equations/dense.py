@@ -7,21 +7,25 @@ velocity; a low-rank ``X ≈ ZZᵀ`` maps to ``X̂ = TᵀM Z ZᵀM T``.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import ConvergenceError
+from ..errors import ControlArgument, ConvergenceError
 from ..linalg.threads import every_library_single_thread
-from ..spectrum import unstable_eigenpairs
-from ..validation import checked_arguments
+from ..progress import residual_digits
+from ..spectrum import find_unstable
+from ..validation import checked_arguments, positive
 from .bernoulli import check_reachable
-from .certify import finish_lqr
-from .profile import phase_mark, record_phase
-from .results import LQRHistory
+from .options import RunOptions
+from .results import LQRResult
+from .run import RiccatiRun
 
 __all__ = ["lqr_dense", "lyap_dense", "verify", "Verification", "dense_riccati"]
+
+log = logging.getLogger(__name__)
 
 
 def _slycot_method() -> str | None:
@@ -112,7 +116,7 @@ class Verification:
 
 
 @checked_arguments
-def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -> Verification:
+def verify(sys, K: np.ndarray, lam: float | None = None, S=None, compare: bool = True) -> Verification:
     """Recompute the relative Riccati residual (if ``S`` is given) and the closed-loop spectrum.
 
     Parameters
@@ -121,8 +125,9 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
         A small system (at most 3000 states).
     K : ndarray, (n_r, n_v)
         The feedback to check.
-    lam : float
-        Output weight ``λ`` of the Riccati equation.
+    lam : float, optional
+        Output weight ``λ`` of the Riccati equation (default 1), for the residual and the dense
+        ``K``: refused when neither ``S`` nor ``compare`` asks for them.
     S : LowRankFactor, optional
         ``X ≈ S.Z S.Zᵀ``; gives ``‖R̂(X̂)‖₂ / ‖λ ĈᵀĈ‖₂``.
     compare : bool
@@ -137,7 +142,7 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
     Raises
     ------
     ControlArgument
-        If an argument is unknown.
+        If an argument is unknown, or ``lam`` is given without ``S`` or ``compare``.
     ControlDimension
         If the system has more than 3000 states.
 
@@ -150,6 +155,10 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
     >>> v.stable, v.residual < 1e-10, v.rel_error_vs_dense < 1e-8
     (True, True, True)
     """
+    if lam is not None and S is None and not compare:
+        raise ControlArgument("lam is used with S or compare (the residual and the dense K): give one of them or "
+                              "leave lam out")
+    lam = 1.0 if lam is None else positive("lam", lam)
     ss = sys.to_statespace()
     T = ss.basis
     A, B, C = np.array(ss.A), np.array(ss.B), np.array(ss.C)
@@ -175,7 +184,7 @@ def verify(sys, K: np.ndarray, lam: float = 1.0, S=None, compare: bool = True) -
 DENSE_REFINEMENT_STEPS = 4
 
 
-def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str = "raise"):
+def dense_riccati(sys, lam: float, run_options: RunOptions) -> LQRResult:
     """LQR of the projected dense model, certified like the large-scale methods.
 
     ``control.care`` (the Schur method of slycot) gives the stabilising ``X̂`` of
@@ -185,24 +194,47 @@ def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str 
     eigenvalues dropped).  ``method='dense'`` of :func:`~descriptorlqr.lqr`; ``method='auto'``
     takes it for small systems.  An unstable mode that ``B`` cannot reach raises
     :class:`~descriptorlqr.errors.StabilityError` first (the PBH test on the dense eigenvectors).
+    With ``factor=False`` the small factor is still certified, and ``S`` is ``None``.
 
     Examples
     --------
     >>> from descriptorlqr.synthetic import random_ode
-    >>> res = dense_riccati(random_ode(20, unstable=[0.5], seed=0))
+    >>> res = dense_riccati(random_ode(20, unstable=[0.5], seed=0), 1.0, RunOptions())
     >>> res.history.method, res.history.converged
     ('dense', True)
     """
+    with RiccatiRun(sys, lam, "dense", run_options, title="dense CARE", logger=log) as run:
+        hist = run.history
+        hist.K0_source = "none"
+        with run.phase("dense", record="dense"):
+            lam_u, _, W = find_unstable(sys)
+            check_reachable(sys, lam_u, W)
+            p = sys.projected()
+            X, best = _refined_care(p.A, p.B, lam * (p.C.T @ p.C))
+            w, U = np.linalg.eigh(X)
+            keep = w > 0
+            Z = p.T @ (U[:, keep] * np.sqrt(w[keep]))
+            K = (p.B.T @ X) @ sys.operator.apply_M(p.T).T
+        hist.open_loop_unstable, hist.converged = lam_u, True
+        hist.steps.append({"residual": best, "kchange": float("nan"), "adi_steps": 0, "adi_residual": float("nan"),
+                           "adi_converged": True, "rank": Z.shape[1], "seconds": hist.timings["dense"], "shifts": 0})
+        run.progress.update(residual_digits(best))
+        run.progress.line(f"dense CARE: {sys.nstates} states, rel. residual {best:.3e}, rank {Z.shape[1]}, "
+                          f"{hist.timings['dense']:.2f} s")
+        res = run.finish(K, Z)
+    return res if run.factor.keep else LQRResult(res.K, None, res.E, res.history)
+
+
+def _refined_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, float]:
+    """The stabilising ``X`` of ``AᵀX + XA − XBBᵀX + Q = 0`` (``R = I``) and its relative residual.
+
+    ``control.care`` (slycot's Schur method), then Newton–Kleinman steps while the residual falls.
+    """
     import control
-    mark = phase_mark(sys.operator)
-    lam_u, _, W = unstable_eigenpairs(sys)
-    check_reachable(sys, lam_u, W)
-    p = sys.projected()
-    A, B = p.A, p.B
-    Q = lam * (p.C.T @ p.C)
+
     Q = 0.5 * (Q + Q.T)
     try:
-        X, _, _ = control.care(A.copy(), B.copy(), Q, np.eye(sys.ninputs), method=_slycot_method())
+        X, _, _ = control.care(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=_slycot_method())
     except (ValueError, ArithmeticError, control.ControlArgument) as exc:
         msg = " ".join(str(exc).split())
         raise ConvergenceError(f"the dense CARE solver failed on the projected model: {msg}") from None
@@ -221,13 +253,4 @@ def dense_riccati(sys, lam: float = 1.0, *, tol: float = 1e-10, on_failure: str 
         if not r < best:
             break
         X, best = Xn, r
-    w, U = np.linalg.eigh(X)
-    keep = w > 0
-    Z = p.T @ (U[:, keep] * np.sqrt(w[keep]))
-    K = (B.T @ X) @ sys.operator.apply_M(p.T).T
-    hist = LQRHistory(method="dense", K0_source="none", converged=True, open_loop_unstable=lam_u)
-    record_phase(hist, "dense", sys.operator, mark)
-    hist.steps.append({"residual": best, "kchange": float("nan"), "adi_steps": 0, "adi_residual": float("nan"),
-                       "adi_converged": True, "rank": Z.shape[1], "seconds": hist.timings["dense"], "shifts": 0})
-    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
-    return finish_lqr(sys, K, Z, hist, Cp=Cp, tol=tol, on_failure=on_failure, what="dense CARE")
+    return X, best

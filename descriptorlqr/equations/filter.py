@@ -16,16 +16,21 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ControlArgument
-from ..validation import as_dense, checked_arguments
+from ..validation import as_dense, checked_arguments, positive
 from .api import lqr
 from .results import LQRResult
 from .weights import spd_factor
 
-__all__ = ["lqe"]
+__all__ = ["lqe", "NOT_FOR_LQE"]
+
+
+#: Keywords of :func:`~descriptorlqr.lqr` that have no meaning for the filter: its weights are the noise intensities.
+NOT_FOR_LQE = ("Q", "R", "lam", "N", "K0")
 
 
 @checked_arguments
-def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, *, QN=None, RN=None, **kwargs):
+def lqe(sys, Bw: np.ndarray | None = None, qw: float | None = None, rv: float | None = None, *, QN=None, RN=None,
+        **kwargs):
     """Observer gain of the index-2 system, in the style of ``control.lqe``.
 
     The returned tuple also has ``.history`` (that of the dual Riccati solve).
@@ -36,14 +41,17 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, *, 
         The system.
     Bw : ndarray, (n_v, k), optional
         Process-noise input (default ``sys.B``: disturbances enter like the actuation).
-    qw, rv : float
-        Process- and measurement-noise intensities (``QN = qw I``, ``RN = rv I``).
+    qw : float, optional
+        Process-noise intensity (``QN = qw I``; default 1).  Not together with ``QN``.
+    rv : float, optional
+        Measurement-noise intensity (``RN = rv I``; default 1).  Not together with ``RN``.
     QN : ndarray, (k, k), optional
         Process-noise covariance (SPD), instead of ``qw``: the noise term is ``Bw QN Bwᵀ``.
     RN : ndarray, (n_a, n_a), optional
         Measurement-noise covariance (SPD), instead of ``rv``: ``L = M P Cᵀ RN⁻¹``.
     **kwargs
-        Passed to :func:`~descriptorlqr.lqr` on the dual system (``method``, ``tol``, ...).
+        Passed to :func:`~descriptorlqr.lqr` on the dual system (``method``, ``tol``, ...); not
+        its weights (``Q``, ``R``, ``lam``, ``N``) nor ``K0`` (a feedback of the dual system).
 
     Returns
     -------
@@ -59,7 +67,8 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, *, 
     ------
     ControlArgument
         If the process noise is given both as ``qw`` and ``QN`` (or the measurement noise as
-        ``rv`` and ``RN``), or an argument is invalid (named in the message).
+        ``rv`` and ``RN``), a keyword of ``lqr`` without meaning here is given, or an argument
+        is invalid (named in the message).
     ControlDimension
         If ``Bw``, ``QN`` or ``RN`` has the wrong shape.
     ConvergenceError
@@ -75,16 +84,22 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0, *, 
     >>> L.shape, bool(E.real.max() < 0)
     ((20, 3), True)
     """
-    if QN is not None and qw != 1.0:
+    if QN is not None and qw is not None:
         raise ControlArgument("give the process noise either as qw or as QN, not both")
-    if RN is not None and rv != 1.0:
+    if RN is not None and rv is not None:
         raise ControlArgument("give the measurement noise either as rv or as RN, not both")
+    foreign = [name for name in NOT_FOR_LQE if name in kwargs]
+    if foreign:
+        raise ControlArgument(f"lqe() takes no {foreign}: the filter's weights are the noise intensities "
+                              "(qw or QN, rv or RN), and K0 would be a feedback of the dual system")
+    qw = 1.0 if qw is None else positive("qw", qw)
+    rv = 1.0 if rv is None else positive("rv", rv)
     if QN is None and RN is None:
-        dual = sys.dual(Bw, qw, rv)
-        Kd, P, E = res = lqr(dual, lam=1.0, **kwargs)
+        Kd, P, E = res = lqr(sys.dual(Bw, qw, rv), lam=1.0, **kwargs)
         return LQRResult(Kd.T / np.sqrt(rv), P, E, res.history)
     Bw = sys.B if Bw is None else as_dense("Bw", Bw, sys.n_v, rows=True)
-    if QN is not None:
-        Bw = Bw @ spd_factor("QN", QN, Bw.shape[1])  # Bw QN Bwᵀ = (Bw L)(Bw L)ᵀ
+    # Bw QN Bwᵀ = (Bw L)(Bw L)ᵀ; qw I is QN = qw I
+    Bw = Bw @ spd_factor("QN", QN, Bw.shape[1]) if QN is not None else np.sqrt(qw) * Bw
+    RN = rv * np.eye(sys.noutputs) if RN is None else RN
     Kd, P, E = res = lqr(sys.dual(Bw), R=RN, **kwargs)  # Kd = RN⁻¹ C P M: L = Kdᵀ
     return LQRResult(Kd.T, P, E, res.history)

@@ -46,6 +46,8 @@ def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:
     if len(residuals) < 2 or not 0 < residuals[-1] < min(1.0, residuals[-2]) or residuals[-1] <= tol:
         return ""
     r0, r1 = np.log(residuals[-2]), np.log(residuals[-1])
+    if not r1 < r0:  # two residuals too close to tell a rate
+        return ""
     order = r1 / r0 if r0 < 0 else 1.0
     if order > 1.1:  # superlinear: r_{m+1} ≈ r_m^order
         steps = np.log(np.log(tol) / r1) / np.log(order)

@@ -13,21 +13,23 @@ Lyapunov residual ``W_j W_jᵀ`` in factored form, which stops the iteration.
 from __future__ import annotations
 
 import logging
-import numbers
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ControlArgument, ConvergenceError
+from ..errors import ConvergenceError
 from ..linalg.lowrank import LowRankFactor, projected_norm
-from ..validation import as_dense, checked_arguments, feedback_matrix, positive
+from ..validation import as_dense, checked_arguments, feedback_matrix, flag, positive, positive_integer
 from .certify import lyapunov_residual
-from .iteration import FactorMemoryGuard, StallGuard
-from .radi import solve_moving_shift
+from .iteration import StallGuard
+from .options import ShiftOptions
+from .run import FactorPolicy, FactorStore
+from .shift_cycle import ShiftCycle
 from .shifts import keep_away, normalize_shifts, penzl_shifts, projection_shifts
 
-__all__ = ["ADIResult", "lradi", "lyap"]
+__all__ = ["ADIResult", "ADIShifts", "ADIStop", "lradi", "lyap"]
 
 log = logging.getLogger(__name__)
 
@@ -78,90 +80,122 @@ class ADIResult:
     recent: np.ndarray | None = None
 
 
-def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None, transpose: bool = True,
-          tol: float = 1e-12, norm0: float | None = None, maxiter: int = 500, accumulate: np.ndarray | None = None,
-          ktol: float | None = None, renew_shifts: bool = False, keep_factor: bool = True, avoid=(),
-          sketch=None) -> ADIResult:
-    """Run G-LRCF-ADI with cyclic ``shifts``.
+@dataclass(frozen=True)
+class ADIStop:
+    """When an LR-ADI run stops: relative residual ``tol``, ``maxiter`` steps, or (``kchange_tol``) a settled ``K``.
+
+    Example
+    -------
+    >>> ADIStop(1e-10, 500).kchange_tol is None
+    True
+    """
+
+    tol: float
+    maxiter: int
+    kchange_tol: float | None = None
+
+
+class ADIShifts(ShiftCycle):
+    """LR-ADI's shifts, used cyclically; with ``renew`` each pass is followed by projection shifts of its blocks.
+
+    Parameters
+    ----------
+    shifts : array_like
+        Shifts in the open left half-plane (conjugate pairs adjacent after normalisation).
+    renew : bool
+        Projection shifts: after each pass, the Ritz values of the pencil on the span of that
+        pass's factor columns (self-generating shifts).
+    avoid : array_like
+        Points where the matrix without the feedback is singular: renewed shifts keep away from them.
+
+    Raises
+    ------
+    ValueError
+        If ``shifts`` is empty or not in the open left half-plane.
+
+    Example
+    -------
+    >>> ADIShifts([-1.0, -2.0]).shifts
+    array([-1.+0.j, -2.+0.j])
+    """
+
+    def __init__(self, shifts, *, renew: bool = False, avoid=()):
+        p = np.asarray(shifts, dtype=complex)
+        if p.size == 0 or np.any(p.real >= 0):
+            raise ValueError("ADI shifts must be non-empty and lie in the open left half-plane")
+        super().__init__(p)
+        self.renewing, self.avoid = renew, avoid
+
+    def next_pass(self, sys, blocks: list, *, K, transpose: bool) -> None:
+        """Start the next pass: the projection shifts of ``blocks`` (the last pass's columns) when renewing."""
+        new = None
+        if self.renewing and blocks:
+            new = normalize_shifts(keep_away(projection_shifts(sys, np.hstack(blocks), K=K, transpose=transpose),
+                                             self.avoid))
+        self.renew(new)
+
+
+def lradi(sys, W: np.ndarray, shifts: ADIShifts, stop: ADIStop, *, K: np.ndarray | None = None,
+          transpose: bool = True, norm0: float | None = None, accumulate: np.ndarray | None = None,
+          store: FactorStore | None = None) -> ADIResult:
+    """Run G-LRCF-ADI until ``stop``.
 
     Parameters
     ----------
     sys : DescriptorSystem
+        The system.
     W : ndarray, (n_v, w)
         Right-hand side factor, already projected (``W = Π W``).
-    shifts : array_like of complex
-        Shifts in the open left half-plane, conjugate pairs adjacent; used cyclically.
+    shifts : ADIShifts
+        The shifts (used cyclically, renewed by projection if asked).
+    stop : ADIStop
+        Relative residual ``‖Wⱼ Wⱼᵀ‖ / norm0``, steps, and (with ``accumulate``) the change of ``K``.
     K : ndarray, optional
         Feedback in ``𝒜``.
-    tol : float
-        Stop when ``‖Wⱼ Wⱼᵀ‖ ≤ tol * norm0``.
+    transpose : bool
+        ``𝒜 = (A − BK)ᵀ`` (else ``A − BK``).
     norm0 : float, optional
         Reference norm (default ``‖W Wᵀ‖`` in projected coordinates).
     accumulate : ndarray, optional
         If given (``n_v x k`` matrix ``B``), accumulate ``Bᵀ Z Zᵀ M`` as ``result.K``.
-    ktol : float, optional
-        Also stop when the relative change of the accumulated ``K`` is below ``ktol`` (paper's
-        criterion in Algorithm 2).
-    renew_shifts : bool
-        Projection shifts: after each pass through ``shifts``, replace them by the Ritz values
-        of the pencil on the span of the factor columns of that pass (self-generating shifts).
-    keep_factor : bool
-        Keep ``Z`` (else ``result.Z`` is ``None``; ``result.recent`` always holds the last
-        four blocks).  Newton–Kleinman needs only the accumulated ``K``.
-    sketch : ResidualSketch, optional
-        Gets every block of the factor (:class:`~descriptorlqr.equations.certify.ResidualSketch`).
-    avoid : array_like
-        Points where the matrix without ``K`` is singular; renewed shifts keep away from them,
-        and a shift whose feedback solve fails (:class:`~descriptorlqr.errors.ShiftError`) is
-        moved left (see :func:`~descriptorlqr.equations.radi.radi`).
+    store : FactorStore, optional
+        Where the factor's blocks go (default: all kept).  Without a kept factor ``result.Z`` is
+        ``None``; ``result.recent`` always holds the last four blocks.
+
+    Returns
+    -------
+    ADIResult
+        The factor, the residual factor and the history of the run.
 
     Raises
     ------
-    ConvergenceError
-        With ``keep_factor``, when the factor outgrows
-        :data:`~descriptorlqr.equations.iteration.FACTOR_MEMORY_SHARE` of the memory available
-        at the start (:class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`).
+    FactorOutgrewMemory
+        When a kept factor outgrows its share of the memory
+        (:class:`~descriptorlqr.equations.iteration.FactorMemoryGuard`).
     """
     t0 = time.perf_counter()
-    shifts = np.asarray(shifts, dtype=complex)
-    if shifts.size == 0 or np.any(shifts.real >= 0):
-        raise ValueError("ADI shifts must be non-empty and lie in the open left half-plane")
-    shifts = normalize_shifts(shifts)
-    mass_solve = sys.operator.solve_plain_mass
+    store = FactorStore(sys, "ADI", FactorPolicy(keep=True)) if store is None else store
     Wj = np.array(W, dtype=float)
-    MinvW = mass_solve(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
+    MinvW = sys.operator.solve_plain_mass(Wj)  # updated by the recurrence: M⁻¹Wⱼ = M⁻¹Wⱼ₋₁ − 2p Vⱼ
     ones = np.ones(Wj.shape[1])
     r_initial = projected_norm(Wj, ones, MinvW)
     norm0 = max(r_initial if norm0 is None else norm0, np.finfo(float).tiny)
     r_initial /= norm0
     guard = StallGuard(STALL_STEPS, factor=0.5, reference=r_initial)  # the residual must halve every STALL_STEPS steps
-    blocks = []
-    memory = FactorMemoryGuard("ADI", keep=keep_factor)
     Kacc = None if accumulate is None else np.zeros((accumulate.shape[1], sys.n_v))
     res = ADIResult(Z=np.zeros((sys.n_v, 0)), W=Wj)
-    i = 0
+    pass_blocks, recent = [], deque(maxlen=4)
     steps = 0
-    converged = False
-    cycle_start = 0
-    while steps < maxiter:
-        if renew_shifts and i >= shifts.size:
-            new = normalize_shifts(keep_away(projection_shifts(sys, np.hstack(blocks[cycle_start:]), K=K,
-                                                               transpose=transpose), avoid))
-            if new.size:
-                shifts = new
-            if not keep_factor:
-                blocks.clear()
-            i, cycle_start = 0, len(blocks)
-        p = shifts[i % shifts.size]
-        V, shifts = solve_moving_shift(sys, shifts, i % shifts.size, Wj, transpose=transpose, K=K)
-        p = shifts[i % shifts.size]
+    while steps < stop.maxiter:
+        if shifts.pass_done:
+            shifts.next_pass(sys, pass_blocks, K=K, transpose=transpose)
+            pass_blocks = []
+        V, p = shifts.solve(sys, Wj, transpose=transpose, K=K)
         if p.imag == 0:
             p = p.real
             Wj = Wj - 2.0 * p * sys.operator.apply_M(V.real)
             MinvW = MinvW - 2.0 * p * V.real
             blk = np.sqrt(-2.0 * p) * V.real
-            steps += 1
-            i += 1
         else:
             gamma = 2.0 * np.sqrt(-p.real)
             delta = p.real / p.imag
@@ -169,38 +203,31 @@ def lradi(sys, W: np.ndarray, shifts: np.ndarray, *, K: np.ndarray | None = None
             Wj = Wj + gamma**2 * sys.operator.apply_M(re)
             MinvW = MinvW + gamma**2 * re
             blk = np.hstack([gamma * re, gamma * np.sqrt(delta**2 + 1.0) * V.imag])
-            steps += 2
-            i += 2  # the conjugate shift is adjacent and needs no solve of its own
-        blocks.append(blk)
-        if keep_factor:
-            memory.add(blk, steps)
-        if sketch is not None:
-            sketch.add(blk)
-        if not keep_factor and not renew_shifts and len(blocks) > 4:
-            del blocks[0]
+        steps += shifts.advance(p)  # the conjugate shift of a pair is adjacent and needs no solve of its own
+        store.add(blk, steps)
+        pass_blocks.append(blk)
+        recent.append(blk)
         res.shifts_used.append(complex(p))
         if Kacc is not None:
             dK = (accumulate.T @ blk) @ sys.operator.apply_M(blk).T
             Kacc = Kacc + dK
-            rel_k = np.linalg.norm(dK) / max(np.linalg.norm(Kacc), np.finfo(float).tiny)
-            res.kchange.append(float(rel_k))
+            res.kchange.append(float(np.linalg.norm(dK) / max(np.linalg.norm(Kacc), np.finfo(float).tiny)))
         r = projected_norm(Wj, ones, MinvW) / norm0
         res.residuals.append(float(r))
         if not np.isfinite(r) or r > DIVERGENCE_FACTOR * r_initial:
             res.diverged = True
             break
-        if r <= tol or (ktol is not None and Kacc is not None and res.kchange[-1] <= ktol):
-            converged = True
+        if r <= stop.tol or (stop.kchange_tol is not None and Kacc is not None
+                             and res.kchange[-1] <= stop.kchange_tol):
+            res.converged = True
             break
         if guard.stalled(steps, r):
             res.stalled = True
             break
-    res.recent = np.hstack(blocks[-4:])[:, -4 * W.shape[1]:] if blocks else res.Z
-    res.Z = (np.hstack(blocks) if blocks else res.Z) if keep_factor else None
-    res.W = Wj
-    res.K = Kacc
-    res.steps = steps
-    res.converged = converged
+    factor = store.factor()
+    res.recent = np.hstack(list(recent))[:, -4 * W.shape[1]:] if recent else res.Z
+    res.Z = None if factor is None else (np.hstack(factor) if factor else res.Z)
+    res.W, res.K, res.steps = Wj, Kacc, steps
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -221,8 +248,10 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
         ``False``: ``𝒜 = A − BK`` (controllability type).
     K : ndarray, optional
         Feedback; ``A − BK`` must be stable on ``ker Gᵀ``.
-    shifts : array_like or None
-        ADI shifts; default Penzl shifts of the operator.
+    shifts : {None, 'penzl', 'projection'} or array_like
+        ADI shifts: Penzl shifts of the operator (``None``, the default, or ``'penzl'``), projection
+        shifts renewed after each pass (``'projection'``), or given shifts in the open left
+        half-plane (used cyclically).
     tol : float
         Relative residual tolerance in (0, 1), met by the certified residual.
     maxiter : int
@@ -240,15 +269,15 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     Raises
     ------
     ControlArgument
-        If ``tol`` or ``maxiter`` is out of range, ``W`` or ``K`` has complex or non-finite
-        entries, or an argument is unknown.
+        If ``tol`` or ``maxiter`` is out of range, ``shifts`` is neither a strategy nor shifts in
+        the open left half-plane, ``W`` or ``K`` has complex or non-finite entries, or an
+        argument is unknown.
     ControlDimension
         If ``W`` or ``K`` has the wrong shape.
     ConvergenceError
         If the ADI or its certificate misses the tolerance (``raise_on_failure``).
     ValueError
-        If given ``shifts`` are empty or not in the open left half-plane, or no Penzl shifts
-        can be chosen.
+        If no Penzl shifts can be chosen.
     SolverError
         If a shifted saddle-point matrix cannot be factorised.
 
@@ -261,14 +290,14 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     True
     """
     W = as_dense("W", W, sys.n_v, rows=True)
-    tol = positive("tol", tol, below_one=True)
+    stop = ADIStop(positive("tol", tol, below_one=True), positive_integer("maxiter", maxiter))
     K = None if K is None else feedback_matrix(sys, K, "K")
-    if isinstance(maxiter, bool) or not isinstance(maxiter, numbers.Integral) or maxiter < 1:
-        raise ControlArgument(f"maxiter must be an integer >= 1, got {maxiter!r}")
+    transpose = flag("transpose", transpose)
+    raise_on_failure = flag("raise_on_failure", raise_on_failure)
+    options = ShiftOptions.of("newton-adi", "penzl" if shifts is None else shifts)
     Wp = sys.project_dual(W)
-    if shifts is None:
-        shifts = penzl_shifts(sys, K=K, transpose=transpose)
-    out = lradi(sys, Wp, shifts, K=K, transpose=transpose, tol=tol, maxiter=maxiter)
+    p = options.values if options.strategy == "given" else penzl_shifts(sys, K=K, transpose=transpose)
+    out = lradi(sys, Wp, ADIShifts(p, renew=options.strategy == "projection"), stop, K=K, transpose=transpose)
     S = LowRankFactor(out.Z)
     S.adi = out
     S.certificate = lyapunov_residual(sys, out.Z, W, K=K, transpose=transpose)

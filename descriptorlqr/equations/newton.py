@@ -23,20 +23,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..checkpoint import save_checkpoint
-from ..errors import ControlArgument, ConvergenceError
+from ..choices import FORCING_RULES
+from ..errors import ConvergenceError
 from ..linalg.lowrank import projected_norm
-from ..progress import Progress, residual_digits
-from ..spectrum import check_shifts
-from .certify import ITERATION_MARGIN, ResidualSketch, finish_lqr
-from .iteration import FactorOutgrewMemory, StallGuard, load_checkpoint, remaining_steps
+from ..progress import residual_digits
+from .certify import ITERATION_MARGIN, ResidualSketch
+from .iteration import FactorOutgrewMemory, StallGuard, remaining_steps
 from .line_search import SymmetricFactor
 from .line_search import line_search as line_search_step
-from .lyapunov import ADIResult, lradi
-from .profile import phase_mark, record_phase
-from .results import LQRHistory, LQRResult
+from .lyapunov import ADIResult, ADIShifts, ADIStop, lradi
+from .options import NewtonOptions, RunOptions, ShiftOptions
+from .results import LQRResult
+from .run import FactorPolicy, FactorStore, RiccatiRun, singular_shifts
 from .shifts import keep_away, normalize_shifts, projection_shifts
-from .start import initial_feedback, shift_setup, singular_shifts
 
 __all__ = ["newton_adi", "NewtonKleinman", "NewtonPolicy", "Iterate", "FORCING"]
 
@@ -51,6 +50,7 @@ FORCING = {
     "superlinear": lambda m, res: min(0.1, 1.0 / (m**3 + 1)),
     "quadratic": lambda m, res: min(0.1, res),
 }
+assert tuple(FORCING) == FORCING_RULES, "the forcing rules and the names the options accept must agree"
 #: Sufficient-decrease constant of the line search: ``‖R_new‖ ≤ (1 − α ξ) ‖R_old‖``.
 ARMIJO = 1e-4
 #: Shorter line-search steps count as failed (on level 6 a stalled ADI gave ξ ≈ 0).
@@ -130,22 +130,24 @@ class NewtonKleinman:
     4. line-searched steps that stagnate send the run back to the safe iterate for classical steps.
     """
 
-    def __init__(self, sys, lam, *, K, hist, policy, exact_tol, tol, kchange_tol, shifts, mode, adi_maxiter,
-                 adi_kchange_tol, factor, report, checkpoint):
-        self.sys, self.lam, self.hist, self.policy = sys, lam, hist, policy
-        self.exact_tol, self.tol, self.kchange_tol = exact_tol, tol, kchange_tol
-        self.shifts, self.mode = shifts, mode
-        self.adi_maxiter, self.adi_kchange_tol = adi_maxiter, adi_kchange_tol
-        self.factor, self.report, self.checkpoint = factor, report, checkpoint
-        mass_solve = sys.operator.solve_plain_mass
-        self.Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+    def __init__(self, run: RiccatiRun, options: NewtonOptions, K: np.ndarray, shifts: np.ndarray, mode: str):
+        self.run, self.options, self.shifts, self.mode = run, options, shifts, mode
+        self.sys, self.lam, self.hist, self.report = run.sys, run.lam, run.history, run.progress
+        self.tol = run.options.tol
+        forcing = FORCING[options.adi_tol] if options.inexact else None
+        fixed = options.adi_tol if not isinstance(options.adi_tol, str) else EXACT_ADI_FRACTION * self.tol
+        self.exact_tol = EXACT_ADI_FRACTION * self.tol if options.inexact else fixed
+        line_search = forcing is not None if options.line_search is None else options.line_search
+        self.policy = NewtonPolicy(forcing, line_search)
+        self.Cp = run.Cp
+        mass_solve = self.sys.operator.solve_plain_mass
         self.normC = projected_norm(self.Cp, np.ones(self.Cp.shape[1]), mass_solve(self.Cp))
-        known = hist.K0_source in ("zero", "bernoulli")  # R(X0) = λCᵀC
+        known = self.hist.K0_source in ("zero", "bernoulli")  # R(X0) = λCᵀC
         residual = SymmetricFactor(self.Cp, np.ones(self.Cp.shape[1]), mass_solve(self.Cp)) if known else None
-        self.current = Iterate(K, residual, hist.steps[-1]["residual"] if hist.steps else 1.0)
+        self.current = Iterate(K, residual, self.hist.steps[-1]["residual"] if self.hist.steps else 1.0)
         self.safe, self.at_safe, self.backtracked = self.current, True, False
-        self.guard = StallGuard(NEWTON_STALL_STEPS, NEWTON_STALL_FACTOR, np.inf, len(hist.steps))
-        self.Z = np.zeros((sys.n_v, 0))
+        self.guard = StallGuard(NEWTON_STALL_STEPS, NEWTON_STALL_FACTOR, np.inf, len(self.hist.steps))
+        self.Z = np.zeros((self.sys.n_v, 0))
         self.sketch = None  # residual sketch of the last accepted step (factor=False)
         self.full_step = None  # factored residual of the last accepted ADI solution
         self.converged = False
@@ -189,11 +191,11 @@ class NewtonKleinman:
 
     def _solve(self, W, step_tol: float) -> _Attempt:
         sys, cur = self.sys, self.current
-        sketch = None if self.factor else ResidualSketch(sys)
-        adi = lradi(sys, W, self.shifts, K=cur.K, tol=step_tol, norm0=self.normC, maxiter=self.adi_maxiter,
-                    accumulate=sys.B, ktol=self.adi_kchange_tol, renew_shifts=self.mode == "projection",
-                    keep_factor=self.factor, avoid=singular_shifts(self.hist), sketch=sketch)
-        attempt = _Attempt(adi, step_tol, sketch)
+        store = FactorStore(sys, "ADI", FactorPolicy(keep=self.run.factor.keep))
+        shifts = ADIShifts(self.shifts, renew=self.mode == "projection", avoid=singular_shifts(self.hist))
+        stop = ADIStop(step_tol, self.options.adi_maxiter, self.options.adi_kchange_tol)
+        adi = lradi(sys, W, shifts, stop, K=cur.K, norm0=self.normC, accumulate=sys.B, store=store)
+        attempt = _Attempt(adi, step_tol, store.sketch)
         if adi.diverged:
             return attempt
         mass_solve = sys.operator.solve_plain_mass
@@ -233,7 +235,8 @@ class NewtonKleinman:
         self._save()
         if not np.isfinite(attempt.res):
             return False
-        if attempt.res < ITERATION_MARGIN * self.tol or (self.kchange_tol is not None and kchange < self.kchange_tol):
+        kchange_tol = self.options.kchange_tol
+        if attempt.res < ITERATION_MARGIN * self.tol or (kchange_tol is not None and kchange < kchange_tol):
             self.converged = True
             return False
         if self.policy.line_search and self.guard.stalled(m, attempt.res):
@@ -267,90 +270,43 @@ class NewtonKleinman:
         return step
 
     def _save(self) -> None:
-        if self.checkpoint is None:
-            return
         cur, safe = self.current, self.safe
-        save_checkpoint(self.checkpoint, kind="newton", lam=self.lam, K=cur.K, shifts=self.shifts,
-                        steps=json.dumps(self.hist.steps), K_safe=safe.K, res_safe=safe.res, R_U=cur.residual.U,
-                        R_d=cur.residual.d, R_MinvU=cur.residual.MinvU)
+        self.run.save("newton", K=cur.K, shifts=self.shifts, steps=json.dumps(self.hist.steps), K_safe=safe.K,
+                      res_safe=safe.res, R_U=cur.residual.U, R_d=cur.residual.d, R_MinvU=cur.residual.MinvU)
 
-    def run(self, maxiter: int) -> None:
+    def iterate(self) -> None:
         """Newton steps until converged, diverged, or ``maxiter``."""
         self.started = time.perf_counter()
-        for m in range(len(self.hist.steps) + 1, maxiter + 1):
+        for m in range(len(self.hist.steps) + 1, self.options.maxiter + 1):
             if not self.step(m):
                 break
 
 
-def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: float = 1e-10,
-               kchange_tol: float | None = None, maxiter: int = 30, adi_tol: float | str = "quadratic",
-               line_search: bool | None = None, adi_maxiter: int = 2000, adi_kchange_tol: float | None = None,
-               shifts="penzl", num_shifts: int = 20, verbose: bool = False, progress: bool | None = None,
-               on_failure: str = "raise", search_shifts=(), checkpoint=None,
-               factor: bool = True) -> LQRResult:
+def newton_adi(sys, lam: float, options: NewtonOptions, run_options: RunOptions,
+               K0: np.ndarray | None = None) -> LQRResult:
     """Newton–Kleinman with LR-ADI on the saddle-point layer (Algorithm 2), exact or inexact.
 
-    The arguments are checked by :func:`descriptorlqr.lqr`, the entry point; the ones only this
-    method takes are described here.
+    The arguments are checked by :func:`descriptorlqr.lqr`, the entry point, whose ``adi_tol``
+    and ``line_search`` are described here.
 
-    Parameters
-    ----------
-    sys : DescriptorSystem
-    lam : float
-        Output weight ``λ`` in the cost (2.9).
-    K0 : ndarray, optional
-        Initial feedback stabilising ``A − BK0`` on ``ker Gᵀ``.  Default: zero if the open
-        loop is stable, else the Bernoulli feedback of section 2.7 (recorded in the history).
-    tol : float
-        Stop when the relative residual ``‖R(X)‖₂ / ‖λCᵀC‖₂`` is below ``tol``.
-    kchange_tol : float, optional
-        Also stop when ``‖K_m − K_{m−1}‖_F / ‖K_m‖_F`` is below this (the paper's rule); the
-        result counts as converged only if its certified residual meets ``tol`` as well.
-    maxiter : int
-        Newton steps at most.
-    adi_tol : float or {'quadratic', 'superlinear', 'linear', 'exact'}
-        ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂``.  A number
-        fixes it for every step; ``'exact'`` means ``tol / 10``, exact Newton (the paper's
-        Algorithm 2): the inner error never limits the outer one.  A forcing rule gives
-        *inexact* Newton (Benner, Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its
-        ADI at ``η_m ‖R(X_m)‖`` (never below ``tol / 10``) with ``η_m = 0.1``,
-        ``min(0.1, 1/(m³+1))`` or ``min(0.1, ‖R(X_m)‖)`` (see :data:`FORCING`; with
-        ``η_1 = 1/2`` the first step did not stabilise on level 0; with ``η_1 = 0.1`` it did not
-        on levels 4 and 6 either, where the run falls back as follows).  A step that fails the
-        sufficient decrease ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has ``ξ < 10⁻³``) is recomputed
-        with the exact tolerance; if that fails too, or if the ADI stalls or diverges after an
-        inexact step (which suggests that ``K`` no longer stabilises), the run returns to the
-        last iterate reached by an exact full step (or ``K0``) and continues with exact,
-        line-searched steps; a second such return drops the line search (classical Kleinman
-        steps, which stabilise).  The default ``'quadratic'`` is the fastest measured on levels
-        1-2 (``docs/benchmarks.md``); on the large levels RADI or a coarse-level ``K0`` is faster.
-    line_search : bool, optional
-        Exact line search on the Newton step (:func:`~descriptorlqr.equations.line_search.line_search`,
-        minimising ``‖R‖_F`` over ``ξ ∈ (0, 2]``).  Default: on for the forcing rules, off for a
-        fixed ``adi_tol``.  It needs the residual of the initial iterate, known for ``K0 = 0``
-        and the Bernoulli ``K0`` (``R(X0) = λCᵀC``).  For a user ``K0`` (say, a coarse-level
-        feedback) the first step is an exact full Kleinman step: its residual is unknown, and an
-        inexact first step (forcing ``0.1``) would throw away most of a good ``K0``.
-    adi_maxiter : int
-        ADI steps per Newton step at most.  The stall guard (ADI residual not halved in 150
-        steps) ends a hopeless ADI earlier; with few shifts the ADI needs many steps (level 6,
-        7 shifts: 600 steps reached 5e-9, and the Newton residual stayed at that level).
-    adi_kchange_tol : float, optional
-        Also stop each ADI run when the relative change of the accumulated K is below this
-        (the paper's ``tol_ADI``, line 9 of Algorithm 2).
-    shifts : {'penzl', 'projection'} or array_like
-        ADI shifts: Penzl's heuristic once for the initial closed loop, projection shifts
-        renewed each Newton step, or given values (used cyclically).
-    on_failure : {'raise', 'warn'}
-        Non-convergence raises :class:`ConvergenceError` (with history and last ``K``) or warns.
-    checkpoint : path, optional
-        ``.npz`` written after every Newton step (``K``, the factored residual, the last safe
-        iterate, shifts, history).  If it exists and fits ``sys`` and ``lam``, the run continues
-        from it (``K0_source = 'checkpoint'``; the safe iterate is checked to stabilise), so a
-        killed long run resumes where it stopped; the shifts are reused.
-    factor : bool
-        Return the factor ``S`` of the last Newton iterate (else ``S`` is ``None`` and only the
-        ``K`` accumulated during ADI is kept, saving ``n_v × rank`` doubles).
+    ``adi_tol`` is the ADI stopping tolerance on the Lyapunov residual relative to ``‖λCᵀC‖₂``.
+    A number fixes it for every step; ``'exact'`` means ``tol / 10``, exact Newton (the paper's
+    Algorithm 2): the inner error never limits the outer one.  A forcing rule gives *inexact*
+    Newton (Benner, Heinkenschloss, Saak, Weichelt 2016): step ``m`` stops its ADI at
+    ``η_m ‖R(X_m)‖`` (never below ``tol / 10``) with ``η_m = 0.1``, ``min(0.1, 1/(m³+1))`` or
+    ``min(0.1, ‖R(X_m)‖)`` (:data:`FORCING`).  A step that fails the sufficient decrease
+    ``‖R_new‖ ≤ (1 − 10⁻⁴ ξ)‖R‖`` (or has ``ξ <`` :data:`MIN_STEP`) is recomputed with the exact
+    tolerance; if that fails too, or if the ADI stalls or diverges after an inexact step (which
+    suggests that ``K`` no longer stabilises), the run returns to the last iterate reached by an
+    exact full step (or ``K0``) and continues with exact, line-searched steps; a second such
+    return drops the line search (classical Kleinman steps, which stabilise).
+
+    The line search (:func:`~descriptorlqr.equations.line_search.line_search`) minimises
+    ``‖R‖_F`` over ``ξ ∈ (0, 2]``; it is on by default for the forcing rules and off for a fixed
+    ``adi_tol``.  It needs the residual of the initial iterate, known for ``K0 = 0`` and the
+    Bernoulli ``K0`` (``R(X0) = λCᵀC``); for a user ``K0`` the first step is an exact full
+    Kleinman step.  A checkpoint is written after every Newton step and resumed from its last
+    safe iterate (checked to stabilise), with its shifts.
 
     Notes
     -----
@@ -358,48 +314,26 @@ def newton_adi(sys, lam: float = 1.0, *, K0: np.ndarray | None = None, tol: floa
     and ``K = Bᵀ X̃ M``; when the last step length ``ξ`` (recorded per step as ``step_length``) is
     not 1 this differs from the line-searched iterate ``K_m + ξ (K̃ − K_m)`` by ``(1 − ξ) ‖ΔK‖``.
     """
-    resumed = load_checkpoint(checkpoint, sys, lam, "newton")
-    if resumed is not None:  # K0 is checked to stabilise: the last safe iterate of the stopped run
-        K0, shifts = resumed["K_safe"], resumed["shifts"]
-    forcing = None
-    choices = ["exact", *FORCING]
-    if isinstance(adi_tol, str) and adi_tol == "exact":
-        adi_tol = EXACT_ADI_FRACTION * tol
-    elif isinstance(adi_tol, str):
-        if adi_tol not in FORCING:
-            raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
-        forcing = FORCING[adi_tol]
-    elif not (np.isscalar(adi_tol) and 0 < adi_tol < 1):
-        raise ControlArgument(f"adi_tol must be a number in (0, 1) or one of {choices}, got {adi_tol!r}")
-    policy = NewtonPolicy(forcing, forcing is not None if line_search is None else bool(line_search))
-    with Progress("Newton-ADI", residual_digits(tol), logger=log, show=progress, verbose=verbose,
-                  unit="digit") as report:
-        hist = LQRHistory(method="newton-adi")
-        K, _ = initial_feedback(sys, K0, search_shifts, report, hist)
+    with RiccatiRun(sys, lam, "newton-adi", run_options, title="Newton-ADI", logger=log) as run:
+        hist = run.history
+        resumed = run.resumed("newton")
+        shifts = options.shifts
+        if resumed is not None:  # K0 is checked to stabilise: the last safe iterate of the stopped run
+            K0, shifts = resumed["K_safe"], ShiftOptions("given", tuple(resumed["shifts"]))
+        K, _ = run.initial_feedback(K0)
         if resumed is not None:
             hist.K0_source = "checkpoint"
             hist.steps = json.loads(str(resumed["steps"]))
-            report.line(f"resuming from {checkpoint} after {len(hist.steps)} Newton steps")
-        report.phase("shifts")
-        p, mode = shift_setup(sys, K, shifts, num_shifts, hist)
-
-        mark = phase_mark(sys.operator)
-        run = NewtonKleinman(sys, lam, K=K, hist=hist, policy=policy,
-                             exact_tol=adi_tol if forcing is None else EXACT_ADI_FRACTION * tol, tol=tol,
-                             kchange_tol=kchange_tol, shifts=p, mode=mode, adi_maxiter=adi_maxiter,
-                             adi_kchange_tol=adi_kchange_tol, factor=factor, report=report,
-                             checkpoint=checkpoint)
-        if resumed is not None:
-            run.resume(resumed)
-        report.phase("iteration")
-        try:
-            run.run(maxiter)
-        except FactorOutgrewMemory as exc:  # an ADI factor outgrew the memory: stop with the history so far
-            record_phase(hist, "newton", sys.operator, mark)
-            raise ConvergenceError(str(exc), history=hist) from None
-        hist.converged = run.converged
-        record_phase(hist, "newton", sys.operator, mark)
-        report.phase("certificate")
-        return finish_lqr(sys, run.current.K, run.Z if factor else None, hist, Cp=run.Cp, tol=tol,
-                          on_failure=on_failure, sketch=run.sketch, recurrence=run.full_step,
-                          check_shifts=(*check_shifts(hist.shifts), *np.atleast_1d(search_shifts)), what="Newton-ADI")
+            run.progress.line(f"resuming from {run.options.checkpoint} after {len(hist.steps)} Newton steps")
+        p, mode = run.initial_shifts(K, shifts)
+        with run.phase("iteration", record="newton"):
+            newton = NewtonKleinman(run, options, K, p, mode)
+            if resumed is not None:
+                newton.resume(resumed)
+            try:
+                newton.iterate()
+            except FactorOutgrewMemory as exc:  # an ADI factor outgrew the memory: stop with the history so far
+                raise ConvergenceError(str(exc), history=hist) from None
+        hist.converged = newton.converged
+        return run.finish(newton.current.K, newton.Z if run.factor.keep else None, sketch=newton.sketch,
+                          recurrence=newton.full_step)

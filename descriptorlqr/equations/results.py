@@ -65,6 +65,8 @@ class LQRHistory:
     weights : dict
         The form of ``Q`` (``'lam'``, ``'output'``, ``'state factor'``), ``lam`` as solved, and
         ``R`` (``'identity'`` or ``'matrix'``); see :mod:`descriptorlqr.equations.weights`.
+    backend : str
+        The operator's sparse direct solver (or the name a user's operator gives itself).
 
     Attributes
     ----------
@@ -96,6 +98,7 @@ class LQRHistory:
     shift_memory: dict = field(default_factory=dict)
     factor_dropped: dict = field(default_factory=dict)
     weights: dict = field(default_factory=dict)
+    backend: str = ""
 
     @property
     def residuals(self) -> list[float]:

@@ -14,6 +14,7 @@ import logging
 import numpy as np
 import scipy.sparse as sp
 
+from ..choices import BACKENDS
 from ..errors import SolverError
 from .pardiso import PardisoFactor, pardiso_entry
 from .petsc import PetscFactor, petsc_available
@@ -62,8 +63,8 @@ def resolve_backend(backend: str, size: int | None = None) -> str:
         if "pardiso" in names and (size is None or size >= AUTO_PARDISO_MIN_SIZE):
             return "pardiso"
         return "superlu"
-    if backend not in ("pardiso", "superlu", "petsc"):
-        raise ValueError(f"backend must be 'auto', 'pardiso', 'superlu' or 'petsc', got {backend!r}")
+    if backend not in BACKENDS or backend == "auto":
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend not in names:
         raise ValueError(f"backend {backend!r} is not available here (available: {names})")
     return backend

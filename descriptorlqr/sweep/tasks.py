@@ -14,16 +14,16 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..equations.api import METHOD_OPTIONS, METHODS
+from ..choices import BACKENDS, METHODS
+from ..equations.options import METHOD_OPTIONS, method_keywords
 from ..flows.catalog import MODELS
 
-#: The sparse direct solvers of ``backend``.
-BACKENDS = ("auto", "pardiso", "superlu", "petsc")
+#: The keywords only some methods take (:func:`~descriptorlqr.equations.options.method_keywords`).
+METHOD_KEYWORDS = {method: frozenset(method_keywords(method)) for method in METHOD_OPTIONS}
 #: ``lqr`` keywords a task may set besides its own fields (JSON scalars, so that a row can be run
 #: again from its file).  ``lam``, ``method``, ``tol``, ``backend``, ``progress`` and
 #: ``on_failure`` are the task's or the sweep's own; a checkpoint would be shared by every row.
-TASK_OPTIONS = frozenset({"maxiter", "shifts", "factor"}) | (frozenset().union(*METHOD_OPTIONS.values())
-                                                             - {"checkpoint"})
+TASK_OPTIONS = frozenset({"factor"}).union(*METHOD_KEYWORDS.values())
 
 
 def _num(x: float) -> str:
@@ -107,7 +107,7 @@ class SweepTask:
         unknown = sorted(set(options) - TASK_OPTIONS)
         if unknown:
             raise ValueError(f"option(s) {unknown} are not sweep options; a task takes {sorted(TASK_OPTIONS)}")
-        foreign = sorted(set(options) & set().union(*METHOD_OPTIONS.values()) - METHOD_OPTIONS.get(self.method, set()))
+        foreign = sorted(set(options) - {"factor"} - METHOD_KEYWORDS.get(self.method, TASK_OPTIONS))
         if self.method != "auto" and foreign:
             raise ValueError(f"option(s) {foreign} are not used by method {self.method!r}")
         for name, value in options.items():
