@@ -12,9 +12,9 @@ through one :class:`Progress`:
   (``tqdm.contrib.logging``), not through it;
 - ``verbose=True`` prints the step lines to standard output *instead of* the bar.
 
-tqdm rather than rich: it is one small pure-Python package with no dependencies (rich pulls in
-two), imports in about 30 ms, draws in terminals and notebooks alike, and rate-limits its own
-redraws, so a solver may update it every step.
+tqdm rather than rich: it is one small pure-Python package with no dependencies that imports
+quickly (``docs/benchmarks.md``, import time), draws in terminals and notebooks alike, and
+rate-limits its own redraws, so a solver may update it every step.
 """
 
 from __future__ import annotations

@@ -363,11 +363,13 @@ def family() -> dict:
     """The synthetic test family: name → ``(system, λ)``, every member stabilisable.
 
     Random ODEs with ``M = I`` and with an SPD ``M``, 0 to 10 unstable eigenvalues (complex pairs,
-    one at ``+30``, one at ``0.01 + 1i`` next to the imaginary axis), the three random ODEs of
-    issue 14 on which RADI had returned wrong answers marked converged, a single-input
-    single-output one, an Oseen problem on the unit square (four unstable modes, one at 0.006) and
-    structured random index-2 systems with two and nine unstable modes.  ``tests/test_trust_family.py``
-    runs each through every method against a dense CARE; ``benchmarks/trust_family.py`` tabulates it.
+    one at ``+30``, one at ``0.01 + 1i`` next to the imaginary axis), three random ODEs on which
+    unguarded Penzl shifts land on ``−λ_u`` of an unstable eigenvalue ``λ_u``, where the shifted
+    matrix of the feedback solves is singular (``ode-issue-seed*``; ``ode-issue-seed7`` cannot be
+    certified to 1e-10 in double precision), a single-input single-output one, an Oseen problem on
+    the unit square (four unstable modes, one at 0.006) and structured random index-2 systems with
+    two and nine unstable modes.  ``tests/test_trust_family.py`` runs each through every method
+    against a dense CARE; ``benchmarks/trust_family.py`` tabulates it.
 
     Returns
     -------

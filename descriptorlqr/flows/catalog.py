@@ -49,8 +49,8 @@ class ModelDefaults:
 
 #: The models of ``--model``: the paper's vortex street (Figure 13 at t = 25) and the DFG cylinder
 #: at Re 100 (shedding period 0.33 s; the uncontrolled flow saturates within about 4 s).  Both
-#: step semi-implicit by default: in the cylinder's developed wake the IMEX scheme blew up at
-#: dt = 0.002 s on level 1, inside the convective limit computed from the steady flow (0.0039 s).
+#: step semi-implicit by default: in the cylinder's developed wake the IMEX scheme blows up inside
+#: the convective limit computed from the steady flow (``docs/benchmarks.md``, time stepping).
 MODELS: dict[str, ModelDefaults] = {
     "von-karman": ModelDefaults("descriptorlqr.flows.von_karman:von_karman", level=1, Re=300.0, lam=2.0,
                                 T_demo=60.0, T_simulate=40.0, snapshot=25.0, frame=0.25),

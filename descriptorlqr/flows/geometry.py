@@ -35,7 +35,7 @@ LEVEL_SIZES: dict[int, tuple[float, float, float]] = {
     0: (0.5, 0.15, 0.05),
 }
 _LEVEL1 = (0.16, 0.075, 0.022)
-# Per-level correction so that the unknown counts track Table 1 (measured, see tests).
+# Per-level correction so that the unknown counts track Table 1 (tests/test_geometry.py checks them).
 _CORRECTION = {1: 1.11, 2: 1.075, 3: 1.05, 4: 1.04, 5: 1.03, 6: 1.025}
 for _lvl, _c in _CORRECTION.items():
     _s = _c * (PAPER_TABLE1[1][1] / PAPER_TABLE1[_lvl][1]) ** 0.5

@@ -30,7 +30,8 @@ def _interpolate(coarse, values: np.ndarray, points: np.ndarray) -> np.ndarray:
 
     Points are located with matplotlib's trifinder (a search structure, ``O(n log n)``); the
     basis is then evaluated cell by cell as in ``skfem``'s ``probes``, whose own element finder
-    compares every point with every candidate cell (71 GiB for a level-4 to level-6 transfer).
+    compares every point with every candidate cell and so runs out of memory between the large
+    levels (``docs/benchmarks.md``, memory).
     """
     import matplotlib.tri as mtri
     from scipy.spatial import cKDTree
