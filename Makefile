@@ -13,11 +13,11 @@ NOTEBOOKS_STAMP := $(VENV)/.installed-notebooks
 MPI_VENV ?= .venv-mpi
 MPI_STAMP := $(MPI_VENV)/.installed
 DEBIAN_PETSC := /usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real
-# libopenblas0-pthread: without it Debian's MUMPS runs on the reference BLAS (level 4, complex shift:
-# factorisation 11.1 s instead of 4.0 s, a 9-column solve 705 ms instead of 190 ms)
+# libopenblas0-pthread: without it Debian's MUMPS runs on the reference BLAS, its factorisations and
+# solves a few times slower (docs/benchmarks.md, MUMPS through PETSc)
 DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py openmpi-bin python3-venv libopenblas0-pthread
 DEBIAN_OPENBLAS := /usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.so.3
-# one BLAS thread per rank: two ranks with two OpenBLAS threads each made a level-0 LQR 15x slower
+# one BLAS thread per rank: ranks with a BLAS thread per core each oversubscribe the cores (docs/benchmarks.md)
 MPIRUN := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 OMPI_ALLOW_RUN_AS_ROOT=1 \
   OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 mpirun
 
