@@ -1,0 +1,180 @@
+"""The entry point of a simulation: :func:`simulate` checks its arguments, sets the run up and steps it."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ...validation import checked_arguments
+from ..schemes import default_step
+from .loop import step_through
+from .perturbation import initial_perturbation
+from .recorder import Recorder
+from .result import SimulationResult
+from .resume import Checkpoints, read_run
+from .step_limits import CONVECTIVE_CFL, convective_step_limit
+from .step_matrix import FlowOperators, initial_rates
+from .steppers import STEPPERS, BDFStepper, FlowState
+
+__all__ = ["simulate"]
+
+
+@checked_arguments
+def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.ndarray | None = None,
+             record_every: int | None = None, snapshot_times=(), checkpoint: str | Path | None = None,
+             checkpoint_every: int = 500, progress: bool | None = None, backend: str = "auto",
+             scheme: str = "semi-implicit", observe: Callable | None = None) -> SimulationResult:
+    """Simulate the nonlinear flow from ``v(0) = w + z0`` with the feedback ``u = −K (v − w)``.
+
+    Parameters
+    ----------
+    model : FlowModel
+    K : ndarray (n_r, n_v) or compensator, optional
+        State feedback on the free velocity DOFs (applied implicitly), or an output-feedback
+        controller with ``reset()`` and ``step(y, u, dt) -> u`` (e.g.
+        :class:`~descriptorlqr.compensator.LQGCompensator`), which sees only the measured
+        ``y = C (v − w)`` and sets the control of the next step; ``None`` runs the
+        uncontrolled flow.
+    T : float
+        End time.
+    dt : float, optional
+        Step size (default :data:`DEFAULT_STEP` of the scheme, 0.02 semi-implicit and 0.01 IMEX,
+        times the setup's ``time_scale``: 0.005 and 0.0025 s for the DFG cylinder).
+    z0 : ndarray, optional
+        Initial perturbation at the free DOFs (default :func:`initial_perturbation`).
+    record_every : int, optional
+        Record outputs every that many steps (default: every ``0.05`` of the flow's time unit,
+        at least every step; 5 steps for ``dt = 0.01`` on the vortex street).
+    snapshot_times : iterable of float
+        Times at which the velocity field is stored (``result.snapshots``; ParaView files:
+        :func:`~descriptorlqr.flows.export.write_time_series`).
+    checkpoint : path, optional
+        ``.npz`` file for resumable checkpoints; an existing compatible checkpoint (same
+        number of unknowns, ``dt`` and scheme) is resumed.
+    checkpoint_every : int
+        Steps between checkpoints.
+    progress : bool, optional
+        Progress bar (simulated time, ``‖y‖``): ``None`` (default) when standard error is a
+        terminal or in a Jupyter kernel, ``True`` always, ``False`` never; a line per tenth of
+        the run goes to ``logging`` (INFO) either way (:mod:`descriptorlqr.progress`).
+    backend : {'auto', 'pardiso', 'superlu', 'petsc'}
+        Sparse direct solver of the time-stepping matrices.
+    scheme : {'semi-implicit', 'imex'}
+        ``'semi-implicit'`` (default): the convection of the perturbation linearised about its
+        extrapolation and implicit, solved by GMRES preconditioned with the factorised Oseen
+        step (``dt`` limited by accuracy); ``'imex'``: the quadratic term explicit, one
+        factorisation and one solve per step (``dt`` bounded by :func:`convective_step_limit`,
+        a warning above it).  See the module docstring.
+    observe : callable, optional
+        ``observe(t, v, p, dvdt) -> 1-D array``, called at every recorded time with the total
+        velocity ``v = w + z`` on all velocity DOFs, the total pressure ``p = χ + p'`` on all
+        pressure DOFs (``model.steady.chi`` plus the perturbation pressure of the step, so that
+        ``M v' + S v / Re + N(v) − D p = 0``) and the scheme's time derivative ``dvdt`` (the BDF
+        difference; at ``t = 0`` the consistent ``v'(0)`` and ``p(0)`` of the semi-discrete
+        equations with constant boundary data, which are ``0`` and ``χ`` for ``z0 = 0``).  The
+        values go to ``result.observed`` (e.g. drag and lift from the momentum residual on the
+        obstacle).
+
+    Returns
+    -------
+    SimulationResult
+        Outputs, controls, energy and observed values over time, the snapshots, and the run's
+        parameters (``meta``: ``scheme``; ``gmres_iterations``, ``gmres_max_iterations``,
+        ``refactorisations`` and ``exact_steps`` of the semi-implicit scheme).
+
+    Raises
+    ------
+    ValueError
+        If ``T`` or ``dt`` is not positive and finite, ``K`` has the wrong shape, ``scheme`` is
+        not one of :data:`SCHEMES`, or ``observe`` is not callable.
+    SimulationError
+        If the state becomes non-finite; the message gives the time.
+
+    Warns
+    -----
+    RuntimeWarning
+        If the flow's Courant number ``dt · max|v| / h_min`` at a recorded time exceeds
+        :data:`RESOLVED_COURANT` (a run that stays finite but no longer resolves its convection,
+        e.g. a control that ran away; ``meta['max_courant']`` holds the largest), and for
+        ``scheme='imex'`` above :func:`convective_step_limit`.
+
+    Examples
+    --------
+    >>> import numpy as np, descriptorlqr as dl
+    >>> model = dl.von_karman(level=0, Re=60)
+    >>> run = simulate(model, T=0.1, dt=0.01, snapshot_times=[0.1])
+    >>> run.y.shape[1] == model.sys.C.shape[0], sorted(run.snapshots), run.meta["scheme"]
+    (True, [0.1], 'semi-implicit')
+
+    The hook records any function of the flow, here the pressure at one point:
+
+    >>> run = simulate(model, T=0.1, dt=0.05, observe=lambda t, v, p, dvdt: p[:1])
+    >>> run.observed.shape
+    (3, 1)
+    """
+    # ValueError naming the argument for an unknown scheme, also when dt is given; the default step
+    # is the scheme's in the flow's time unit
+    scheme_step = default_step(scheme)
+    dt = scheme_step * model.setup.time_scale if dt is None else dt
+    if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
+        raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
+    if observe is not None and not callable(observe):
+        raise ValueError(f"observe must be callable observe(t, v, p, dvdt), got {type(observe).__name__}")
+    if scheme == "imex":
+        limit = convective_step_limit(model)
+        if dt > limit:
+            warnings.warn(f"dt = {dt:g} exceeds the step that resolves the convection of the IMEX scheme on this "
+                          f"mesh, about {limit:.3g} (Courant number {CONVECTIVE_CFL:g}): the scheme's damping changes "
+                          "the flow; scheme='semi-implicit' has no such limit", RuntimeWarning, stacklevel=2)
+    if record_every is None:
+        record_every = max(1, int(round(0.05 * model.setup.time_scale / dt)))
+    controller, K = _feedback(model, K)
+    ops = FlowOperators.of(model, K, backend)
+    stepper = STEPPERS[scheme](model, ops, dt)
+    z0 = initial_perturbation(model) if z0 is None else np.asarray(z0, dtype=float)
+    nsteps = int(round(T / dt))
+    saved = read_run(checkpoint, ops.n, dt, scheme)
+    if saved is None:
+        recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times)
+        now, before = FlowState(0, z0, np.zeros(ops.feed.shape[1])), None
+        _record_initial_state(model, ops, stepper, recorder, now)
+    else:
+        recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times, saved.rows, saved.observations)
+        stepper.resume(saved.zref, saved.guesses)
+        now, before = saved.now, saved.before
+    wall = step_through(model, stepper, recorder, Checkpoints(checkpoint, checkpoint_every, scheme), controller,
+                        now, before, T, progress)
+    meta = {"Re": model.Re, "level": model.level, "dt": dt, "T": T, "wall_seconds": wall,
+            "K_norm": float(np.linalg.norm(K)) if K is not None else 0.0, "perturbation": "projected Gaussian bump",
+            "controller": "state feedback" if K is not None else ("output feedback" if controller else "none"),
+            "z0_norm": recorder.energy_norm(z0), "scheme": scheme, **stepper.meta(),
+            "max_courant": recorder.courant.largest}
+    if (warning := recorder.courant.warning()) is not None:
+        warnings.warn(warning, RuntimeWarning, stacklevel=2)
+    return recorder.result(meta)
+
+
+def _feedback(model, K) -> tuple[object | None, np.ndarray | None]:
+    """``(controller, K)`` of the argument ``K``: an output-feedback controller (reset) or a checked state feedback."""
+    if hasattr(K, "step"):
+        K.reset()
+        return K, None
+    if K is not None:
+        K = np.asarray(K, dtype=float)
+        if K.shape != (model.sys.ninputs, model.free.size):
+            raise ValueError(f"K must have shape {(model.sys.ninputs, model.free.size)}, got {K.shape}")
+    return None, K
+
+
+def _record_initial_state(model, ops: FlowOperators, stepper: BDFStepper, recorder: Recorder,
+                          initial: FlowState) -> None:
+    """Record the initial state and its snapshot; for ``observe``, with the consistent ``v'(0)`` and ``p'(0)``."""
+    if recorder.observe is not None:
+        dvdt0, p0 = initial_rates(model, ops, model.full_velocity(initial.z, initial.u), stepper.convection)
+        recorder.record(FlowState(0, initial.z, initial.u, p0), dvdt0)
+    else:
+        recorder.record(initial, None)
+    recorder.snapshot(initial, initial=True)

@@ -1,0 +1,101 @@
+"""Checkpoints of a simulation: the state of a run written every ``checkpoint_every`` steps, and read back to resume it.
+
+A checkpoint holds the last two states (``z``, ``u`` and ``z_old``, ``u_old``), what was recorded
+(``rec``, ``obs``), the reference velocity of the BDF2 factorisation (``zref``, empty for ``w``
+alone) and the semi-implicit scheme's initial guesses (``guess``), with the run's number of
+unknowns ``n``, ``dt`` and ``scheme``: a run resumes only a checkpoint of its own kind.  The files
+go through :mod:`descriptorlqr.checkpoint` (atomic writes, checked reads).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ...checkpoint import read_checkpoint, save_checkpoint
+from .recorder import Recorder
+from .steppers import BDFStepper, FlowState
+
+__all__ = ["SavedRun", "read_run", "Checkpoints"]
+
+log = logging.getLogger(__package__)
+
+
+@dataclass(frozen=True)
+class SavedRun:
+    """A run as a checkpoint left it.
+
+    Parameters
+    ----------
+    now, before : FlowState
+        The last two states.
+    rows, observations : list
+        What the run had recorded.
+    zref : ndarray or None
+        The velocity about which its BDF2 step matrix was factorised (``None``: ``w`` alone).
+    guesses : list
+        The semi-implicit scheme's last solutions (its GMRES initial guesses).
+    """
+
+    now: FlowState
+    before: FlowState
+    rows: list
+    observations: list
+    zref: np.ndarray | None
+    guesses: list
+
+
+def read_run(path: str | Path | None, n: int, dt: float, scheme: str) -> SavedRun | None:
+    """The run saved in ``path``, if there is one of ``n`` unknowns, step ``dt`` and ``scheme``.
+
+    Raises
+    ------
+    ControlArgument
+        If ``path`` exists but is not a readable checkpoint (:func:`~descriptorlqr.checkpoint.read_checkpoint`).
+    """
+    if path is None or not Path(path).exists():
+        return None
+    ck = read_checkpoint(path)
+    saved_scheme = str(ck["scheme"]) if "scheme" in ck else "imex"  # a checkpoint that names no scheme is IMEX's
+    if int(ck["n"]) != n or float(ck["dt"]) != dt or saved_scheme != scheme:
+        return None
+    step = int(ck["step"])
+    log.info("resuming from checkpoint %s at step %d", path, step)
+    zref = ck["zref"] if "zref" in ck and ck["zref"].size else None
+    return SavedRun(now=FlowState(step, ck["z"], ck["u"]), before=FlowState(step - 1, ck["z_old"], ck["u_old"]),
+                    rows=list(ck["rec"]), observations=list(ck["obs"]) if "obs" in ck else [], zref=zref,
+                    guesses=list(ck["guess"]) if "guess" in ck else [])
+
+
+@dataclass(frozen=True)
+class Checkpoints:
+    """Where and how often a run writes its checkpoint.
+
+    Parameters
+    ----------
+    path : path or None
+        The ``.npz`` file (``None``: no checkpoints).
+    every : int
+        Steps between checkpoints.
+    scheme : str
+        The run's scheme, recorded so that only a run of the same scheme resumes it.
+    """
+
+    path: str | Path | None
+    every: int
+    scheme: str
+
+    def due(self, step: int) -> bool:
+        """Whether the run writes its checkpoint after ``step``."""
+        return self.path is not None and step % self.every == 0
+
+    def save(self, now: FlowState, before: FlowState, recorder: Recorder, stepper: BDFStepper) -> None:
+        """Write the run at ``now`` (after ``before``)."""
+        zref, guesses = stepper.bdf2.zref, stepper.guesses
+        save_checkpoint(self.path, n=now.z.size, dt=recorder.dt, step=now.step, z=now.z, z_old=before.z, u=now.u,
+                        u_old=before.u, rec=np.array(recorder.rows), obs=np.array(recorder.observations),
+                        scheme=self.scheme, zref=zref if zref is not None else np.zeros(0),
+                        guess=np.array(guesses).reshape(len(guesses), -1))
