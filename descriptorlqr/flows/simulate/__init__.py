@@ -16,17 +16,17 @@ the Oseen operator about ``w`` implicit; two treatments of ``N`` are selectable:
     step; it is not factorised but solved by flexible GMRES right-preconditioned by the one
     factorisation of the step matrix ``F0`` about ``w`` (:class:`FrozenConvection` applies
     ``E(z*)`` matrix-free).  When a step needs more than :data:`REFACTOR_ITERATIONS`
-    iterations, the step matrix is factorised anew about ``w + z*`` of the next step and used
-    as the preconditioner from then on; ``result.meta`` counts the iterations and
-    refactorisations.  The dt is limited by accuracy (``docs/benchmarks.md``: from developed
-    shedding on level 1 at Re 300 the amplitude is within 1 % of a dt = 0.005 reference at
-    dt = 0.02 and within 5 % at dt = 0.04, steps at which the IMEX scheme blows up).
+    iterations and more than the mean cost per step since the last factorisation (which counts
+    as :data:`FACTORISATION_COST` iterations), the step matrix is factorised anew about
+    ``w + z*`` of the next step and used as the preconditioner from then on; a step that GMRES
+    does not solve in :data:`GMRES_MAXITER` iterations is solved with a factorisation of its own
+    matrix.  ``result.meta`` counts the iterations and refactorisations.  The dt is limited by
+    accuracy, not by stability (``docs/benchmarks.md``, "Time stepping").
 ``scheme='imex'``
     ``N`` extrapolated explicitly (``N(2zⁿ − zⁿ⁻¹)``): one constant saddle-point matrix is
     factorised once and each step is one solve, but ``dt`` is bounded by a convective CFL
-    condition on the perturbation: ``dt = 0.01`` resolves the flow on levels 0-1 with fully
-    developed shedding, ``dt = 0.02`` not on level 1; :func:`convective_step_limit` gives the
-    bound of each mesh, and :func:`simulate` warns above it.
+    condition on the perturbation: :func:`convective_step_limit` gives the bound of each mesh,
+    and :func:`simulate` warns above it.
 
 The feedback ``u = −K z_free`` (``z_free`` the free velocity DOFs, i.e. ``u = −K (v − w)``,
 exact for Riccati feedbacks since ``K Πᵀ = K``, see :mod:`descriptorlqr.flows.model`) is

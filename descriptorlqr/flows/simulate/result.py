@@ -122,7 +122,7 @@ class SimulationResult:
             If it is not an ``.npz`` file (numpy's error).
         KeyError
             If it lacks an array of a result (``t``, ``y``, ``u``, ``energy``, ``meta``; a file
-            without ``observed``, written before the hook existed, loads with none).
+            without ``observed`` loads with none).
 
         Examples
         --------

@@ -13,18 +13,15 @@ import numpy as np
 
 __all__ = ["CONVECTIVE_CFL", "RESOLVED_COURANT", "shortest_edge", "convective_step_limit", "CourantMonitor"]
 
-#: Courant number ``dt · max|w| / h_min`` up to which the IMEX scheme of :func:`simulate` resolves
-#: the flow.  The extrapolated (explicit) convection of the IMEX BDF2 scheme did not blow up in the
-#: runs measured (level 1, Re 300, uncontrolled, T = 20: Courant numbers 2.7, 5.4, 11), but it
-#: damps what it does not resolve: the shedding amplitude at T = 20 was 0.16, 0.12 and 0.05, and
-#: on level 0 at dt = 0.25 (Courant 17) the perturbation decayed to 4e-7 instead of shedding.
-#: The semi-implicit scheme has no such limit.
+#: Courant number ``dt · max|w| / h_min`` up to which the IMEX scheme of
+#: :func:`~descriptorlqr.flows.simulate.simulate` resolves the flow.  Above it the extrapolated
+#: (explicit) convection need not blow up, but it damps what it does not resolve, down to removing
+#: the shedding.  The semi-implicit scheme has no such limit.
 CONVECTIVE_CFL = 2.0
-#: Courant number ``dt · max|v| / h_min`` of the simulated flow ``v`` above which :func:`simulate`
-#: warns that the run no longer resolves its convection.  The semi-implicit scheme stays finite
-#: there, but on level 1 it was accurate to 5 % only up to Courant 5.5 (developed shedding,
-#: dt = 0.04), and runs whose controls ran away (the ellipse's K(λ=2) from the developed street at
-#: dt = 0.02: max |u| 4.5e4) went on as finite nonsense.
+#: Courant number ``dt · max|v| / h_min`` of the simulated flow ``v`` above which
+#: :func:`~descriptorlqr.flows.simulate.simulate` warns that the run no longer resolves its
+#: convection.  The semi-implicit scheme stays finite there but is no longer accurate, and a run
+#: whose control ran away goes on as finite nonsense.
 RESOLVED_COURANT = 20.0
 
 

@@ -24,16 +24,15 @@ from .step_matrix import FlowOperators, StepMatrix
 __all__ = ["FlowState", "BDFStepper", "SemiImplicitStepper", "ImexStepper", "STEPPERS", "GMRES_RTOL", "GMRES_MAXITER",
            "REFACTOR_ITERATIONS", "FACTORISATION_COST"]
 
-#: Relative residual ``‖b − F x‖ / ‖b‖`` at which the semi-implicit GMRES stops.  On level 1
-#: (Re 300, amplitude 0.3, T = 3, dt = 0.02) 1e-6 changed ``y`` by 1.8e-5 of its peak against
-#: 1e-8, a thousandth of the time-stepping error (2.8e-2), with 37 % fewer iterations (337 vs 533).
+#: Relative residual ``‖b − F x‖ / ‖b‖`` at which the semi-implicit GMRES stops: far below the
+#: time-stepping error, with markedly fewer iterations than ``1e-8``.
 GMRES_RTOL = 1e-6
 #: Iterations after which GMRES gives up on a step: the step matrix is factorised and the step solved exactly.
 GMRES_MAXITER = 30
 #: A step that needs at most this many iterations never makes the next one refactorise its preconditioner.
 REFACTOR_ITERATIONS = 4
 #: What a factorisation of the step matrix (assembly, factorisation, response to the boundary data)
-#: costs in GMRES iterations: 0.17 s against 8 ms per iteration on level 1 (one thread).
+#: costs, counted in GMRES iterations.
 FACTORISATION_COST = 20
 
 
