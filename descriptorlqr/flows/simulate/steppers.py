@@ -21,8 +21,8 @@ from .convection import ConvectionEvaluator, FrozenConvection
 from .fgmres import fgmres
 from .step_matrix import FlowOperators, StepMatrix
 
-__all__ = ["FlowState", "BDFStepper", "SemiImplicitStepper", "ImexStepper", "STEPPERS", "GMRES_RTOL", "GMRES_MAXITER",
-           "REFACTOR_ITERATIONS", "FACTORISATION_COST"]
+__all__ = ["FlowState", "BDFStepper", "SemiImplicitStepper", "ImexStepper", "STEPPERS", "GmresCounts",
+           "FactorisationCycle", "GMRES_RTOL", "GMRES_MAXITER", "REFACTOR_ITERATIONS", "FACTORISATION_COST"]
 
 #: Relative residual ``‖b − F x‖ / ‖b‖`` at which the semi-implicit GMRES stops: far below the
 #: time-stepping error, with markedly fewer iterations than ``1e-8``.
@@ -155,7 +155,7 @@ class GmresCounts:
 
 
 @dataclass
-class _FactorisationCycle:
+class FactorisationCycle:
     """BDF2 steps and GMRES iterations since the preconditioner was last factorised."""
 
     steps: int = 0
@@ -185,7 +185,7 @@ class SemiImplicitStepper(BDFStepper):
     def __init__(self, model, ops: FlowOperators, dt: float):
         super().__init__(model, ops, dt)
         self.counts = GmresCounts()
-        self.cycle = _FactorisationCycle()
+        self.cycle = FactorisationCycle()
         self.refactor_pending = False
         self.guesses: list = []  # the last two solutions (z, p')
 
@@ -220,7 +220,7 @@ class SemiImplicitStepper(BDFStepper):
         matrix.refactor(zstar)
         self.counts.refactorisations += 1
         if matrix is self.bdf2:
-            self.cycle = _FactorisationCycle()
+            self.cycle = FactorisationCycle()
 
     def resume(self, zref: np.ndarray | None, guesses: list) -> None:
         super().resume(zref, guesses)
