@@ -139,7 +139,7 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     saved = read_run(checkpoint, ops.n, dt, scheme)
     if saved is None:
         recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times)
-        now, before = FlowState(0, z0, np.zeros(ops.feed.shape[1])), None
+        now, before = FlowState(0, z0, np.zeros(ops.n_inputs)), None
         _record_initial_state(model, ops, stepper, recorder, now)
     else:
         recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times, saved.rows, saved.observations)

@@ -66,6 +66,11 @@ class FlowOperators:
         return self.free.size
 
     @property
+    def n_inputs(self) -> int:
+        """Number of controls."""
+        return self.feed.shape[1]
+
+    @property
     def n_pressure(self) -> int:
         """Number of pressure DOFs."""
         return self.D.shape[1]

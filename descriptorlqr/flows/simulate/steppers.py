@@ -107,7 +107,7 @@ class BDFStepper(ABC):
         if ops.K is not None:
             u = -(ops.K @ z)
         else:
-            u = control if control is not None else np.zeros(ops.feed.shape[1])
+            u = control if control is not None else np.zeros(ops.n_inputs)
         return FlowState(now.step + 1, z, u, x[ops.n:])
 
     @abstractmethod
