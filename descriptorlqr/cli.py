@@ -204,42 +204,54 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress of every phase")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_demo_parser, _simulate_parser, _lqr_parser, _eigs_parser, _sweep_parser):
+        add(sub)
+    return parser
 
-    def subcommand(name, help):
-        examples = textwrap.indent(EXAMPLES[name], "  ")
-        return sub.add_parser(name, help=help, description=textwrap.fill(DESCRIPTIONS[name], 88),
-                              epilog=f"examples:\n{examples}", formatter_class=argparse.RawDescriptionHelpFormatter)
 
-    def command(name, help):
-        p = subcommand(name, help)
-        p.add_argument("--model", default="von-karman", choices=sorted(MODELS),
-                       help="the flow: the paper's vortex street (default) or the DFG cylinder with two jets")
-        defaults = ", ".join(f"{k} {v.level}" for k, v in MODELS.items())
-        p.add_argument("--level", type=int, default=None, help=f"refinement level (default: {defaults})")
-        defaults = ", ".join(f"{k} {v.Re:g}" for k, v in MODELS.items())
-        p.add_argument("--re", type=float, default=None, help=f"Reynolds number (default: {defaults})")
-        p.add_argument("--backend", default="auto", choices=BACKENDS, help="sparse direct solver (default auto)")
-        p.add_argument("--out", default=f"out/{name}", help=f"output folder (default out/{name})")
-        return p
+def _subcommand(sub, name, help):
+    """A subcommand with its description and examples."""
+    examples = textwrap.indent(EXAMPLES[name], "  ")
+    return sub.add_parser(name, help=help, description=textwrap.fill(DESCRIPTIONS[name], 88),
+                          epilog=f"examples:\n{examples}", formatter_class=argparse.RawDescriptionHelpFormatter)
 
-    def run_options(p, field):
-        defaults = ", ".join(f"{k} {getattr(v, field):g}" for k, v in MODELS.items())
-        p.add_argument("--T", type=float, default=None, help=f"simulated time (default: {defaults})")
-        p.add_argument("--scheme", default=None, choices=SCHEMES,
-                       help="time stepping (default: the model's, semi-implicit). semi-implicit: convection "
-                            "implicit, dt limited by accuracy; imex: convection explicit, dt limited by the mesh's "
-                            "convective step limit")
-        p.add_argument("--dt", type=float, default=None,
-                       help=f"time step (default {DEFAULT_STEP['semi-implicit']:g} semi-implicit, "
-                            f"{DEFAULT_STEP['imex']:g} imex; with --scheme imex the command refuses one beyond the "
-                            "convective limit of the mesh)")
-        p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
 
-    p = command("demo", "the main job on its defaults: level 1, Re 300, lambda 2, three closed-loop runs")
+def _command(sub, name, help):
+    """A subcommand on a flow model: model, level, Re, backend, output folder."""
+    p = _subcommand(sub, name, help)
+    p.add_argument("--model", default="von-karman", choices=sorted(MODELS),
+                   help="the flow: the paper's vortex street (default) or the DFG cylinder with two jets")
+    defaults = ", ".join(f"{k} {v.level}" for k, v in MODELS.items())
+    p.add_argument("--level", type=int, default=None, help=f"refinement level (default: {defaults})")
+    defaults = ", ".join(f"{k} {v.Re:g}" for k, v in MODELS.items())
+    p.add_argument("--re", type=float, default=None, help=f"Reynolds number (default: {defaults})")
+    p.add_argument("--backend", default="auto", choices=BACKENDS, help="sparse direct solver (default auto)")
+    p.add_argument("--out", default=f"out/{name}", help=f"output folder (default out/{name})")
+    return p
+
+
+def _run_options(p, field):
+    """The options of a nonlinear run (time, scheme, step, amplitude); ``field`` names the model's default time."""
+    defaults = ", ".join(f"{k} {getattr(v, field):g}" for k, v in MODELS.items())
+    p.add_argument("--T", type=float, default=None, help=f"simulated time (default: {defaults})")
+    p.add_argument("--scheme", default=None, choices=SCHEMES,
+                   help="time stepping (default: the model's, semi-implicit). semi-implicit: convection "
+                        "implicit, dt limited by accuracy; imex: convection explicit, dt limited by the mesh's "
+                        "convective step limit")
+    p.add_argument("--dt", type=float, default=None,
+                   help=f"time step (default {DEFAULT_STEP['semi-implicit']:g} semi-implicit, "
+                        f"{DEFAULT_STEP['imex']:g} imex; with --scheme imex the command refuses one beyond the "
+                        "convective limit of the mesh)")
+    p.add_argument("--amplitude", type=float, default=1e-2, help="initial perturbation amplitude (default 1e-2)")
+
+
+def _demo_parser(sub) -> None:
+    """``descriptorlqr demo``."""
+    p = _command(sub, "demo", "the main job on its defaults: level 1, Re 300, lambda 2, three closed-loop runs")
     p.add_argument("--k", type=int, default=12, help="eigenvalues to compute (default 12)")
     p.add_argument("--lam", type=float, default=None, help="output weight lambda (default: von-karman 2, as in "
                    "section 4.5; cylinder 1)")
-    run_options(p, "T_demo")
+    _run_options(p, "T_demo")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--output-feedback", action="store_true",
                    help="also run LQG from the model's probes: full-order and reduced compensators")
@@ -247,10 +259,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=0.0, help="measurement noise std for the LQG runs (default 0)")
     p.set_defaults(func=cmd_demo)
 
-    p = command("simulate", "one nonlinear closed-loop run from a saved K (.npz result or .mtx)")
+
+def _simulate_parser(sub) -> None:
+    """``descriptorlqr simulate``."""
+    p = _command(sub, "simulate", "one nonlinear closed-loop run from a saved K (.npz result or .mtx)")
     p.add_argument("--K", default=None, help="feedback: a result K.npz of `lqr` (its level and Re are checked) or a "
                    "Matrix Market K.mtx (default: no feedback)")
-    run_options(p, "T_simulate")
+    _run_options(p, "T_simulate")
     p.add_argument("--no-reference", action="store_true", help="with --K: skip the run without feedback")
     p.add_argument("--vtk", action="store_true", help="also write ParaView files: flow.xdmf (+ .h5, snapshots "
                    "every --vtk-every) and steady.vtu")
@@ -258,7 +273,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", action="store_true", help="write/resume OUT/checkpoint.npz")
     p.set_defaults(func=cmd_simulate)
 
-    p = command("lqr", "compute the Riccati feedback K and write it (OUT/K.npz, or K.mtx)")
+
+def _lqr_parser(sub) -> None:
+    """``descriptorlqr lqr``: its choices are the solvers' (:mod:`descriptorlqr.choices`)."""
+    p = _command(sub, "lqr", "compute the Riccati feedback K and write it (OUT/K.npz, or K.mtx)")
     p.add_argument("--lam", type=float, default=1.0, help="output weight lambda (default 1)")
     p.add_argument("--method", default="auto", choices=METHODS,
                    help="algorithm (default auto: dense for small systems, else RADI)")
@@ -274,13 +292,19 @@ def build_parser() -> argparse.ArgumentParser:
                         "mtx: K alone as Matrix Market")
     p.set_defaults(func=cmd_lqr)
 
-    p = command("eigs", "finite eigenvalues of the linearised flow near a shift")
+
+def _eigs_parser(sub) -> None:
+    """``descriptorlqr eigs``."""
+    p = _command(sub, "eigs", "finite eigenvalues of the linearised flow near a shift")
     p.add_argument("--k", type=int, default=10, help="number of eigenvalues (default 10)")
     p.add_argument("--sigma", type=complex, default=None,
                    help="shift-and-invert centre (default: the model's eig_shift, near the shedding pair)")
     p.set_defaults(func=cmd_eigs)
 
-    p = subcommand("sweep", "a grid of LQR solves, serially or on Dask workers, in one resumable JSON file")
+
+def _sweep_parser(sub) -> None:
+    """``descriptorlqr sweep``."""
+    p = _subcommand(sub, "sweep", "a grid of LQR solves, serially or on Dask workers, in one resumable JSON file")
     p.add_argument("--model", default="von-karman", choices=sorted(MODELS), help="the flow (default von-karman)")
     p.add_argument("--levels", type=int, nargs="+", default=None, help="refinement levels (default: the model's)")
     p.add_argument("--re", dest="res", type=float, nargs="+", default=None,
@@ -300,7 +324,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-K", dest="save_K", action="store_true", help="also save each K as .npy in OUT's folder "
                    "(<OUT stem>_K/)")
     p.set_defaults(func=cmd_sweep)
-    return parser
 
 
 def _model_defaults(args) -> None:

@@ -13,11 +13,11 @@ of the flow includes the feedthrough of the boundary control (``y = C x + D u``,
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 
 from .equations.api import lqr
 from .equations.filter import lqe
 from .errors import ControlArgument, ControlDimension
+from .linalg.dense import DenseLU
 from .linalg.lowrank import compress_columns
 from .operators import feedback_update
 from .validation import checked_arguments
@@ -333,8 +333,8 @@ class ReducedCompensator:
         if self.noise:
             y = y + self.noise * self.rng.standard_normal(y.shape)
         if dt not in self._lu:
-            self._lu[dt] = sla.lu_factor(np.eye(self.order) / dt - self.Ar)
-        self.xi = sla.lu_solve(self._lu[dt], self.xi / dt + self.Br @ (y - self.D @ u))
+            self._lu[dt] = DenseLU(np.eye(self.order) / dt - self.Ar)
+        self.xi = self._lu[dt].solve(self.xi / dt + self.Br @ (y - self.D @ u))
         return self.control()
 
     def statespace(self):

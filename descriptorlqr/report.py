@@ -20,8 +20,7 @@ def run_demo(args) -> int:
     from .closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
     from .flows.catalog import MODELS, build
     from .flows.schemes import default_step
-    from .io import save_feedback
-    from .plotting import animate, plot_newton, plot_outputs, plot_snapshots, plot_spectrum, save
+    from .plotting import animate, plot_outputs, plot_snapshots, save
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -34,33 +33,8 @@ def run_demo(args) -> int:
     s = model.sizes()
     print(f"{model.summary()}  [{times['model']:.1f} s]", flush=True)
 
-    t0 = time.perf_counter()
-    lam_ol = model.sys.eigs(k=args.k, sigma=model.eig_shift)
-    lam_ol = np.concatenate([lam_ol, lam_ol.conj()[lam_ol.imag != 0]])
-    unstable = lam_ol[lam_ol.real > 0]
-    times["spectrum"] = time.perf_counter() - t0
-    print("unstable finite eigenvalues: " + (", ".join(_fmt(z) for z in unstable if z.imag >= 0) or "none"), flush=True)
-
-    t0 = time.perf_counter()
-    bern = model.sys.bernoulli()
-    K0 = bern.K0
-    times["K0"] = time.perf_counter() - t0
-    print(f"K0 from the Bernoulli equation: ‖K0‖ = {np.linalg.norm(K0):.4g}  [{times['K0']:.1f} s]", flush=True)
-
-    print(f"Newton–ADI, λ = {args.lam:g}:", flush=True)
-    t0 = time.perf_counter()
-    res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, method="newton-adi")
-    times["K"] = time.perf_counter() - t0
+    unstable, K0, res = _spectrum_and_feedback(model, args, out, times)
     hist = res.history
-    print(hist.table(), flush=True)
-    lam_k0 = model.sys.eigs(k=args.k, sigma=model.eig_shift, K=K0)
-    lam_k = res.E
-    save(plot_spectrum({"open loop": lam_ol, "K0": np.concatenate([lam_k0, lam_k0.conj()]), "K": lam_k},
-                       title=f"Finite eigenvalues, level {args.level}, Re={args.re:g}"), out / "spectrum.png")
-    save(plot_newton({f"Re={args.re:g}, λ={args.lam:g}": hist},
-                     title=f"Newton–ADI, level {args.level}, Re={args.re:g}, λ={args.lam:g}"), out / "newton.png")
-    save_feedback(res.K, out / "K.mtx")
-    save_feedback(K0, out / "K0.mtx")
 
     frames = np.arange(0.0, min(args.T, 120 * defaults.frame) + 1e-9, defaults.frame)
     gif_times = [float(t) for t in frames] if not args.no_gif else []
@@ -105,6 +79,42 @@ def run_demo(args) -> int:
               f"{r['state_final_over_peak']:.2e}, decay rate {r['decay_rate']:.3f}")
     print(f"wrote {out / 'report.md'} (figures and data beside it)")
     return 0
+
+
+def _spectrum_and_feedback(model, args, out: Path, times: dict):
+    """The unstable open-loop eigenvalues, ``K0`` and ``K``'s result (Newton–ADI from ``K0``); figures and files."""
+    from .io import save_feedback
+    from .plotting import plot_newton, plot_spectrum, save
+
+    t0 = time.perf_counter()
+    lam_ol = model.sys.eigs(k=args.k, sigma=model.eig_shift)
+    lam_ol = np.concatenate([lam_ol, lam_ol.conj()[lam_ol.imag != 0]])
+    unstable = lam_ol[lam_ol.real > 0]
+    times["spectrum"] = time.perf_counter() - t0
+    print("unstable finite eigenvalues: " + (", ".join(_fmt(z) for z in unstable if z.imag >= 0) or "none"), flush=True)
+
+    t0 = time.perf_counter()
+    bern = model.sys.bernoulli()
+    K0 = bern.K0
+    times["K0"] = time.perf_counter() - t0
+    print(f"K0 from the Bernoulli equation: ‖K0‖ = {np.linalg.norm(K0):.4g}  [{times['K0']:.1f} s]", flush=True)
+
+    print(f"Newton–ADI, λ = {args.lam:g}:", flush=True)
+    t0 = time.perf_counter()
+    res = model.sys.lqr(lam=args.lam, K0=K0 if bern.eigenvalues.size else None, method="newton-adi")
+    times["K"] = time.perf_counter() - t0
+    hist = res.history
+    print(hist.table(), flush=True)
+    lam_k0 = model.sys.eigs(k=args.k, sigma=model.eig_shift, K=K0)
+    lam_k = res.E
+    save(plot_spectrum({"open loop": lam_ol, "K0": np.concatenate([lam_k0, lam_k0.conj()]), "K": lam_k},
+                       title=f"Finite eigenvalues, level {args.level}, Re={args.re:g}"), out / "spectrum.png")
+    save(plot_newton({f"Re={args.re:g}, λ={args.lam:g}": hist},
+                     title=f"Newton–ADI, level {args.level}, Re={args.re:g}, λ={args.lam:g}"), out / "newton.png")
+    save_feedback(res.K, out / "K.mtx")
+    save_feedback(K0, out / "K0.mtx")
+
+    return unstable, K0, res
 
 
 def _paraview_files(model, runs: dict, t_snap: float, folder: Path) -> list[Path]:

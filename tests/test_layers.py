@@ -86,3 +86,20 @@ def test_there_is_no_import_cycle():
         if m not in done:
             visit(m)
     assert not cycles, cycles
+
+
+#: Factorisation routines of NumPy/SciPy that only ``linalg/`` may call (the flow code goes through it too).
+FACTORISERS = {"splu", "spilu", "spsolve", "factorized", "lu_factor", "lu_solve", "cho_factor", "cho_solve"}
+
+
+def test_only_linalg_factorises():
+    wrong = []
+    for name, path in _modules():
+        if name.startswith("linalg"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            called = node.func if isinstance(node, ast.Call) else None
+            attr = getattr(called, "attr", getattr(called, "id", None))
+            if attr in FACTORISERS:
+                wrong.append(f"{name}:{node.lineno} calls {attr}")
+    assert not wrong, wrong

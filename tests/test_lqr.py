@@ -131,7 +131,7 @@ def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng
 
     sys = model_factory(500.0).sys
     sad = SaddlePointSolver(sys.M, sys.A, sys.G, backend="pardiso")
-    F = sad._matrix(("T", -0.25))
+    F = sad.matrices.matrix(("T", -0.25))
     rhs = np.zeros((F.shape[0], 4))
     rhs[: sys.n_v] = rng.standard_normal((sys.n_v, 4))
     fac = sad.factor("T", -0.25)
@@ -152,7 +152,7 @@ def test_pardiso_solves_are_refined_to_the_residual_tolerance(model_factory, rng
     # ... and the saddle layer never accepts unrefined solves silently: it refactorises that shift,
     # first with a PARDISO analysis of its own, then with SuperLU
     assert fac.shared
-    with caplog.at_level(logging.WARNING, logger="descriptorlqr.linalg.saddle"):
+    with caplog.at_level(logging.WARNING, logger="descriptorlqr.linalg"):
         x = sad.solve(-0.25, rhs[: sys.n_v])
     stats = sad.stats.as_dict()
     assert stats["own_analysis_refactorizations"] == 1 and stats["superlu_fallbacks"] == 1
@@ -200,12 +200,12 @@ def test_pardiso_shifts_share_one_analysis(model_factory, rng):
     assert stats["factorizations"] == len(shifts) and stats["pardiso_analyses"] == 2  # real and complex
     assert all(f.shared for f in sad._cache.values())
     # a shared factorisation holds less than one with its own analysis (which counts the analysis)
-    own = PardisoFactor.of(sad._matrix(("T", -0.25)))
+    own = PardisoFactor.of(sad.matrices.matrix(("T", -0.25)))
     assert sad.factor("T", -0.25).nbytes < own.nbytes
     assert sad.cached_bytes == sum(f.nbytes for f in sad._cache.values()) + sum(
-        a.nbytes for pool in sad._analyses.values() for a in pool)
+        a.nbytes for pool in sad._factorizer._analyses.values() for a in pool)
     # evicting frees the slots; the last factorisation of an analysis frees the analysis too
-    (real,), (cplx,) = sad._analyses[("T", "f")], sad._analyses[("T", "c")]
+    (real,), (cplx,) = sad._factorizer._analyses[("T", "f")], sad._factorizer._analyses[("T", "c")]
     assert real.live == 3 and cplx.live == 3
     sad.memory_budget = 0
     x = sad.solve(-1.0, rhs)  # a miss: the eviction pass leaves only this factorisation

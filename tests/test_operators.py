@@ -8,9 +8,10 @@ import scipy.sparse as sp
 
 import descriptorlqr as dl
 from descriptorlqr import synthetic
+from descriptorlqr.linalg.assembly import ShiftedSaddle
 from descriptorlqr.linalg.backends import available_backends
 from descriptorlqr.linalg.ode import ODEOperator
-from descriptorlqr.linalg.saddle import SaddlePointSolver, ShiftedSaddle
+from descriptorlqr.linalg.saddle import SaddlePointSolver
 from descriptorlqr.operators import FactorCost, Operator, feedback_update
 
 
@@ -36,6 +37,7 @@ def _dense_solve(sys, q, rhs, transpose, update):
 def test_each_system_gets_the_operator_of_its_kind(systems):
     assert type(systems["ode"].operator) is ODEOperator
     assert type(systems["index2"].operator) is SaddlePointSolver
+    assert not isinstance(systems["ode"].operator, SaddlePointSolver)  # siblings: the ODE has no saddle matrices
     assert all(isinstance(s.operator, Operator) for s in systems.values())
 
 
@@ -125,20 +127,20 @@ def test_pardiso_counts_the_operations_of_its_factorisations(kind):
 
 def test_the_default_cache_budget_follows_the_machines_memory_not_what_is_free(monkeypatch):
     """A quarter of the machine's memory, at most 6 GiB; a third of the free memory only where little is free."""
-    from descriptorlqr.linalg import saddle
+    from descriptorlqr.linalg import memory as memory_module
 
     GiB = 2**30
     memory = {"MemTotal": 16 * GiB}
-    monkeypatch.setattr(saddle, "_meminfo", lambda field: memory[field])
+    monkeypatch.setattr(memory_module, "_meminfo", lambda field: memory[field])
     budgets = []
     for free in (15.8, 14.1, 12.0):  # other processes take and free memory: the budget stays
         memory["MemAvailable"] = int(free * GiB)
-        budgets.append(saddle.default_memory_budget())
+        budgets.append(memory_module.default_memory_budget())
     assert budgets == [4 * GiB] * 3
     memory["MemAvailable"] = 6 * GiB  # little is free: a third of it
-    assert saddle.default_memory_budget() == 2 * GiB
+    assert memory_module.default_memory_budget() == 2 * GiB
     memory.update(MemTotal=64 * GiB, MemAvailable=60 * GiB)
-    assert saddle.default_memory_budget() == 6 * GiB
+    assert memory_module.default_memory_budget() == 6 * GiB
 
 
 class DenseOperator:

@@ -170,13 +170,16 @@ def test_observe_gets_the_total_pressure(model_factory, tmp_path):
     assert SimulationResult.load(simulate(m, None, T=0.1, dt=0.05).save(tmp_path / "b.npz")).observed.shape == (3, 0)
 
 
-def test_checkpoint_resume_matches_direct_run(model_factory, tmp_path):
+@pytest.mark.parametrize("scheme, dt", [("semi-implicit", 0.02), ("imex", 0.01)])
+def test_checkpoint_resume_matches_direct_run(model_factory, tmp_path, scheme, dt):
+    """The IMEX scheme keeps no GMRES guesses: its checkpoint used to fail to write them."""
     m = model_factory(500.0)
     K = _k0(m)
-    direct = simulate(m, K, T=2.0, dt=0.02, record_every=5)
+    every = int(round(1.0 / dt)) // 2
+    direct = simulate(m, K, T=2.0, dt=dt, record_every=5, scheme=scheme)
     ck = tmp_path / "ck.npz"
-    simulate(m, K, T=1.0, dt=0.02, checkpoint=ck, checkpoint_every=50, record_every=5)
-    resumed = simulate(m, K, T=2.0, dt=0.02, checkpoint=ck, checkpoint_every=50, record_every=5)
+    simulate(m, K, T=1.0, dt=dt, checkpoint=ck, checkpoint_every=every, record_every=5, scheme=scheme)
+    resumed = simulate(m, K, T=2.0, dt=dt, checkpoint=ck, checkpoint_every=every, record_every=5, scheme=scheme)
     np.testing.assert_allclose(resumed.y[-1], direct.y[-1], rtol=1e-10, atol=1e-16)
     assert len(resumed.t) == len(direct.t)
 

@@ -32,13 +32,13 @@ def test_derived_residual_is_the_closed_loop_residual(index2, q, transpose):
     U, V = feedback_update(K, index2.B, transpose)
     form = "T" if transpose else "N"
     rhs = rng.standard_normal((index2.n_v, 3))
-    key = sad._smw_key(form, q, U, V, None)
-    both, r_both = sad._raw_solve(form, q, np.hstack([rhs, U]).astype(complex), full_solution=True,
-                                  with_residual=True)
+    key = sad.updates.key(form, q, U, V, None)
+    both, r_both = sad.raw_solve(form, q, np.hstack([rhs, U]).astype(complex), full_solution=True,
+                                 with_residual=True)
     assert r_both is not None  # PARDISO keeps the residual of its refinement
-    sad._store_smw(key, U, V, both[:, 3:], r_both[:, 3:])
-    x, (derived, spread) = sad._smw_correct(key, U, V, both[:, :3], r_both[:, :3])
-    product = sad._closed_loop_residual(form, q, U, V, rhs.astype(complex), x)
+    sad.updates.store(key, U, V, both[:, 3:], r_both[:, 3:])
+    x, (derived, spread) = sad.updates.correct(key, U, V, both[:, :3], r_both[:, :3])
+    product = sad.matrices.closed_loop_residual(form, q, U, V, rhs.astype(complex), x)
     scale = np.linalg.norm(rhs, axis=0)
     # both are rounding-level residuals; they agree to rounding at the scale of the spread
     assert np.all(np.linalg.norm(derived - product, axis=0) <= 1e-13 * np.maximum(spread, 1.0) * 100 + 1e-15 * scale)

@@ -154,14 +154,14 @@ def test_a_feedback_solve_survives_a_refactorisation_of_its_shift(family, monkey
     K = np.random.default_rng(3).standard_normal((sys.ninputs, sys.n_v)) * 1e-2
     rhs = sys.project_dual(sys.C.T)
     expected = sad.solve(-0.7, rhs, update=feedback_update(K, sys.B, True))
-    raw = sad._raw_solve
+    raw = sad.updates.raw_solve
 
     def refactorising(form, q, *args, **kwargs):
         out = raw(form, q, *args, **kwargs)
-        sad._drop_smw((form, q))  # what replacing the factorisation of this shift does
+        sad.updates.forget(("T", q))  # what replacing the factorisation of this shift does
         return out
 
-    monkeypatch.setattr(sad, "_raw_solve", refactorising)
+    monkeypatch.setattr(sad.updates, "raw_solve", refactorising)
     x = sad.solve(-0.7, rhs, update=feedback_update(K, sys.B, True))
     assert np.linalg.norm(x - expected) <= 1e-10 * np.linalg.norm(expected)
 

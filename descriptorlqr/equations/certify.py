@@ -30,7 +30,7 @@ import scipy.linalg as sla
 
 from ..errors import ConvergenceError, SolverError, StabilityError
 from ..linalg.lowrank import GRAM_DROP, LowRankFactor, compress_factor, extend_basis, mass_cholqr, sparse_times
-from ..linalg.saddle import available_memory
+from ..linalg.memory import available_memory
 from ..linalg.threads import openblas_all_threads
 from ..operators import mass_product
 from ..spectrum import closed_loop_spectrum

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..checkpoint import read_checkpoint
 from ..errors import ControlArgument, ConvergenceError
-from ..linalg.saddle import available_memory
+from ..linalg.memory import available_memory
 
 __all__ = ["remaining_steps", "load_checkpoint", "StallGuard", "FactorMemoryGuard",
            "FactorOutgrewMemory", "FACTOR_MEMORY_SHARE", "AUTO_FACTOR_SHARE", "CERTIFICATE_WORKSPACE"]
@@ -27,7 +27,7 @@ FACTOR_MEMORY_SHARE = 0.4
 #: With ``factor='auto'`` (RADI's default) the factor is given up for the sketch estimate already
 #: when it and the factored certificate's arrays (:data:`CERTIFICATE_WORKSPACE` times the factor
 #: at most) would pass this share: with the factorisation cache (a quarter of the machine's
-#: memory, at most a third of the available, ``linalg.saddle.default_memory_budget``) about half
+#: memory, at most a third of the available, ``linalg.memory.default_memory_budget``) about half
 #: the memory available at the start stays free on an otherwise idle machine.
 #: Level 6, Re 500, with the factor given up at 40 % (step 467, 7.2 GiB): peak 14.9 GiB of the
 #: machine's 24; with renewed shifts a factor of 868 columns (2.0 GiB) was kept and the run

@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 __all__ = ["transfer_feedback", "gain_functions"]
 
 
 def gain_functions(model, K: np.ndarray) -> np.ndarray:
     """Gain functions ``k_i`` on all velocity DOFs (zero on Dirichlet DOFs), shape ``(n_all, n_r)``."""
-    Mf = model.sys.M.tocsc()
-    k_free = spla.splu(Mf).solve(np.ascontiguousarray(K.T))
+    k_free = model.sys.operator.solve_plain_mass(np.ascontiguousarray(K.T))
     out = np.zeros((model.fe.velocity.N, K.shape[0]))
     out[model.free] = k_free
     return out

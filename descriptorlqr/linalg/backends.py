@@ -16,13 +16,13 @@ import scipy.sparse as sp
 
 from ..choices import BACKENDS
 from ..errors import SolverError
-from .pardiso import PardisoFactor, pardiso_entry
-from .petsc import PetscFactor, petsc_available
+from .pardiso import PardisoFactor, PardisoFactorizer, pardiso_entry
+from .petsc import PETSC_COMPLEX_RATIO, PetscFactor, petsc_available
 from .refine import REFINE_MAXITER, REFINE_TOL, column_norms
 from .superlu import SuperLUFactor, spd_factorize
 
-__all__ = ["available_backends", "factorize", "solve_once", "require_refined", "resolve_backend", "spd_factorize",
-           "REFINE_TOL", "REFINE_MAXITER", "ACCEPT_RESIDUAL"]
+__all__ = ["available_backends", "factorize", "factorizer", "PlainFactorizer", "solve_once", "require_refined",
+           "resolve_backend", "spd_factorize", "REFINE_TOL", "REFINE_MAXITER", "ACCEPT_RESIDUAL"]
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,55 @@ def factorize(matrix: sp.spmatrix, backend: str = "auto") -> SuperLUFactor | Par
     if name == "petsc":
         return PetscFactor(matrix)
     return SuperLUFactor(matrix)
+
+
+class PlainFactorizer:
+    """How an operator factorises with SuperLU or PETSc: each matrix on its own, nothing shared, nothing to repair.
+
+    Parameters
+    ----------
+    backend : {'superlu', 'petsc'}
+        The solver.
+
+    Example
+    -------
+    >>> f = PlainFactorizer("superlu")
+    >>> f.factorize("T", sp.eye(3, format="csr")).solve(np.ones(3))
+    array([1., 1., 1.])
+    """
+
+    def __init__(self, backend: str):
+        self.backend = backend
+        #: Bytes of a complex factorisation over those of a real one.
+        self.complex_ratio = PETSC_COMPLEX_RATIO if backend == "petsc" else 2.0
+
+    def factorize(self, form: str, matrix: sp.spmatrix, *, pattern=None, anchor=None):
+        """Factorise ``matrix`` (``form``, ``pattern``, ``anchor`` serve shared analyses, which these lack)."""
+        return factorize(matrix, self.backend)
+
+    def shared_bytes(self) -> int:
+        """Bytes held besides the factorisations: none."""
+        return 0
+
+    def analysis_bytes(self, form: str) -> int:
+        """Bytes of a shared analysis: none."""
+        return 0
+
+    def repair(self, form: str, q: complex, factor, matrix):
+        """No replacement: an inaccurate solve is reported (and a feedback solve's shift moved)."""
+        return None
+
+
+def factorizer(backend: str, stats):
+    """How an operator with the resolved ``backend`` factorises: a :class:`~.pardiso.PardisoFactorizer` or a plain one.
+
+    Example
+    -------
+    >>> from descriptorlqr.linalg.cache import CacheStats
+    >>> factorizer("superlu", CacheStats()).complex_ratio
+    2.0
+    """
+    return PardisoFactorizer(stats) if backend == "pardiso" else PlainFactorizer(backend)
 
 
 def require_refined(factor, what: str) -> None:

@@ -25,9 +25,10 @@ import scipy.sparse as sp
 
 from ..errors import SolverError
 from .refine import REFINE_MAXITER, REFINE_TOL, RefinedSolves
+from .superlu import SuperLUFactor
 from .threads import openblas_single_thread
 
-__all__ = ["PardisoAnalysis", "PardisoFactor", "pardiso_entry", "REFINE_TOL", "REFINE_MAXITER"]
+__all__ = ["PardisoAnalysis", "PardisoFactor", "PardisoFactorizer", "pardiso_entry", "REFINE_TOL", "REFINE_MAXITER"]
 
 log = logging.getLogger(__name__)
 
@@ -297,3 +298,76 @@ class PardisoFactor(RefinedSolves):
 
     def __del__(self):
         self.release()
+
+
+class PardisoFactorizer:
+    """How an operator factorises with PARDISO: its shifted saddle matrices of one form and data type share an analysis.
+
+    The matrices of one form differ only in their values, so the analysis, most of a
+    factorisation's cost, is made once (at the operator's anchor shift, whose matching and scaling
+    serve every shift) and each further shift costs its numerical factorisation.  A factorisation
+    whose solves refinement cannot make accurate is replaced (:meth:`repair`): one on the shared
+    analysis by one with its own analysis, that one by SuperLU.
+
+    Parameters
+    ----------
+    stats : CacheStats
+        The operator's counters (analyses, refactorisations, SuperLU fallbacks).
+
+    Example
+    -------
+    >>> from descriptorlqr.linalg.cache import CacheStats
+    >>> PardisoFactorizer(CacheStats()).shared_bytes()
+    0
+    """
+
+    #: Bytes of a complex factorisation over those of a real one: the values double.
+    complex_ratio = 2.0
+
+    def __init__(self, stats):
+        self.stats = stats
+        self._analyses: dict = {}  # (form, dtype kind) -> [PardisoAnalysis]
+
+    def factorize(self, form: str, matrix: sp.csr_matrix, *, pattern: sp.csr_matrix | None = None, anchor=None):
+        """Factorise ``matrix``: on the shared analysis of ``form`` when its ``pattern`` is given, else on its own.
+
+        ``anchor(dtype)`` is the matrix the shared analysis is made on.
+        """
+        if pattern is None:
+            return PardisoFactor.of(matrix)
+        pool = self._analyses.setdefault((form, matrix.dtype.kind), [])
+        analysis = next((a for a in pool if not a.full), None)
+        if analysis is None:
+            analysis = PardisoAnalysis(pattern, matrix.dtype)
+            pool.append(analysis)
+        if not analysis.analysed:
+            analysis.analyse(anchor(matrix.dtype))
+            self.stats.analyses += 1
+        return analysis.factorize(matrix)
+
+    def shared_bytes(self) -> int:
+        """Bytes of the shared analyses."""
+        return sum(a.nbytes for pool in self._analyses.values() for a in pool)
+
+    def analysis_bytes(self, form: str) -> int:
+        """Bytes of the largest shared analysis of ``form`` (0 without one)."""
+        return max((a.nbytes for (f, _), pool in self._analyses.items() if f == form for a in pool), default=0)
+
+    def repair(self, form: str, q: complex, factor, matrix: sp.csr_matrix):
+        """A replacement for ``factor`` whose solves refinement could not make accurate, or ``None``.
+
+        One on the shared analysis is redone with an analysis of its own; one with its own
+        analysis by SuperLU (which has no such failure on these matrices, at more time and memory).
+        """
+        if not isinstance(factor, PardisoFactor):
+            return None
+        if factor.shared:
+            log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
+                        "refinement; refactorising this shift with its own PARDISO analysis",
+                        form, q, factor.last_residual)
+            self.stats.own_analysis_refactorizations += 1
+            return PardisoFactor.of(matrix)
+        log.warning("saddle-point factorisation (%s, q=%s): PARDISO solves stay at relative residual %.1e after "
+                    "refinement; refactorising this shift with SuperLU", form, q, factor.last_residual)
+        self.stats.superlu_fallbacks += 1
+        return SuperLUFactor(matrix)

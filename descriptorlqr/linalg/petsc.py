@@ -29,8 +29,11 @@ import scipy.sparse as sp
 from ..errors import SolverError
 from .refine import RefinedSolves
 
-__all__ = ["PetscFactor", "petsc_available", "petsc_ranks"]
+__all__ = ["PetscFactor", "petsc_available", "petsc_ranks", "PETSC_COMPLEX_RATIO"]
 
+#: Bytes of a complex MUMPS factorisation (real form, twice the size) over a real one, measured at
+#: a complex shift on levels 4 and 6 (docs/benchmarks.md, "MUMPS through PETSc").
+PETSC_COMPLEX_RATIO = 3.7
 #: MUMPS workspace increase over its estimate, in percent (``ICNTL(14)``): the zero block of a
 #: saddle-point matrix delays pivots, which the default 20 % did not always hold.
 MUMPS_WORKSPACE_PERCENT = 60

@@ -98,4 +98,4 @@ class Checkpoints:
         save_checkpoint(self.path, n=now.z.size, dt=recorder.dt, step=now.step, z=now.z, z_old=before.z, u=now.u,
                         u_old=before.u, rec=np.array(recorder.rows), obs=np.array(recorder.observations),
                         scheme=self.scheme, zref=zref if zref is not None else np.zeros(0),
-                        guess=np.array(guesses).reshape(len(guesses), -1))
+                        guess=np.array(guesses).reshape(len(guesses), -1) if guesses else np.zeros((0, now.z.size)))
