@@ -3,8 +3,7 @@
 The first pass uses the Penzl shifts (each one factorisation).  After each pass the projected
 Hamiltonian proposes the next shifts (:func:`~descriptorlqr.equations.radi.hamiltonian_shifts`),
 and each proposal is replaced by the nearest shift solved with so far
-(:func:`~descriptorlqr.equations.shifts.snap_to_cached`), so the factorisations are reused.  Two
-guards keep it at least as good as cycling the Penzl shifts:
+(:func:`~descriptorlqr.equations.shifts.snap_to_cached`), so the factorisations are reused:
 
 - **New factorisations only where they pay.**  A factorisation's cost is measured in solve calls
   (from the solver's operation counts where it reports them, :data:`FLOP_TIME_SCALE`; else timed
@@ -13,8 +12,8 @@ guards keep it at least as good as cycling the Penzl shifts:
   to the shifts that fit the cache).
 - **A Penzl pass when snapping falls behind.**  A snapped pass whose residual fell per step by
   less than the last Penzl pass did (in log terms, :data:`SNAP_MIN_RATE`) is followed by a whole
-  Penzl pass: with the 6 shifts that fit a small cache on level 0, snapped proposals alone
-  stagnated at 7.5e-5, and on level 4 (Re 500) they took 469-473 steps against Penzl's 368.
+  Penzl pass: snapped proposals alone can stagnate (few cached shifts) or fall behind the Penzl
+  shifts.
 - **After** :data:`MAX_SNAP_FAILURES` **such passes, renewal or Penzl to the end.**  Where a
   factorisation costs at most :data:`RENEW_PAYS` solve calls, each later pass takes the
   Hamiltonian's proposals themselves, a new factorisation each (as ``shifts='hamiltonian'``)
@@ -23,6 +22,8 @@ guards keep it at least as good as cycling the Penzl shifts:
   otherwise the run cycles the Penzl shifts.  Fewer steps mean a factor of fewer columns, and
   the certificate's compression costs ``O(n · columns · rank)``, so renewal pays even where the
   iteration alone breaks even.
+
+The measurements behind the constants are in ``docs/benchmarks.md`` ("RADI's shift policy").
 """
 
 from __future__ import annotations
@@ -36,60 +37,36 @@ __all__ = ["CachedHamiltonian", "REFACTOR_PAYS", "CHEAP_SNAP_RADIUS", "SNAP_MIN_
            "RENEW_PAYS", "RENEW_SNAP_RADIUS", "WIDE_SNAP_RADIUS", "WIDE_SNAP_FROM", "FLOP_TIME_SCALE"]
 
 #: A new shift is factorised only where a factorisation costs less than this many solve calls of
-#: the iteration.  On level 1 (Re 500), where one cost 2.2 solve calls, the proposals snapped to
-#: the 20 cached Penzl shifts took 208 steps (108 solve calls, 12 factorisations); a new
-#: factorisation beyond 30 % of the shift's modulus from every cached one: 138 steps (74 calls, 31
-#: factorisations); beyond 10 %: 127 (67, 48); every proposal its own (``'hamiltonian'``): 120
-#: (65, 63).  Each extra factorisation saved at most 1.8 solve calls.  Cyclic Penzl: 316 (183, 12).
-#: The threshold sits below that break-even and below the ratios measured on levels 1-2 (1.9-2.4),
-#: so that the timing noise of one machine does not flip the choice from run to run.
+#: the iteration: below the measured break-even and below the ratios of levels 1–2, so that
+#: timing noise does not flip the choice from run to run.
 REFACTOR_PAYS = 1.0
 #: Snap radius (relative to the proposal's modulus) where factorisations cost less than that.
 CHEAP_SNAP_RADIUS = 0.1
 #: A snapped pass must reduce the residual per step by at least this share of the last Penzl
 #: pass's log-rate, or the next pass is a Penzl pass.
 SNAP_MIN_RATE = 1.0
-#: After this many snapped passes that fell behind, the run cycles the Penzl shifts to the end.
-#: RADI steps (level 1 at Re 100, 300, 500; level 2 at Re 100, 300, 500; level 4 at Re 500):
-#: cyclic Penzl 116, 266, 316; 110, 251, 436; 368.  Snapping with a Penzl pass after each pass
-#: below half the Penzl rate: 66, 328, 227; 74, –, 351; 473.  Below the full rate: 74, 277, 253;
-#: 74, –, –; 469.  Giving up after two such passes (this rule): 74, 271, 306; 74, 116, 435; 382.
+#: After this many snapped passes that fell behind, snapping gives up (renewal or Penzl to the end).
 MAX_SNAP_FAILURES = 2
 #: Once snapping has given up, the passes renew their shifts (each a new factorisation) where a
 #: factorisation costs at most this many solve calls, and cycle the Penzl shifts where it costs
-#: more.  Whole runs (RADI and certificate) that gave up snapping, Penzl to the end against
-#: renewal (factorisation / solve call measured in the first pass): level 1 at Re 300 (2.1) 3.98
-#: → 3.01 s, Re 500 (2.4) 4.51 → 3.96 s; level 2 at Re 500 (2.8) 12.35 → 8.74 s; level 4 at Re 500
-#: (4.7) 69.8 → 66.7 s (RADI 30.6 → 33.2 s, certificate 21.9 → 14.2 s: 2678 → 753 columns).
-#: Level 6 at Re 500 (7.9): RADI 275 → 210 s (702 → 124 steps; 10 → 51 factorisations, 150 s
-#: of them), but the factor of 868 columns was kept and certified in 89 s (the sketch: 5.5 s)
-#: at a peak of 21.1 GiB, before ``factor='auto'`` counted the certificate's arrays.
+#: more.  Renewal made the whole runs (RADI and certificate) faster on every level measured, all
+#: below this ratio.
 RENEW_PAYS = 10.0
 #: Renewed proposals within this share of their modulus of a shift still cached (the Penzl shifts
-#: and the last pass's) take its factorisation: level 2 at Re 500 50 → 30 factorisations in 127 →
-#: 123 steps, level 1 at Re 500 34 → 23 in 118 → 126, level 4 at Re 500 41 → 38 (0.1: 41).
+#: and the last pass's) take its factorisation: fewer factorisations for a few more steps.
 RENEW_SNAP_RADIUS = 0.3
 #: Where a factorisation costs at least :data:`WIDE_SNAP_FROM` solve calls the radius is this:
-#: level 6 at Re 500 (7.5) 385.8 → 338.9 s (RADI 212.6 → 167.8 s: 53 → 40 factorisations, 124 →
-#: 168 steps), level 4 (5.0) 57.2 → 39.6 s (38 → 20 factorisations, 129 → 202 steps; with 1414
-#: columns ``factor='auto'`` gave the factor up and the sketch certified in 0.8 s).  Below, 0.6
-#: took more steps where factorisations cost little: level 1 at Re 500 (2.4) 3.38 → 3.85 s (126
-#: → 200 steps), though level 1 at Re 300 3.47 → 3.21 and level 2 at Re 500 7.96 → 6.98 s.  The
-#: ratios measured: levels 1–2 2.1–2.9, level 4 4.1–5.0 (once below 4), level 6 7.5–8.4.
+#: fewer factorisations for more steps pays on the large levels, not where factorisations are cheap.
 WIDE_SNAP_RADIUS = 0.6
+#: Factorisation cost in solve calls from which renewed proposals snap within :data:`WIDE_SNAP_RADIUS`.
 WIDE_SNAP_FROM = 3.5
 #: Where the solver counts its operations (PARDISO, MUMPS), a factorisation's cost in solve calls is
 #: ``FLOP_TIME_SCALE · factor flops / (substitution flops · columns per call)``, not a timing:
 #: the factorisation does about three times more arithmetic per second than the substitutions.
-#: Counted on the real factorisation at ``q = 0`` (flops per factor entry on levels 1, 2, 4, 6:
-#: 93, 126, 254, 448; about nine columns per call in RADI's first pass), at Re 500: 1.84, 2.48,
-#: 5.00, 9.11.  Timed in RADI's first pass they are 2.1–3.0, 2.1–3.0, 3.3–5.0 and 7.5–8.4 solve
-#: calls, the VM's state moving level 4 across :data:`WIDE_SNAP_FROM` from day to day (49.8 s
-#: wide, 73.0 s narrow), and under MPI each rank times its own (see ``linalg.petsc``).
-#: Counted, a model takes one path on every machine and every rank.  The scale was
-#: fitted to PARDISO; MUMPS's count leaves out the analysis each of its factorisations repeats
-#: (level 0: counted 0.79, timed 3.59), so a PETSc run factorises more shifts than its timing
-#: would ask for (there 107 RADI steps against 390).
+#: Counted, a model takes one path on every machine and every MPI rank; timed, the cost follows
+#: the machine's state.  The scale was fitted to PARDISO; MUMPS's count leaves out the analysis
+#: each of its factorisations repeats, so a PETSc run factorises more shifts than its timing
+#: would ask for.
 FLOP_TIME_SCALE = 0.35
 
 
