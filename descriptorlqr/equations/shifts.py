@@ -72,12 +72,10 @@ def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = RITZ_FORWARD_S
     return np.concatenate([rp, 1.0 / rm])
 
 
-#: A shift ``z`` with ``|Im z| ≤ NEARLY_REAL · |z|`` is taken as the real shift ``Re z``.  The
-#: real-arithmetic step of a complex pair loses accuracy as the pair nears the real axis: on
-#: level 2 (Re 500) Penzl's pair −2806.5 ± 1.23i (ratio 4.4e-4) left RADI's residual recurrence
-#: at 5.0e-11 while the residual of its factor was 2.6e-10 (the sketch estimate said 4.2e-10; the
-#: same with solves refined to 1e-14 and with SuperLU), with ratio 2e-3 the gap was 1.7e-11,
-#: with 2e-2 none, and with the pair taken as real the certified residual was 4.6e-11.
+#: A shift ``z`` with ``|Im z| ≤ NEARLY_REAL · |z|`` is taken as the real shift ``Re z``: the
+#: real-arithmetic step of a complex pair loses accuracy as the pair nears the real axis, and its
+#: factor's residual then exceeds the one the recurrence reports (``docs/benchmarks.md``, "RADI's
+#: shift policy").
 NEARLY_REAL = 1e-2
 
 
@@ -111,12 +109,12 @@ def normalize_shifts(p: np.ndarray) -> np.ndarray:
 #: Shifts are kept at least this fraction of ``|Re z|`` away from each point ``z`` where the
 #: factorised matrix without the feedback is singular.  The Bernoulli ``K0`` puts closed-loop
 #: eigenvalues at ``μ = −conj(λ_u)``, so Penzl shifts land on ``−λ_u`` and its conjugate, where
-#: ``A + qM`` is singular (to 1e-15 on small random ODEs), and the Sherman–Morrison–Woodbury
-#: solves there are wrong.  The radius scales with ``|Re λ_u|`` because a shift at distance
-#: ``d`` from ``μ`` still reduces that mode's ADI error by about ``d / (2 |Re μ|)`` per step (with
-#: a radius of ``0.05 |λ_u|`` an eigenvalue at ``0.001 + 1i`` took Newton–ADI 2000 steps per
-#: Newton step), while the feedback solves there lose only ``log10(1/d)`` digits, which their
-#: residual check and refinement make up (:class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
+#: ``A + qM`` is singular and the Sherman–Morrison–Woodbury solves are wrong.  The radius scales
+#: with ``|Re λ_u|`` because a shift at distance ``d`` from ``μ`` still reduces that mode's ADI
+#: error by about ``d / (2 |Re μ|)`` per step (a radius proportional to ``|λ_u|`` costs a mode
+#: next to the imaginary axis thousands of ADI steps), while the feedback solves there lose only
+#: ``log10(1/d)`` digits, which their residual check and refinement make up
+#: (:class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
 SHIFT_CLEARANCE = 0.25
 #: A shift whose feedback solve fails anyway is moved left by this fraction of its modulus.
 SHIFT_MOVE = 0.05
