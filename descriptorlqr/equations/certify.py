@@ -41,9 +41,8 @@ from .results import LQRResult
 __all__ = ["Certificate", "riccati_residual", "lyapunov_residual", "force_norms"]
 
 #: The iterations stop when their own residual is below this fraction of ``tol``, so that the
-#: certificate, which sees the rounding that their recurrences do not, meets ``tol``: on a
-#: 74-state Oseen model RADI's recurrence said 8.7e-11 where the residual of its factor was
-#: 1.20e-10 (1.23e-10 certified; extended-precision dense recomputation 1.198e-10).
+#: certificate, which sees the rounding that their recurrences do not, meets ``tol``
+#: (``docs/benchmarks.md``, "The certificate").
 ITERATION_MARGIN = 0.5
 #: A certified residual within this factor of the rounding floor is limited by rounding, not by
 #: the iteration: the error message then says which tolerance can be certified.
@@ -91,9 +90,7 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     Returns the two norms, the floor (absolute), the rank, ``Q, X̃`` with ``X = Q X̃ Qᵀ`` and ``M Q``.
 
     The floor is the first-order effect on ``R̂`` of a perturbation of ``X̂`` by
-    ``(GRAM_DROP + 4 eps) ‖X̂‖`` — what representing ``X`` in a basis can resolve: on an ODE with
-    ``‖X‖ = 10⁶`` and ``‖K‖ = 770`` it was 4e-8 relative (the residual of the same ``X``,
-    computed densely in extended precision, was 7e-10; in double precision 1e-8).
+    ``(GRAM_DROP + 4 eps) ‖X̂‖``: what representing ``X`` in a basis can resolve.
     """
     M = mass_product(sys.operator)
     Q, Xs = compress_factor(Z, M)
@@ -143,7 +140,7 @@ def _make_room(sys, Q: np.ndarray) -> None:
 
 
 def _norm2(A: np.ndarray) -> float:
-    """``‖A‖₂`` from the largest eigenvalue of the smaller Gram matrix (no SVD: level 1 spent 0.13 s in them)."""
+    """``‖A‖₂`` from the largest eigenvalue of the smaller Gram matrix (cheaper than an SVD)."""
     G = A.T @ A if A.shape[0] >= A.shape[1] else A @ A.T
     k = G.shape[0]
     return float(np.sqrt(max(sla.eigvalsh(G, subset_by_index=[k - 1, k - 1])[0], 0.0))) if k else 0.0
@@ -217,8 +214,7 @@ def force_norms(sys, F: np.ndarray) -> np.ndarray:
 
     Computed as ``‖x‖_M`` of the Leray projection ``x = T Tᵀ f`` (a mass saddle-point solve), a
     sum of positive terms.  The shorter ``fᵀ x`` cancels when ``f`` is mostly a gradient ``G μ``,
-    as the sketch's residual columns are: on level 4 it gave ``±1e-10 ‖ĈĈᵀ‖`` (of either
-    sign) where ``‖x‖_M`` is ``5e-16 ‖ĈĈᵀ‖``.
+    as the sketch's residual columns are.
 
     Example
     -------
@@ -248,12 +244,10 @@ class ResidualSketch:
         ‖R̂_rec‖₂ + √(n̂ / probes) · ‖(R̂(X) − R̂_rec) Ω̂‖_F
 
     — exact for the recurrence; the difference is zero in exact arithmetic, and a recurrence that
-    wrong solves made optimistic shows in it (random ODEs whose Penzl shifts sat on ``−λ_u``:
-    estimates 0.08 and 0.9 where the factored certificates were 0.05 and 0.8; factors perturbed
-    on purpose in the synthetic family: 0.4–2.7 times the certificate).  The scaling is that of an
-    unbiased Frobenius-norm estimate for uniformly distributed probes.  Smooth probes resolve the
-    difference with less rounding than white-noise ones (level 0, Re 500, recurrence 4.8826e-11:
-    estimates 4.8872e-11 and 4.8940e-11); the column norms are taken by :func:`force_norms`.
+    wrong solves made optimistic shows in it (its accuracy: ``docs/benchmarks.md``, "The
+    certificate").  The scaling is that of an unbiased Frobenius-norm estimate for uniformly
+    distributed probes.  Smooth probes resolve the difference with less rounding than white-noise
+    ones; the column norms are taken by :func:`force_norms`.
 
     Example
     -------

@@ -21,23 +21,19 @@ __all__ = ["remaining_steps", "load_checkpoint", "StallGuard", "FactorMemoryGuar
 #: With ``factor=True`` RADI and the ADI of each Newton step stop (``ConvergenceError``) once
 #: their factor holds more than this share of the memory available when they started: the
 #: factor grows by a block per step, and the certificate needs several arrays of its rank
-#: (:data:`CERTIFICATE_WORKSPACE`).  On level 6
-#: the default RADI run (factor about 14 GB) was killed by the kernel at 24 GiB instead.
+#: (:data:`CERTIFICATE_WORKSPACE`): a run stops with its history instead of being killed for memory.
 FACTOR_MEMORY_SHARE = 0.4
 #: With ``factor='auto'`` (RADI's default) the factor is given up for the sketch estimate already
 #: when it and the factored certificate's arrays (:data:`CERTIFICATE_WORKSPACE` times the factor
 #: at most) would pass this share: with the factorisation cache (a quarter of the machine's
 #: memory, at most a third of the available, ``linalg.saddle.default_memory_budget``) about half
-#: the memory available at the start stays free on an otherwise idle machine.
-#: Level 6, Re 500, with the factor given up at 40 % (step 467, 7.2 GiB): peak 14.9 GiB of the
-#: machine's 24; with renewed shifts a factor of 868 columns (2.0 GiB) was kept and the run
-#: peaked at 21.1 GiB in the certificate.
+#: the memory available at the start stays free on an otherwise idle machine
+#: (``docs/benchmarks.md``, "Memory").
 AUTO_FACTOR_SHARE = 0.25
 #: Arrays of the size of the M-orthonormal basis ``Q`` (``n × rank``, never larger than the factor)
 #: that the factored certificate holds at once after compressing the factor (``M Q``, ``F̂ Q`` and
-#: its solve, the new directions and their mass products).  Measured with ``tracemalloc``: 9.8
-#: ``n × rank`` arrays on level 4 and 7.7 on level 1 for the whole certificate, compression
-#: included.
+#: its solve, the new directions and their mass products), as measured with ``tracemalloc``
+#: (``docs/benchmarks.md``, "Memory").
 CERTIFICATE_WORKSPACE = 8
 
 
