@@ -49,9 +49,9 @@ def sign_function(Z: np.ndarray, tol: float = 1e-13, maxiter: int = 100) -> np.n
 
 
 #: Newton steps at most that refine the sign-function solution of the small Bernoulli equation
-#: (each a small Lyapunov solve).  RADI needs ``R(X0) = λCᵀC`` exactly: on a 74-state Oseen
-#: model with an unstable eigenvalue at 0.006 the unrefined ``X0`` left ``‖R(X0) − λCᵀC‖`` at
-#: 7e-11 of ``‖λCᵀC‖``, and RADI's certified residual there.
+#: (each a small Lyapunov solve).  RADI needs ``R(X0) = λCᵀC`` exactly: the error of an
+#: unrefined ``X0`` stays in its certified residual (``docs/benchmarks.md``, "K0 and the
+#: eigenvalue searches").
 BERNOULLI_REFINEMENT_STEPS = 3
 
 
@@ -210,7 +210,7 @@ def bernoulli(sys, *, search_shifts=(), k: int | None = None) -> BernoulliResult
     """
     # the rightmost-eigenvalue detector runs on the closed loop only (with K0 = 0 that is the open
     # loop): it sees there what the searches missed, and on stiff flows, where it never converges,
-    # it runs once instead of twice (level 4: 277 mass solves, 6 s of a 110 s LQR)
+    # it runs once instead of twice
     search_shifts = complex_points("search_shifts", search_shifts)
     refuse_search_options(sys, search_shifts=search_shifts, k=k)
     k = SEARCH_COUNT if k is None else positive_integer("k", k)

@@ -179,8 +179,8 @@ def verify(sys, K: np.ndarray, lam: float | None = None, S=None, compare: bool =
 
 
 #: Newton–Kleinman steps at most that refine the Schur-method solution of the dense CARE (each
-#: one dense Lyapunov solve): ``control.care`` alone left relative residuals of 6e-9 on a 74-state
-#: Oseen model and 3e-6 on a 60-state random ODE, two or three steps bring them to 1e-15 and 1e-8.
+#: one dense Lyapunov solve): ``control.care`` alone can miss ``tol``, and two or three steps
+#: recover the digits (``docs/benchmarks.md``, "Dense CARE against RADI").
 DENSE_REFINEMENT_STEPS = 4
 
 
