@@ -14,10 +14,9 @@ keeps the rational Arnoldi decomposition
 The eigenpairs nearest a shift ``s`` are its harmonic Ritz pairs (``x = V H̲ y`` with
 ``(F − θM) x`` orthogonal to ``(F − sM) V H̲``): the plain Ritz values of ``(K, H)`` put spurious
 values between the clusters of a dense spectrum, and a shift whose nearest "eigenvalue" is
-spurious never settles (a 1500-state random ODE: 11 of 12 converged at dimension 400).  The
-residual ``F x − θ M x = M V (K̲ − θ H̲) y`` has the norm ``‖(K̲ − θH̲) y‖`` in the coordinates of
-``ker Gᵀ``: no solve is needed to test it.  Like the residual estimates of ARPACK it assumes exact
-solves; they are refined to a hundredth of ``tol``.
+spurious never settles.  The residual ``F x − θ M x = M V (K̲ − θ H̲) y`` has the norm
+``‖(K̲ − θH̲) y‖`` in the coordinates of ``ker Gᵀ``: no solve is needed to test it.  Like the
+residual estimates of ARPACK it assumes exact solves; they are refined to a hundredth of ``tol``.
 
 A shift is settled when its ``k`` nearest harmonic Ritz pairs have converged (the rule of an
 ARPACK search: its ``k`` wanted Ritz pairs), and takes no more steps; with ``widen``, ``k``
@@ -25,11 +24,11 @@ doubles while the farthest of them is unstable.  An infinite pole (a mass solve 
 the rightmost-eigenvalue search to the same space; it reads the plain Ritz values.  What does not
 settle within the size limit is reported, and the caller searches there with ARPACK.  Where
 the poles' factorisations do not fit the cache together (:data:`CACHE_SHARE`), they are taken
-in groups that do (:func:`pole_groups`), one group after the other in the same space: on level 6
-the shift the cache could not hold beside the other three settled in the space they had built.
+in groups that do (:func:`pole_groups`), one group after the other in the same space, so that
+a later group's shifts settle in what the earlier poles built.
 
-The decomposition's residuals are only as good as the solves: with a large feedback they were
-not (see :func:`_verify`), so the pairs returned have their residuals recomputed from the
+The decomposition's residuals are only as good as the solves, which with a large feedback they
+are not (see :func:`_verify`), so the pairs returned have their residuals recomputed from the
 operators, and a pair that fails sends its shift to ARPACK.
 """
 
@@ -53,9 +52,9 @@ log = logging.getLogger(__name__)
 MAX_DIMENSION = 400
 #: Memory for the basis (a real ``dimension × n`` array).
 MEMORY_BYTES = 1 << 30
-#: The settled test (one small dense eigenproblem per unsettled shift, ``O(dimension³)``: 25–70
-#: ms at dimension 250) runs when the space has grown by this factor: on level 1 (2–5 ms per
-#: solve) testing at every eighth of the dimension took 2 s of 3.8 s.
+#: The settled test (one small dense eigenproblem per unsettled shift, ``O(dimension³)``) runs
+#: when the space has grown by this factor: where a solve is cheap, testing more often costs more
+#: than the solves it saves (``docs/benchmarks.md``, "K0 and the eigenvalue searches").
 CHECK_GROWTH = 1.2
 #: A returned pair's recomputed residual may exceed the decomposition's test by this factor (the
 #: solves are refined to a hundredth of ``tol``).
@@ -66,10 +65,8 @@ RIGHTMOST_STEPS = 60
 #: The infinite pole.
 INFINITE = complex(np.inf, 0.0)
 #: The poles' factorisations and the mass matrix's must fit this share of the operator's cache
-#: budget together (as a RADI shift cycle must, ``equations.start.CACHE_FILL``): a cycle through
-#: more evicts, on every step, the factorisation needed next.  Level 6, Re 500 (one real
-#: factorisation 0.83 GB, budget 5.9 GB), the four shifts of ``K0`` (seven units): 152
-#: factorisations and 748 s where ARPACK, one shift at a time, took 6 and 168 s.
+#: budget together (as a RADI shift cycle must, ``equations.run.CACHE_FILL``): a cycle through
+#: more evicts, on every step, the factorisation needed next.
 CACHE_SHARE = 0.9
 #: A solve whose orthogonalised remainder is below this fraction of its norm adds no vector and
 #: ends the space: the basis spans an invariant subspace (its Ritz values are eigenvalues).
@@ -192,8 +189,7 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         return _settled(space, poles[j], wanted, j, tol, widen, sys.nstates) is None
 
     # the origin's factorisation outlives its group where it fits: the shift setup's Arnoldi and
-    # the closed-loop check solve there next (on level 6 the last group evicted it, and the shift
-    # setup factorised it again, 4.2 s)
+    # the closed-loop check solve there next
     origin = [0.0] if any(s == 0 for s in shifts) else []
     g = 0
     sys.operator.prefer([_solve_shift(poles[i]) for i in groups[0]], transpose=transpose)
@@ -263,9 +259,7 @@ def pole_groups(sys, shifts) -> list[list[int]]:
     of the cache holds their factorisations and the mass matrix's) before it goes on with the
     next group's in the same space; consecutive shifts share a group while they fit, so
     neighbouring discs are searched together.  A shift that does not fit even alone is a group of
-    its own, which :func:`rational_search` takes no steps with.  Level 6, Re 500: the four shifts of
-    ``K0`` (seven units of 0.83 GB with the mass matrix, 5.2 GB of room) as ``[0, 0.5, 0.5 + 3i]``
-    and ``[0.5 + 6i]``.
+    its own, which :func:`rational_search` takes no steps with.
 
     Parameters
     ----------
@@ -319,12 +313,10 @@ def _verify(sys, out: RationalSearch, K, transpose: bool, tol: float, *, only_un
     """Recompute the residual of every returned pair from ``A``, ``B``, ``K`` and ``M``; drop what fails.
 
     The decomposition's residuals assume exact solves.  A solve with a large feedback is exact
-    only to its backward error: on a random ODE with 24 unstable modes (``‖K0‖ = 3e4``) the
-    decomposition was off by 2e-7 after one step, and at full dimension every Ritz value of the
-    closed loop "converged" while 17 of 19 of them were no eigenvalues (15.5 among them).  So each
-    pair is checked once more (:func:`_residuals_pass`; with ``only_unstable`` the unstable ones
-    and each shift's farthest); a shift with a failing pair counts as unsettled, and failing
-    rightmost pairs leave ``out.rightmost`` ``None``.
+    only to its backward error, and then Ritz values that are no eigenvalues can pass the
+    decomposition's test.  So each pair is checked once more (:func:`_residuals_pass`; with
+    ``only_unstable`` the unstable ones and each shift's farthest); a shift with a failing pair
+    counts as unsettled, and failing rightmost pairs leave ``out.rightmost`` ``None``.
     """
     groups = [f[1:] for f in out.found if f is not None] + ([out.rightmost] if out.rightmost else [])
     if not groups:

@@ -18,10 +18,9 @@ each shift's search widened while the farthest eigenvalue it found is still unst
 rightmost-eigenvalue search on the operator ``Πᵀ M⁻¹ A`` itself, which finds unstable
 eigenvalues far out in the right half-plane.
 
-The module is longer than the others (about 450 lines) because the open-loop search for ``K0``
-and the closed-loop certificate must use the same searches with the same safeguards (singular
-shifts moved, inverse-iteration polish, duplicates merged); a split would put one rule in two
-places.
+The open-loop search for ``K0`` and the closed-loop certificate use the same searches with the
+same safeguards (singular shifts moved, inverse-iteration polish, duplicates merged), so both
+live here.
 """
 
 from __future__ import annotations
@@ -46,9 +45,9 @@ __all__ = ["finite_eigs", "unstable_eigenpairs", "find_unstable", "analysed_dens
 log = logging.getLogger(__name__)
 
 #: Systems with at most this many states are analysed densely (all finite eigenvalues of the
-#: projected model).  Measured on one core of the benchmark machine: the eigenvalues of a dense
-#: matrix of order 900 take 0.9 s, of order 1500 2.2 s, of order 2000 4.1 s (8.5 s with
-#: eigenvectors); the level-0 flow model (893 states) is the largest system analysed densely.
+#: projected model), where a dense eigenvalue problem is cheap (``docs/benchmarks.md``, "K0 and
+#: the eigenvalue searches"); the level-0 flow model (893 states) is analysed densely, the
+#: larger levels are searched.
 DENSE_EIG_MAX_STATES = 1000
 #: Closed-loop eigenvalues returned by the large-scale solvers (the rightmost found); small
 #: systems return all of them.
@@ -60,14 +59,11 @@ CHECK_SHIFTS = (0.0,)
 SEARCH_COUNT = 12
 #: Rightmost eigenvalues sought by the search on ``Πᵀ M⁻¹ A``, its Krylov dimension and its
 #: restarts at most: it is cheap (solves with the mass matrix only, at most about 280) and
-#: converges where the unstable eigenvalues are extreme in the spectrum (a random ODE with eight
-#: left at Re 0.3: 62 solves with 60 vectors; with 30 it needed 20 restarts, 480 solves); on the
-#: stiff flow operators it does not converge, and it stops.
+#: converges where the unstable eigenvalues are extreme in the spectrum (a larger Krylov
+#: dimension there saves restarts); on the stiff flow operators it does not converge, and it stops.
 DETECTOR_COUNT, DETECTOR_NCV, DETECTOR_RESTARTS = 6, 60, 4
-#: ARPACK's Krylov dimension per wanted eigenvalue.  The 12 eigenvalues at each search shift
-#: (tolerance 1e-8) took 481-661 solves on level 1 and 525-656 on level 2 (Re 100-500) with
-#: ``ncv = 2k + 1``, 309-425 and 346-534 with ``ncv = 5k``, finding the same unstable pairs;
-#: a solve costs far more than ARPACK's dense work on ``n x ncv`` (level 6: 290 MB of vectors).
+#: ARPACK's Krylov dimension per wanted eigenvalue: ``5k`` takes fewer solves than ``2k + 1`` for
+#: the same unstable pairs, and a solve costs far more than ARPACK's dense work on ``n x ncv``.
 NCV_PER_EIGENVALUE = 5
 def check_shifts(adi_shifts) -> tuple:
     """Closed-loop check shifts ``σ = −p`` from the real and the complex ADI shift ``p`` nearest 0.
@@ -248,9 +244,8 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: flo
     ``k`` nearest eigenvalues (residual tolerance ``tol``), twice as many while the farthest of
     them is unstable, and every unstable eigenpair is polished by inverse iteration next to the
     eigenvalue (one factorisation per side), which gives eigenvectors to working accuracy for a
-    fraction of the solves a tight ``tol`` costs (level 4: ARPACK at 1e-12 needed 1600 refined
-    solves).  Whether the set is complete is checked on the closed
-    loop by :func:`~descriptorlqr.equations.bernoulli.bernoulli`.
+    fraction of the solves a tight ``tol`` costs.  Whether the set is complete is checked on the
+    closed loop by :func:`~descriptorlqr.equations.bernoulli.bernoulli`.
 
     Parameters
     ----------
@@ -333,8 +328,7 @@ def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
     ``sys.search_shifts`` and ``search_shifts``), whose factorisations its search cached (the
     feedback enters by Sherman–Morrison–Woodbury), and the infinite pole is the
     rightmost-eigenvalue search.  On the flows, where ARPACK's rightmost search on its own never
-    converged (277 mass solves for nothing on level 4), the rightmost Ritz values of the shared
-    space converge with those near the shifts.
+    converges, the rightmost Ritz values of the shared space converge with those near the shifts.
 
     Examples
     --------
@@ -344,9 +338,9 @@ def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
     array([30.+0.j])
     """
     shifts = _search_shifts(sys, search_shifts)
-    # the shifts are extra strength here (the rounds once ran the rightmost search alone): a shift
-    # the space does not settle, or all of them where their factorisations do not fit the cache
-    # (level 6: ARPACK at the four shifts of the closed loop added 370 solves, 4 factorisations)
+    # the shifts are extra strength here: a shift the space does not settle, or all of them where
+    # their factorisations do not fit the cache, is left out rather than searched by ARPACK (a
+    # factorisation and a space per shift)
     near, far = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT, verify="unstable",
                           fallback=False)
     lam = np.concatenate([far] + [z[z.real > 0] for _, z, _ in near])
@@ -407,9 +401,9 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     The shifts are searched in one rational Krylov space
     (:func:`~descriptorlqr.rational_krylov.rational_search`), their poles taken in groups that the
     factorisation cache holds (:func:`~descriptorlqr.rational_krylov.pole_groups`), and with
-    ARPACK (one space per shift) only where that does not settle.  ``σ`` is the
-    shift used (moved off a singular one).  Measured on the four shifts of ``K0`` (Re 500): level 1
-    148 solves where ARPACK took 449, level 4 105 where it took 324 (``docs/benchmarks.md``).
+    ARPACK (one space per shift) only where that does not settle (the solves it saves:
+    ``docs/benchmarks.md``, "K0 and the eigenvalue searches").  ``σ`` is the shift used (moved
+    off a singular one).
     """
     search = rational_search(sys, shifts, k, K=K, transpose=transpose, tol=tol, widen=widen, rightmost=rightmost,
                              verify=verify, groups=pole_groups(sys, shifts) or [[]])
@@ -563,15 +557,14 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
 
 
 #: Relative distance of the inverse-iteration shift from the eigenvalue: each step gains
-#: ``log10(gap / distance)`` digits, about 3-4 here.  Regression: at 1e-10 the shifted matrix was
-#: so close to singular that one Bernoulli run in five (level 3, Re 500, same input) had PARDISO
-#: solves at relative residual 82 after refinement and a complex, wrong ``K0``; at 1e-6 the
-#: refinement still stalled at 3e-8 now and then.  At 1e-4 (level 3, three runs) every solve
-#: refined and the eigenvector residuals were 3.1e-13…3.3e-13.
+#: ``log10(gap / distance)`` digits, about 3-4 here.  Much closer, the shifted matrix is so nearly
+#: singular that the refinement of its solves stalls now and then (and ``K0`` comes out complex and
+#: wrong); at this distance every solve refines (``docs/benchmarks.md``, "K0 and the eigenvalue
+#: searches").
 INVERSE_ITERATION_OFFSET = 1e-4
 #: Refinement tolerance (relative to the right-hand side) of the inverse-iteration solves.  Their
 #: solutions are ~1/offset times larger than the right-hand side, and an error along the
-#: eigenvector does not matter; at 1e-10 the refinement at this shift sometimes stopped at 1.5e-10.
+#: eigenvector does not matter, while a tighter tolerance is not always reached at this shift.
 INVERSE_ITERATION_REFINE_TOL = 1e-8
 
 
