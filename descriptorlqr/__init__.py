@@ -7,7 +7,7 @@ Public API (python-control style)::
     K, S, E = model.sys.lqr(lam=2)
 
 The public names are loaded on first use (PEP 562 module ``__getattr__``): ``import descriptorlqr``
-costs a few milliseconds, ``descriptorlqr.lqr`` loads the solvers (NumPy and SciPy), and
+loads only the version, ``descriptorlqr.lqr`` the solvers (NumPy and SciPy), and
 ``descriptorlqr.von_karman`` the flow front end (scikit-fem; gmsh when a mesh is generated).
 """
 

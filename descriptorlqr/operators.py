@@ -36,8 +36,8 @@ class FactorCost:
     budget_bytes : int
         What the cache of factorisations may hold together.
     complex_ratio : float
-        Bytes of a complex factorisation over those of a real one (default 2: the values double).
-        MUMPS factorises a complex matrix in the real form of twice the size: 3.6–3.7.
+        Bytes of a complex factorisation over those of a real one (default 2: the values double;
+        more for MUMPS, which factorises a complex matrix in the real form of twice the size).
     factor_flops : float or None
         Floating-point operations of that real factorisation, where the solver counts them
         (PARDISO, MUMPS); ``None`` otherwise.

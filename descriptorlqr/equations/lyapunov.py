@@ -60,8 +60,8 @@ class ADIResult:
         The residual grew beyond ``DIVERGENCE_FACTOR`` times its initial value (or overflowed):
         ``𝒜`` is not stable, e.g. ``A − BK`` for a non-stabilising ``K``.
     stalled : bool
-        The residual did not halve in ``STALL_STEPS`` steps (on level 6, after an inexact
-        Newton step, ADI ran its 600 steps without reaching 1e-3).
+        The residual did not halve in ``STALL_STEPS`` steps (after a poor inexact Newton step,
+        for instance).
     shifts_used : list of complex
     seconds : float
     """

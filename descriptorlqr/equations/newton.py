@@ -53,7 +53,7 @@ FORCING = {
 assert tuple(FORCING) == FORCING_RULES, "the forcing rules and the names the options accept must agree"
 #: Sufficient-decrease constant of the line search: ``‖R_new‖ ≤ (1 − α ξ) ‖R_old‖``.
 ARMIJO = 1e-4
-#: Shorter line-search steps count as failed (on level 6 a stalled ADI gave ξ ≈ 0).
+#: Shorter line-search steps count as failed (a stalled ADI gives ξ ≈ 0).
 MIN_STEP = 1e-3
 #: Line-searched Newton steps stagnate when the residual has not fallen below this fraction of
 #: its reference value for this many steps; the run then continues with classical Kleinman steps.
@@ -240,8 +240,8 @@ class NewtonKleinman:
             self.converged = True
             return False
         if self.policy.line_search and self.guard.stalled(m, attempt.res):
-            # damped steps that crawl (an unstable eigenvalue far out: step lengths 0.004): classical
-            # Kleinman steps from the last safe iterate converge, monotonically after the first
+            # damped steps that crawl (as after an unstable eigenvalue far out): classical Kleinman
+            # steps from the last safe iterate converge, monotonically after the first
             self.report.line(f"Newton {m:2d}: the line-searched steps stagnate (residual {attempt.res:.3e}, not below "
                              f"{NEWTON_STALL_FACTOR} x {self.guard.reference:.3e} for {NEWTON_STALL_STEPS} steps); "
                              "back to the last safe iterate for classical Kleinman steps")

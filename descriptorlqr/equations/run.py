@@ -187,6 +187,7 @@ class RiccatiRun:
         What happens to the factor.
     progress : Progress
         The bar and the lines.
+
     Example
     -------
     >>> from descriptorlqr.synthetic import random_ode
