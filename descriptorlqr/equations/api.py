@@ -106,10 +106,13 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     factor : {'auto', True, False}
         Return the factor ``S`` (``False``: ``S`` is ``None``; the iterative methods then keep no
         factor and their certificate is an estimate, the dense one certifies its small factor).
-        ``'auto'`` (default) is ``True``, except that RADI drops a factor that outgrows 40 % of
-        the memory available at its start and goes on as with ``False``
+        ``'auto'`` (default) is ``True``, except that RADI drops the factor once it and the
+        certificate's arrays would outgrow 25 % of the memory available at its start
+        (:data:`~descriptorlqr.equations.iteration.AUTO_FACTOR_SHARE`) and goes on as with ``False``
         (``history.factor_dropped``; with a ``checkpoint`` it keeps none).  Otherwise (``True``,
-        or Newton–ADI) such a run stops with a :class:`ConvergenceError` that names ``factor=False``.
+        or Newton–ADI) a factor past 40 % of that memory
+        (:data:`~descriptorlqr.equations.iteration.FACTOR_MEMORY_SHARE`) stops the run with a
+        :class:`ConvergenceError` that names ``factor=False``.
     num_shifts : int, optional
         Shifts a strategy computes at most (default 20; fewer where the factorisation cache
         cannot hold them).  Not with given shifts.
