@@ -252,7 +252,9 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: flo
     sys : DescriptorSystem
         The system.
     search_shifts : sequence of complex
-        Where to search besides the origin and ``sys.search_shifts``.
+        Where to search besides the origin and ``sys.search_shifts``.  This and the next three
+        are options of the searches: a system analysed densely (:func:`analysed_densely`)
+        refuses them.
     k : int, optional
         Eigenvalues per search to begin with (default :data:`SEARCH_COUNT`).
     tol : float, optional
@@ -261,9 +263,6 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: flo
         Also run :func:`rightmost_search` on the open loop (default ``True``).
         :func:`~descriptorlqr.equations.bernoulli.bernoulli` runs it on the closed loop with
         ``K0`` instead, where it sees the same unstable eigenvalues that the searches missed.
-
-    The four options are those of the searches: for a system analysed densely
-    (:func:`analysed_densely`) they are refused.
 
     Returns
     -------

@@ -160,13 +160,12 @@ def bernoulli(sys, *, search_shifts=(), k: int | None = None) -> BernoulliResult
         The system.
     search_shifts : sequence of complex
         Places to look for unstable eigenvalues besides the origin and ``sys.search_shifts``.
+        An option of the large-scale searches, like ``k``: a system analysed densely (at most
+        :data:`~descriptorlqr.spectrum.DENSE_EIG_MAX_STATES` states, every eigenvalue computed)
+        refuses both.
     k : int, optional
         Eigenvalues per shift-and-invert search to begin with (default
         :data:`~descriptorlqr.spectrum.SEARCH_COUNT`).
-
-    Both are options of the large-scale searches: a system analysed densely (at most
-    :data:`~descriptorlqr.spectrum.DENSE_EIG_MAX_STATES` states, every eigenvalue computed)
-    refuses them.
 
     Returns
     -------
