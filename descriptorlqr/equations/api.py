@@ -75,8 +75,9 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
         equation when the open loop is unstable, see the history's ``K0_source``).
     method : {'auto', 'newton-adi', 'radi', 'dense'}
         ``'auto'`` (default): ``'dense'`` up to :data:`DENSE_LQR_MAX_STATES` states, ``'radi'``
-        beyond (the fastest in every measured row of the paper's grid), ``'newton-adi'`` when
-        ``K0`` is given.  ``'newton-adi'`` is Algorithm 2 of the paper (inexact by default),
+        beyond (faster than Newton–ADI on the paper's grid, ``docs/benchmarks.md``),
+        ``'newton-adi'`` when ``K0`` is given.  ``'newton-adi'`` is Algorithm 2 of the paper
+        (inexact by default),
         ``'dense'`` is ``control.care`` on the projected model.  The history records the choice.
     tol : float
         Relative Riccati residual tolerance in (0, 1), met by the certified residual.
