@@ -15,10 +15,6 @@ Writes ``out/benchmarks/trust_family.json`` and ``.md``.
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import subprocess
 import sys
 import time
 import warnings
@@ -28,16 +24,12 @@ import numpy as np
 import scipy.linalg as sla
 
 sys.path.insert(0, str(Path(__file__).parent))
-from lqr_levels import provenance  # noqa: E402
+from baseline_tree import comparison_arguments, run_in_tree, write_results  # noqa: E402
 
 METHODS = ("newton-adi", "radi", "auto")
 
 #: Run in the baseline checkout: ``python -c BASELINE_SCRIPT npz method lam`` prints one JSON row.
 BASELINE_SCRIPT = r"""
-import json, sys, time, warnings
-import numpy as np
-from descriptorlqr.io import load_npz
-warnings.simplefilter("ignore")
 path, method, lam = sys.argv[1], sys.argv[2], float(sys.argv[3])
 s = load_npz(path)
 row = {}
@@ -96,12 +88,7 @@ def run_current(sys_, lam, method, Kd) -> dict:
 
 
 def run_baseline(tree: Path, npz: Path, sys_, lam, method, Kd) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    proc = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(npz), method, str(lam)], capture_output=True,
-                          text=True, env=env, cwd=tree)
-    if proc.returncode != 0:
-        return {"ok": False, "error": proc.stderr.strip().splitlines()[-1][:120] if proc.stderr else "crashed"}
-    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    row = run_in_tree(tree, BASELINE_SCRIPT, str(npz), method, str(lam))
     if row.get("ok"):
         K = np.array(row.pop("K"))
         Z = row.pop("Z")
@@ -142,12 +129,8 @@ def main() -> int:
     from descriptorlqr.io import save_npz
     from descriptorlqr.spectrum import unstable_eigenpairs
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--baseline-tree", type=Path, help="another checkout of the package to run the same cases")
-    ap.add_argument("--out", default="out/benchmarks/trust_family")
-    args = ap.parse_args()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    args = comparison_arguments(__doc__, "out/benchmarks/trust_family")
+    out = args.out
     rows = []
     cases = {**synthetic.family(), "ode-unstabilisable": (synthetic.unstabilizable_ode(), 1.0)}
     for name, (sys_, lam) in cases.items():
@@ -163,12 +146,7 @@ def main() -> int:
             c = row["current"]
             print(f"{name:22s} {method:10s} " + (f"K {c['K_error']:.1e} certified {c['certified']:.1e}" if c["ok"]
                                                  else c["error"]), flush=True)
-    meta = provenance()
-    out.with_suffix(".json").write_text(json.dumps({"provenance": meta, "rows": rows}, indent=1))
-    text = markdown(rows, args.baseline_tree is not None)
-    out.with_suffix(".md").write_text(f"Commit {meta['commit']}, {meta['date']}, machine {meta['machine']}\n\n"
-                                      + text + "\n")
-    print(text)
+    write_results(out, rows, markdown(rows, args.baseline_tree is not None))
     return 0
 
 

@@ -15,12 +15,16 @@ right-hand sides of solves are forces (also ``n`` rows; their constraint part is
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Operator", "FactorCost", "TransposedOperator", "feedback_update", "mass_product"]
+from .errors import SolverError
+
+__all__ = ["Operator", "FactorCost", "TransposedOperator", "feedback_update", "mass_product", "real_pole",
+           "SINGULAR_GROWTH", "POLE_FRACTIONS"]
 
 
 @dataclass(frozen=True)
@@ -247,3 +251,72 @@ class TransposedOperator:
     def anchor_shift(self, dtype) -> complex:
         """The original operator's."""
         return self._op.anchor_shift(dtype)
+
+
+#: A solve at ``q`` whose solution grows by more than this over ``‖rhs‖ / |anchor|`` (the scale of
+#: ``A`` against ``M``) has lost all but a few digits: ``A + qM`` is singular in double precision
+#: (an integrator, a periodic Laplacian), however its factorisation went.
+SINGULAR_GROWTH = 1e12
+#: The real shifts :func:`real_pole` tries after ``q = 0``, as fractions of the anchor shift
+#: ``−τ`` (``τ = ‖A‖₁/‖M‖₁``): next to the origin first, where the inner eigenvalues are.
+POLE_FRACTIONS = (1e-3, 1e-1, 1.0)
+
+_POLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _growth(operator, q: float, v: np.ndarray, scale: float) -> float:
+    try:
+        x = operator.solve(q, operator.apply_M(v), transpose=True)
+    except SolverError:
+        return float("inf")
+    size = float(np.sqrt(abs(np.vdot(x, operator.apply_M(x)))))
+    return size * scale if np.isfinite(size) else float("inf")
+
+
+def real_pole(operator, seed: int = 0) -> float:
+    """The real ``q`` nearest 0 at which ``A + qM`` is regular in practice: ``0.0`` unless ``A`` is singular.
+
+    What the inverse Arnoldi of the shift set-up and the searches near the origin solve with.
+    ``q = 0`` is kept unless its solve fails or grows by more than :data:`SINGULAR_GROWTH`
+    (one solve of a smooth random force); then the first of :data:`POLE_FRACTIONS` of the
+    anchor shift that passes the same test.  The answer is remembered per operator.
+
+    Parameters
+    ----------
+    operator : Operator
+        The system's operator.
+    seed : int
+        Seed of the probe.
+
+    Returns
+    -------
+    float
+        The shift ``q`` (``A + qM``; the eigenvalue pole of shift-and-invert is ``−q``).
+
+    Raises
+    ------
+    SolverError
+        If no candidate is regular (``A + qM`` singular at all of them).
+
+    Example
+    -------
+    >>> from descriptorlqr.hard_systems import double_integrator
+    >>> real_pole(double_integrator().operator)
+    -0.001
+    """
+    try:
+        return _POLES[operator]
+    except (KeyError, TypeError):
+        pass
+    rng = np.random.default_rng(seed)
+    v = operator.solve_mass(operator.apply_M(rng.standard_normal(operator.n)))
+    v /= max(float(np.sqrt(abs(np.vdot(v, operator.apply_M(v))))), np.finfo(float).tiny)
+    tau = abs(float(np.real(operator.anchor_shift(np.float64)))) or 1.0
+    for q in (0.0, *(-tau * f for f in POLE_FRACTIONS)):
+        if _growth(operator, q, v, tau) <= SINGULAR_GROWTH:
+            try:
+                _POLES[operator] = q
+            except TypeError:  # an operator that takes no weak reference: not remembered
+                pass
+            return q
+    raise SolverError(f"A + qM is singular at q = 0 and at every trial shift {[-tau * f for f in POLE_FRACTIONS]}")

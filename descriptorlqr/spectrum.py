@@ -18,6 +18,9 @@ each shift's search widened while the farthest eigenvalue it found is still unst
 rightmost-eigenvalue search on the operator ``Πᵀ M⁻¹ A`` itself, which finds unstable
 eigenvalues far out in the right half-plane.
 
+Where ``A`` is singular (an integrator), the search at the origin moves next to it
+(:func:`origin`).
+
 The open-loop search for ``K0`` and the closed-loop certificate use the same searches with the
 same safeguards (singular shifts moved, inverse-iteration polish, duplicates merged), so both
 live here.
@@ -26,6 +29,7 @@ live here.
 from __future__ import annotations
 
 import logging
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,13 +38,14 @@ import scipy.sparse.linalg as spla
 
 from .errors import ControlArgument, ConvergenceError, SolverError
 from .linalg.threads import openblas_all_threads, openblas_single_thread
-from .operators import feedback_update
+from .operators import feedback_update, real_pole
 from .rational_krylov import pole_groups, rational_search
 from .validation import checked_arguments, complex_points, flag, positive, positive_integer
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "find_unstable", "analysed_densely", "refuse_search_options",
            "eigs_near", "check_shifts", "closed_loop_spectrum", "closed_loop_unstable", "ClosedLoopSpectrum",
-           "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT"]
+           "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT", "AXIS_BAND", "axis_band", "UnstableSubspace",
+           "unstable_subspace", "search_band", "origin"]
 
 log = logging.getLogger(__name__)
 
@@ -62,19 +67,32 @@ SEARCH_COUNT = 12
 #: converges where the unstable eigenvalues are extreme in the spectrum (a larger Krylov
 #: dimension there saves restarts); on the stiff flow operators it does not converge, and it stops.
 DETECTOR_COUNT, DETECTOR_NCV, DETECTOR_RESTARTS = 6, 60, 4
+#: Eigenvalues of a system analysed densely whose real part is above ``−AXIS_BAND · ρ`` (``ρ`` the
+#: spectral radius) are not stable: on the imaginary axis in double precision, as an
+#: integrator's 0 or an undamped oscillator's ``±iω``.  A ``K0`` moves them with the unstable ones.
+AXIS_BAND = 1e-8
 #: ARPACK's Krylov dimension per wanted eigenvalue: ``5k`` takes fewer solves than ``2k + 1`` for
 #: the same unstable pairs, and a solve costs far more than ARPACK's dense work on ``n x ncv``.
 NCV_PER_EIGENVALUE = 5
-def check_shifts(adi_shifts) -> tuple:
-    """Closed-loop check shifts ``σ = −p`` from the real and the complex ADI shift ``p`` nearest 0.
+#: Complex ADI shifts (pairs) nearest 0 that the closed-loop check takes as poles besides the
+#: real one: on a flow read from files without search shifts (level 1, Re 300) the three nearest
+#: pairs settle the check in 111 solve calls where the nearest alone took 488.
+CHECK_COMPLEX_SHIFTS = 3
 
-    The transposed solves at ``q = −σ = p`` are the factorisations the iteration cached, and
-    the mirrored small Penzl shifts lie next to the imaginary axis, where a closed-loop
-    eigenvalue would first cross.  Falls back to :data:`CHECK_SHIFTS`.
+
+def check_shifts(adi_shifts) -> tuple:
+    """Closed-loop check shifts ``σ = −p`` from the ADI shifts ``p`` nearest 0.
+
+    The real one nearest 0 and the :data:`CHECK_COMPLEX_SHIFTS` complex ones.  The transposed
+    solves at ``q = −σ = p`` are the factorisations the iteration cached, and the mirrored small
+    shifts lie next to the imaginary axis, where a closed-loop eigenvalue would first cross, and
+    near the closed-loop eigenvalues the feedback moved (RADI's shifts come from the projected
+    Hamiltonian).  Falls back to :data:`CHECK_SHIFTS`.
     """
     p = np.asarray(adi_shifts, dtype=complex)
     real, cplx = p[p.imag == 0], p[p.imag > 0]
-    picks = [c[np.argmin(np.abs(c))] for c in (real, cplx) if c.size]
+    picks = [real[np.argmin(np.abs(real))]] if real.size else []
+    picks += list(cplx[np.argsort(np.abs(cplx), kind="stable")[:CHECK_COMPLEX_SHIFTS]])
     return tuple(-complex(x) for x in picks) if picks else CHECK_SHIFTS
 
 
@@ -236,10 +254,12 @@ def refuse_search_options(sys, **given) -> None:
 @checked_arguments
 def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: float | None = None,
                         detector: bool | None = None):
-    """All finite eigenvalues with positive real part, with right and left eigenvectors.
+    """All finite eigenvalues that are not stable, with right and left eigenvectors.
 
     Small systems (at most :data:`DENSE_EIG_MAX_STATES` states) are analysed densely on the
-    projected model: the set is complete.  Larger ones are searched (see the module docstring)
+    projected model: the set is complete, and it includes the eigenvalues on the imaginary axis
+    (real part above ``−``:func:`axis_band`: an integrator's 0, an undamped oscillator's ``±iω``).
+    Larger ones are searched (see the module docstring)
     at the origin, the system's ``search_shifts`` and ``search_shifts``; each shift gets its
     ``k`` nearest eigenvalues (residual tolerance ``tol``), twice as many while the farthest of
     them is unstable, and every unstable eigenpair is polished by inverse iteration next to the
@@ -282,6 +302,12 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: flo
     SolverError
         If a search shift stays singular after it has been moved three times.
 
+    Warns
+    -----
+    RuntimeWarning
+        For a searched system without any search shifts (its own or the caller's): the set is
+        then complete only near the origin and among the rightmost eigenvalues.
+
     Examples
     --------
     >>> from descriptorlqr.synthetic import random_ode
@@ -294,7 +320,14 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: flo
     k = SEARCH_COUNT if k is None else positive_integer("k", k)
     tol = 1e-8 if tol is None else positive("tol", tol, below_one=True)
     detector = True if detector is None else flag("detector", detector)
-    return find_unstable(sys, search_shifts=search_shifts, k=k, tol=tol, detector=detector)
+    found = find_unstable(sys, search_shifts=search_shifts, k=k, tol=tol, detector=detector)
+    if not analysed_densely(sys) and not sys.search_shifts and not search_shifts:
+        warnings.warn(f"{sys.nstates} states were searched near the origin and for the rightmost eigenvalues only "
+                      f"(the system has no search_shifts), and {found[0].size} unstable eigenvalue(s) found: one "
+                      "elsewhere (a shedding mode's ±iω next to the axis) can be missed. Pass search_shifts where "
+                      "instabilities may be, or check a feedback's closed loop (lqr does)", RuntimeWarning,
+                      stacklevel=2)
+    return found
 
 
 def find_unstable(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8, detector: bool = True):
@@ -351,11 +384,13 @@ def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
 def polish_unstable(sys, lam: np.ndarray, H: np.ndarray, dist: np.ndarray | None = None):
     """The unstable ones of the eigenpairs ``(lam, H)`` without duplicates, polished, with left eigenvectors.
 
+    Those on the imaginary axis (within :func:`search_band`) count as unstable: a ``K0`` moves them.
+
     Where one eigenvalue was seen from several shifts the copy nearest its shift (smallest
     ``dist``) is kept: from the far ones it agrees only to about 1e-6.
     """
     dist = np.zeros(lam.size) if dist is None else dist
-    sel = lam.real > 0
+    sel = lam.real >= -search_band(sys, lam)
     lam, H, dist = lam[sel], H[:, sel], dist[sel]
     order = np.argsort(dist)
     lam, H = _unique(lam[order], H[:, order], rtol=1e-4)
@@ -375,7 +410,21 @@ def polish_unstable(sys, lam: np.ndarray, H: np.ndarray, dist: np.ndarray | None
 
 def _search_shifts(sys, extra) -> list:
     """The origin, the system's search shifts and ``extra``, without repeats (conjugates count as one)."""
-    return _unique_shifts((0.0, *sys.search_shifts, *np.atleast_1d(np.asarray(extra, dtype=complex))))
+    return _unique_shifts((origin(sys), *sys.search_shifts, *np.atleast_1d(np.asarray(extra, dtype=complex))))
+
+
+def origin(sys) -> float:
+    """The search pole at the origin: ``0.0``, or next to it where ``A`` is singular.
+
+    The pole is ``−q`` for the shift ``q`` of :func:`~descriptorlqr.operators.real_pole`.
+
+    Example
+    -------
+    >>> from descriptorlqr.hard_systems import double_integrator
+    >>> origin(double_integrator())
+    0.001
+    """
+    return -real_pole(sys.operator) + 0.0
 
 
 def _unique_shifts(shifts) -> list:
@@ -481,22 +530,128 @@ def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
     return lam[keep], V[:, keep]
 
 
+def axis_band(eigenvalues: np.ndarray) -> float:
+    """``AXIS_BAND · ρ`` for the spectral radius ``ρ`` of ``eigenvalues``: real parts above ``−`` this are not stable.
+
+    Example
+    -------
+    >>> axis_band(np.array([-2.0, 1e-12, 0.5j]))
+    2e-08
+    """
+    return AXIS_BAND * float(np.abs(eigenvalues).max()) if np.size(eigenvalues) else 0.0
+
+
+def search_band(sys, lam: np.ndarray) -> float:
+    """:data:`AXIS_BAND` times the larger of ``max |lam|`` and ``τ = ‖A‖₁/‖M‖₁``: the band of a searched system.
+
+    A search sees a few eigenvalues, not the spectral radius; ``τ`` stands in for it.
+    """
+    tau = abs(float(np.real(sys.operator.anchor_shift(np.float64))))
+    return AXIS_BAND * max(float(np.abs(lam).max()) if np.size(lam) else 0.0, tau)
+
+
+def _chosen(lam: np.ndarray, strict: bool, clearance: float) -> np.ndarray:
+    band = axis_band(lam)
+    return lam.real > band if strict else lam.real >= -max(band, clearance)
+
+
 def _dense_unstable(sys):
-    """Unstable eigenpairs of the projected model (all of them), lifted to velocities."""
+    """Eigenpairs of the projected model that are not stable (all of them), lifted to velocities."""
     with openblas_all_threads():
         p = sys.projected()
         lam, vl, vr = sla.eig(p.A, left=True, right=True)
-    sel = lam.real > 0
+    sel = _chosen(lam, strict=False, clearance=0.0)
     lam, vl, vr = lam[sel], vl[:, sel], vr[:, sel]
     order = np.lexsort((-lam.imag, -lam.real))
     lam, vl, vr = lam[order], vl[:, order], vr[:, order]
     H, W = p.T @ vr, p.T @ vl
     MH = sys.operator.apply_M(H)
     scale = np.sum(W.conj() * MH, axis=0)
-    if lam.size and np.any(np.abs(scale) < 1e-12 * np.linalg.norm(W, axis=0) * np.linalg.norm(MH, axis=0)):
-        raise ConvergenceError(f"left and right eigenvectors of the unstable eigenvalues {np.round(lam, 6)} are "
-                               "M-orthogonal: a defective eigenvalue?")
+    defective = np.abs(scale) < 1e-12 * np.linalg.norm(W, axis=0) * np.linalg.norm(MH, axis=0)
+    if np.any(defective):
+        raise ConvergenceError(f"the eigenvalues {np.round(lam[defective], 6)} are defective (a Jordan block, as of an "
+                               "integrator chain): they have no basis of eigenvectors; bernoulli, stabilize and lqr "
+                               "work on their invariant subspace instead")
     return lam.astype(complex), H.astype(complex), (W / np.conj(scale)).astype(complex)
+
+
+#: ``[Â − zI, B̂]`` (blocks scaled by their norms) with a smallest singular value below this has
+#: lost rank: ``B`` cannot reach the mode at ``z`` (the PBH test).
+PBH_TOL = 1e-10
+
+
+def _reachable(p, z: complex) -> bool:
+    """PBH test of the projected model ``p`` at ``z``: ``rank [Â − zI, B̂]`` full."""
+    n = p.A.shape[0]
+    shifted = (p.A - z * np.eye(n)) / max(np.linalg.norm(p.A, 2), abs(z), np.finfo(float).tiny)
+    B = p.B / max(np.linalg.norm(p.B, 2), np.finfo(float).tiny)
+    return bool(np.linalg.svd(np.hstack([shifted, B]), compute_uv=False)[n - 1] >= PBH_TOL)
+
+
+@dataclass
+class UnstableSubspace:
+    """The part of the spectrum a ``K0`` must move, with bases of its right and left invariant subspaces.
+
+    Attributes
+    ----------
+    eigenvalues : ndarray
+        The eigenvalues (conjugate pairs adjacent).
+    H, W : ndarray
+        Velocity bases (columns in ``ker Gᵀ``) of the right and the left invariant subspace, with
+        ``Wᴴ M H = I``: eigenvectors where ``eigenvectors``, real Schur vectors otherwise.
+    eigenvectors : bool
+        Whether the columns are eigenvectors (``Wᴴ A H`` diagonal).
+    """
+
+    eigenvalues: np.ndarray
+    H: np.ndarray
+    W: np.ndarray
+    eigenvectors: bool
+
+
+def unstable_subspace(sys, *, strict: bool = False, clearance: float = 0.0, search_shifts=(),
+                      k: int = SEARCH_COUNT) -> UnstableSubspace:
+    """The eigenvalues not in the open left half-plane, with bases of their invariant subspaces.
+
+    Small systems (analysed densely): every eigenvalue with ``Re λ ≥ −max(``:func:`axis_band`
+    ``, clearance)`` (with ``strict``: ``> +axis_band``, the strictly unstable ones), by ordered
+    real Schur forms of the projected ``Â`` and ``Âᵀ``, so defective eigenvalues (integrator
+    chains) and those on the imaginary axis are included; a stable one in the band that ``B``
+    cannot reach is left out (it needs no moving).  Large ones: the eigenpairs of
+    :func:`find_unstable`.
+
+    Example
+    -------
+    >>> from descriptorlqr.hard_systems import double_integrator
+    >>> unstable_subspace(double_integrator()).eigenvalues
+    array([0.+0.j, 0.+0.j])
+    """
+    if not analysed_densely(sys):
+        lam, H, W = find_unstable(sys, search_shifts=search_shifts, k=k, detector=False)
+        return UnstableSubspace(lam, H, W, True)
+    with openblas_all_threads():
+        p = sys.projected()
+        lam = sla.eigvals(p.A)
+        band = axis_band(lam)
+        limit = -max(band, clearance)
+        # a stable eigenvalue next to the axis that B cannot reach needs no moving and cannot be moved
+        left_alone = [z for z in lam[(lam.real < 0) & _chosen(lam, strict, clearance)] if not _reachable(p, z)]
+
+        def chosen(re, im):
+            if any(abs(complex(re, im) - z) <= 1e-8 * max(1.0, abs(z)) for z in left_alone):
+                return False
+            return re > band if strict else re >= limit
+
+        _, U, dim = sla.schur(p.A, output="real", sort=chosen)
+        _, V, dim_left = sla.schur(p.A.T, output="real", sort=chosen)
+    lam = np.array([z for z in lam if chosen(z.real, z.imag)], dtype=complex)
+    lam = lam[np.lexsort((-lam.imag, -lam.real))]
+    if not dim == dim_left == lam.size:
+        raise ConvergenceError(f"the invariant subspace of the eigenvalues {np.round(lam, 6)} could not be separated "
+                               "from the rest of the spectrum (eigenvalues next to the band around the imaginary axis)")
+    H, W = p.T @ U[:, :dim], p.T @ V[:, :dim]
+    W = W @ np.linalg.inv(H.T @ sys.operator.apply_M(W))  # Wᵀ M H = I
+    return UnstableSubspace(lam, H, W, False)
 
 
 @dataclass
@@ -545,7 +700,7 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
         lam = lam[np.lexsort((-lam.imag, -lam.real))]
         return ClosedLoopSpectrum(lam, lam[lam.real >= 0], "dense")
     found = []
-    poles = _unique_shifts((0.0, *np.atleast_1d(np.asarray(shifts, dtype=complex))))
+    poles = _unique_shifts((origin(sys), *np.atleast_1d(np.asarray(shifts, dtype=complex))))
     near, far = _searches(sys, poles, SEARCH_COUNT, 1e-8, K=K, transpose=transpose, rightmost=DETECTOR_COUNT)
     for s, lam, _ in near:
         found.extend([lam, lam.conj()] if complex(s).imag else [lam])

@@ -13,7 +13,7 @@ LAYERS = [
     {"spectrum", "rational_krylov"},
     {"equations"},
     {"system", "compensator"},
-    {"synthetic", "io", "flows"},
+    {"synthetic", "hard_systems", "io", "flows"},
     {"closed_loop", "plotting", "report", "sweep", "cli"},
 ]
 

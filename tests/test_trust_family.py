@@ -62,22 +62,21 @@ def _check(sys, lam, Kd, res, name, method, tol=TOL):
 
 
 #: ``‖X‖ = 10⁶`` and ``‖K‖ = 770``: the residual of the best factor is 1e-9 (extended precision), the
-#: certificate's rounding floor 3e-7, so tol = 1e-10 cannot be certified (SciPy's own dense X has 5e-7).
-UNCERTIFIABLE = {"ode-issue-seed7": 1e-6}
+#: certificate's rounding floor 3e-7, so tol = 1e-10 is below what double precision can certify
+#: (SciPy's own dense X has 5e-7): the result is certified to the floor instead.
+BELOW_FLOOR = ("ode-issue-seed7",)
 
 
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("name", CASES)
 def test_family_against_dense(family, name, method):
     sys, lam, Kd = family[name]
-    if name in UNCERTIFIABLE:
-        with pytest.raises(dl.ConvergenceError, match="below what double precision can certify") as info:
-            sys.lqr(lam=lam, method=method, tol=TOL)
-        res = info.value.result
-        assert np.linalg.norm(res.K - Kd) <= 1e-8 * np.linalg.norm(Kd)  # the result itself is good
-        assert info.value.history.certificate["floor"] > TOL
-        res = sys.lqr(lam=lam, method=method, tol=UNCERTIFIABLE[name])  # a tolerance it can certify
-        _check(sys, lam, Kd, res, name, method, tol=UNCERTIFIABLE[name])
+    if name in BELOW_FLOOR:
+        res = sys.lqr(lam=lam, method=method, tol=TOL)
+        c = res.history.certificate
+        assert res.history.converged and c["tolerance"] == TOL < c["floor"] == c["target"]
+        assert res.history.certified_residual <= c["floor"] and c["backward_error"] < 1e-11
+        _check(sys, lam, Kd, res, name, method, tol=c["floor"])
         return
     res = sys.lqr(lam=lam, method=method, tol=TOL)
     _check(sys, lam, Kd, res, name, method)

@@ -18,7 +18,9 @@ import scipy.linalg as sla
 
 from ..errors import ConvergenceError, StabilityError
 from ..spectrum import (
+    AXIS_BAND,
     SEARCH_COUNT,
+    UnstableSubspace,
     analysed_densely,
     closed_loop_unstable,
     find_unstable,
@@ -26,10 +28,13 @@ from ..spectrum import (
     polish_unstable,
     refuse_search_options,
     rightmost_search,
+    search_band,
+    unstable_subspace,
 )
 from ..validation import checked_arguments, complex_points, positive_integer
 
-__all__ = ["BernoulliResult", "bernoulli", "bernoulli_feedback", "stabilize", "sign_function", "bernoulli_sign"]
+__all__ = ["BernoulliResult", "bernoulli", "bernoulli_feedback", "feedback_from_subspace", "stabilize", "sign_function",
+           "bernoulli_sign"]
 
 log = logging.getLogger(__name__)
 
@@ -115,6 +120,9 @@ class BernoulliResult:
         Stabilising solution of (2.14).
     K0 : ndarray
         ``(n_r, n_v)`` real feedback.
+    shift : float
+        ``α`` of :data:`MARGINAL_SHIFT` (0 unless an eigenvalue is on the imaginary axis): then
+        ``X0`` solves the equation for ``Ã + αM̃`` and ``R(X0) ≠ λCᵀC``.
     """
 
     eigenvalues: np.ndarray
@@ -125,6 +133,7 @@ class BernoulliResult:
     Bt: np.ndarray
     X0: np.ndarray
     K0: np.ndarray
+    shift: float = 0.0
 
     def factor(self) -> np.ndarray:
         """Real ``Z0`` with ``Z0 Z0ᵀ = W X0 Wᴴ`` (the lifted Bernoulli solution, rank ``n_us``)."""
@@ -216,13 +225,23 @@ def bernoulli(sys, *, search_shifts=(), k: int | None = None) -> BernoulliResult
     return bernoulli_feedback(sys, search_shifts=search_shifts, k=k)
 
 
-def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT) -> BernoulliResult:
-    """:func:`bernoulli` without its argument checks (for the solvers, which checked theirs)."""
+def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT, strict: bool = False,
+                       clearance: float = 0.0) -> BernoulliResult:
+    """:func:`bernoulli` without its argument checks (for the solvers, which checked theirs).
+
+    ``strict``: only the strictly unstable eigenvalues, by an unshifted Bernoulli equation, so
+    that ``R(X0) = λCᵀC`` holds (what RADI starts from); eigenvalues on the imaginary axis are
+    then left to the Riccati iteration.  ``clearance`` (systems analysed densely): stable
+    eigenvalues with ``|Re λ| ≤ clearance`` are moved too (by the shifted equation).
+    """
+    if analysed_densely(sys):  # the set is complete
+        unstable = unstable_subspace(sys, strict=strict, clearance=clearance)
+        return feedback_from_subspace(sys, unstable, shift=not strict)
     lam, H, W = find_unstable(sys, search_shifts=search_shifts, k=k, detector=False)
     for _ in range(MAX_ROUNDS):
-        result = _bernoulli_feedback(sys, lam, H, W)
-        if analysed_densely(sys):  # dense: the set is complete
-            return result
+        chosen = lam.real > search_band(sys, lam) if strict else np.ones(lam.size, bool)
+        result = feedback_from_subspace(sys, UnstableSubspace(lam[chosen], H[:, chosen], W[:, chosen], True),
+                                        shift=not strict)
         # the searches at the shifts saw their discs; what K0 leaves unstable elsewhere is now extreme
         if lam.size:
             missed = closed_loop_unstable(sys, result.K0, search_shifts=search_shifts)
@@ -248,8 +267,31 @@ def _right_eigenvector(sys, z: complex) -> np.ndarray:
     return inverse_iteration(sys, z, x, None, transpose=False, steps=4)
 
 
-def _bernoulli_feedback(sys, lam, H, W) -> BernoulliResult:
-    """``K0`` from the eigenpairs ``(lam, H, W)``; raises :class:`StabilityError` for an unreachable mode."""
+#: Bernoulli's ``K0`` mirrors an eigenvalue ``λ`` to ``−conj(λ)``, which for one on the imaginary
+#: axis is itself.  When the set holds such an eigenvalue (real part at most ``AXIS_BAND`` times
+#: the scale ``s = ‖M̃⁻¹Ã‖₂ + ‖M̃⁻¹B̃B̃ᴴ‖₂`` of the small problem) the equation is solved for
+#: ``Ã + αM̃``, ``α = MARGINAL_SHIFT · s``: the closed-loop eigenvalues are ``−conj(λ) − 2α``.
+MARGINAL_SHIFT = 0.1
+
+
+def _marginal_shift(lam: np.ndarray, At: np.ndarray, Bt: np.ndarray, Mt: np.ndarray) -> float:
+    """``α`` of :data:`MARGINAL_SHIFT` (0 when no eigenvalue of ``lam`` is on the imaginary axis).
+
+    A stable eigenvalue in the set (a clearance) adds ``|Re λ|``: ``−λ − 2α`` is then stable too.
+    """
+    scale = np.linalg.norm(np.linalg.solve(Mt, At), 2) + np.linalg.norm(np.linalg.solve(Mt, Bt @ Bt.conj().T), 2)
+    if not lam.size or lam.real.min() > AXIS_BAND * scale:
+        return 0.0
+    return MARGINAL_SHIFT * scale + max(0.0, -float(lam.real.min()))
+
+
+def feedback_from_subspace(sys, unstable: UnstableSubspace, *, shift: bool) -> BernoulliResult:
+    """``K0`` from the invariant subspaces of ``unstable``; raises :class:`StabilityError` for an unreachable mode.
+
+    ``shift``: eigenvalues on the imaginary axis are moved by the shifted equation of
+    :data:`MARGINAL_SHIFT`.
+    """
+    lam, H, W = unstable.eigenvalues, unstable.H, unstable.W
     n_v, n_r = sys.n_v, sys.ninputs
     if lam.size == 0:
         z = np.zeros((0, 0))
@@ -261,14 +303,42 @@ def _bernoulli_feedback(sys, lam, H, W) -> BernoulliResult:
                                f"(cond(Wᴴ M H) = {np.linalg.cond(Mt):.1e}); eigenvalues found: {np.round(lam, 6)}")
     At = W.conj().T @ op.apply_A(H)
     Bt = W.conj().T @ sys.B
-    check_reachable(sys, lam, W)
-    X0 = bernoulli_sign(At, Bt, Mt)
+    if unstable.eigenvectors:
+        check_reachable(sys, lam, W)
+    else:
+        check_reachable_subspace(sys, lam, W, At, Bt)
+    alpha = _marginal_shift(lam, At, Bt, Mt) if shift else 0.0
+    if alpha:
+        log.info("eigenvalues on the imaginary axis: Bernoulli equation shifted by %.3g", alpha)
+    X0 = bernoulli_sign(At + alpha * Mt, Bt, Mt)
     K0c = Bt.conj().T @ X0 @ op.apply_M(W).conj().T  # (Wᴴ M) = (M W)ᴴ: M is symmetric
     imag = np.abs(K0c.imag).max() / max(np.abs(K0c.real).max(), np.finfo(float).tiny)
     if imag > 1e-8:
         raise ConvergenceError(f"K0 is not real (relative imaginary part {imag:.1e}): eigenpairs incomplete")
     log.info("Bernoulli K0 for unstable eigenvalues %s", lam)
-    return BernoulliResult(lam, H, W, Mt, At, Bt, X0, np.ascontiguousarray(K0c.real))
+    return BernoulliResult(lam, H, W, Mt, At, Bt, X0, np.ascontiguousarray(K0c.real), alpha)
+
+
+def check_reachable_subspace(sys, lam: np.ndarray, W: np.ndarray, At: np.ndarray, Bt: np.ndarray) -> None:
+    """PBH test on the small problem of an invariant subspace (``Wᴴ M H = I``): ``rank [Ã − zI, B̃]`` full.
+
+    For bases that are not eigenvectors (a defective eigenvalue has too few): row ``i`` is
+    scaled by ``1/‖w_i‖_M``, then ``Ã − zI`` by its norm and ``B̃`` by ``‖B̂‖``, as in
+    :func:`check_reachable`.
+    """
+    Bhat = np.sqrt(max(np.linalg.eigvalsh(sys.B.T @ sys.operator.solve_mass(sys.B)).max(), 0.0))
+    wnorm = np.sqrt(np.abs(np.sum(W.conj() * sys.operator.apply_M(W), axis=0)))
+    tiny = np.finfo(float).tiny
+    scaled_B = Bt / (wnorm[:, None] * max(Bhat, tiny))
+    n = At.shape[0]
+    for z in lam:
+        shifted = (At - z * np.eye(n)) / wnorm[:, None]
+        shifted = shifted / max(np.linalg.norm(At / wnorm[:, None], 2), abs(z) / wnorm.min(), tiny)
+        s = np.linalg.svd(np.hstack([shifted, scaled_B]), compute_uv=False)
+        if s[n - 1] < UNREACHABLE_TOL:
+            raise StabilityError(f"the {'unstable' if z.real > 0 else 'marginal'} eigenvalue {z:.6g} cannot be "
+                                 f"reached from B (PBH rank test: smallest singular value {s[n - 1]:.1e}): the system "
+                                 "is not stabilisable")
 
 
 def check_reachable(sys, lam: np.ndarray, W: np.ndarray) -> None:

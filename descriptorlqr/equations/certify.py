@@ -34,6 +34,7 @@ from ..linalg.memory import available_memory
 from ..linalg.threads import openblas_all_threads
 from ..operators import mass_product
 from ..spectrum import closed_loop_spectrum
+from .conditioning import forward_error
 from .iteration import CERTIFICATE_WORKSPACE
 from .profile import phase_mark, record_phase
 from .results import LQRResult
@@ -44,9 +45,13 @@ __all__ = ["Certificate", "riccati_residual", "lyapunov_residual", "force_norms"
 #: certificate, which sees the rounding that their recurrences do not, meets ``tol``
 #: (``docs/benchmarks.md``, "The certificate").
 ITERATION_MARGIN = 0.5
-#: A certified residual within this factor of the rounding floor is limited by rounding, not by
-#: the iteration: the error message then says which tolerance can be certified.
-FLOOR_LIMITED = 100.0
+#: A certified residual this many times the iteration's own says that its solves lost accuracy
+#: (the error message says so).
+GAP_FACTOR = 10.0
+#: The forward-error estimate of ``X`` may exceed ``tol`` by this factor before a warning says so:
+#: a residual certificate cannot see such an error (conditioning, not rounding).  The well-posed
+#: systems of the tests stay below ``1e-7`` at ``tol = 1e-10``.
+FORWARD_ERROR_MARGIN = 1e4
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +77,12 @@ class Certificate:
         ``'factored'`` (exact, from ``Z``) or ``'dense'`` (projected dense model).
     K : ndarray or None
         ``Bᵀ X M`` of the certified ``X`` (Riccati only).
+    backward_error : float
+        ``‖R̂(X)‖₂ / (‖Ĉ Ĉᵀ‖₂ + 2 ‖F̂ X̂‖₂ + ‖X̂ B̂‖₂²)`` (norms bounded through the factor): the
+        normwise backward error of Higham for Riccati and Lyapunov equations, of order the
+        unit roundoff for an ``X`` as good as double precision makes it, whatever its scale.
+    x_norm, xb_norm, reference, b_norm : float
+        ``‖X̂‖₂``, ``‖X̂B̂‖₂``, ``‖ĈĈᵀ‖₂`` and ``‖B̂‖₂`` (for the conditioning estimate).
     """
 
     residual: float
@@ -80,6 +91,11 @@ class Certificate:
     seconds: float
     method: str = "factored"
     K: np.ndarray | None = None
+    backward_error: float = float("nan")
+    x_norm: float = float("nan")
+    xb_norm: float = float("nan")
+    reference: float = float("nan")
+    b_norm: float = float("nan")
 
 
 def _residual(sys, Z, C_velocity, apply_F, B):
@@ -87,7 +103,8 @@ def _residual(sys, Z, C_velocity, apply_F, B):
 
     ``B = None``: no quadratic term.  ``C_velocity`` is ``T Ĉ`` (velocity vectors in
     ``ker Gᵀ``), ``apply_F(V)`` the velocity operator whose Leray part is ``T F̂ Tᵀ M``.
-    Returns the two norms, the floor (absolute), the rank, ``Q, X̃`` with ``X = Q X̃ Qᵀ`` and ``M Q``.
+    Returns the two norms, the floor (absolute), the rank, ``Q, X̃`` with ``X = Q X̃ Qᵀ``, ``M Q``
+    and the scale ``‖ĈĈᵀ‖ + 2‖F̂X̂‖ + ‖X̂B̂‖²`` of the backward error.
 
     The floor is the first-order effect on ``R̂`` of a perturbation of ``X̂`` by
     ``(GRAM_DROP + 4 eps) ‖X̂‖``: what representing ``X`` in a basis can resolve.
@@ -107,18 +124,22 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     small[:, :r] += FX
     small[:r, :] += FX.T
     sensitivity = 2 * _norm2(FQ) if r else 0.0
+    x_norm = _norm2(Xs) if r else 0.0
+    quadratic = 0.0
     if B is not None:
         QB = Q.T @ B
         XB = Xs @ QB
         small[:r, :r] -= XB @ XB.T
         sensitivity += 2 * np.linalg.norm(QB, 2) * np.linalg.norm(XB, 2) if r else 0.0
+        quadratic = float(np.linalg.norm(XB, 2) ** 2) if r else 0.0
     rho = r + r2 + r3
     small = 0.5 * (small[:rho, :rho] + small[:rho, :rho].T)
     norm = float(np.abs(sla.eigvalsh(small)).max()) if rho else 0.0
     ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
     eps = np.finfo(float).eps
-    floor = (GRAM_DROP + 4 * eps) * (_norm2(Xs) if r else 0.0) * sensitivity + 4 * eps * ref
-    return norm, ref, float(floor), r, Q, Xs, MQ
+    floor = (GRAM_DROP + 4 * eps) * x_norm * sensitivity + 4 * eps * ref
+    scale = ref + (_norm2(FX) * 2 if r else 0.0) + quadratic
+    return norm, ref, float(floor), r, Q, Xs, MQ, scale
 
 
 def _make_room(sys, Q: np.ndarray) -> None:
@@ -171,11 +192,16 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
     True
     """
     t0 = time.perf_counter()
-    norm, ref, floor, r, Q, Xs, MQ = _residual(sys, Z, sys.operator.solve_mass(Cp),
-                                                lambda V: sys.operator.apply_A(V, transpose=True), sys.B)
+    norm, ref, floor, r, Q, Xs, MQ, scale = _residual(sys, Z, sys.operator.solve_mass(Cp),
+                                                       lambda V: sys.operator.apply_A(V, transpose=True), sys.B)
     K = (sys.B.T @ Q) @ Xs @ MQ.T if r else np.zeros((sys.ninputs, sys.n_v))
-    ref = max(ref, np.finfo(float).tiny)
-    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K)
+    tiny = np.finfo(float).tiny
+    ref = max(ref, tiny)
+    b_norm = float(np.sqrt(max(np.linalg.eigvalsh(sys.B.T @ sys.operator.solve_mass(sys.B)).max(), 0.0)))  # ‖TᵀB‖₂
+    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K,
+                       backward_error=norm / max(scale, tiny), x_norm=_norm2(Xs) if r else 0.0,
+                       xb_norm=float(np.linalg.norm(Xs @ (Q.T @ sys.B), 2)) if r else 0.0, reference=ref,
+                       b_norm=b_norm)
 
 
 def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None = None,
@@ -204,9 +230,11 @@ def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None
         return out if K is None else out - B @ (K @ V)
 
     Wv = sys.operator.solve_mass(np.asarray(W, dtype=float))
-    norm, ref, floor, r, _, _, _ = _residual(sys, Z, Wv, apply_F, None)
-    ref = max(ref, np.finfo(float).tiny)
-    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0)
+    norm, ref, floor, r, _, Xs, _, scale = _residual(sys, Z, Wv, apply_F, None)
+    tiny = np.finfo(float).tiny
+    ref = max(ref, tiny)
+    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0,
+                       backward_error=norm / max(scale, tiny), x_norm=_norm2(Xs) if r else 0.0, reference=ref)
 
 
 def force_norms(sys, F: np.ndarray) -> np.ndarray:
@@ -305,8 +333,21 @@ class ResidualSketch:
 
 
 def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, on_failure: str,
-               sketch: ResidualSketch | None = None, recurrence=None, check_shifts=(), what: str = "LQR"):
+               sketch: ResidualSketch | None = None, recurrence=None, check_shifts=(), what: str = "LQR",
+               direct_k: bool = False):
     """Certify an LQR result and return it as ``(K, S, E)``, or raise with its history.
+
+    The rule: the result is converged when its certified residual ``ρ = ‖R̂(X)‖₂/‖ĈĈᵀ‖₂`` is at
+    most ``max(tol, floor)``, where ``floor`` is the residual that rounding ``X`` to double
+    precision may cause (:class:`Certificate`; about four unit roundoffs of Higham's normwise
+    backward error ``‖R̂‖/(‖ĈĈᵀ‖ + 2‖F̂X̂‖ + ‖X̂B̂‖²)``).  Below the floor no iteration can do
+    better, so an answer there is accepted even when ``tol`` asked for less (and even when the
+    iteration's own test against ``tol`` failed); ``history.certificate`` records ``tolerance``,
+    ``floor``, ``target`` and ``backward_error``.  The normalisation by ``‖ĈĈᵀ‖`` is the paper's
+    and M-M.E.S.S.'s; SciPy's ``solve_continuous_are`` checks no residual.  The closed loop is
+    checked to be stable, and the forward-error estimate of
+    :mod:`~descriptorlqr.equations.conditioning` goes into ``history.conditioning``, with a
+    warning when it exceeds ``tol`` by :data:`FORWARD_ERROR_MARGIN`.
 
     Parameters
     ----------
@@ -318,11 +359,15 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
         says whether the certificate meets ``tol`` as well.
     check_shifts : sequence of complex
         Extra shifts of the closed-loop search (large systems).
+    direct_k : bool
+        ``K`` is ``BᵀXM`` of the very ``X`` whose factor is certified (the dense method): it is
+        returned instead of the factor's, which loses digits where ``‖X‖‖B‖ ≫ ‖K‖``.
 
     Returns
     -------
     LQRResult
-        ``K`` is ``Bᵀ X M`` of the certified ``X`` (from the factor, or accumulated by the sketch).
+        ``K`` is ``Bᵀ X M`` of the certified ``X`` (from the factor, or accumulated by the
+        sketch; with ``direct_k`` the given one).
 
     Raises
     ------
@@ -333,11 +378,12 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
         ``'warn'`` returns with a warning instead).
     """
     mark = phase_mark(sys.operator)
+    cert = None
     if factor is not None:
         with openblas_all_threads():
             cert = riccati_residual(sys, factor, Cp)
-        certified, floor, K_out = cert.residual, cert.floor, cert.K
-        info = {"method": "factored", "rank": cert.rank}
+        certified, floor, K_out = cert.residual, cert.floor, K if direct_k else cert.K
+        info = {"method": "factored", "rank": cert.rank, "backward_error": cert.backward_error}
     elif sketch is not None and recurrence is not None:
         def apply(V):
             return recurrence.U @ (recurrence.d[:, None] * (recurrence.U.T @ V))
@@ -348,10 +394,16 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
         certified, floor, K_out = float("inf"), 0.0, K
         info = {"method": "none", "rank": 0}
     record_phase(hist, "certificate", sys.operator, mark)
-    info.update(residual=certified, floor=floor, seconds=hist.timings["certificate"],
-                k_consistency=float(np.linalg.norm(K - K_out) / max(np.linalg.norm(K_out), np.finfo(float).tiny)))
+    K_cert = K_out if cert is None else cert.K
+    target = max(tol, floor)
+    info.update(residual=certified, floor=floor, tolerance=tol, target=target, seconds=hist.timings["certificate"],
+                k_consistency=float(np.linalg.norm(K - K_cert) / max(np.linalg.norm(K_cert), np.finfo(float).tiny)))
     hist.certified_residual, hist.certificate = certified, info
-    hist.converged = bool(hist.converged and certified <= tol)
+    # at the rounding floor the answer is as good as double precision makes it, whether or not the
+    # iteration's own test (against tol) passed
+    hist.converged = bool(certified <= target and (hist.converged or certified <= floor))
+    if hist.converged and tol < floor:
+        log.info("%s: tol %.1e is below this X's rounding floor %.1e; certified to the floor", what, tol, floor)
 
     mark = phase_mark(sys.operator)
     spec = closed_loop_spectrum(sys, K_out, shifts=check_shifts)
@@ -359,6 +411,10 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
     hist.closed_loop = {"method": spec.method, "max_real": float(spec.eigenvalues.real.max()),
                         "count": int(spec.eigenvalues.size), "seconds": hist.timings["closed_loop"]}
     hist.solver = sys.operator.stats.as_dict()
+    if cert is not None and not spec.unstable.size:
+        hist.conditioning = forward_error(sys, K_out, cert, spec.eigenvalues)
+        if hist.converged:
+            _warn_ill_conditioned(hist, tol, what)
     S = None if factor is None else LowRankFactor(factor)
     result = LQRResult(K_out, S, spec.eigenvalues, hist)
     if spec.unstable.size:
@@ -368,16 +424,45 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
         last = hist.final_residual
         msg = (f"{what} did not converge: certified residual {certified:.3e} ({info['method']}), "
                f"iteration's last residual {last:.3e}, tolerance {tol:.1e}")
-        if floor > tol and certified <= FLOOR_LIMITED * floor:
-            msg += (f"; the tolerance is below what double precision can certify for this X (rounding floor "
-                    f"{floor:.1e}: large ‖X‖ and ‖K‖), so pass tol >= {floor:.0e}, or on_failure='warn' to take the "
-                    "result as it is")
-        elif floor > tol:
-            msg += f"; the tolerance is also below this X's rounding floor {floor:.1e}"
+        if hist.conditioning and ill_conditioned(hist.conditioning, tol):
+            msg += f"; the problem is ill-conditioned ({_conditioning_text(hist.conditioning)})"
+        if floor > tol:
+            msg += (f"; the tolerance is below this X's rounding floor {floor:.1e} (what double precision can "
+                    "certify for it), and the residual is above the floor too")
+        elif certified > GAP_FACTOR * last and last < tol:
+            msg += (f"; the iteration's own residual is {certified / last:.0f} times smaller: its solves lost accuracy "
+                    "that its recurrence does not see (ill-conditioned shifted matrices")
+            if hist.conditioning:
+                msg += f", forward-error estimate of X {hist.conditioning['x_error']:.0e}"
+            msg += "): a looser tol, or method='dense' where the system is small"
         if on_failure == "raise":
             raise ConvergenceError(msg, history=hist, result=result)
         warnings.warn(msg, RuntimeWarning, stacklevel=_caller_level())
     return result
+
+
+def ill_conditioned(conditioning: dict, tol: float) -> bool:
+    """Whether the forward-error estimate of ``X`` exceeds ``tol`` by :data:`FORWARD_ERROR_MARGIN`."""
+    return conditioning["x_error"] > FORWARD_ERROR_MARGIN * tol
+
+
+def _relative(error: float) -> str:
+    return f"{error:.0e} relative" if error < 1 else "more than 100 %"
+
+
+def _conditioning_text(c: dict) -> str:
+    return (f"X may be off by {_relative(c['x_error'])}, K by {_relative(c['k_error'])}: ‖Ω⁻¹‖ ≈ "
+            f"{c['inverse_norm']:.1e}, closed-loop spectrum {c['gap']:.1e} from the imaginary axis; "
+            "history.conditioning")
+
+
+def _warn_ill_conditioned(hist, tol: float, what: str) -> None:
+    """Warn when the forward-error estimate of ``X`` is far above the tolerance although the residual met it."""
+    if ill_conditioned(hist.conditioning, tol):
+        warnings.warn(f"{what}: the certified residual {hist.certified_residual:.1e} meets its target "
+                      f"{hist.certificate['target']:.1e}, but the problem is ill-conditioned: "
+                      f"{_conditioning_text(hist.conditioning)}", RuntimeWarning,
+                      stacklevel=_caller_level())
 
 
 def _caller_level() -> int:

@@ -16,9 +16,9 @@ import scipy.linalg as sla
 from ..errors import ControlArgument, ConvergenceError
 from ..linalg.threads import every_library_single_thread
 from ..progress import residual_digits
-from ..spectrum import find_unstable
+from ..spectrum import unstable_subspace
 from ..validation import checked_arguments, positive
-from .bernoulli import check_reachable
+from .bernoulli import check_reachable_subspace, feedback_from_subspace
 from .options import RunOptions
 from .results import LQRResult
 from .run import RiccatiRun
@@ -207,10 +207,17 @@ def dense_riccati(sys, lam: float, run_options: RunOptions) -> LQRResult:
         hist = run.history
         hist.K0_source = "none"
         with run.phase("dense", record="dense"):
-            lam_u, _, W = find_unstable(sys)
-            check_reachable(sys, lam_u, W)
+            unstable = unstable_subspace(sys)
+            lam_u, W = unstable.eigenvalues, unstable.W
+            if lam_u.size:
+                op = sys.operator
+                check_reachable_subspace(sys, lam_u, W, W.T @ op.apply_A(unstable.H), W.T @ sys.B)
             p = sys.projected()
-            X, best = _refined_care(p.A, p.B, lam * (p.C.T @ p.C))
+
+            def stabilising() -> np.ndarray:  # K̂0 of the projected model
+                return feedback_from_subspace(sys, unstable, shift=True).K0 @ p.T
+
+            X, best = _refined_care(p.A, p.B, lam * (p.C.T @ p.C), stabilising)
             w, U = np.linalg.eigh(X)
             keep = w > 0
             Z = p.T @ (U[:, keep] * np.sqrt(w[keep]))
@@ -221,36 +228,59 @@ def dense_riccati(sys, lam: float, run_options: RunOptions) -> LQRResult:
         run.progress.update(residual_digits(best))
         run.progress.line(f"dense CARE: {sys.nstates} states, rel. residual {best:.3e}, rank {Z.shape[1]}, "
                           f"{hist.timings['dense']:.2f} s")
-        res = run.finish(K, Z)
+        res = run.finish(K, Z, direct_k=True)
     return res if run.factor.keep else LQRResult(res.K, None, res.E, res.history)
 
 
-def _refined_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, float]:
+#: Newton–Kleinman steps at most of the dense fallback from a stabilising ``K0``, where the Schur
+#: method fails or returns a non-stabilising ``X`` (Hamiltonian eigenvalues next to the imaginary
+#: axis, an input of size 1e-9): from ``K0`` the steps stabilise and converge quadratically.
+DENSE_NEWTON_STEPS = 60
+
+
+def _kleinman(A: np.ndarray, B: np.ndarray, Q: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``X`` of the Kleinman step from ``K``: ``(A − BK)ᵀX + X(A − BK) + Q + KᵀK = 0``."""
+    X = sla.solve_continuous_lyapunov((A - B @ K).T, -(Q + K.T @ K))
+    return 0.5 * (X + X.T)
+
+
+def _stabilising(A: np.ndarray, B: np.ndarray, X: np.ndarray) -> bool:
+    return bool(np.all(np.isfinite(X)) and np.linalg.eigvals(A - B @ (B.T @ X)).real.max() < 0)
+
+
+def _refined_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, stabilising) -> tuple[np.ndarray, float]:
     """The stabilising ``X`` of ``AᵀX + XA − XBBᵀX + Q = 0`` (``R = I``) and its relative residual.
 
     ``control.care`` (slycot's Schur method), then Newton–Kleinman steps while the residual falls.
+    Where the Schur method fails or its ``X`` does not stabilise, Newton–Kleinman from the
+    stabilising feedback ``stabilising()`` (at most :data:`DENSE_NEWTON_STEPS`, while the residual
+    falls, after the first few, which may rise).
     """
     import control
 
     Q = 0.5 * (Q + Q.T)
-    try:
-        X, _, _ = control.care(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=_slycot_method())
-    except (ValueError, ArithmeticError, control.ControlArgument) as exc:
-        msg = " ".join(str(exc).split())
-        raise ConvergenceError(f"the dense CARE solver failed on the projected model: {msg}") from None
 
     def residual(X):
         R = Q + A.T @ X + X @ A - X @ B @ B.T @ X
         return float(np.linalg.norm(R, 2) / max(np.linalg.norm(Q, 2), np.finfo(float).tiny))
 
-    X = 0.5 * (np.asarray(X) + np.asarray(X).T)
+    try:
+        X, _, _ = control.care(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=_slycot_method())
+        X = 0.5 * (np.asarray(X) + np.asarray(X).T)
+        failure = None if _stabilising(A, B, X) else "its X does not stabilise"
+    except (ValueError, ArithmeticError, control.ControlArgument) as exc:
+        failure = " ".join(str(exc).split())
+    steps = DENSE_REFINEMENT_STEPS
+    if failure is not None:
+        log.info("the Schur method failed on the projected model (%s): Newton-Kleinman from a stabilising K0", failure)
+        X, steps = _kleinman(A, B, Q, stabilising()), DENSE_NEWTON_STEPS
     best = residual(X)
-    for _ in range(DENSE_REFINEMENT_STEPS):
-        Kh = B.T @ X
-        Xn = sla.solve_continuous_lyapunov((A - B @ Kh).T, -(Q + Kh.T @ Kh))
-        Xn = 0.5 * (Xn + Xn.T)
+    for step in range(steps):
+        Xn = _kleinman(A, B, Q, B.T @ X)
         r = residual(Xn)
-        if not r < best:
+        if not r < best and (failure is None or step >= DENSE_REFINEMENT_STEPS):
             break
         X, best = Xn, r
+    if not _stabilising(A, B, X):
+        raise ConvergenceError(f"the dense CARE solver failed on the projected model: {failure or 'no stabilising X'}")
     return X, best

@@ -111,6 +111,7 @@ class _Attempt:
     res: float = float("inf")
     dK: np.ndarray | None = None
     full_step: SymmetricFactor | None = None  # residual of the ADI solution itself (ξ = 1)
+    full_res: float = float("inf")  # its relative norm: the residual of the factor a run returns
     acceptable: bool = False
 
 
@@ -210,9 +211,12 @@ class NewtonKleinman:
                 candidate = SymmetricFactor.combine([(1.0 - xi, cur.residual), (xi, lyap_res),
                                                      (-xi**2, dK_sq)]).compressed()
         attempt.step_length, attempt.candidate, attempt.dK, attempt.full_step = xi, candidate, dK, full
+        attempt.full_res = full_res
         attempt.res = full_res if candidate is full else candidate.norm() / self.normC
+        # sufficient decrease, or a residual that meets the tolerance anyway (from an iterate
+        # already below it, the step only makes the returned factor consistent with K)
         attempt.acceptable = not adi.stalled and xi >= MIN_STEP and (
-            cur.residual is None or attempt.res <= (1.0 - ARMIJO * xi) * cur.res)
+            cur.residual is None or attempt.res <= max((1.0 - ARMIJO * xi) * cur.res, ITERATION_MARGIN * self.tol))
         return attempt
 
     def _accept(self, m: int, attempt: _Attempt, width: int, ts: float, fallback: bool) -> bool:
@@ -236,7 +240,9 @@ class NewtonKleinman:
         if not np.isfinite(attempt.res):
             return False
         kchange_tol = self.options.kchange_tol
-        if attempt.res < ITERATION_MARGIN * self.tol or (kchange_tol is not None and kchange < kchange_tol):
+        # the run returns the ADI solution X̃ (ξ = 1), so its residual decides; a line-searched
+        # iterate below tol whose X̃ is not takes one more step, whose X̃ then is
+        if attempt.full_res < ITERATION_MARGIN * self.tol or (kchange_tol is not None and kchange < kchange_tol):
             self.converged = True
             return False
         if self.policy.line_search and self.guard.stalled(m, attempt.res):
@@ -311,8 +317,9 @@ def newton_adi(sys, lam: float, options: NewtonOptions, run_options: RunOptions,
     Notes
     -----
     The returned factor ``S`` is the last ADI solution ``X̃``, the one the certificate checks,
-    and ``K = Bᵀ X̃ M``; when the last step length ``ξ`` (recorded per step as ``step_length``) is
-    not 1 this differs from the line-searched iterate ``K_m + ξ (K̃ − K_m)`` by ``(1 − ξ) ‖ΔK‖``.
+    and ``K = Bᵀ X̃ M``.  The run stops when the residual of ``X̃`` meets the tolerance (not that
+    of the line-searched iterate ``X_m + ξ (X̃ − X_m)``, which no factor represents): a
+    line-searched iterate below it takes one more step, whose full step is then accepted.
     """
     with RiccatiRun(sys, lam, "newton-adi", run_options, title="Newton-ADI", logger=log) as run:
         hist = run.history

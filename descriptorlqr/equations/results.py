@@ -31,15 +31,26 @@ class LQRHistory:
         :mod:`descriptorlqr.equations.certify`); it decides ``converged``.  With ``factor=False``
         it is the documented estimate of :class:`~descriptorlqr.equations.certify.ResidualSketch`.
     certificate : dict
-        ``residual``, ``floor`` (the rounding error the recomputation may have), ``method``
+        ``residual``, ``floor`` (the residual that rounding ``X`` to double precision may cause,
+        on the same scale), ``tolerance`` (the ``tol`` asked for), ``target`` (what was
+        certified against: ``max(tolerance, floor)``, see :func:`~descriptorlqr.equations.certify.finish_lqr`),
+        ``backward_error`` (Higham's normwise backward error, scale-free), ``method``
         (``'factored'`` or ``'sketch'``), ``rank``, ``seconds``, and ``k_consistency``
         (``‖K − BᵀXM‖/‖K‖`` between the iteration's ``K`` and that of the certified ``X``).
+    conditioning : dict
+        How far ``X`` and ``K`` can be from the exact ones although the residual is small:
+        ``x_error`` and ``k_error`` (relative forward-error estimates), ``inverse_norm``
+        (estimate of ``‖Ω⁻¹‖`` of the closed-loop Lyapunov operator), ``gap`` (distance of the
+        closed-loop spectrum found from the imaginary axis) and ``method``; see
+        :mod:`~descriptorlqr.equations.conditioning`.  Empty for the sketch certificate.
     closed_loop : dict
         ``method`` (``'dense'``: all eigenvalues; ``'search'``), ``max_real`` (largest real
         part found), ``count`` (eigenvalues found), ``seconds``.
     K0_source : str
-        ``'zero'`` (stable open loop), ``'bernoulli'`` (computed automatically), ``'user'``,
-        ``'checkpoint'`` or ``'none'`` (dense method).
+        ``'zero'`` (stable open loop), ``'bernoulli'`` (computed automatically),
+        ``'bernoulli-shifted'`` (the shifted equation of
+        :data:`~descriptorlqr.equations.bernoulli.MARGINAL_SHIFT`, for eigenvalues on the
+        imaginary axis), ``'user'``, ``'checkpoint'`` or ``'none'`` (dense method).
     open_loop_unstable : ndarray
         Unstable finite eigenvalues found when ``K0`` was computed automatically.
     shifts : ndarray
@@ -87,6 +98,7 @@ class LQRHistory:
     steps: list = field(default_factory=list)
     certified_residual: float = float("nan")
     certificate: dict = field(default_factory=dict)
+    conditioning: dict = field(default_factory=dict)
     closed_loop: dict = field(default_factory=dict)
     K0_source: str = "zero"
     open_loop_unstable: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
@@ -133,6 +145,9 @@ class LQRHistory:
         if self.certificate:
             lines.append(f"certified residual {self.certified_residual:.3e} ({self.certificate['method']}, "
                          f"rounding floor {self.certificate['floor']:.1e}); method {self.method}")
+        if self.conditioning:
+            lines.append(f"forward error estimate: X {self.conditioning['x_error']:.1e}, "
+                         f"K {self.conditioning['k_error']:.1e} ({self.conditioning['method']})")
         return "\n".join(lines)
 
 

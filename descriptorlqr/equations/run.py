@@ -21,7 +21,7 @@ import numpy as np
 from ..checkpoint import save_checkpoint
 from ..errors import ControlArgument, StabilityError
 from ..progress import Progress, residual_digits
-from ..spectrum import check_shifts, closed_loop_spectrum
+from ..spectrum import analysed_densely, check_shifts, closed_loop_spectrum
 from .bernoulli import bernoulli_feedback
 from .certify import ResidualSketch, finish_lqr
 from .iteration import FactorMemoryGuard, FactorOutgrewMemory, load_checkpoint
@@ -161,6 +161,14 @@ def singular_shifts(hist: LQRHistory) -> np.ndarray:
     return -np.concatenate([lam, lam.conj()])
 
 
+#: Newton–ADI's ``K0`` (systems analysed densely) also moves the stable eigenvalues with
+#: ``|Re λ| ≤ NEWTON_CLEARANCE · τ`` (``τ = ‖A‖₁/‖M‖₁``): left in ``A − BK0``, they draw ADI
+#: shifts next to the points ``−λ`` where ``A + qM`` is singular, and there the feedback solves by
+#: Sherman–Morrison–Woodbury lose more digits than their check allows (an ``A`` with eigenvalues
+#: ``±1e-7``).  The flows' slowest modes are far outside (level 0: ``τ = 7.9``).
+NEWTON_CLEARANCE = 1e-6
+
+
 class RiccatiRun:
     """One Riccati run's bookkeeping; a context manager (the progress bar closes on exit).
 
@@ -206,6 +214,7 @@ class RiccatiRun:
                                  verbose=options.verbose, unit="digit")
         self._last_save = self._phase_start = time.perf_counter()
         self._last_line = (0, 1.0, 0.0)  # step, residual and time of the last periodic line
+        self._shift_feedback = None  # the feedback whose closed loop the shifts come from, if not K0
 
     @functools.cached_property
     def Cp(self) -> np.ndarray:
@@ -260,9 +269,21 @@ class RiccatiRun:
                     raise StabilityError(f"K0 does not stabilise the system: closed-loop eigenvalues "
                                          f"{np.round(spec.unstable, 6)} have non-negative real part")
                 return K, None
-            bern = bernoulli_feedback(sys, search_shifts=self.options.search_shifts)
+            # RADI starts from R(X0) = λCᵀC: the unshifted equation on the strictly unstable
+            # eigenvalues; Newton takes any stabilising K0, also for those on the imaginary axis
+            strict = hist.method == "radi"
+            tau = abs(float(np.real(sys.operator.anchor_shift(np.float64))))
+            bern = bernoulli_feedback(sys, search_shifts=self.options.search_shifts, strict=strict,
+                                      clearance=0.0 if strict else NEWTON_CLEARANCE * tau)
+            if strict and analysed_densely(sys):
+                # eigenvalues on the imaginary axis stay in A − BK0; the shifts come from a closed
+                # loop that moves them too, whose Ritz values are off the axis
+                moved = bernoulli_feedback(sys, strict=False)
+                if moved.eigenvalues.size > bern.eigenvalues.size:
+                    self._shift_feedback = moved.K0
             hist.open_loop_unstable = bern.eigenvalues
-            hist.K0_source = "bernoulli" if bern.eigenvalues.size else "zero"
+            hist.K0_source = ("zero" if not bern.eigenvalues.size else
+                              "bernoulli-shifted" if bern.shift else "bernoulli")
             if bern.eigenvalues.size:
                 self.progress.line(f"open loop has {bern.eigenvalues.size} unstable eigenvalue(s) "
                                    f"{np.round(bern.eigenvalues, 4)}; K0 from the Bernoulli equation")
@@ -271,12 +292,16 @@ class RiccatiRun:
     def initial_shifts(self, K: np.ndarray, shifts: ShiftOptions) -> tuple[np.ndarray, str]:
         """``(shifts, mode)``: Penzl shifts of ``A − BK`` that fit the cache, or the given ones, off singular points.
 
+        For RADI on a system with eigenvalues on the imaginary axis, which its ``K0`` leaves, the
+        Penzl shifts are those of the closed loop with the shifted Bernoulli feedback, which moves them.
+
         ``mode`` is the strategy, or ``'given'``; the shifts go into ``history.shifts``.
         """
         with self.phase("shifts", record="shifts"):
             if shifts.strategy == "given":
                 p, mode = shifts.values, "given"
             else:
+                K = K if self._shift_feedback is None else self._shift_feedback
                 p, mode = penzl_shifts(self.sys, K=K, num=self._shifts_that_fit(shifts.num_shifts)), shifts.strategy
             p = normalize_shifts(keep_away(p, singular_shifts(self.history)))
         self.history.shifts = p
@@ -319,7 +344,7 @@ class RiccatiRun:
         self._last_save = time.perf_counter()
 
     # -- the end ---------------------------------------------------------------------------------
-    def finish(self, K: np.ndarray, factor, *, sketch=None, recurrence=None) -> LQRResult:
+    def finish(self, K: np.ndarray, factor, *, sketch=None, recurrence=None, direct_k: bool = False) -> LQRResult:
         """The certified result (:func:`~descriptorlqr.equations.certify.finish_lqr`), or its error with the history.
 
         The closed-loop search looks at the mirrored ADI shifts nearest the axis and the search shifts.
@@ -328,4 +353,4 @@ class RiccatiRun:
         shifts = (*check_shifts(self.history.shifts), *self.options.search_shifts)
         return finish_lqr(self.sys, K, factor, self.history, Cp=self.Cp, tol=self.options.tol,
                           on_failure=self.options.on_failure, sketch=sketch, recurrence=recurrence,
-                          check_shifts=shifts, what=self.title)
+                          check_shifts=shifts, what=self.title, direct_k=direct_k)

@@ -13,7 +13,8 @@ import logging
 import numpy as np
 import scipy.linalg as sla
 
-from ..operators import feedback_update
+from ..operators import feedback_update, real_pole
+from ..spectrum import axis_band
 
 __all__ = ["penzl_shifts", "projection_shifts", "select_penzl", "ritz_values", "normalize_shifts", "keep_away",
            "move_left", "snap_to_cached", "NEARLY_REAL", "SHIFT_CLEARANCE"]
@@ -25,9 +26,10 @@ log = logging.getLogger(__name__)
 RITZ_FORWARD_STEPS, RITZ_INVERSE_STEPS = 40, 30
 
 
-def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, inner=None) -> np.ndarray:
+def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, dimension: int) -> np.ndarray:
+    """Ritz values of ``apply`` after ``steps`` Arnoldi steps (fewer at a breakdown or the space's ``dimension``)."""
     n = v0.size
-    steps = min(steps, n - 1)
+    steps = min(steps, dimension)
     V = np.zeros((n, steps + 1))
     Hm = np.zeros((steps + 1, steps))
     V[:, 0] = v0 / np.linalg.norm(v0)
@@ -38,7 +40,7 @@ def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, inner=None) -> np.ndarray:
             w = w - V[:, : j + 1] @ h
             Hm[: j + 1, j] += h
         Hm[j + 1, j] = np.linalg.norm(w)
-        if Hm[j + 1, j] < 1e-12 * np.abs(Hm[: j + 1, j]).max():
+        if Hm[j + 1, j] <= 1e-12 * np.abs(Hm[: j + 1, j]).max() or j + 1 == steps:
             steps = j + 1
             break
         V[:, j + 1] = w / Hm[j + 1, j]
@@ -47,8 +49,13 @@ def _arnoldi_ritz(apply, v0: np.ndarray, steps: int, inner=None) -> np.ndarray:
 
 def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = RITZ_FORWARD_STEPS, km: int = RITZ_INVERSE_STEPS,
                 seed: int = 0) -> np.ndarray:
-    """Ritz values of the projected (closed-loop) operator: ``kp`` forward and ``km`` inverse steps."""
+    """Ritz values of the projected (closed-loop) operator: ``kp`` forward and ``km`` inverse steps.
+
+    The inverse steps solve at the real shift :func:`~descriptorlqr.operators.real_pole` (``q = 0``
+    unless ``A`` is singular there), whose Ritz values ``θ`` give ``λ = 1/θ − q``.
+    """
     sad = sys.operator
+    q0 = real_pole(sad)
     B = sys.B if K is not None else None
     if transpose:
         def op(x):
@@ -62,14 +69,14 @@ def ritz_values(sys, *, K=None, transpose: bool = True, kp: int = RITZ_FORWARD_S
     update = feedback_update(K, sys.B, transpose)
 
     def inv(x):
-        return sad.solve(0.0, sad.apply_M(x), transpose=transpose, update=update)
+        return sad.solve(q0, sad.apply_M(x), transpose=transpose, update=update)
 
     rng = np.random.default_rng(seed)
     v0 = sad.solve_mass(sad.apply_M(rng.standard_normal(sys.n_v)))
-    rp = _arnoldi_ritz(op, v0, kp)
-    rm = _arnoldi_ritz(inv, v0, km)
+    rp = _arnoldi_ritz(op, v0, kp, sys.nstates)
+    rm = _arnoldi_ritz(inv, v0, km, sys.nstates)
     rm = rm[np.abs(rm) > np.finfo(float).tiny]
-    return np.concatenate([rp, 1.0 / rm])
+    return np.concatenate([rp, 1.0 / rm - q0])
 
 
 #: A shift ``z`` with ``|Im z| ≤ NEARLY_REAL · |z|`` is taken as the real shift ``Re z``: the
@@ -184,10 +191,29 @@ def penzl_shifts(sys, *, K=None, transpose: bool = True, num: int = 20, kp: int 
                  km: int = RITZ_INVERSE_STEPS, seed: int = 0) -> np.ndarray:
     """Penzl shifts for the projected closed-loop operator (see :func:`ritz_values`)."""
     r = ritz_values(sys, K=K, transpose=transpose, kp=kp, km=km, seed=seed)
+    r = _off_axis(r, abs(float(np.real(sys.operator.anchor_shift(np.float64)))))
     unstable = r[r.real >= 0]
     if unstable.size:
         log.warning("discarding %d Ritz values in the closed right half-plane", unstable.size)
     return select_penzl(r, num)
+
+
+#: Ritz values on the imaginary axis (real part within :func:`~descriptorlqr.spectrum.axis_band`
+#: of it: an integrator's 0, an undamped oscillator's ``±iω``, which RADI leaves to its iteration)
+#: become the candidates ``−MARGINAL_FRACTION · s + i Im θ``, ``s`` the largest of their moduli
+#: and the scale ``τ = ‖A‖₁/‖M‖₁``: a shift on the axis would make no progress and its solves singular.
+MARGINAL_FRACTION = 0.1
+
+
+def _off_axis(r: np.ndarray, tau: float) -> np.ndarray:
+    """``r`` with the Ritz values on the imaginary axis moved into the left half-plane (:data:`MARGINAL_FRACTION`)."""
+    on_axis = np.abs(r.real) <= axis_band(r)
+    if not on_axis.any():
+        return r
+    scale = max(float(np.abs(r).max()), tau) or 1.0
+    out = r.astype(complex)
+    out[on_axis] = -MARGINAL_FRACTION * scale + 1j * r[on_axis].imag
+    return out
 
 
 def projection_shifts(sys, V: np.ndarray, *, K=None, transpose: bool = True, max_shifts: int = 20) -> np.ndarray:

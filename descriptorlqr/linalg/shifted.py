@@ -143,13 +143,19 @@ class ShiftedOperator:
         return new
 
     def factor_cost(self) -> FactorCost:
-        """One real factorisation of the transposed form (at ``q = 0``) and the shared analyses of that form.
+        """One real factorisation of the transposed form and the shared analyses of that form.
+
+        The factorisation is at ``q = 0``, or at the anchor shift where ``A`` is singular (the
+        sizes are those of any real shift).
 
         The factorisation is made once, on the first call: later calls reuse its size instead of
         asking for it again, which would make it the most recently used and evict the others.
         """
         if self._real_factor is None:
-            fac = self.factor("T", 0.0)
+            try:
+                fac = self.factor("T", 0.0)
+            except SolverError:  # A singular: any real shift has the same pattern and sizes
+                fac = self.factor("T", self.anchor_shift(np.float64))
             self._real_factor = (fac.nbytes, fac.flops, fac.substitution_flops)
         nbytes, flops, substitution = self._real_factor
         return FactorCost(nbytes, self._factorizer.analysis_bytes("T"), self.memory_budget,
