@@ -75,9 +75,10 @@ AXIS_BAND = 1e-8
 #: the same unstable pairs, and a solve costs far more than ARPACK's dense work on ``n x ncv``.
 NCV_PER_EIGENVALUE = 5
 #: Complex ADI shifts (pairs) nearest 0 that the closed-loop check takes as poles besides the
-#: real one: on a flow read from files without search shifts (level 1, Re 300) the three nearest
-#: pairs settle the check in 111 solve calls where the nearest alone took 488.
-CHECK_COMPLEX_SHIFTS = 3
+#: real one: on a flow read from files without search shifts (level 1, Re 300) the two nearest
+#: pairs settle the check in about 100 solve calls where the nearest alone took 490
+#: (``docs/benchmarks.md``, "The closed-loop check").
+CHECK_COMPLEX_SHIFTS = 2
 
 
 def check_shifts(adi_shifts) -> tuple:
