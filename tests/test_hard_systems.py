@@ -183,3 +183,17 @@ def test_a_search_without_hints_says_it_may_be_incomplete():
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         dl.unstable_eigenpairs(sys, search_shifts=[30.0])
+
+
+@pytest.mark.parametrize("name", ["double-integrator", "periodic-laplacian", "imaginary-axis"])
+def test_lyap_refuses_a_marginal_operator_and_solves_its_stabilised_one(name):
+    sys = FAMILY[name].sys
+    with pytest.raises(dl.StabilityError, match="needs a stable A - BK.*imaginary axis"):
+        dl.lyap(sys, sys.C.T)
+    K0 = dl.stabilize(sys)
+    S = dl.lyap(sys, sys.C.T, K=K0)
+    p = sys.projected()
+    F = (p.A - p.B @ (K0 @ p.T)).T
+    X = sla.solve_continuous_lyapunov(F, -(p.C.T @ p.C))
+    Z = p.T.T @ (sys.M @ S.Z)
+    assert np.linalg.norm(Z @ Z.T - X) <= 1e-9 * np.linalg.norm(X)

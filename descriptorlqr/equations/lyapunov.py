@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConvergenceError
+from ..errors import ConvergenceError, StabilityError
 from ..linalg.lowrank import LowRankFactor, projected_norm
+from ..spectrum import analysed_densely, axis_band, closed_loop_spectrum
 from ..validation import as_dense, checked_arguments, feedback_matrix, flag, positive, positive_integer
 from .certify import lyapunov_residual
 from .iteration import StallGuard
@@ -233,6 +234,17 @@ def lradi(sys, W: np.ndarray, shifts: ADIShifts, stop: ADIStop, *, K: np.ndarray
 
 
 @checked_arguments
+def _require_stable(sys, K) -> None:
+    """Raise :class:`StabilityError` if ``A − BK`` has an eigenvalue found on or right of the imaginary axis."""
+    spec = closed_loop_spectrum(sys, np.zeros((sys.ninputs, sys.n_v)) if K is None else K)
+    lam = spec.eigenvalues
+    bad = lam[lam.real >= -axis_band(lam)] if spec.method == "dense" else spec.unstable
+    if bad.size:
+        raise StabilityError(f"the Lyapunov equation needs a stable A - BK, but it has the eigenvalues "
+                             f"{np.round(bad, 6)} on or right of the imaginary axis ({spec.method} search): pass "
+                             "K = stabilize(sys), or a stabilising K of your own")
+
+
 def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = None, shifts=None,
          tol: float = 1e-12, maxiter: int = 500, raise_on_failure: bool = True) -> LowRankFactor:
     """Low-rank solution of the projected Lyapunov equation ``𝒜 X M + M X 𝒜ᵀ = −Π W Wᵀ Πᵀ``.
@@ -274,6 +286,9 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
         argument is unknown.
     ControlDimension
         If ``W`` or ``K`` has the wrong shape.
+    StabilityError
+        If ``A − BK`` has an eigenvalue on or right of the imaginary axis (checked first for a
+        system analysed densely, after a failed ADI for a larger one).
     ConvergenceError
         If the ADI or its certificate misses the tolerance (``raise_on_failure``).
     ValueError
@@ -295,6 +310,8 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     transpose = flag("transpose", transpose)
     raise_on_failure = flag("raise_on_failure", raise_on_failure)
     options = ShiftOptions.of("newton-adi", "penzl" if shifts is None else shifts)
+    if analysed_densely(sys):
+        _require_stable(sys, K)
     Wp = sys.project_dual(W)
     p = options.values if options.strategy == "given" else penzl_shifts(sys, K=K, transpose=transpose)
     out = lradi(sys, Wp, ADIShifts(p, renew=options.strategy == "projection"), stop, K=K, transpose=transpose)
@@ -303,6 +320,7 @@ def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = N
     S.certificate = lyapunov_residual(sys, out.Z, W, K=K, transpose=transpose)
     cert = S.certificate
     if raise_on_failure and not (out.converged and cert.residual <= tol):
+        _require_stable(sys, K)  # a large system is checked only now: the check costs a search
         raise ConvergenceError(
             f"LR-ADI did not reach tol={tol:.1e} in {out.steps} steps: iteration's residual "
             f"{out.residuals[-1]:.2e}, certified residual {cert.residual:.2e}", history=out, result=S)
