@@ -708,9 +708,34 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
     found.extend([far, far.conj()])
     lam = np.concatenate(found)
     lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)
+    spurious = [z for z in lam[lam.real >= 0] if not _confirmed(sys, K, z, transpose)]
+    if spurious:
+        log.warning("closed-loop check: the Ritz values %s are not confirmed by inverse iteration next to them "
+                    "(no eigenvalue there: the pseudospectrum of a stiff, non-normal operator): left out", spurious)
+        lam = np.array([z for z in lam if all(z != w and z != np.conj(w) for w in spurious)])
     return ClosedLoopSpectrum(lam[:count], lam[lam.real >= 0], "search")
 
 
+def _confirmed(sys, K, z: complex, transpose: bool) -> bool:
+    """Whether inverse iteration next to ``z`` on ``A − BK`` converges to an eigenvalue next to ``z``.
+
+    A Ritz value of the rational space's rightmost part can pass its residual test far out in
+    the right half-plane, where a stiff non-normal operator has pseudospectrum but no eigenvalue;
+    inverse iteration there goes to the nearest true eigenvalue, whose Rayleigh quotient is then
+    far from ``z``.  A true unstable eigenvalue is confirmed in a few steps.
+    """
+    op = sys.operator
+    rng = np.random.default_rng(0)
+    x = op.solve_mass(op.apply_M(rng.standard_normal(sys.n_v))).astype(complex)
+    y = inverse_iteration(sys, z, x, K, transpose=transpose, steps=4)
+    Fy = op.apply_A(y, transpose=transpose) - (K.T @ (sys.B.T @ y) if transpose else sys.B @ (K @ y))
+    theta = complex(y.conj() @ Fy / (y.conj() @ op.apply_M(y)))
+    return theta.real >= 0 and abs(theta - z) <= CONFIRM_RTOL * max(1.0, abs(z))
+
+
+#: An unstable closed-loop Ritz value counts as an eigenvalue when inverse iteration next to it
+#: gives a Rayleigh quotient this close (relative) and unstable too.
+CONFIRM_RTOL = 1e-3
 #: Relative distance of the inverse-iteration shift from the eigenvalue: each step gains
 #: ``log10(gap / distance)`` digits, about 3-4 here.  Much closer, the shifted matrix is so nearly
 #: singular that the refinement of its solves stalls now and then (and ``K0`` comes out complex and

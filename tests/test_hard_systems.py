@@ -197,3 +197,13 @@ def test_lyap_refuses_a_marginal_operator_and_solves_its_stabilised_one(name):
     X = sla.solve_continuous_lyapunov(F, -(p.C.T @ p.C))
     Z = p.T.T @ (sys.M @ S.Z)
     assert np.linalg.norm(Z @ Z.T - X) <= 1e-9 * np.linalg.norm(X)
+
+
+def test_the_closed_loop_check_confirms_what_it_reports():
+    """A true unstable eigenvalue is confirmed by inverse iteration; the rightmost part's pseudo-eigenvalues are not."""
+    from descriptorlqr.spectrum import closed_loop_spectrum
+    from descriptorlqr.synthetic import far_diagonal_ode
+
+    sys = far_diagonal_ode(1200)
+    spec = closed_loop_spectrum(sys, np.zeros((sys.ninputs, sys.n_v)))  # the open loop: +30 stays
+    assert spec.method == "search" and np.allclose(spec.unstable, [30.0])

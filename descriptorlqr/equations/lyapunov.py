@@ -233,7 +233,6 @@ def lradi(sys, W: np.ndarray, shifts: ADIShifts, stop: ADIStop, *, K: np.ndarray
     return res
 
 
-@checked_arguments
 def _require_stable(sys, K) -> None:
     """Raise :class:`StabilityError` if ``A − BK`` has an eigenvalue found on or right of the imaginary axis."""
     spec = closed_loop_spectrum(sys, np.zeros((sys.ninputs, sys.n_v)) if K is None else K)
@@ -245,6 +244,7 @@ def _require_stable(sys, K) -> None:
                              "K = stabilize(sys), or a stabilising K of your own")
 
 
+@checked_arguments
 def lyap(sys, W: np.ndarray, *, transpose: bool = True, K: np.ndarray | None = None, shifts=None,
          tol: float = 1e-12, maxiter: int = 500, raise_on_failure: bool = True) -> LowRankFactor:
     """Low-rank solution of the projected Lyapunov equation ``𝒜 X M + M X 𝒜ᵀ = −Π W Wᵀ Πᵀ``.
