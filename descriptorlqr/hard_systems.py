@@ -35,7 +35,7 @@ __all__ = ["HardCase", "double_integrator", "ode", "hard_family"]
 class HardCase:
     """A member of :func:`hard_family`: the system and the weights of its LQR problem.
 
-    Attributes
+    Parameters
     ----------
     sys : DescriptorSystem
         The system.
@@ -47,6 +47,12 @@ class HardCase:
         Whether ``A`` is stable (then ``lyap`` applies to it).
     scale : float
         Size of the input matrix where it is badly scaled (see :meth:`reference`), else 1.
+
+    Examples
+    --------
+    >>> case = HardCase(double_integrator(), np.eye(1), np.eye(1), "x'' = u")
+    >>> case.reference().shape
+    (1, 2)
     """
 
     sys: DescriptorSystem
@@ -63,6 +69,16 @@ class HardCase:
         equation is solved for ``Y = ε_eff² X``, with ``B̂ R^{-1/2} = ε_eff B₀``: the same
         equation with ``Q`` scaled by ``ε_eff²`` and an input of norm one, which SciPy solves
         accurately where the unscaled one defeats it.
+
+        Returns
+        -------
+        ndarray, (m, n_v)
+            ``R⁻¹ B̂ᵀ X̂ TᵀM``.
+
+        Examples
+        --------
+        >>> np.round(hard_family()["one-state-unstable"].reference(), 6)   # 1 + √2
+        array([[2.414214]])
         """
         s = self.sys
         p = s.projected()
@@ -77,8 +93,20 @@ class HardCase:
 def ode(A, B, C, M=None) -> DescriptorSystem:
     """The ODE ``M x' = A x + B u``, ``y = C x`` (``M = I`` by default) as a :class:`DescriptorSystem`.
 
-    Example
+    Parameters
+    ----------
+    A, B, C : array_like
+        The matrices (dense).
+    M : sparse matrix, optional
+        SPD mass matrix (default the identity).
+
+    Returns
     -------
+    DescriptorSystem
+        ``G`` with no columns.
+
+    Examples
+    --------
     >>> ode([[1.0]], [[1.0]], [[1.0]]).nstates
     1
     """
@@ -91,8 +119,13 @@ def ode(A, B, C, M=None) -> DescriptorSystem:
 def double_integrator() -> DescriptorSystem:
     """``x'' = u``, position measured: ``A = [[0, 1], [0, 0]]`` (a double eigenvalue 0, one Jordan block).
 
-    Example
+    Returns
     -------
+    DescriptorSystem
+        Two states, one input, one output.
+
+    Examples
+    --------
     >>> double_integrator().A.toarray()
     array([[0., 1.],
            [0., 0.]])
