@@ -602,12 +602,15 @@ class UnstableSubspace:
         ``Wᴴ M H = I``: eigenvectors where ``eigenvectors``, real Schur vectors otherwise.
     eigenvectors : bool
         Whether the columns are eigenvectors (``Wᴴ A H`` diagonal).
+    on_axis : int
+        Eigenvalues within the band around the imaginary axis that ``strict`` left out.
     """
 
     eigenvalues: np.ndarray
     H: np.ndarray
     W: np.ndarray
     eigenvectors: bool
+    on_axis: int = 0
 
 
 def unstable_subspace(sys, *, strict: bool = False, clearance: float = 0.0, search_shifts=(),
@@ -632,7 +635,7 @@ def unstable_subspace(sys, *, strict: bool = False, clearance: float = 0.0, sear
         return UnstableSubspace(lam, H, W, True)
     with openblas_all_threads():
         p = sys.projected()
-        lam = sla.eigvals(p.A)
+        lam = lam_all = sla.eigvals(p.A)
         band = axis_band(lam)
         limit = -max(band, clearance)
         # a stable eigenvalue next to the axis that B cannot reach needs no moving and cannot be moved
@@ -652,7 +655,8 @@ def unstable_subspace(sys, *, strict: bool = False, clearance: float = 0.0, sear
                                "from the rest of the spectrum (eigenvalues next to the band around the imaginary axis)")
     H, W = p.T @ U[:, :dim], p.T @ V[:, :dim]
     W = W @ np.linalg.inv(H.T @ sys.operator.apply_M(W))  # Wᵀ M H = I
-    return UnstableSubspace(lam, H, W, False)
+    on_axis = int(np.count_nonzero(np.abs(lam_all.real) <= band)) if strict else 0
+    return UnstableSubspace(lam, H, W, False, on_axis)
 
 
 @dataclass

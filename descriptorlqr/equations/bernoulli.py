@@ -123,6 +123,8 @@ class BernoulliResult:
     shift : float
         ``α`` of :data:`MARGINAL_SHIFT` (0 unless an eigenvalue is on the imaginary axis): then
         ``X0`` solves the equation for ``Ã + αM̃`` and ``R(X0) ≠ λCᵀC``.
+    on_axis : int
+        Eigenvalues on the imaginary axis left out (``strict``, systems analysed densely).
     """
 
     eigenvalues: np.ndarray
@@ -134,6 +136,7 @@ class BernoulliResult:
     X0: np.ndarray
     K0: np.ndarray
     shift: float = 0.0
+    on_axis: int = 0
 
     def factor(self) -> np.ndarray:
         """Real ``Z0`` with ``Z0 Z0ᵀ = W X0 Wᴴ`` (the lifted Bernoulli solution, rank ``n_us``)."""
@@ -236,7 +239,9 @@ def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT, strict: 
     """
     if analysed_densely(sys):  # the set is complete
         unstable = unstable_subspace(sys, strict=strict, clearance=clearance)
-        return feedback_from_subspace(sys, unstable, shift=not strict)
+        result = feedback_from_subspace(sys, unstable, shift=not strict)
+        result.on_axis = unstable.on_axis
+        return result
     lam, H, W = find_unstable(sys, search_shifts=search_shifts, k=k, detector=False)
     for _ in range(MAX_ROUNDS):
         chosen = lam.real > search_band(sys, lam) if strict else np.ones(lam.size, bool)

@@ -21,7 +21,7 @@ import numpy as np
 from ..checkpoint import save_checkpoint
 from ..errors import ControlArgument, StabilityError
 from ..progress import Progress, residual_digits
-from ..spectrum import analysed_densely, check_shifts, closed_loop_spectrum
+from ..spectrum import check_shifts, closed_loop_spectrum
 from .bernoulli import bernoulli_feedback
 from .certify import ResidualSketch, finish_lqr
 from .iteration import FactorMemoryGuard, FactorOutgrewMemory, load_checkpoint
@@ -275,12 +275,10 @@ class RiccatiRun:
             tau = abs(float(np.real(sys.operator.anchor_shift(np.float64))))
             bern = bernoulli_feedback(sys, search_shifts=self.options.search_shifts, strict=strict,
                                       clearance=0.0 if strict else NEWTON_CLEARANCE * tau)
-            if strict and analysed_densely(sys):
+            if bern.on_axis:
                 # eigenvalues on the imaginary axis stay in A − BK0; the shifts come from a closed
                 # loop that moves them too, whose Ritz values are off the axis
-                moved = bernoulli_feedback(sys, strict=False)
-                if moved.eigenvalues.size > bern.eigenvalues.size:
-                    self._shift_feedback = moved.K0
+                self._shift_feedback = bernoulli_feedback(sys, strict=False).K0
             hist.open_loop_unstable = bern.eigenvalues
             hist.K0_source = ("zero" if not bern.eigenvalues.size else
                               "bernoulli-shifted" if bern.shift else "bernoulli")
