@@ -1,16 +1,109 @@
 """Exception classes.
 
-``ControlArgument`` and ``ControlDimension`` have the meaning and the base classes (``TypeError``,
-``ValueError``) of python-control's classes of the same names, but are not subclasses of them:
-importing python-control takes seconds, and only the dense methods need it.
+``ControlArgument`` and ``ControlDimension`` are subclasses of python-control's classes of the
+same names (``except control.ControlArgument`` catches them) without importing python-control,
+which takes seconds: its ``exception`` module is a standard-library-only file, loaded on its own
+under its own name (``control.exception``), so that a later ``import control`` finds it and uses
+the same classes.  Without python-control the bases are ``TypeError`` and ``ValueError``, as
+python-control's are.
 """
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
 __all__ = ["ControlArgument", "ControlDimension", "ConvergenceError", "ShiftError", "SolverError", "StabilityError"]
 
 
-class ControlArgument(TypeError):
+def _python_control_exceptions() -> ModuleType | None:
+    """python-control's ``control.exception`` module, loaded without the rest of python-control; ``None`` without it."""
+    loaded = sys.modules.get("control.exception")
+    if loaded is not None:
+        return loaded
+    try:
+        package = importlib.util.find_spec("control")
+    except (ImportError, ValueError):
+        return None
+    if package is None or not package.submodule_search_locations:
+        return None
+    path = Path(next(iter(package.submodule_search_locations))) / "exception.py"
+    spec = importlib.util.spec_from_file_location("control.exception", path)
+    if spec is None or not path.is_file():
+        return None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["control.exception"] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception:  # a python-control we do not know: stand alone rather than break the import
+        del sys.modules["control.exception"]
+        return None
+    if not (_subclass(getattr(module, "ControlArgument", None), TypeError)
+            and _subclass(getattr(module, "ControlDimension", None), ValueError)):
+        del sys.modules["control.exception"]
+        return None
+    _bind_when_imported(module)
+    return module
+
+
+def _subclass(cls, base: type) -> bool:
+    return isinstance(cls, type) and issubclass(cls, base)
+
+
+class _BindingLoader:
+    """The loader of the ``control`` package, which also binds the early ``control.exception`` to it.
+
+    The import system binds a submodule to its package only when it loads it; this one was
+    loaded first, so the package's loader binds it once the package has run.
+    """
+
+    def __init__(self, loader, exceptions: ModuleType):
+        self._loader, self._exceptions = loader, exceptions
+
+    def __getattr__(self, name: str):
+        return getattr(self._loader, name)
+
+    def create_module(self, spec):
+        return self._loader.create_module(spec)
+
+    def exec_module(self, package: ModuleType) -> None:
+        self._loader.exec_module(package)
+        package.exception = self._exceptions
+
+
+class _BindOnImport(importlib.abc.MetaPathFinder):
+    """Finds ``control`` once, with a :class:`_BindingLoader`, then leaves ``sys.meta_path``."""
+
+    def __init__(self, exceptions: ModuleType):
+        self._exceptions = exceptions
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "control":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _BindingLoader(spec.loader, self._exceptions)
+        return spec
+
+
+def _bind_when_imported(exceptions: ModuleType) -> None:
+    """Make ``control.exception`` an attribute of the ``control`` package, now or when it is imported."""
+    if "control" in sys.modules:
+        sys.modules["control"].exception = exceptions
+    else:
+        sys.meta_path.insert(0, _BindOnImport(exceptions))
+
+
+_PYTHON_CONTROL = _python_control_exceptions()
+_ARGUMENT_BASE = TypeError if _PYTHON_CONTROL is None else _PYTHON_CONTROL.ControlArgument
+_DIMENSION_BASE = ValueError if _PYTHON_CONTROL is None else _PYTHON_CONTROL.ControlDimension
+
+
+class ControlArgument(_ARGUMENT_BASE):
     """An argument is invalid; the message names it (as python-control's ``ControlArgument``).
 
     Examples
@@ -24,7 +117,7 @@ class ControlArgument(TypeError):
     """
 
 
-class ControlDimension(ValueError):
+class ControlDimension(_DIMENSION_BASE):
     """Matrix dimensions do not fit; the message names the matrix (as python-control's ``ControlDimension``).
 
     Examples
