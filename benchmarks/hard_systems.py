@@ -33,7 +33,12 @@ weights = np.load(path)
 row = {}
 t0 = time.perf_counter()
 try:
-    res = s.lqr(weights["Q"], weights["R"], method=method)
+    try:
+        res = s.lqr(Qy=weights["Qy"], R=weights["R"], method=method)
+    except TypeError as exc:  # a baseline from before Qy (its positional Q was the output weight)
+        if "Qy" not in str(exc):
+            raise
+        res = s.lqr(weights["Qy"], weights["R"], method=method)
     row.update(ok=True, certified=float(res.history.certified_residual), K=res.K.tolist())
 except Exception as exc:
     row.update(ok=False, error=f"{type(exc).__name__}: {' '.join(str(exc).split())[:140]}")
@@ -54,7 +59,7 @@ def run_current(case, method: str, Kd: np.ndarray) -> dict:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            res = dl.lqr(case.sys, case.Q, case.R, method=method)
+            res = dl.lqr(case.sys, Qy=case.Qy, R=case.R, method=method)
         h = res.history
         row.update(ok=True, K_error=float(np.linalg.norm(res.K - Kd) / np.linalg.norm(Kd)),
                    certified=h.certified_residual, target=h.certificate["target"],
@@ -107,7 +112,7 @@ def main() -> int:
     rows = []
     for name, case in hard_family().items():
         Kd = case.reference()
-        npz = save_npz(case.sys, out.parent / "hard" / name, Q=case.Q, R=case.R)
+        npz = save_npz(case.sys, out.parent / "hard" / name, Qy=case.Qy, R=case.R)
         for method in METHODS:
             row = {"case": name, "n": case.sys.nstates, "method": method, "current": run_current(case, method, Kd)}
             if args.baseline_tree:

@@ -5,11 +5,13 @@
 :mod:`descriptorlqr.sweep` offer them as their choices.
 """
 
-__all__ = ["METHODS", "BACKENDS", "SHIFT_STRATEGIES", "DEFAULT_SHIFTS", "FORCING_RULES", "ADI_TOLERANCES",
-           "FACTOR_CHOICES", "ON_FAILURE"]
+__all__ = ["METHODS", "DENSE_SOLVERS", "BACKENDS", "SHIFT_STRATEGIES", "DEFAULT_SHIFTS", "FORCING_RULES",
+           "ADI_TOLERANCES", "FACTOR_CHOICES", "ON_FAILURE"]
 
 #: ``lqr(method=...)``: ``'auto'`` chooses among the other three.
 METHODS = ("auto", "newton-adi", "radi", "dense")
+#: python-control's ``method`` names, also taken by ``lqr``: the dense method, started by that CARE solver.
+DENSE_SOLVERS = ("slycot", "scipy")
 #: Sparse direct solvers of the built-in operators; ``'auto'`` prefers PARDISO and never chooses PETSc.
 BACKENDS = ("auto", "pardiso", "superlu", "petsc")
 #: Shift strategies of each iterative method (besides ``'auto'`` and an array of shifts).

@@ -39,8 +39,9 @@ class HardCase:
     ----------
     sys : DescriptorSystem
         The system.
-    Q, R : ndarray
-        Output weight (``p × p``) and input weight (``m × m``) of ``½∫ yᵀQy + uᵀRu dt``.
+    Qy, R : ndarray
+        Output weight (``p × p``) and input weight (``m × m``) of ``∫ yᵀ Qy y + uᵀ R u dt``
+        (``lqr(case.sys, Qy=case.Qy, R=case.R)``).
     note : str
         What makes it hard.
     stable : bool
@@ -56,7 +57,7 @@ class HardCase:
     """
 
     sys: DescriptorSystem
-    Q: np.ndarray
+    Qy: np.ndarray
     R: np.ndarray
     note: str
     stable: bool = False
@@ -85,7 +86,7 @@ class HardCase:
         Rh = np.linalg.cholesky(self.R)
         Bw = np.linalg.solve(Rh, p.B.T).T  # B̂ R^{-1/2}
         eps = np.linalg.norm(Bw, 2) if self.scale != 1.0 else 1.0
-        Y = sla.solve_continuous_are(p.A, Bw / eps, eps**2 * (p.C.T @ self.Q @ p.C), np.eye(s.ninputs))
+        Y = sla.solve_continuous_are(p.A, Bw / eps, eps**2 * (p.C.T @ self.Qy @ p.C), np.eye(s.ninputs))
         X = Y / eps**2
         return np.linalg.solve(self.R, p.B.T @ X) @ (s.M @ p.T).T
 

@@ -42,7 +42,7 @@ def _cases() -> list:
 def _solve(case, method, **kw):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = dl.lqr(case.sys, case.Q, case.R, method=method, **kw)
+        res = dl.lqr(case.sys, Qy=case.Qy, R=case.R, method=method, **kw)
     ill = [w for w in caught if "ill-conditioned" in str(w.message)]
     return res, ill
 
@@ -54,10 +54,10 @@ def test_every_method_on_every_hard_system(references, name, method):
     if (name, method) in HARD:
         reason, tol = HARD[name, method]
         with pytest.raises(dl.ConvergenceError, match=reason):
-            dl.lqr(case.sys, case.Q, case.R, method=method)
+            dl.lqr(case.sys, Qy=case.Qy, R=case.R, method=method)
     if name == ILL_CONDITIONED and method != "dense":
         with pytest.raises(dl.ConvergenceError, match="ill-conditioned.*imaginary axis"):
-            dl.lqr(case.sys, case.Q, case.R, method=method)
+            dl.lqr(case.sys, Qy=case.Qy, R=case.R, method=method)
         return
     res, ill = _solve(case, method, tol=tol)
     h = res.history
@@ -141,11 +141,11 @@ def test_a_wrong_answer_is_still_refused():
     from descriptorlqr.equations.certify import riccati_residual
 
     case = FAMILY["random-6"]
-    res = dl.lqr(case.sys, case.Q, case.R, method="dense")
+    res = dl.lqr(case.sys, Qy=case.Qy, R=case.R, method="dense")
     cert = riccati_residual(case.sys, res.S.Z * (1 + 1e-7), case.sys.project_dual(case.sys.C.T))
     assert cert.residual > 100 * max(cert.floor, 1e-10)  # finish_lqr would raise
     with pytest.raises(dl.ConvergenceError, match="did not converge"):
-        dl.lqr(case.sys, case.Q, case.R, method="radi", maxiter=3)
+        dl.lqr(case.sys, Qy=case.Qy, R=case.R, method="radi", maxiter=3)
 
 
 def test_newton_returns_the_factor_its_residual_describes():

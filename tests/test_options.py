@@ -72,8 +72,25 @@ class _Spy:
 
 # -- lqr ---------------------------------------------------------------------------------------
 def check_lqr_Q(ode, tmp_path, capsys, monkeypatch):
-    res = dl.lqr(ode, Q=np.diag([1.0, 2.0, 3.0]))
+    Q = np.diag(np.arange(12.0))  # singular: python-control's state weight
+    res = dl.lqr(ode, Q=Q)
+    assert res.history.weights["Q"] == "state"
+    assert _rel(res.K, dl.lqr(ode, Q_factor=np.diag(np.sqrt(np.arange(12.0)))[:, 1:]).K) < 1e-10
+
+
+def check_lqr_Qy(ode, tmp_path, capsys, monkeypatch):
+    res = dl.lqr(ode, Qy=np.diag([1.0, 2.0, 3.0]))
     assert res.history.weights["Q"] == "output" and _rel(res.K, dl.lqr(ode).K) > 1e-3
+
+
+def check_lqr_Q_factor(ode, tmp_path, capsys, monkeypatch):
+    F = ode.C.T @ np.diag([1.0, 2.0, 3.0])
+    assert _rel(dl.lqr(ode, Q_factor=F).K, dl.lqr(ode, Qy=np.diag([1.0, 4.0, 9.0])).K) < 1e-10
+
+
+def check_lqr_integral_action(ode, tmp_path, capsys, monkeypatch):
+    res = dl.lqr(ode, np.eye(13), integral_action=ode.C[:1])
+    assert res.K.shape == (2, 13) and res.E.real.max() < 0 and res.E.size == 13
 
 
 def check_lqr_R(ode, tmp_path, capsys, monkeypatch):
@@ -87,8 +104,9 @@ def check_lqr_lam(ode, tmp_path, capsys, monkeypatch):
 
 
 def check_lqr_N(ode, tmp_path, capsys, monkeypatch):
-    with pytest.raises(dl.ControlArgument, match="cross term N"):
-        dl.lqr(ode, N=np.zeros((12, 2)))
+    N = 0.1 * ode.C.T[:, :2]
+    X = sla.solve_continuous_are(ode.A.toarray(), ode.B, np.eye(12), np.eye(2), s=N)
+    assert _rel(dl.lqr(ode, np.eye(12), N=N).K, ode.B.T @ X + N.T) < 1e-8
 
 
 def check_lqr_K0(ode, tmp_path, capsys, monkeypatch):
@@ -205,8 +223,27 @@ def check_lqr_search_shifts(ode, tmp_path, capsys, monkeypatch):
 
 # -- the other entry points --------------------------------------------------------------------
 def check_care_Q(ode, tmp_path, capsys, monkeypatch):
-    Q = np.diag([1.0, 2.0, 3.0])
-    assert _rel(dl.care(ode, Q)[2], dl.lqr(ode, Q=Q).K) < 1e-12
+    Q = ode.C.T @ np.diag([1.0, 2.0, 3.0]) @ ode.C
+    assert _rel(dl.care(ode, Q)[2], dl.lqr(ode, Qy=np.diag([1.0, 2.0, 3.0])).K) < 1e-10
+
+
+def check_care_S(ode, tmp_path, capsys, monkeypatch):
+    S = 0.1 * ode.C.T[:, :2]
+    assert _rel(dl.care(ode, np.eye(12), S=S)[2], dl.lqr(ode, np.eye(12), N=S).K) < 1e-12
+
+
+def check_care_E(ode, tmp_path, capsys, monkeypatch):
+    A = ode.A.toarray()
+    with pytest.raises(dl.ControlArgument, match="E is for care"):
+        dl.care(ode, E=np.eye(12))
+    X, L, G = dl.care(A, ode.B, np.eye(12), E=2.0 * np.eye(12))
+    X1, _, G1 = dl.care(A / 2.0, ode.B / 2.0, np.eye(12))  # divided by E = 2 I: X1 = 4 X, the same gain
+    assert _rel(G, G1) < 1e-8 and _rel(4.0 * X, X1) < 1e-8
+
+
+def check_care_stabilizing(ode, tmp_path, capsys, monkeypatch):
+    with pytest.raises(dl.ControlArgument, match="stabilizing must be True"):
+        dl.care(ode, stabilizing=False)
 
 
 def check_care_R(ode, tmp_path, capsys, monkeypatch):
@@ -249,6 +286,13 @@ def check_lqe_QN(ode, tmp_path, capsys, monkeypatch):
 def check_lqe_RN(ode, tmp_path, capsys, monkeypatch):
     RN = np.diag([0.1, 0.2, 0.3])
     assert _rel(dl.lqe(ode, RN=RN).K, _dense_kalman(ode, ode.B, np.eye(2), RN)) < 1e-8
+
+
+def check_lqe_NN(ode, tmp_path, capsys, monkeypatch):
+    NN = np.full((2, 3), 0.05)
+    # the dual problem's cross term: A P + P Aᵀ + B Bᵀ − (P Cᵀ + B NN) RN⁻¹ (C P + NNᵀ Bᵀ) = 0
+    P = sla.solve_continuous_are(ode.A.toarray().T, ode.C.T, ode.B @ ode.B.T, np.eye(3), s=ode.B @ NN)
+    assert _rel(dl.lqe(ode, NN=NN).K, P @ ode.C.T + ode.B @ NN) < 1e-8
 
 
 def check_lqe_kwargs(ode, tmp_path, capsys, monkeypatch):
@@ -551,7 +595,7 @@ def check_DescriptorSystem_operator(ode, tmp_path, capsys, monkeypatch):
 
 #: The entry points, their positional arguments besides the keywords checked, and each keyword's check.
 ENTRY_POINTS = {
-    "lqr": (dl.lqr, {"sys"}), "care": (dl.care, {"sys"}), "lqe": (dl.lqe, {"sys"}), "lqg": (dl.lqg, {"sys"}),
+    "lqr": (dl.lqr, {"args"}), "care": (dl.care, {"args"}), "lqe": (dl.lqe, {"args"}), "lqg": (dl.lqg, {"sys"}),
     "lyap": (dl.lyap, {"sys"}), "bernoulli": (dl.bernoulli, {"sys"}), "stabilize": (dl.stabilize, {"sys"}),
     "unstable_eigenpairs": (dl.unstable_eigenpairs, {"sys"}), "finite_eigs": (dl.finite_eigs, {"sys"}),
     "lqr_dense": (dl.lqr_dense, {"sys"}), "verify": (dl.verify, {"sys"}),

@@ -9,76 +9,101 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..choices import BACKENDS, METHODS
+from ..choices import BACKENDS, DENSE_SOLVERS, METHODS
 from ..errors import ControlArgument, ConvergenceError
+from ..interop import care_call, dense_solution, lqr_call, one_of, with_integrators
 from ..linalg.threads import openblas_single_thread
 from ..spectrum import refuse_search_options
 from ..validation import checked_arguments, feedback_matrix
 from .dense import dense_riccati
 from .newton import newton_adi
-from .options import RunOptions, method_options
+from .options import DenseOptions, RunOptions, method_options
 from .radi import radi_lqr
 from .results import LQRResult
-from .weights import Weights, weights
+from .weights import LOW_RANK_SHARE, Weights, weights
 
-__all__ = ["lqr", "care", "DENSE_LQR_MAX_STATES", "choose_method"]
+__all__ = ["lqr", "care", "DENSE_LQR_MAX_STATES", "DENSE_MAX_STATES", "choose_method"]
 
 #: ``method='auto'`` solves systems with at most this many states densely (``control.care`` on
 #: the projected model, ``O(n³)``) and larger ones by RADI: the crossover measured by
 #: ``benchmarks/dense_crossover.py`` (``docs/benchmarks.md``).
 DENSE_LQR_MAX_STATES = 250
+#: ``method='auto'`` solves a weight of high rank densely up to this many states (the projected
+#: model's limit): the large-scale methods need a low-rank one.
+DENSE_MAX_STATES = 3000
 
 
-def choose_method(sys, method: str, K0=None) -> str:
+def choose_method(sys, method: str, K0=None, weight_rank: int | None = None) -> str:
     """The method ``lqr`` runs: ``method`` itself, or for ``'auto'`` newton-adi with a ``K0``,
-    dense up to :data:`DENSE_LQR_MAX_STATES` states and RADI beyond."""
-    if not isinstance(method, str) or method not in METHODS:
-        raise ControlArgument(f"method must be one of {METHODS}, got {method!r}")
+    dense up to :data:`DENSE_LQR_MAX_STATES` states (or, for a weight of rank above
+    :data:`~descriptorlqr.equations.weights.LOW_RANK_SHARE` of the states, up to
+    :data:`DENSE_MAX_STATES`) and RADI beyond.  python-control's names ``'slycot'`` and
+    ``'scipy'`` are the dense method."""
+    if not isinstance(method, str) or method not in METHODS + DENSE_SOLVERS:
+        raise ControlArgument(f"method must be one of {METHODS + DENSE_SOLVERS}, got {method!r}")
+    if method in DENSE_SOLVERS:
+        return "dense"
     if method != "auto":
         return method
     if K0 is not None:
         return "newton-adi"
-    return "dense" if sys.nstates <= DENSE_LQR_MAX_STATES else "radi"
+    if sys.nstates <= DENSE_LQR_MAX_STATES:
+        return "dense"
+    high_rank = weight_rank is not None and weight_rank > LOW_RANK_SHARE * sys.nstates
+    return "dense" if high_rank and sys.nstates <= DENSE_MAX_STATES else "radi"
 
 
 @checked_arguments
-def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray | None = None,
-        method: str = "auto", tol: float = 1e-10, maxiter: int | None = None, shifts="auto",
-        num_shifts: int | None = None, kchange_tol: float | None = None, line_search: bool | None = None,
-        adi_tol: float | str | None = None, adi_maxiter: int | None = None, adi_kchange_tol: float | None = None,
-        checkpoint=None, backend: str | None = None, verbose: bool = False, progress: bool | None = None,
-        on_failure: str = "raise", factor: bool | str = "auto", search_shifts=()) -> LQRResult:
-    """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
+def lqr(*args, Q=None, R=None, N=None, lam: float | None = None, Qy=None, Q_factor=None, integral_action=None,
+        K0: np.ndarray | None = None, method: str = "auto", tol: float = 1e-10, maxiter: int | None = None,
+        shifts="auto", num_shifts: int | None = None, kchange_tol: float | None = None,
+        line_search: bool | None = None, adi_tol: float | str | None = None, adi_maxiter: int | None = None,
+        adi_kchange_tol: float | None = None, checkpoint=None, backend: str | None = None, verbose: bool = False,
+        progress: bool | None = None, on_failure: str = "raise", factor: bool | str = "auto",
+        search_shifts=()) -> LQRResult:
+    """lqr(sys, Q=None, R=None, N=None, **options) or lqr(A, B, Q, R[, N])
 
-    The cost is ``½∫ yᵀ Q y + uᵀ R u dt``, by default the paper's ``½∫ λ‖y‖² + ‖u‖² dt``.
-    The returned tuple also has ``.history``
+    Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
+
+    The cost is ``∫ zᵀ Q z + uᵀ R u + 2 zᵀ N u dt``, by default the paper's ``∫ λ‖y‖² + ‖u‖² dt``
+    with ``λ = 1``.  The returned tuple also has ``.history``
     (:class:`~descriptorlqr.equations.results.LQRHistory`): the method, the iteration's and the
     certified residual, the closed-loop check, timings.
 
     Parameters
     ----------
-    sys : DescriptorSystem
-        The system.
-    Q : float or ndarray, optional
-        Output weight: an SPD ``n_a × n_a`` matrix (``yᵀ Q y``), or a factor ``F`` of a state
-        weight (``n_v × k``, ``k < n_v``: ``zᵀ F Fᵀ z``), or a number ``q`` (``q I`` on the
-        outputs, the same as ``lam=q``).  Either form keeps the equation's right-hand side low
-        rank (:mod:`descriptorlqr.equations.weights`).  Default ``λ I``.
-    R : ndarray, optional
-        SPD ``n_r × n_r`` input weight (default ``I``).
+    sys : DescriptorSystem or control.StateSpace
+        The system; or python-control's matrices ``A, B`` in its place (an ODE ``ẋ = Ax + Bu``).
+    Q : float or array_like or sparse, optional
+        State weight ``zᵀ Q z`` as in ``control.lqr``: symmetric positive semidefinite ``n_v × n_v``
+        (singular allowed), a number ``q`` meaning ``q I``.  The large-scale methods work with its
+        factor ``Q = F Fᵀ``, computed from its non-zero block (:mod:`~descriptorlqr.equations.weights`):
+        a low-rank or sparse ``Q`` suits them; ``method='auto'`` solves one of high rank densely.
+    R : float or array_like, optional
+        SPD ``n_r × n_r`` input weight (default ``I``; a number ``r`` is ``r I``).
+    N : array_like, optional
+        Cross weight ``2 zᵀ N u`` (``n_v × n_r``), with ``Q − N R⁻¹ Nᵀ`` positive semidefinite: it
+        moves into the dynamics as the feedback ``A − B R⁻¹ Nᵀ`` (a low-rank update of the operator).
     lam : float, optional
-        Output weight ``λ > 0`` of the paper's cost (default 1; not together with ``Q``).
-    N : None
-        A cross term is not supported (a clear error says why).
+        The paper's output weight ``λ > 0`` (``Qy = λ I``; default 1).
+    Qy : array_like, optional
+        Output weight ``yᵀ Qy y`` (SPD ``n_a × n_a``).
+    Q_factor : array_like, optional
+        A factor ``F`` (``n_v × k``) of the state weight ``Q = F Fᵀ``: the large-scale form.
+    integral_action : array_like, optional
+        As in ``control.lqr``: a ``k × n_v`` matrix ``C_i`` whose integrals ``ξ' = C_i z`` are added to
+        the state (``Q`` then weighs ``(z, ξ)``, ``(n_v + k)`` square, and ``K`` has ``n_v + k``
+        columns).  The mass matrix and the constraint extend by the identity and zeros.
     K0 : ndarray, optional
         Initial stabilising feedback for Newton–ADI (default: computed from the Bernoulli
         equation when the open loop is unstable, see the history's ``K0_source``).
-    method : {'auto', 'newton-adi', 'radi', 'dense'}
+    method : {'auto', 'newton-adi', 'radi', 'dense', 'slycot', 'scipy'}
         ``'auto'`` (default): ``'dense'`` up to :data:`DENSE_LQR_MAX_STATES` states, ``'radi'``
         beyond (faster than Newton–ADI on the paper's grid, ``docs/benchmarks.md``),
         ``'newton-adi'`` when ``K0`` is given.  ``'newton-adi'`` is Algorithm 2 of the paper
         (inexact by default),
-        ``'dense'`` is ``control.care`` on the projected model.  The history records the choice.
+        ``'dense'`` is ``control.care`` on the projected model; python-control's ``'slycot'`` and
+        ``'scipy'`` are the dense method started by that solver.  The history records the choice.
     tol : float
         Relative Riccati residual tolerance in (0, 1), met by the certified residual.
     maxiter : int, optional
@@ -145,9 +170,10 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     Returns
     -------
     K : ndarray, (n_r, n_v)
-        ``Bᵀ X M`` of the certified solution.
-    S : LowRankFactor or None
-        ``X ≈ S.Z S.Zᵀ``.
+        ``R⁻¹(Bᵀ X M + Nᵀ)`` of the certified solution.
+    S : LowRankFactor or ndarray or None
+        ``X ≈ S.Z S.Zᵀ``; python-control's dense ``X`` when the system came as matrices or a
+        ``StateSpace``.
     E : ndarray
         Closed-loop finite eigenvalues sorted by decreasing real part: all of them for systems of
         at most :data:`~descriptorlqr.spectrum.DENSE_EIG_MAX_STATES` states, else the
@@ -156,7 +182,7 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     Raises
     ------
     ControlArgument, ControlDimension
-        For invalid arguments (named in the message).
+        For invalid arguments (named in the message); subclasses of python-control's.
     ConvergenceError
         If the certified residual misses ``tol`` (``on_failure='raise'``), or the Bernoulli
         start or an eigenvalue search fails.
@@ -173,7 +199,8 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     The keywords become :mod:`~descriptorlqr.equations.options` objects once; a keyword that the
     method which runs would not use (an option of Newton–ADI for RADI, ``maxiter`` for the dense
     method, ``num_shifts`` with given shifts, ...) is refused by name, saying when
-    ``method='auto'`` chose the method.
+    ``method='auto'`` chose the method.  Discrete-time systems are refused (python-control's
+    ``dlqr`` solves them).
 
     Examples
     --------
@@ -182,17 +209,43 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     >>> K, S, E = res = lqr(sys, lam=2.0)
     >>> res.history.method, bool(E.real.max() < 0), res.history.certified_residual < 1e-10
     ('dense', True, True)
+
+    python-control's call, with its answer:
+
+    >>> K, X, E = lqr([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), 1.0)
+    >>> np.round(K, 6), np.round(X, 6)
+    (array([[1.      , 1.732051]]), array([[1.732051, 1.      ],
+           [1.      , 1.732051]]))
     """
-    weight = weights(sys, Q, R, lam, N)
+    call = lqr_call(args)
+    Q, R, N = (one_of(name, given, keyword) for name, given, keyword in zip(("Q", "R", "N"), call.weights, (Q, R, N),
+                                                                             strict=True))
+    sys = call.sys if integral_action is None else with_integrators(call.sys, integral_action)
+    res = _lqr(sys, weights(sys, Q, R, lam, N, Qy=Qy, Q_factor=Q_factor), K0=K0, method=method, tol=tol,
+               maxiter=maxiter, shifts=shifts, num_shifts=num_shifts, kchange_tol=kchange_tol,
+               line_search=line_search, adi_tol=adi_tol, adi_maxiter=adi_maxiter, adi_kchange_tol=adi_kchange_tol,
+               checkpoint=checkpoint, backend=backend, verbose=verbose, progress=progress, on_failure=on_failure,
+               factor=factor, search_shifts=search_shifts)
+    if call.python_control:
+        return LQRResult(res.K, dense_solution(res.S, sys.n_v), res.E, res.history)
+    return res
+
+
+def _lqr(sys, weight: Weights, *, K0, method, tol, maxiter, shifts, num_shifts, kchange_tol, line_search, adi_tol,
+         adi_maxiter, adi_kchange_tol, checkpoint, backend, verbose, progress, on_failure, factor,
+         search_shifts) -> LQRResult:
+    """:func:`lqr` once the system and its weights are known."""
     run_options = RunOptions(tol=tol, factor=factor, checkpoint=checkpoint, progress=progress, verbose=verbose,
                              on_failure=on_failure, search_shifts=search_shifts)
     K0 = None if K0 is None else feedback_matrix(sys, K0)
-    name = choose_method(sys, method, K0)
+    name = choose_method(sys, method, K0, weight.rank(sys))
     if K0 is not None and name != "newton-adi":
         raise ControlArgument(f"method={name!r} computes its own start: pass K0 with method='newton-adi'")
     options = method_options(name, chosen_by_auto=method == "auto", shifts=shifts, maxiter=maxiter,
                              num_shifts=num_shifts, kchange_tol=kchange_tol, line_search=line_search, adi_tol=adi_tol,
                              adi_maxiter=adi_maxiter, adi_kchange_tol=adi_kchange_tol)
+    if method in DENSE_SOLVERS:
+        options = DenseOptions(solver=method)
     if name != "dense":
         refuse_search_options(sys, search_shifts=run_options.search_shifts)
     else:
@@ -212,7 +265,7 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
     try:
         with openblas_single_thread():
             if name == "dense":
-                res = dense_riccati(problem, weight.lam, run_options)
+                res = dense_riccati(problem, weight.lam, run_options, options)
             elif name == "radi":
                 res = radi_lqr(problem, weight.lam, options, run_options)
             else:
@@ -228,39 +281,52 @@ def lqr(sys, Q=None, R=None, *, lam: float | None = None, N=None, K0: np.ndarray
 def _unscaled(res: LQRResult, weight: Weights) -> LQRResult:
     """The result for the original inputs, with the weights in the history."""
     res.history.weights = weight.describe()
-    if weight.input_factor is None:
+    if not weight.changes_feedback:
         return res
     return LQRResult(weight.feedback(res.K), res.S, res.E, res.history)
 
 
 @checked_arguments
-def care(sys, Q=None, R=None, **kwargs):
-    """Solve the projected GARE; returns ``(S, E, K)`` like ``control.care``'s ``(X, L, G)``.
+def care(*args, Q=None, R=None, S=None, E=None, stabilizing: bool = True, **kwargs):
+    """care(sys, Q=None, R=None, **options) or care(A, B, Q, R=None, S=None, E=None, stabilizing=True)
+
+    Solve the projected GARE, like ``control.care``.
+
+    For a :class:`~descriptorlqr.system.DescriptorSystem` it returns ``(S, E, K)`` (the factor
+    ``S`` of ``X`` in the place of ``control.care``'s ``X``); given python-control's matrices (or a
+    ``StateSpace``) it returns python-control's ``(X, L, G)`` with the dense ``X`` of
+    ``AᵀXE + EᵀXA − (EᵀXB + S)R⁻¹(BᵀXE + Sᵀ) + Q = 0``.
 
     Parameters
     ----------
-    sys : DescriptorSystem
-        The system.
+    sys : DescriptorSystem or control.StateSpace
+        The system; or the matrices ``A, B`` in its place.
     Q : float or ndarray, optional
-        Output or state weight, as in :func:`lqr`.
+        State weight, as in :func:`lqr` (``Qy``, ``Q_factor`` and ``lam`` are taken as keywords).
     R : ndarray, optional
         Input weight, as in :func:`lqr`.
+    S : ndarray, optional
+        python-control's cross term (:func:`lqr`'s ``N``).
+    E : ndarray, optional
+        The matrix form's ``E``: here the symmetric positive definite mass matrix ``M``.
+    stabilizing : bool
+        Only ``True``: the stabilising solution.
     **kwargs
         The other arguments of :func:`lqr` (``lam``, ``method``, ``tol``, ...).
 
     Returns
     -------
-    S : LowRankFactor or None
-        ``X ≈ S.Z S.Zᵀ``.
-    E : ndarray
+    S or X : LowRankFactor or ndarray
+        ``X ≈ S.Z S.Zᵀ``, or python-control's dense ``X``.
+    E or L : ndarray
         Closed-loop finite eigenvalues, sorted by decreasing real part.
-    K : ndarray, (n_r, n_v)
-        The feedback ``Bᵀ X M``.
+    K or G : ndarray, (n_r, n_v)
+        The feedback ``R⁻¹(Bᵀ X M + Sᵀ)``.
 
     Raises
     ------
     ControlArgument, ControlDimension
-        For invalid arguments (named in the message).
+        For invalid arguments (named in the message), ``stabilizing=False`` among them.
     ConvergenceError
         If the certified residual misses ``tol``.
     StabilityError
@@ -274,6 +340,16 @@ def care(sys, Q=None, R=None, **kwargs):
     >>> S, E, K = care(random_ode(20, unstable=[0.5], seed=0), lam=1.0)
     >>> K.shape, bool(E.real.max() < 0)
     ((2, 20), True)
+    >>> X, L, G = care([[1.0]], [[1.0]], [[1.0]])   # python-control's matrix form
+    >>> np.round(X, 6), np.round(G, 6)
+    (array([[2.414214]]), array([[2.414214]]))
     """
-    K, S, E = lqr(sys, Q, R, **kwargs)
-    return S, E, K
+    if stabilizing is not True:
+        raise ControlArgument("stabilizing must be True: descriptorlqr computes the stabilising solution only")
+    call = care_call(args, E)
+    Q_given, R_given, S_given = call.weights
+    Q, R, N = one_of("Q", Q_given, Q), one_of("R", R_given, R), one_of("S", S_given, S)
+    K, X, L = lqr(call.sys, Q, R, N, **kwargs)
+    if call.python_control:
+        return dense_solution(X, call.sys.n_v), L, K
+    return X, L, K

@@ -19,7 +19,7 @@ from ..progress import residual_digits
 from ..spectrum import unstable_subspace
 from ..validation import checked_arguments, positive
 from .bernoulli import check_reachable_subspace, feedback_from_subspace
-from .options import RunOptions
+from .options import DenseOptions, RunOptions
 from .results import LQRResult
 from .run import RiccatiRun
 
@@ -34,6 +34,15 @@ def _slycot_method() -> str | None:
     except ImportError:
         return None
     return "slycot"
+
+
+def _care_solver(solver: str | None) -> str | None:
+    """python-control's ``method`` for ``control.care``: the one asked for, else slycot when installed."""
+    if solver is None:
+        return _slycot_method()
+    if solver == "slycot" and _slycot_method() is None:
+        raise ControlArgument("method='slycot' needs slycot, which is not installed (method='scipy' needs nothing)")
+    return solver
 
 
 @checked_arguments
@@ -184,7 +193,7 @@ def verify(sys, K: np.ndarray, lam: float | None = None, S=None, compare: bool =
 DENSE_REFINEMENT_STEPS = 4
 
 
-def dense_riccati(sys, lam: float, run_options: RunOptions) -> LQRResult:
+def dense_riccati(sys, lam: float, run_options: RunOptions, options: DenseOptions | None = None) -> LQRResult:
     """LQR of the projected dense model, certified like the large-scale methods.
 
     ``control.care`` (the Schur method of slycot) gives the stabilising ``X̂`` of
@@ -195,6 +204,7 @@ def dense_riccati(sys, lam: float, run_options: RunOptions) -> LQRResult:
     takes it for small systems.  An unstable mode that ``B`` cannot reach raises
     :class:`~descriptorlqr.errors.StabilityError` first (the PBH test on the dense eigenvectors).
     With ``factor=False`` the small factor is still certified, and ``S`` is ``None``.
+    ``options.solver`` chooses python-control's CARE solver (``lqr(method='scipy')``).
 
     Examples
     --------
@@ -217,7 +227,8 @@ def dense_riccati(sys, lam: float, run_options: RunOptions) -> LQRResult:
             def stabilising() -> np.ndarray:  # K̂0 of the projected model
                 return feedback_from_subspace(sys, unstable, shift=True).K0 @ p.T
 
-            X, best = _refined_care(p.A, p.B, lam * (p.C.T @ p.C), stabilising)
+            solver = _care_solver(None if options is None else options.solver)
+            X, best = _refined_care(p.A, p.B, lam * (p.C.T @ p.C), stabilising, solver)
             w, U = np.linalg.eigh(X)
             keep = w > 0
             Z = p.T @ (U[:, keep] * np.sqrt(w[keep]))
@@ -248,10 +259,11 @@ def _stabilising(A: np.ndarray, B: np.ndarray, X: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(X)) and np.linalg.eigvals(A - B @ (B.T @ X)).real.max() < 0)
 
 
-def _refined_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, stabilising) -> tuple[np.ndarray, float]:
+def _refined_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, stabilising,
+                  solver: str | None) -> tuple[np.ndarray, float]:
     """The stabilising ``X`` of ``AᵀX + XA − XBBᵀX + Q = 0`` (``R = I``) and its relative residual.
 
-    ``control.care`` (slycot's Schur method), then Newton–Kleinman steps while the residual falls.
+    ``control.care`` (python-control's ``method=solver``), then Newton–Kleinman steps while the residual falls.
     Where the Schur method fails or its ``X`` does not stabilise, Newton–Kleinman from the
     stabilising feedback ``stabilising()`` (at most :data:`DENSE_NEWTON_STEPS`, while the residual
     falls, after the first few, which may rise).
@@ -265,7 +277,7 @@ def _refined_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, stabilising) -> t
         return float(np.linalg.norm(R, 2) / max(np.linalg.norm(Q, 2), np.finfo(float).tiny))
 
     try:
-        X, _, _ = control.care(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=_slycot_method())
+        X, _, _ = control.care(A.copy(), B.copy(), Q, np.eye(B.shape[1]), method=solver)
         X = 0.5 * (np.asarray(X) + np.asarray(X).T)
         failure = None if _stabilising(A, B, X) else "its X does not stabilise"
     except (ValueError, ArithmeticError, control.ControlArgument) as exc:

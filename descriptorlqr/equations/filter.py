@@ -15,40 +15,48 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ControlArgument
+from ..errors import ControlArgument, ControlDimension
+from ..interop import dense_solution, lqe_call, one_of
 from ..validation import as_dense, checked_arguments, positive
 from .api import lqr
 from .results import LQRResult
-from .weights import spd_factor
+from .weights import psd_factor
 
 __all__ = ["lqe", "NOT_FOR_LQE"]
 
 
 #: Keywords of :func:`~descriptorlqr.lqr` that have no meaning for the filter: its weights are the noise intensities.
-NOT_FOR_LQE = ("Q", "R", "lam", "N", "K0")
+NOT_FOR_LQE = ("Q", "R", "lam", "N", "Qy", "Q_factor", "integral_action", "K0")
 
 
 @checked_arguments
-def lqe(sys, Bw: np.ndarray | None = None, qw: float | None = None, rv: float | None = None, *, QN=None, RN=None,
-        **kwargs):
-    """Observer gain of the index-2 system, in the style of ``control.lqe``.
+def lqe(*args, QN=None, RN=None, NN=None, Bw: np.ndarray | None = None, qw: float | None = None,
+        rv: float | None = None, **kwargs):
+    """lqe(sys, QN=None, RN=None, NN=None, **options) or lqe(A, G, C, QN, RN[, NN])
+
+    Observer gain of the index-2 system, in the style of ``control.lqe``.
 
     The returned tuple also has ``.history`` (that of the dual Riccati solve).
 
     Parameters
     ----------
-    sys : DescriptorSystem
-        The system.
+    sys : DescriptorSystem or control.StateSpace
+        The system; or python-control's ``A, G, C`` in its place (``G`` is the noise input).
+    QN : float or ndarray, (k, k), optional
+        Process-noise covariance (symmetric positive semidefinite), instead of ``qw``: the noise
+        term is ``Bw QN Bwᵀ``.
+    RN : float or ndarray, (n_a, n_a), optional
+        Measurement-noise covariance (SPD), instead of ``rv``: ``L = M P Cᵀ RN⁻¹``.
+    NN : ndarray, (k, n_a), optional
+        Cross covariance of process and measurement noise: ``L = (M P Cᵀ + Bw NN) RN⁻¹``
+        (the cross term of the dual LQR problem).
     Bw : ndarray, (n_v, k), optional
-        Process-noise input (default ``sys.B``: disturbances enter like the actuation).
+        Process-noise input (default ``sys.B``: disturbances enter like the actuation, as in
+        ``control.lqe(sys, ...)``).  Not in the matrix form, whose ``G`` it is.
     qw : float, optional
         Process-noise intensity (``QN = qw I``; default 1).  Not together with ``QN``.
     rv : float, optional
         Measurement-noise intensity (``RN = rv I``; default 1).  Not together with ``RN``.
-    QN : ndarray, (k, k), optional
-        Process-noise covariance (SPD), instead of ``qw``: the noise term is ``Bw QN Bwᵀ``.
-    RN : ndarray, (n_a, n_a), optional
-        Measurement-noise covariance (SPD), instead of ``rv``: ``L = M P Cᵀ RN⁻¹``.
     **kwargs
         Passed to :func:`~descriptorlqr.lqr` on the dual system (``method``, ``tol``, ...); not
         its weights (``Q``, ``R``, ``lam``, ``N``) nor ``K0`` (a feedback of the dual system).
@@ -57,8 +65,9 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float | None = None, rv: float | 
     -------
     L : ndarray, (n_v, n_a)
         Observer gain (a force: ``Π L = L``).
-    P : LowRankFactor
-        ``P ≈ P.Z P.Zᵀ``.
+    P : LowRankFactor or ndarray
+        ``P ≈ P.Z P.Zᵀ``; python-control's dense ``P`` when the system came as matrices or a
+        ``StateSpace``.
     E : ndarray
         Finite eigenvalues of the observer pencil with ``A − L C``, sorted by decreasing real part
         (all of them for small systems, the rightmost found for large ones, as in :func:`~descriptorlqr.lqr`).
@@ -84,6 +93,22 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float | None = None, rv: float | 
     >>> L.shape, bool(E.real.max() < 0)
     ((20, 3), True)
     """
+    call, G = lqe_call(args)
+    QN, RN, NN = (one_of(name, given, keyword) for name, given, keyword in zip(("QN", "RN", "NN"), call.weights,
+                                                                              (QN, RN, NN), strict=True))
+    sys = call.sys
+    if G is not None:
+        if Bw is not None:
+            raise ControlArgument("lqe(A, G, C, ...) takes the noise input as G: Bw is for lqe(sys, ...)")
+        Bw = G
+    res = _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs)
+    if call.python_control:
+        return LQRResult(res.K, dense_solution(res.S, sys.n_v), res.E, res.history)
+    return res
+
+
+def _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs: dict) -> LQRResult:
+    """:func:`lqe` once the system and its noise are known."""
     if QN is not None and qw is not None:
         raise ControlArgument("give the process noise either as qw or as QN, not both")
     if RN is not None and rv is not None:
@@ -94,12 +119,16 @@ def lqe(sys, Bw: np.ndarray | None = None, qw: float | None = None, rv: float | 
                               "(qw or QN, rv or RN), and K0 would be a feedback of the dual system")
     qw = 1.0 if qw is None else positive("qw", qw)
     rv = 1.0 if rv is None else positive("rv", rv)
-    if QN is None and RN is None:
+    if QN is None and RN is None and NN is None:
         Kd, P, E = res = lqr(sys.dual(Bw, qw, rv), lam=1.0, **kwargs)
         return LQRResult(Kd.T / np.sqrt(rv), P, E, res.history)
     Bw = sys.B if Bw is None else as_dense("Bw", Bw, sys.n_v, rows=True)
-    # Bw QN Bwᵀ = (Bw L)(Bw L)ᵀ; qw I is QN = qw I
-    Bw = Bw @ spd_factor("QN", QN, Bw.shape[1]) if QN is not None else np.sqrt(qw) * Bw
+    # Bw QN Bwᵀ = (Bw F)(Bw F)ᵀ with QN = F Fᵀ; qw I is QN = qw I
+    noise = Bw @ psd_factor("QN", QN, Bw.shape[1]) if QN is not None else np.sqrt(qw) * Bw
     RN = rv * np.eye(sys.noutputs) if RN is None else RN
-    Kd, P, E = res = lqr(sys.dual(Bw), R=RN, **kwargs)  # Kd = RN⁻¹ C P M: L = Kdᵀ
+    if NN is not None:
+        if np.shape(NN) != (Bw.shape[1], sys.noutputs):
+            raise ControlDimension(f"NN must have shape (k, n_a) = {(Bw.shape[1], sys.noutputs)}, got {np.shape(NN)}")
+        NN = Bw @ as_dense("NN", NN, Bw.shape[1], rows=True)  # the dual problem's cross term
+    Kd, P, E = res = lqr(sys.dual(noise), R=RN, N=NN, **kwargs)  # Kd = RN⁻¹(C P M + NNᵀ Bwᵀ): L = Kdᵀ
     return LQRResult(Kd.T, P, E, res.history)

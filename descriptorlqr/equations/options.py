@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..choices import ADI_TOLERANCES, DEFAULT_SHIFTS, METHODS, ON_FAILURE, SHIFT_STRATEGIES
+from ..choices import ADI_TOLERANCES, DEFAULT_SHIFTS, DENSE_SOLVERS, METHODS, ON_FAILURE, SHIFT_STRATEGIES
 from ..errors import ControlArgument
 from ..validation import complex_points, flag, positive, positive_integer
 
@@ -179,13 +179,26 @@ class RADIOptions:
 
 @dataclass(frozen=True)
 class DenseOptions:
-    """The dense method (``control.care`` on the projected model) has no options of its own.
+    """The dense method (``control.care`` on the projected model): which CARE solver starts it.
+
+    Attributes
+    ----------
+    solver : {None, 'slycot', 'scipy'}
+        python-control's ``method``: slycot's Schur method, SciPy's, or (``None``) slycot when it
+        is installed.  ``lqr(method='slycot')`` and ``lqr(method='scipy')`` set it; the result is
+        refined and certified the same way either way.
 
     Example
     -------
-    >>> DenseOptions()
-    DenseOptions()
+    >>> DenseOptions(solver="scipy")
+    DenseOptions(solver='scipy')
     """
+
+    solver: str | None = None
+
+    def __post_init__(self):
+        if self.solver not in (None, *DENSE_SOLVERS):
+            raise ControlArgument(f"the dense CARE solver must be one of {DENSE_SOLVERS}, got {self.solver!r}")
 
 
 @dataclass(frozen=True)
@@ -251,7 +264,7 @@ def method_keywords(method: str) -> tuple[str, ...]:
     >>> method_keywords("radi")
     ('maxiter', 'shifts', 'num_shifts')
     """
-    names = [f.name for f in dataclasses.fields(METHOD_OPTIONS[method]) if f.name != "shifts"]
+    names = [f.name for f in dataclasses.fields(METHOD_OPTIONS[method]) if f.name not in ("shifts", "solver")]
     return (*names, "shifts", "num_shifts") if method in SHIFT_STRATEGIES else tuple(names)
 
 

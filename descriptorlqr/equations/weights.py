@@ -1,14 +1,25 @@
-"""Weights in the style of python-control: ``Q`` (output weight or state-weight factor) and ``R``.
+"""Weights as python-control means them: the state weight ``Q``, ``R`` and the cross term ``N``.
 
-The large-scale solvers work with the paper's form ``½∫ λ‖y‖² + ‖u‖² dt``.  Any other weight
-keeps the right-hand side of the Riccati equation low rank, so it is brought into that form by
+The cost is ``∫ zᵀ Q z + uᵀ R u + 2 zᵀ N u dt`` on the velocity ``z`` (the state of an ODE).  The
+solvers work with the paper's form ``∫ λ‖y‖² + ‖u‖² dt``, so every weight is brought into it by
 changing the outputs and inputs of the system, never the dynamics (the operator and its cached
-factorisations are shared):
+factorisations are shared), except the cross term, which moves into the dynamics as a feedback:
 
-* an output weight ``Q = L Lᵀ`` (SPD, ``n_a × n_a``) weighs ``yᵀ Q y = ‖Lᵀ C z‖²``: outputs ``Lᵀ C``;
-* a factor ``F`` (``n_v × k``, ``k < n_v``) of a state weight weighs ``zᵀ F Fᵀ z``: outputs ``Fᵀ``;
+* ``Q`` (``n_v × n_v``, symmetric positive semidefinite, dense or sparse) is factorised
+  ``Q = F Fᵀ`` with ``F`` of its rank's columns, from the eigenvalues of its non-zero block; the
+  outputs become ``Fᵀ``.  A number ``q`` is ``q I``;
+* ``Q_factor=F`` gives that factor directly (``n_v × k``);
+* ``Qy`` (``n_a × n_a``, SPD) weighs the outputs, ``yᵀ Qy y = ‖Lᵀ C z‖²`` with ``Qy = L Lᵀ``:
+  outputs ``Lᵀ C``; ``lam`` is the paper's ``Qy = λ I``;
 * ``R = L_R L_Rᵀ`` (SPD, ``n_r × n_r``): inputs ``B L_R⁻ᵀ``, and ``K = L_R⁻ᵀ K̃`` from the
-  feedback ``K̃`` of the scaled inputs.
+  feedback ``K̃`` of the scaled inputs;
+* ``N`` (``n_v × n_r``): with ``u = ũ − R⁻¹Nᵀ z`` the cost has no cross term and the weight
+  ``Q − N R⁻¹ Nᵀ`` (it must be positive semidefinite); the dynamics become
+  ``A − B R⁻¹ Nᵀ``, a low-rank update inside the operator (``sys.feedback``), and
+  ``K = K̃ + R⁻¹ Nᵀ``.
+
+The large-scale methods need the weight of low rank (its factor is the right-hand side of
+every Lyapunov step); :data:`LOW_RANK_SHARE` says how low.
 """
 
 from __future__ import annotations
@@ -18,14 +29,20 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse as sp
 
 from ..errors import ControlArgument, ControlDimension
 from ..validation import as_dense, positive
 
-__all__ = ["Weights", "weights", "spd_factor"]
+__all__ = ["Weights", "weights", "spd_factor", "psd_factor", "SYMMETRY_TOL", "LOW_RANK_SHARE", "DENSE_FACTOR_MAX"]
 
 #: Relative asymmetry ``‖W − Wᵀ‖ / ‖W‖`` accepted in a weight matrix (rounding of a computed one).
 SYMMETRY_TOL = 1e-12
+#: The large-scale methods take a state weight of rank at most this share of the states (its
+#: factor is the right-hand side of each step; beyond it the dense method is the one to use).
+LOW_RANK_SHARE = 0.1
+#: Rows and columns of the non-zero block of a state weight that is factorised densely at most.
+DENSE_FACTOR_MAX = 3000
 
 
 @dataclass(frozen=True)
@@ -35,94 +52,195 @@ class Weights:
     Attributes
     ----------
     kind : str
-        ``'lam'`` (the paper's ``λ I`` on the outputs), ``'output'`` (an SPD ``Q`` on ``y``) or
-        ``'state factor'`` (``Q = F Fᵀ`` on the velocity).
+        ``'lam'`` (the paper's ``λ I`` on the outputs), ``'output'`` (``Qy`` on ``y``),
+        ``'state'`` (``Q`` on the state) or ``'state factor'`` (``Q = F Fᵀ`` given as ``F``).
     lam : float
         The scalar the solvers see (``λ`` for ``'lam'``, else 1: the weight is in the outputs).
     output_factor : ndarray or None
-        ``Lᵀ`` with ``Q = L Lᵀ`` (output weight), or ``Fᵀ`` (state factor): the new ``C`` is
-        ``output_factor @ C`` resp. ``output_factor`` itself.
+        The new ``C`` (``'output'``: ``Lᵀ C``; the state weights: ``Fᵀ``), ``None`` to keep ``C``.
     input_factor : ndarray or None
         ``L_R`` with ``R = L_R L_Rᵀ`` (lower triangular), ``None`` for ``R = I``.
+    cross : ndarray or None
+        ``R⁻¹ Nᵀ`` (``n_r × n_v``) of a cross term ``N``: the feedback moved into the dynamics.
     """
 
     kind: str
     lam: float
     output_factor: np.ndarray | None = None
     input_factor: np.ndarray | None = None
+    cross: np.ndarray | None = None
+
+    def rank(self, sys) -> int:
+        """Rank of the weight's factor: the columns of the right-hand side of each Lyapunov step."""
+        return sys.noutputs if self.output_factor is None else self.output_factor.shape[0]
 
     def system(self, sys):
-        """``sys`` with the outputs and inputs of these weights (the same operator), or ``sys`` itself."""
+        """``sys`` with the outputs and inputs of these weights, and ``A − B R⁻¹Nᵀ`` with a cross term."""
+        if self.cross is not None:
+            sys = sys.feedback(self.cross)
         if self.output_factor is None and self.input_factor is None:
             return sys
-        C = None
-        if self.kind == "output":
-            C = self.output_factor @ sys.C
-        elif self.kind == "state factor":
-            C = self.output_factor
         B = None if self.input_factor is None else sla.solve_triangular(self.input_factor, sys.B.T, lower=True).T
-        return sys.with_io(B=B, C=C)
+        return sys.with_io(B=B, C=self.output_factor)
 
     def feedback(self, K_scaled: np.ndarray) -> np.ndarray:
-        """The feedback ``K = L_R⁻ᵀ K̃`` of the original inputs from that of the scaled ones."""
-        if self.input_factor is None:
-            return K_scaled
-        return sla.solve_triangular(self.input_factor, K_scaled, lower=True, trans="T")
+        """The feedback ``K = L_R⁻ᵀ K̃ (+ R⁻¹Nᵀ)`` of the original inputs from that of the solved problem."""
+        K = K_scaled if self.input_factor is None else sla.solve_triangular(self.input_factor, K_scaled, lower=True,
+                                                                            trans="T")
+        return K if self.cross is None else K + self.cross
 
     def scaled_feedback(self, K: np.ndarray) -> np.ndarray:
-        """``K̃ = L_Rᵀ K``, the feedback of the scaled inputs that acts like ``K`` (for a user ``K0``)."""
+        """``K̃``, the feedback of the solved problem that acts like ``K`` (for a user ``K0``)."""
+        K = K if self.cross is None else K - self.cross
         return K if self.input_factor is None else self.input_factor.T @ K
+
+    @property
+    def changes_feedback(self) -> bool:
+        """Whether :meth:`feedback` differs from its argument."""
+        return self.input_factor is not None or self.cross is not None
 
     def describe(self) -> dict:
         """What the history records."""
         out = {"Q": self.kind, "lam": self.lam}
         out["R"] = "identity" if self.input_factor is None else "matrix"
+        if self.cross is not None:
+            out["N"] = "matrix"
         return out
 
 
+def _symmetric(name: str, W) -> None:
+    scale = abs(W).max() if W.size else 0.0
+    asym = abs(W - W.T).max() if W.size else 0.0
+    if asym > SYMMETRY_TOL * max(scale, np.finfo(float).tiny):
+        raise ControlArgument(f"{name} must be symmetric (max |{name} − {name}ᵀ| = {asym:.3g})")
+
+
 def spd_factor(name: str, W, n: int) -> np.ndarray:
-    """Lower Cholesky factor of the symmetric positive definite ``n × n`` weight ``W``."""
+    """Lower Cholesky factor of the symmetric positive definite ``n × n`` weight ``W`` (a number: ``W I``).
+
+    Example
+    -------
+    >>> spd_factor("R", 4.0, 2).tolist()
+    [[2.0, 0.0], [0.0, 2.0]]
+    """
+    if isinstance(W, numbers.Real) and not isinstance(W, bool):
+        return np.sqrt(positive(name, W)) * np.eye(n)
     if np.shape(W) != (n, n):
         raise ControlDimension(f"{name} must be a {n} x {n} matrix, got shape {np.shape(W)}")
     W = as_dense(name, W, n, rows=True)
-    scale = np.abs(W).max()
-    if np.abs(W - W.T).max() > SYMMETRY_TOL * max(scale, np.finfo(float).tiny):
-        raise ControlArgument(f"{name} must be symmetric")
+    _symmetric(name, W)
     try:
         return np.linalg.cholesky(0.5 * (W + W.T))
     except np.linalg.LinAlgError:
         raise ControlArgument(f"{name} must be positive definite (its Cholesky factorisation fails)") from None
 
 
-def weights(sys, Q=None, R=None, lam=None, N=None) -> Weights:
-    """Check ``Q``, ``R``, ``lam`` and ``N`` of :func:`~descriptorlqr.lqr` and return their :class:`Weights`.
+def psd_factor(name: str, W, n: int) -> np.ndarray:
+    """A factor ``F`` (``n × r``, ``r`` the numerical rank) with ``W = F Fᵀ`` of a symmetric PSD ``W``.
 
-    ``Q`` is an output weight when it is ``n_a × n_a``, else a factor ``F`` of a state weight
-    ``F Fᵀ`` (``n_v`` rows, fewer than ``n_v`` columns); a number ``q`` means ``q I`` on the
-    outputs, the same as ``lam=q``.
+    ``W`` may be dense or sparse; only its non-zero rows and columns are factorised (a dense
+    eigendecomposition of that block, at most :data:`DENSE_FACTOR_MAX` rows).  Eigenvalues below
+    ``n ε max|λ|`` count as zero; a negative one beyond that is refused.
+
+    Example
+    -------
+    >>> F = psd_factor("Q", np.diag([4.0, 0.0, 1.0]), 3)
+    >>> F.shape, np.allclose(F @ F.T, np.diag([4.0, 0.0, 1.0]))
+    ((3, 2), True)
+    """
+    if isinstance(W, numbers.Real) and not isinstance(W, bool):
+        if W < 0 or not np.isfinite(W):
+            raise ControlArgument(f"{name} must be a non-negative finite number, got {W!r}")
+        if n > DENSE_FACTOR_MAX:
+            raise ControlArgument(f"{name} = {W} means {W} I, of full rank {n}: the large-scale methods need a "
+                                  f"low-rank weight (Qy=, lam= on the outputs, or Q_factor=)")
+        return np.sqrt(float(W)) * np.eye(n)
+    if np.shape(W) != (n, n):
+        raise ControlDimension(f"{name} must be a state weight ({n} x {n}), got shape {np.shape(W)}")
+    if sp.issparse(W):
+        W = sp.csr_matrix(W)
+        support = np.union1d(np.flatnonzero(np.diff(W.indptr)), np.unique(W.indices))
+    else:
+        W = as_dense(name, W, n, rows=True)
+        support = np.flatnonzero(np.any(W != 0, axis=0) | np.any(W != 0, axis=1))
+    if support.size > DENSE_FACTOR_MAX:
+        raise ControlArgument(f"{name} has {support.size} non-zero rows: its factor would need a dense "
+                              f"eigendecomposition of that size (at most {DENSE_FACTOR_MAX}); give Q_factor=F with "
+                              f"{name} = F Fᵀ")
+    block = W[support][:, support]
+    block = block.toarray() if sp.issparse(block) else np.asarray(block)
+    if not np.all(np.isfinite(block)):
+        raise ControlArgument(f"{name} has non-finite entries (NaN or inf)")
+    _symmetric(name, block)
+    F = np.zeros((n, 0))
+    if support.size:
+        w, V = np.linalg.eigh(0.5 * (block + block.T))
+        floor = max(n * np.finfo(float).eps * abs(w).max(), np.finfo(float).tiny)
+        if w.min() < -floor:
+            raise ControlArgument(f"{name} must be positive semidefinite: it has the eigenvalue {w.min():.3g}")
+        keep = w > floor
+        F = np.zeros((n, int(keep.sum())))
+        F[support] = V[:, keep] * np.sqrt(w[keep])
+    return F
+
+
+def _cross_weight(F: np.ndarray, N_scaled: np.ndarray) -> np.ndarray:
+    """A factor of ``F Fᵀ − Ñ Ñᵀ``, which must be positive semidefinite (``Ñ = N L_R⁻ᵀ``)."""
+    W, T = np.linalg.qr(np.hstack([F, N_scaled]))
+    signs = np.r_[np.ones(F.shape[1]), -np.ones(N_scaled.shape[1])]
+    S = (T * signs) @ T.T
+    w, V = np.linalg.eigh(0.5 * (S + S.T))
+    floor = max(S.shape[0] * 1e2 * np.finfo(float).eps * abs(w).max(), np.finfo(float).tiny)
+    if w.min() < -floor:
+        raise ControlArgument(f"Q − N R⁻¹ Nᵀ must be positive semidefinite: it has the eigenvalue {w.min():.3g} "
+                              f"(the cost would not be bounded below)")
+    keep = w > floor
+    return W @ (V[:, keep] * np.sqrt(w[keep]))
+
+
+def _given(**named) -> list[str]:
+    return [name for name, value in named.items() if value is not None]
+
+
+def weights(sys, Q=None, R=None, lam=None, N=None, *, Qy=None, Q_factor=None) -> Weights:
+    """Check the weights of :func:`~descriptorlqr.lqr` and return their :class:`Weights`.
+
+    At most one of ``Q`` (state weight), ``Q_factor`` (its factor), ``Qy`` (output weight) and
+    ``lam`` (``Qy = λ I``) is given; without any the weight is ``λ = 1`` on the outputs.
 
     Example
     -------
     >>> from descriptorlqr.synthetic import random_ode
     >>> sys = random_ode(10, seed=0)
-    >>> weights(sys, Q=np.diag([1.0, 2.0, 3.0])).kind, weights(sys, lam=2.0).lam
+    >>> weights(sys, Qy=np.diag([1.0, 2.0, 3.0])).kind, weights(sys, lam=2.0).lam
     ('output', 2.0)
+    >>> weights(sys, Q=np.diag([1.0] + [0.0] * 9)).output_factor.shape
+    (1, 10)
     """
-    if N is not None:
-        raise ControlArgument("a cross term N is not supported: with N the weight Q − N R⁻¹ Nᵀ of the standard form "
-                              "is indefinite in general, so the right-hand side of the Riccati equation is no longer "
-                              "a low-rank positive factor; fold N into A and Q of your model first")
-    if Q is not None and lam is not None:
-        raise ControlArgument("give the state weight either as Q or as lam, not both")
+    given = _given(Q=Q, Q_factor=Q_factor, Qy=Qy, lam=lam)
+    if len(given) > 1:
+        raise ControlArgument(f"give one state or output weight, got {' and '.join(given)}: Q (state weight), "
+                              f"Q_factor (its factor), Qy (output weight) or lam (Qy = lam I)")
     input_factor = None if R is None else spd_factor("R", R, sys.ninputs)
-    if Q is None or isinstance(Q, numbers.Real):
-        value = 1.0 if Q is None and lam is None else (lam if Q is None else Q)
-        return Weights("lam", positive("Q" if Q is not None else "lam", value), input_factor=input_factor)
-    shape = np.shape(Q)
-    if shape == (sys.noutputs, sys.noutputs):
-        return Weights("output", 1.0, spd_factor("Q", Q, sys.noutputs).T, input_factor)
-    if len(shape) == 2 and shape[0] == sys.n_v and 0 < shape[1] < sys.n_v:
-        F = as_dense("Q", Q, sys.n_v, rows=True)
-        return Weights("state factor", 1.0, np.ascontiguousarray(F.T), input_factor)
-    raise ControlDimension(f"Q must be an output weight ({sys.noutputs} x {sys.noutputs}) or a factor of a state "
-                           f"weight ({sys.n_v} rows, fewer than {sys.n_v} columns), got shape {shape}")
+    if Q is not None:
+        kind, lam_, C = "state", 1.0, psd_factor("Q", Q, sys.n_v).T
+    elif Q_factor is not None:
+        kind, lam_, C = "state factor", 1.0, as_dense("Q_factor", Q_factor, sys.n_v, rows=True).T
+    elif Qy is not None:
+        kind, lam_, C = "output", 1.0, spd_factor("Qy", Qy, sys.noutputs).T @ sys.C
+    else:
+        kind, lam_, C = "lam", positive("lam", 1.0 if lam is None else lam), None
+    cross = None
+    if N is not None:
+        if np.shape(N) != (sys.n_v, sys.ninputs):
+            raise ControlDimension(f"N must have shape (n_v, n_r) = {(sys.n_v, sys.ninputs)}, got {np.shape(N)}")
+        N = as_dense("N", N, sys.n_v, rows=True)
+        L_R = np.eye(sys.ninputs) if input_factor is None else input_factor
+        N_scaled = sla.solve_triangular(L_R, N.T, lower=True).T  # N L_R⁻ᵀ
+        F = np.sqrt(lam_) * sys.C.T if C is None else C.T
+        C = _cross_weight(F, N_scaled).T
+        kind, lam_ = "state", 1.0
+        cross = sla.solve_triangular(L_R, N_scaled.T, lower=True, trans="T")  # R⁻¹ Nᵀ
+    if C is not None and C.shape[0] == 0:  # a zero weight: one zero output keeps the system well formed
+        C = np.zeros((1, sys.n_v))
+    return Weights(kind, lam_, C, input_factor, cross)
