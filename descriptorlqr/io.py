@@ -35,6 +35,15 @@ _HISTORY_ARRAYS = ("open_loop_unstable", "shifts")
 _NAMES = ("M", "A", "G", "B", "C")
 
 
+def _open_loop_only(sys: DescriptorSystem, writer: str) -> None:
+    """Refuse a closed loop of ``sys.feedback``: the files hold the sparse matrices, not its low-rank part."""
+    if sys.lowrank_update is not None:
+        raise ControlArgument(f"{writer} writes the sparse matrices of a system, but sys is a closed loop "
+                              f"(sys.feedback) with a low-rank part of rank {sys.lowrank_update[0].shape[1]} that the "
+                              "files have no place for: save the open-loop system and the gain (save_feedback), "
+                              "and close the loop again after loading")
+
+
 def _path(prefix, name) -> Path:
     return Path(os.fspath(prefix) + f"{name}.mtx")
 
@@ -56,6 +65,8 @@ def save_mtx(sys: DescriptorSystem, prefix: str | os.PathLike) -> list[Path]:
 
     Raises
     ------
+    ControlArgument
+        If ``sys`` is a closed loop of :meth:`~descriptorlqr.system.DescriptorSystem.feedback`.
     OSError
         If a folder cannot be created or a file cannot be written.
 
@@ -66,6 +77,7 @@ def save_mtx(sys: DescriptorSystem, prefix: str | os.PathLike) -> list[Path]:
     >>> [p.name for p in save_mtx(random_index2(20, 4), tempfile.mkdtemp() + "/sys_")]
     ['sys_M.mtx', 'sys_A.mtx', 'sys_G.mtx', 'sys_B.mtx', 'sys_C.mtx']
     """
+    _open_loop_only(sys, "save_mtx")
     paths = []
     for name in _NAMES:
         path = _path(prefix, name)
@@ -285,6 +297,8 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
 
     Raises
     ------
+    ControlArgument
+        If ``sys`` is a closed loop of :meth:`~descriptorlqr.system.DescriptorSystem.feedback`.
     OSError
         If the folder cannot be created or the file cannot be written.
 
@@ -295,6 +309,7 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
     >>> save_npz(random_ode(5), tempfile.mkdtemp() + "/ode").suffix
     '.npz'
     """
+    _open_loop_only(sys, "save_npz")
     path = Path(path)
     if path.suffix != ".npz":
         path = path.with_name(path.name + ".npz")

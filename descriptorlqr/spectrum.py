@@ -45,7 +45,7 @@ from .validation import checked_arguments, complex_points, flag, positive, posit
 __all__ = ["finite_eigs", "unstable_eigenpairs", "find_unstable", "analysed_densely", "refuse_search_options",
            "eigs_near", "check_shifts", "closed_loop_spectrum", "closed_loop_unstable", "ClosedLoopSpectrum",
            "DENSE_EIG_MAX_STATES", "CLOSED_LOOP_COUNT", "AXIS_BAND", "axis_band", "UnstableSubspace",
-           "unstable_subspace", "search_band", "origin"]
+           "unstable_subspace", "search_band", "origin", "rightmost_eigs", "real_where_rounding"]
 
 log = logging.getLogger(__name__)
 
@@ -123,9 +123,11 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     sys : DescriptorSystem
         The system.
     k : int
-        Number of eigenvalues (``1 <= k < n_v − n_p − 1``).
+        Number of eigenvalues (``1 <= k < n_v − n_p − 1``); for a real ``sigma`` one more where
+        the ``k``-th nearest is complex and its conjugate the ``(k+1)``-th (pairs stay whole).
     sigma : complex
-        Shift; eigenvalues nearest to it are returned.
+        Shift; eigenvalues nearest to it are returned (not the rightmost ones: see
+        :meth:`~descriptorlqr.system.DescriptorSystem.poles`).
     K : ndarray, optional
         Feedback ``(n_r, n_v)``: eigenvalues of the closed-loop pencil with ``A − BK``.
     vectors : bool
@@ -141,7 +143,8 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     Returns
     -------
     lam : ndarray
-        Eigenvalues sorted by decreasing real part.
+        Eigenvalues sorted by decreasing real part; real ones (imaginary part at rounding level)
+        have imaginary part exactly 0.
     V : ndarray, optional
         Eigenvectors, if ``vectors``.
 
@@ -183,8 +186,13 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     keep = np.abs(mu) > 1e-14 * np.abs(mu).max()
     lam = complex(sigma) + 1.0 / mu[keep]
     V = V[:, keep]
-    if np.isrealobj(np.asarray(sigma)) or complex(sigma).imag == 0:
-        lam = np.where(np.abs(lam.imag) < 1e-10 * np.maximum(1, np.abs(lam)), lam.real, lam)
+    # the pencil is real: an imaginary part at rounding level (a complex shift leaves one) is none
+    lam = real_where_rounding(lam)
+    if complex(sigma).imag == 0:  # a real shift is as near to λ̄ as to λ: give the pair ARPACK's count cut
+        missing = [i for i, z in enumerate(lam)
+                   if z.imag != 0 and not np.any(np.abs(lam - np.conj(z)) <= 1e-8 * max(1.0, abs(z)))]
+        lam = np.concatenate([lam, np.conj(lam[missing])])
+        V = np.hstack([V, np.conj(V[:, missing])])
     order = np.lexsort((-lam.imag, -lam.real))
     lam, V = lam[order], V[:, order]
     return (lam, V) if vectors else lam
@@ -495,7 +503,7 @@ def _eigs_avoiding_singular(sys, k, sigma, tol, *, K=None, transpose=False):
             log.info("the shifted matrix is singular: search shift moved to %s", sigma)
 
 
-def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
+def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT, *, unstable_only: bool = True):
     """Converged eigenpairs of largest real part of ``Πᵀ M⁻¹ (A − BK)`` that lie right of the imaginary axis.
 
     ARPACK (largest real part) on the forward operator, one mass saddle-point solve per step,
@@ -503,6 +511,8 @@ def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
     returned if unstable (ARPACK's residual test makes them eigenpairs, wherever they are).
     This catches unstable eigenvalues that are extreme in the spectrum (far from the origin and
     from every shift) and costs little where it does not converge (stiff flow operators).
+    ``unstable_only=False`` returns the stable ones it converged too (not the ``n_p`` zeros of the
+    operator on ``range(M⁻¹G)``).
     """
     n = sys.n_v
     k = min(k, sys.nstates - 2)
@@ -527,7 +537,7 @@ def rightmost_search(sys, K: np.ndarray | None = None, k: int = DETECTOR_COUNT):
     lam, V = np.asarray(lam), np.asarray(V)
     # the operator is 0 on range(M⁻¹G): rounding shows those n_p eigenvalues as ±1e-14
     scale = np.abs(lam).max(initial=0.0)
-    keep = lam.real > 1e-10 * scale
+    keep = lam.real > 1e-10 * scale if unstable_only else np.abs(lam) > 1e-10 * scale
     return lam[keep], V[:, keep]
 
 
@@ -720,6 +730,58 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
     return ClosedLoopSpectrum(lam[:count], lam[lam.real >= 0], "search")
 
 
+def real_where_rounding(lam: np.ndarray, rtol: float = 1e-10) -> np.ndarray:
+    """``lam`` with the imaginary parts below ``rtol · max(1, |λ|)`` set to exactly 0 (eigenvalues of a real pencil).
+
+    Example
+    -------
+    >>> real_where_rounding(np.array([-0.547 - 1.02e-14j, 1 + 2j]))
+    array([-0.547+0.j,  1.   +2.j])
+    """
+    lam = np.asarray(lam, dtype=complex)
+    return np.where(np.abs(lam.imag) < rtol * np.maximum(1.0, np.abs(lam)), lam.real + 0j, lam)
+
+
+def rightmost_eigs(sys, k: int | None = None, *, shifts=(), tol: float = 1e-8) -> np.ndarray:
+    """The ``k`` rightmost finite eigenvalues, conjugate pairs whole, real ones real, by decreasing real part.
+
+    Systems analysed densely (:func:`analysed_densely`): every eigenvalue of the projected model,
+    the ``k`` rightmost of them (all for ``k=None``).  Larger ones: the searches near the origin,
+    ``sys.search_shifts`` and ``shifts`` with at least ``k`` eigenvalues each, and the
+    converged eigenvalues of :func:`rightmost_search` (stable ones too); the ``k`` rightmost of
+    those found (default :data:`CLOSED_LOOP_COUNT`), an unstable Ritz value kept only where inverse
+    iteration next to it confirms it.  A stable eigenvalue far from every shift and not converged
+    by the rightmost search (a stiff flow operator's) can be missed.  A pair the ``k``-th place
+    would cut is returned whole (``k + 1`` values).
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> np.round(rightmost_eigs(random_ode(30, unstable=[0.4, 0.1 + 2j], seed=1), k=2), 6)
+    array([0.4+0.j, 0.1+2.j, 0.1-2.j])
+    """
+    if analysed_densely(sys):
+        with openblas_all_threads():
+            lam = sla.eigvals(sys.projected().A)
+    else:
+        k = CLOSED_LOOP_COUNT if k is None else k
+        count = min(max(SEARCH_COUNT, k), sys.nstates - 3)
+        near = _searches(sys, _search_shifts(sys, shifts), count, tol)
+        far, _ = rightmost_search(sys, k=min(max(DETECTOR_COUNT, k), count), unstable_only=False)
+        lam = np.concatenate([far, *(z for _, z, _ in near)])
+        lam, _ = _unique(np.concatenate([lam, lam.conj()]), np.zeros((1, 2 * lam.size)), rtol=1e-6)
+        lam = np.array([z for z in lam if z.real < 0 or _confirmed(sys, None, z, False)], dtype=complex)
+    lam = real_where_rounding(lam)
+    upper = lam[lam.imag >= 0]  # each pair from its upper member: the two are exact conjugates
+    lam = np.concatenate([upper, np.conj(upper[upper.imag > 0])])
+    lam = lam[np.lexsort((-lam.imag, -lam.real))]
+    if k is None or k >= lam.size:
+        return lam
+    chosen = lam[:k]
+    cut = [z for z in chosen if z.imag != 0 and np.conj(z) not in chosen]
+    return lam[np.isin(lam, np.concatenate([chosen, np.conj(cut)]))]
+
+
 def _confirmed(sys, K, z: complex, transpose: bool) -> bool:
     """Whether inverse iteration next to ``z`` on ``A − BK`` converges to an eigenvalue next to ``z``.
 
@@ -732,7 +794,9 @@ def _confirmed(sys, K, z: complex, transpose: bool) -> bool:
     rng = np.random.default_rng(0)
     x = op.solve_mass(op.apply_M(rng.standard_normal(sys.n_v))).astype(complex)
     y = inverse_iteration(sys, z, x, K, transpose=transpose, steps=4)
-    Fy = op.apply_A(y, transpose=transpose) - (K.T @ (sys.B.T @ y) if transpose else sys.B @ (K @ y))
+    Fy = op.apply_A(y, transpose=transpose)
+    if K is not None:
+        Fy = Fy - (K.T @ (sys.B.T @ y) if transpose else sys.B @ (K @ y))
     theta = complex(y.conj() @ Fy / (y.conj() @ op.apply_M(y)))
     return theta.real >= 0 and abs(theta - z) <= CONFIRM_RTOL * max(1.0, abs(z))
 

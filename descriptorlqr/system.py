@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import lti
 from .compensator import lqg
 from .equations.api import care, lqr
 from .equations.bernoulli import bernoulli, stabilize
@@ -18,6 +19,7 @@ from .equations.lyapunov import lyap
 from .errors import ControlArgument, ControlDimension, SolverError
 from .linalg import projection
 from .linalg.backends import spd_factorize
+from .linalg.feedback import FeedbackOperator
 from .linalg.ode import ODEOperator
 from .linalg.saddle import SaddlePointSolver
 from .operators import Operator, TransposedOperator
@@ -98,7 +100,8 @@ class DescriptorSystem:
     Attributes
     ----------
     M, A, G : scipy.sparse.csr_matrix
-        The (copied) matrices.
+        The (copied) matrices; for a closed loop of :meth:`feedback`, ``A`` is the open loop's
+        sparse part and the system matrix is ``A − U Vᵀ`` (``lowrank_update``).
     B, C, D : ndarray
         Input, output and feedthrough matrices; assigning one validates it like the constructor.
     n_v, n_p : int
@@ -107,7 +110,10 @@ class DescriptorSystem:
         ``n_v − n_p`` (the dimension of ``ker Gᵀ``), ``n_r`` and ``n_a``.
     operator : Operator
         Products, shifted solves and projections (``SaddlePointSolver`` for the index-2 system,
-        ``ODEOperator`` for an ODE, or the one given).
+        ``ODEOperator`` for an ODE, or the one given; for a closed loop, a
+        :class:`~descriptorlqr.linalg.feedback.FeedbackOperator` on it).
+    lowrank_update : tuple of ndarray or None
+        ``(U, V)`` of a closed loop (the system matrix is ``A − U Vᵀ``), ``None`` otherwise.
     search_shifts : tuple of complex
         Where the large-scale eigenvalue searches look besides their own places.
 
@@ -165,6 +171,7 @@ class DescriptorSystem:
             raise ControlArgument(f"search_shifts must be complex numbers, got {search_shifts!r}") from None
         self._mass_factor = mass_factor
         self._projected = None
+        self._update = None  # (U, V) of a closed loop: the system matrix is A − U Vᵀ
         self._builtin_operator = operator is None
         if operator is None:
             self._operator = self._make_operator(backend, memory_budget)
@@ -180,12 +187,28 @@ class DescriptorSystem:
         return self._operator
 
     @property
+    def lowrank_update(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(U, V)`` of a closed loop of :meth:`feedback` (the system matrix is ``A − U Vᵀ``), or ``None``."""
+        return self._update
+
+    def _open_loop_operator(self) -> Operator:
+        """The operator of the sparse matrices ``(M, A, G)``, without a closed loop's low-rank part."""
+        return self._operator.base if self._update is not None else self._operator
+
+    def _wrapped(self, op: Operator) -> Operator:
+        """``op`` (an operator of the sparse matrices) with this system's low-rank part, if any."""
+        return op if self._update is None else FeedbackOperator(op, *self._update)
+
+    @property
     def operator_is_builtin(self) -> bool:
         """Whether the operator is one of the package's (chosen by ``backend``), not one given by the user."""
         return self._builtin_operator
 
     def _checked_operator(self, operator) -> Operator:
-        """``operator`` (or ``operator(self)`` for a factory), checked to multiply by this system's ``A`` and ``M``."""
+        """``operator`` (or ``operator(self)`` for a factory), checked to multiply by this system's ``A`` and ``M``.
+
+        ``A`` is the sparse part: a closed loop wraps the checked operator with its low-rank part.
+        """
         op = operator if isinstance(operator, Operator) or not callable(operator) else operator(self)
         if not isinstance(op, Operator):
             missing = [name for name in Operator.__protocol_attrs__ if not hasattr(op, name)] \
@@ -203,8 +226,10 @@ class DescriptorSystem:
             bound = 1e-12 * np.linalg.norm(abs(matrix) @ np.abs(x)) + np.finfo(float).tiny
             if y.shape != x.shape or not np.linalg.norm(y - matrix @ x) <= bound:
                 raise ControlArgument(f"operator.{name} does not multiply by this system's matrix (checked on a random "
-                                      "vector): an operator must act on the system it is given to")
-        return op
+                                      "vector): an operator must act on the system it is given to"
+                                      + (" (for a closed loop, on the sparse M, A, G without the feedback)"
+                                         if self._update is not None else ""))
+        return self._wrapped(op)
 
     def with_operator(self, operator) -> DescriptorSystem:
         """The same system with another :class:`~descriptorlqr.operators.Operator` (``self`` is unchanged).
@@ -213,7 +238,8 @@ class DescriptorSystem:
         ----------
         operator : Operator or callable
             An operator for this system's matrices, or a callable that makes one from the system
-            (``operator(sys)``); its ``apply_A`` and ``apply_M`` are checked against ``A`` and ``M``.
+            (``operator(sys)``); its ``apply_A`` and ``apply_M`` are checked against ``A`` and ``M``
+            (for a closed loop, the sparse ``A``: the system wraps it with its feedback).
 
         Returns
         -------
@@ -279,7 +305,7 @@ class DescriptorSystem:
         """
         other = copy.copy(self)
         other._mass_factor = None  # each operator owns its factorisations: one may evict or release them
-        other._operator = other._make_operator(backend, self.operator.memory_budget)
+        other._operator = other._wrapped(other._make_operator(backend, self.operator.memory_budget))
         other._builtin_operator = True
         return other
 
@@ -403,8 +429,9 @@ class DescriptorSystem:
         return self.C.shape[0]
 
     def __repr__(self) -> str:
+        update = "" if self._update is None else f", feedback_rank={self._update[0].shape[1]}"
         return (f"DescriptorSystem(n_v={self.n_v}, n_p={self.n_p}, ninputs={self.ninputs}, "
-                f"noutputs={self.noutputs}, backend={self.operator.backend!r})")
+                f"noutputs={self.noutputs}, backend={self.operator.backend!r}{update})")
 
     # -- projections --------------------------------------------------------------------
     def project_velocity(self, v: np.ndarray) -> np.ndarray:
@@ -491,7 +518,8 @@ class DescriptorSystem:
         Returns
         -------
         ProjectedModel
-            ``(Â, B̂, Ĉ, T)`` with ``Â = TᵀAT``, ``B̂ = TᵀB``, ``Ĉ = CT`` and ``TᵀMT = I``.
+            ``(Â, B̂, Ĉ, T)`` with ``Â = TᵀAT``, ``B̂ = TᵀB``, ``Ĉ = CT`` and ``TᵀMT = I``
+            (a closed loop's ``Â = Tᵀ(A − U Vᵀ)T``).
 
         Raises
         ------
@@ -511,7 +539,11 @@ class DescriptorSystem:
             )
         if self._projected is None:
             T = projection.mass_orthonormal_nullspace(self.M, self.G)
-            self._projected = ProjectedModel(T.T @ (self.A @ T), T.T @ self.B, self.C @ T, T)
+            A = T.T @ (self.A @ T)
+            if self._update is not None:
+                U, V = self._update
+                A = A - (T.T @ U) @ (V.T @ T)
+            self._projected = ProjectedModel(A, T.T @ self.B, self.C @ T, T)
         return self._projected
 
     def to_statespace(self, max_states: int = 3000):
@@ -658,7 +690,8 @@ class DescriptorSystem:
     def dual(self, Bw: np.ndarray | None = None, qw: float = 1.0, rv: float = 1.0) -> DescriptorSystem:
         """The dual system ``(M, Aᵀ, G, Cᵀ/√rv, √qw Bwᵀ)``, whose LQR feedback is ``(L √rv)ᵀ`` (see :func:`lqe`).
 
-        Its solves are the non-transposed ones of this system, on an operator of the same backend.
+        Its solves are the non-transposed ones of this system, on an operator of the same backend;
+        a closed loop's dual has the transposed low-rank part (``Aᵀ − V Uᵀ``).
 
         Parameters
         ----------
@@ -690,9 +723,78 @@ class DescriptorSystem:
         if self._builtin_operator:
             options = {"backend": self.operator.backend, "memory_budget": self.operator.memory_budget}
         else:  # a user's operator: the dual's solves are its non-transposed ones
-            options = {"operator": TransposedOperator(self.operator)}
-        return DescriptorSystem(self.M, self.A.T, self.G, self.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
+            options = {"operator": TransposedOperator(self._open_loop_operator())}
+        dual = DescriptorSystem(self.M, self.A.T, self.G, self.C.T / np.sqrt(rv), np.sqrt(qw) * Bw.T,
                                 check_rank=False, search_shifts=self.search_shifts, **options)
+        if self._update is None:
+            return dual
+        U, V = self._update
+        return dual._closed_loop(V, U, dual.B, dual.C, dual.D)
+
+    # -- feedback ------------------------------------------------------------------------------
+    def feedback(self, K, sign: int = -1, *, output: bool = False) -> DescriptorSystem:
+        """The closed loop of the static feedback ``u = v + sign·K z`` (``output``: ``u = v + sign·K y``).
+
+        The result keeps this system's sparse matrices and operator, and records the feedback as a
+        low-rank part: its system matrix is ``A − U Vᵀ`` (``lowrank_update``; ``A + sign·B K``
+        for state feedback), its operator a
+        :class:`~descriptorlqr.linalg.feedback.FeedbackOperator` whose solves pass the low-rank
+        part to this system's solves as their update (Sherman–Morrison–Woodbury): nothing is
+        factorised anew, and the two systems share their factorisations.  Every method works on
+        the closed loop (``lqr``, ``poles``, ``projected``, the responses, ``dual``, another
+        ``feedback``); the file writers refuse it.  ``v`` is the new input.  With a feedthrough
+        ``D``, state feedback gives the outputs ``y = (C + sign·D K) z + D v``, and output feedback
+        solves the loop through ``D`` (see :func:`~descriptorlqr.lti.feedback_terms`).  Changing
+        ``B`` of the closed loop later leaves its dynamics as they are.
+
+        Parameters
+        ----------
+        K : array_like
+            The gain: ``(n_r, n_v)`` for state feedback, ``(n_r, n_a)`` with ``output``.
+        sign : {-1, 1}
+            Negative (default) or positive feedback.
+        output : bool
+            Feed back the measured output ``y = C z + D u`` instead of the velocity.
+
+        Returns
+        -------
+        DescriptorSystem
+            The closed loop, input ``v``.
+
+        Raises
+        ------
+        ControlArgument
+            If ``sign`` is not ±1, ``K`` is complex or not finite, or the loop through ``D`` is
+            singular.
+        ControlDimension
+            If ``K`` has the wrong shape.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_index2
+        >>> sys = random_index2(40, 8, unstable=[0.3], seed=0)
+        >>> K = sys.lqr(method="dense").K
+        >>> closed = sys.feedback(K)
+        >>> closed
+        DescriptorSystem(n_v=40, n_p=8, ninputs=2, noutputs=3, backend='superlu', feedback_rank=2)
+        >>> bool(closed.poles(k=1).real.max() < 0)
+        True
+        """
+        t = lti.feedback_terms(self, K, sign, output=output)
+        return self._closed_loop(t.U, t.V, t.B, t.C, t.D)
+
+    def _closed_loop(self, U: np.ndarray, V: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray):
+        """A copy whose system matrix gains ``− U Vᵀ`` (stacked onto a low-rank part it has), with ``B, C, D``."""
+        U, V = np.array(U, dtype=float), np.array(V, dtype=float)
+        other = copy.copy(self)
+        other._update = (U, V) if self._update is None else (np.hstack([self._update[0], U]),
+                                                              np.hstack([self._update[1], V]))
+        other._operator = other._wrapped(self._open_loop_operator())
+        other._B, other._C, other._D = B, C, D
+        if self._projected is not None:  # the basis of ker Gᵀ is the open loop's
+            T = self._projected.T
+            other._projected = ProjectedModel(self._projected.A - (T.T @ U) @ (V.T @ T), T.T @ B, C @ T, T)
+        return other
 
     # -- the solvers, with this system as their first argument --------------------------------
     lqr = _delegate(lqr)
@@ -703,3 +805,10 @@ class DescriptorSystem:
     bernoulli = _delegate(bernoulli)
     stabilize = _delegate(stabilize)
     eigs = _delegate(finite_eigs, "eigs")
+    poles = _delegate(lti.poles)
+    evalfr = _delegate(lti.evalfr)
+    frequency_response = _delegate(lti.frequency_response)
+    dcgain = _delegate(lti.dcgain)
+    forced_response = _delegate(lti.forced_response)
+    step_response = _delegate(lti.step_response)
+    initial_response = _delegate(lti.initial_response)

@@ -10,7 +10,7 @@ ROOT = pathlib.Path(descriptorlqr.__file__).parent
 #: Layer of each module or subpackage, lowest first; a module may import only from its own layer or below.
 LAYERS = [
     {"_version", "choices", "errors", "validation", "progress", "checkpoint", "operators", "linalg"},
-    {"spectrum", "rational_krylov"},
+    {"spectrum", "rational_krylov", "lti"},
     {"equations"},
     {"system", "compensator"},
     {"synthetic", "hard_systems", "io", "flows"},
