@@ -254,12 +254,20 @@ def dcgain(sys) -> np.ndarray:
 class FeedbackTerms:
     """The closed loop of a static feedback: ``A − U Vᵀ`` and its inputs, outputs and feedthrough.
 
-    Attributes
+    Parameters
     ----------
     U, V : ndarray, (n_v, n_r)
         The low-rank part: the closed loop's system matrix is ``A − U Vᵀ``.
     B, C, D : ndarray
         The closed loop's input, output and feedthrough matrices.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(6, seed=0)
+    >>> terms = feedback_terms(sys, np.ones((2, 3)), output=True)    # u = v − K y
+    >>> bool(np.allclose(terms.U @ terms.V.T, sys.B @ np.ones((2, 3)) @ sys.C))
+    True
     """
 
     U: np.ndarray

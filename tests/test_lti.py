@@ -161,6 +161,20 @@ def test_lqr_of_a_closed_loop_matches_python_control(system, method):
     np.testing.assert_allclose(closed.feedback(res.K).poles()[:4], _sorted(sla.eigvals(Aref))[:4], atol=1e-8)
 
 
+@pytest.mark.parametrize("method", ["radi", "newton-adi"])
+def test_weighted_lqr_of_a_closed_loop_matches_python_control(method):
+    """Q and R make copies with other outputs and inputs (with_io): the closed loop's A − B K1 stays."""
+    sys = random_index2(40, 8, UNSTABLE, seed=0)
+    K1 = _gain(sys)
+    p = sys.projected()
+    Q, R = np.diag([1.0, 2.0, 0.5]), np.array([[2.0, 0.3], [0.3, 1.0]])
+    Kref, _, _ = control.lqr(p.A - p.B @ (K1 @ p.T), p.B, p.C.T @ Q @ p.C, R)
+    res = sys.feedback(K1).lqr(Q=Q, R=R, method=method)
+    err = np.abs(res.K @ p.T - Kref).max() / np.abs(Kref).max()
+    print(f"weighted {method}: {err:.1e}, certified residual {res.history.certified_residual:.1e}")
+    assert err < 1e-9 and res.history.converged
+
+
 def test_feedback_keeps_its_low_rank_part_through_copies(system):
     K1 = _gain(system)
     closed = system.feedback(K1)
