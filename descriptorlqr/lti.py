@@ -116,7 +116,9 @@ def _responses(sys, points, what: str) -> np.ndarray:
     """
     op = sys.operator
     B = sys.B
-    force = np.sqrt(np.abs(np.sum(B * op.solve_mass(B), axis=0)))  # ‖B‖ in the projected M⁻¹ norm, per column
+    # ‖B‖ in the projected M⁻¹ norm per column, at least √eps of the plain one (a column nearly in range G)
+    force = np.maximum(np.sqrt(np.abs(np.sum(B * op.solve_mass(B), axis=0))),
+                       np.sqrt(np.finfo(float).eps) * np.sqrt(np.abs(np.sum(B * op.solve_plain_mass(B), axis=0))))
     tau = abs(float(np.real(op.anchor_shift(np.float64)))) or 1.0
     out = np.empty((sys.noutputs, sys.ninputs, len(points)), dtype=complex)
     for i, s in enumerate(points):
@@ -131,7 +133,7 @@ def _responses(sys, points, what: str) -> np.ndarray:
         except SolverError as exc:
             raise SolverError(f"{what} is infinite: s = {s} is a pole (sM − A is singular on ker Gᵀ): {exc}") from None
         size = np.sqrt(np.abs(np.sum(np.conj(x) * op.apply_M(x), axis=0)))
-        bound = SINGULAR_GROWTH * np.maximum(force, np.finfo(float).tiny)
+        bound = SINGULAR_GROWTH * np.maximum(force, np.finfo(float).tiny)  # a zero B: every response is D
         if not np.all(np.isfinite(size)) or np.any(size * tau > bound):
             raise SolverError(f"{what} is infinite: s = {s} is a pole (sM − A is singular on ker Gᵀ in double "
                               "precision, as at s = 0 for an integrator)")
@@ -445,7 +447,11 @@ def _result(sys, t, Y, Z, inputs, *, return_x: bool, **labels):
     import control
 
     return control.TimeResponseData(t, Y, Z, inputs, issiso=sys.ninputs == 1 and sys.noutputs == 1,
-                                    return_x=return_x, sysname=SYSNAME, **labels)
+                                    return_x=return_x, sysname=SYSNAME,
+                                    output_labels=[f"y[{i}]" for i in range(sys.noutputs)],
+                                    input_labels=None if inputs is None else [f"u[{j}]" for j in range(sys.ninputs)],
+                                    state_labels=None if Z is None else [f"z[{i}]" for i in range(sys.n_v)],
+                                    **labels)
 
 
 @checked_arguments

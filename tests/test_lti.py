@@ -101,15 +101,22 @@ def test_evalfr_frequency_response_and_dcgain_match_python_control(system):
     assert sys.dcgain().dtype == float
 
 
-def test_frequency_response_plots_as_a_bode_plot():
+def test_responses_plot_as_python_control_plots():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    frd = random_ode(10, seed=0).frequency_response(np.logspace(-1, 1, 7))
-    control.bode_plot(frd)
+    sys = random_ode(10, seed=0)
+    control.bode_plot(sys.frequency_response(np.logspace(-1, 1, 7)))
     assert len(plt.gcf().axes) == 2 * 3 * 2  # magnitude and phase, per output and input
+    plt.close("all")
+    T = np.linspace(0.0, 1.0, 11)
+    sys.step_response(T).plot()
+    assert len(plt.gcf().axes) == 3 * 2  # an output per row, an input per column
+    plt.close("all")
+    sys.initial_response(T, np.ones(10), return_x=True).plot()
+    assert len(plt.gcf().axes) == 3
     plt.close("all")
 
 
