@@ -169,6 +169,21 @@ def test_lqr_of_a_closed_loop_matches_python_control(system, method):
 
 
 @pytest.mark.parametrize("method", ["radi", "newton-adi"])
+def test_lqr_of_a_searched_closed_loop_matches_python_control(method, monkeypatch):
+    """The same closed loop with the large-scale eigenvalue searches (K0, the certificate) instead of dense ones."""
+    sys = random_index2(40, 8, UNSTABLE, seed=0)
+    K1 = _gain(sys)
+    p = sys.projected()
+    Kref, _, _ = control.lqr(p.A - p.B @ (K1 @ p.T), p.B, p.C.T @ p.C, np.eye(sys.ninputs))
+    monkeypatch.setattr(spectrum, "DENSE_EIG_MAX_STATES", 5)
+    res = sys.feedback(K1).lqr(method=method)
+    err = np.abs(res.K @ p.T - Kref).max() / np.abs(Kref).max()
+    print(f"searched {method}: {err:.1e}, certified residual {res.history.certified_residual:.1e}")
+    assert res.E.size == spectrum.CLOSED_LOOP_COUNT  # the searched certificate's count, not all 32
+    assert err < 1e-9 and res.history.converged and res.history.certified_residual < 1e-10
+
+
+@pytest.mark.parametrize("method", ["radi", "newton-adi"])
 def test_weighted_lqr_of_a_closed_loop_matches_python_control(method):
     """Q and R make copies with other outputs and inputs (with_io): the closed loop's A − B K1 stays."""
     sys = random_index2(40, 8, UNSTABLE, seed=0)
