@@ -1,4 +1,4 @@
-"""Weights: ``Qy`` (output weight), ``Q_factor`` (a state weight's factor), ``lam``, ``R``, and the noise covariances of ``lqe``."""
+"""Weights: ``Qy`` (output weight), ``Q_factor`` (a state weight's factor), ``lam``, ``R``, and ``lqe``'s noise."""
 
 import control
 import numpy as np
