@@ -8,6 +8,14 @@ stepped by implicit Euler: one factorisation of ``[[A − M/dt, G], [Gᵀ, 0]]``
 Sherman–Morrison–Woodbury update of rank ``n_r + n_a`` for ``BK + LC``.  The measured output
 of the flow includes the feedthrough of the boundary control (``y = C x + D u``, see
 :mod:`descriptorlqr.flows.model`); the compensator removes ``D u`` since it knows ``u``.
+
+Sign convention (that of ``control.feedback``): a compensator's ``statespace()`` is the transfer
+function ``K(s)`` from the plant's measured outputs to its inputs with ``u = −K(s) y``, so
+``control.feedback(sys.to_statespace(), comp.statespace())`` (default ``sign=-1``) is the closed
+loop, also returned by ``comp.closed_loop(sys)``.  In the projected model of
+:meth:`~descriptorlqr.DescriptorSystem.projected` (``z = T x``, ``x = TᵀM z``) the gains are
+``K̂ = K T`` (``K = K̂ TᵀM``) and ``L̂ = Tᵀ L``: ``L`` is a force like the columns of ``B``
+(``B̂ = TᵀB``, ``L = M T L̂``), not a velocity, so it is not ``TᵀM L``.
 """
 
 from __future__ import annotations
@@ -37,7 +45,7 @@ class LQGCompensator:
     L : ndarray, (n_v, n_a)
         Observer gain.
     feedthrough : ndarray, (n_a, n_r), optional
-        ``D`` in ``y = C x + D u`` (``model.feedthrough`` for the flow models).
+        ``D`` in ``y = C x + D u`` (default ``sys.D``; ``model.feedthrough`` for the flow models).
     noise : float
         Standard deviation of additive measurement noise in :meth:`step` (0: none).
     seed : int
@@ -73,7 +81,7 @@ class LQGCompensator:
             raise ControlDimension(f"K must have shape {(sys.ninputs, sys.n_v)}, got {self.K.shape}")
         if self.L.shape != (sys.n_v, sys.noutputs):
             raise ControlDimension(f"L must have shape {(sys.n_v, sys.noutputs)}, got {self.L.shape}")
-        self.D = np.zeros((sys.noutputs, sys.ninputs)) if feedthrough is None else np.asarray(feedthrough)
+        self.D = sys.D if feedthrough is None else np.asarray(feedthrough)
         self.noise = float(noise)
         self.seed = seed
         self.reset()
@@ -164,24 +172,116 @@ class LQGCompensator:
         self.xhat = sys.operator.solve(-1.0 / dt, rhs, transpose=False, update=feedback_update(Ks, Bs, False))
         return self.control()
 
+    def statespace(self, max_states: int = 3000):
+        """The compensator as a dense ``control.StateSpace`` ``K(s)`` with ``u = −K(s) y`` (small systems).
+
+        On the coordinates ``ξ = TᵀM x̂`` of the projected model (:meth:`~descriptorlqr.DescriptorSystem.projected`,
+        ``x̂ = T ξ``), with ``K̂ = K T`` and ``L̂ = Tᵀ L`` (``L`` is a force, like ``B``):
+
+            ξ' = (Â − B̂K̂ − L̂ (Ĉ − D K̂)) ξ + L̂ y,   u = −K̂ ξ,
+
+        the feedthrough removed as in :meth:`step`.  Its inputs are the plant's outputs
+        ``y[0], ...``, its outputs the plant's inputs ``u[0], ...``, its states ``xc[0], ...``;
+        ``control.feedback(sys.to_statespace(), comp.statespace())`` (default ``sign=-1``) is the
+        closed loop (:meth:`closed_loop`).
+
+        Parameters
+        ----------
+        max_states : int
+            Refuse systems with more states than this (as
+            :meth:`~descriptorlqr.DescriptorSystem.to_statespace`).
+
+        Returns
+        -------
+        control.StateSpace
+            ``(Â − B̂K̂ − L̂ (Ĉ − D K̂), L̂, K̂, 0)``.
+
+        Raises
+        ------
+        ControlDimension
+            If ``n_v − n_p`` exceeds ``max_states``.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> comp = LQGCompensator(sys, sys.lqr(lam=1.0).K, sys.lqe(rv=0.1).K)
+        >>> ss = comp.statespace()
+        >>> ss.nstates, ss.input_labels, ss.output_labels
+        (20, ['y[0]', 'y[1]', 'y[2]'], ['u[0]', 'u[1]'])
+        """
+        p = self.sys.projected(max_states)
+        Kh, Lh = self.K @ p.T, p.T.T @ self.L
+        return _statespace(p.A - p.B @ Kh - Lh @ (p.C - self.D @ Kh), Lh, Kh)
+
+    def closed_loop(self, plant=None, max_states: int = 3000):
+        """The linear closed loop of the projected plant with this compensator, built by ``control.feedback``.
+
+        By the separation principle its poles are those of ``Â − B̂K̂`` and of ``Â − L̂Ĉ`` when
+        the plant is the compensator's own system.
+
+        Parameters
+        ----------
+        plant : DescriptorSystem, optional
+            The plant (default the compensator's system); its outputs feed the compensator.
+        max_states : int
+            Refuse systems with more states than this.
+
+        Returns
+        -------
+        control.StateSpace
+            ``control.feedback(plant.to_statespace(), self.statespace())``: inputs ``u[i]`` (added
+            to the control), outputs ``y[i]``, states ``x[i]`` (the plant's) and ``xc[k]``; its
+            eigenvalues are ``.poles()``.
+
+        Raises
+        ------
+        ControlDimension
+            If the plant or the compensator has more than ``max_states`` states, or the plant's
+            numbers of inputs and outputs are not the compensator's.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> comp = LQGCompensator(sys, sys.lqr(lam=1.0).K, sys.lqe(rv=0.1).K)
+        >>> loop = comp.closed_loop()
+        >>> loop.nstates, bool(loop.poles().real.max() < 0)
+        (40, True)
+        """
+        return _closed_loop(self.sys if plant is None else plant, self.statespace(max_states), max_states)
+
 
 @checked_arguments
-def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, feedthrough=None,
-        noise: float = 0.0, seed: int = 0, method: str = "auto", **kwargs) -> LQGCompensator:
+def lqg(sys, Q=None, R=None, QN=None, RN=None, *, lam: float | None = None, qw: float | None = None,
+        rv: float | None = None, Bw=None, feedthrough=None, noise: float = 0.0, seed: int = 0, method: str = "auto",
+        **kwargs) -> LQGCompensator:
     """LQG compensator: ``K`` from :func:`~descriptorlqr.lqr`, ``L`` from :func:`~descriptorlqr.lqe`.
+
+    The positional weights follow python-control's ``lqr(sys, Q, R)`` and ``lqe(sys, QN, RN)``:
+    ``lqg(sys, Q, R, QN, RN)``.  ``Q`` and ``R`` are passed to :func:`~descriptorlqr.lqr`, ``QN``
+    and ``RN`` to :func:`~descriptorlqr.lqe`, as keywords and unchanged; the paper's scalar weights
+    are keywords (``lqg(sys, lam=2.0, rv=0.1)``).
 
     Parameters
     ----------
     sys : DescriptorSystem
         The plant.
-    lam : float
-        Output weight of the regulator.
-    qw, rv : float
-        Process- and measurement-noise intensities of the filter (see :func:`~descriptorlqr.lqe`).
+    Q, R : optional
+        Regulator weights, as ``Q`` and ``R`` of :func:`~descriptorlqr.lqr` (default there).
+    QN, RN : ndarray, optional
+        Process- and measurement-noise covariances, as ``QN`` and ``RN`` of
+        :func:`~descriptorlqr.lqe` (not together with ``qw``, ``rv``).
+    lam : float, optional
+        Output weight of the regulator (``lam`` of :func:`~descriptorlqr.lqr`, default 1; not
+        together with ``Q``).
+    qw, rv : float, optional
+        Process- and measurement-noise intensities of the filter (see :func:`~descriptorlqr.lqe`,
+        default 1).
     Bw : ndarray, (n_v, k), optional
         Process-noise input of the filter (default ``sys.B``).
     feedthrough : ndarray, (n_a, n_r), optional
-        ``D`` in ``y = C x + D u`` (see :class:`LQGCompensator`).
+        ``D`` in ``y = C x + D u`` (default ``sys.D``, see :class:`LQGCompensator`).
     noise : float
         Standard deviation of the measurement noise added in :meth:`LQGCompensator.step`.
     seed : int
@@ -190,7 +290,7 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
         Riccati solver for both equations (as in :func:`~descriptorlqr.lqr`, default ``'auto'``).
     **kwargs
         Further options of :func:`~descriptorlqr.lqr`, passed to both solves (not the ones that
-        belong to one of them: ``Q``, ``R``, ``N``, ``K0``, ``checkpoint``).
+        belong to one of them: ``N``, ``K0``, ``checkpoint``).
 
     Returns
     -------
@@ -209,24 +309,30 @@ def lqg(sys, lam: float = 1.0, *, qw: float = 1.0, rv: float = 1.0, Bw=None, fee
     Examples
     --------
     >>> from descriptorlqr.synthetic import random_ode
-    >>> comp = lqg(random_ode(20, unstable=[0.3], seed=0), lam=1.0, rv=0.1)
+    >>> sys = random_ode(20, unstable=[0.3], seed=0)
+    >>> comp = lqg(sys, lam=1.0, rv=0.1)
     >>> comp.order
     20
+    >>> comp = lqg(sys, None, np.diag([2.0, 1.0]), np.eye(2), 0.1 * np.eye(3))   # Q, R, QN, RN
+    >>> bool(comp.closed_loop().poles().real.max() < 0)
+    True
     """
-    one_of_the_two = sorted(set(kwargs) & {"Q", "R", "N", "K0", "checkpoint"})
+    one_of_the_two = sorted(set(kwargs) & {"N", "K0", "checkpoint"})
     if one_of_the_two:
         raise ControlArgument(f"lqg() passes its options to both Riccati solves, so it takes no {one_of_the_two} "
                               "(an option of one of them): compute K with lqr and L with lqe and give them to "
                               "LQGCompensator")
-    K = lqr(sys, lam=lam, method=method, **kwargs).K
-    L = lqe(sys, Bw=Bw, qw=qw, rv=rv, method=method, **kwargs).K
+    K = lqr(sys, Q=Q, R=R, lam=lam, method=method, **kwargs).K
+    L = lqe(sys, Bw=Bw, qw=qw, rv=rv, QN=QN, RN=RN, method=method, **kwargs).K
     return LQGCompensator(sys, K, L, feedthrough=feedthrough, noise=noise, seed=seed)
 
 
 class ReducedCompensator:
     """Dense reduced-order compensator ``ξ' = Ar ξ + Br (y − D u)``, ``u = Cr ξ``.
 
-    Built by :func:`reduce_lqg`; stepped by implicit Euler with one dense LU per step size.
+    Built by :func:`reduce_lqg` (``Cr = −K V_r``); stepped by implicit Euler with one dense LU
+    per step size.  ``Cr`` gives the control itself; :meth:`statespace` has the sign convention
+    of ``control.feedback``, ``u = −K(s) y`` with ``K(s) = (Ar − Br D Cr, Br, −Cr, 0)``.
 
     Parameters
     ----------
@@ -270,6 +376,7 @@ class ReducedCompensator:
 
     @property
     def order(self) -> int:
+        """The reduced order ``r``."""
         return self.Ar.shape[0]
 
     def reset(self) -> None:
@@ -338,21 +445,88 @@ class ReducedCompensator:
         return self.control()
 
     def statespace(self):
-        """The compensator as a ``control.StateSpace`` (input ``y − D u``, output ``u``).
+        """The compensator as a ``control.StateSpace`` ``K(s)`` with ``u = −K(s) y``.
+
+        With ``u = Cr ξ`` the feedthrough's ``D u`` is folded into the state matrix:
+
+            ξ' = (Ar − Br D Cr) ξ + Br y,   u = −(−Cr) ξ.
+
+        Its inputs are the plant's outputs ``y[0], ...``, its outputs the plant's inputs
+        ``u[0], ...``, its states ``xc[0], ...`` (for :func:`reduce_lqg`, ``ξ = W_rᵀ M x̂`` and
+        ``x̂ ≈ V_r ξ``); ``control.feedback(sys.to_statespace(), comp.statespace())`` (default
+        ``sign=-1``) is the closed loop (:meth:`closed_loop`).
 
         Returns
         -------
         control.StateSpace
-            ``(Ar, Br, Cr, 0)``.
+            ``(Ar − Br D Cr, Br, −Cr, 0)``.
 
         Examples
         --------
-        >>> ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2))).statespace().nstates
-        2
+        >>> ss = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2))).statespace()
+        >>> ss.nstates, ss.input_labels, ss.output_labels, ss.C
+        (2, ['y[0]', 'y[1]', 'y[2]'], ['u[0]'], array([[-1., -1.]]))
         """
-        import control
+        return _statespace(self.Ar - self.Br @ (self.D @ self.Cr), self.Br, -self.Cr)
 
-        return control.StateSpace(self.Ar, self.Br, self.Cr, np.zeros((self.Cr.shape[0], self.Br.shape[1])))
+    def closed_loop(self, plant, max_states: int = 3000):
+        """The linear closed loop of the projected plant with this compensator, built by ``control.feedback``.
+
+        Parameters
+        ----------
+        plant : DescriptorSystem
+            The plant whose outputs feed the compensator.
+        max_states : int
+            Refuse plants with more states than this (as
+            :meth:`~descriptorlqr.DescriptorSystem.to_statespace`).
+
+        Returns
+        -------
+        control.StateSpace
+            ``control.feedback(plant.to_statespace(), self.statespace())``: inputs ``u[i]`` (added
+            to the control), outputs ``y[i]``, states ``x[i]`` (the plant's) and ``xc[k]``; its
+            eigenvalues are ``.poles()``.
+
+        Raises
+        ------
+        ControlDimension
+            If the plant has more than ``max_states`` states, or its numbers of inputs and outputs
+            are not the compensator's.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> K, S, _ = sys.lqr(lam=1.0)
+        >>> L, P, _ = sys.lqe(rv=0.1)
+        >>> loop = reduce_lqg(sys, K, L, S.Z, P.Z, order=6).closed_loop(sys)
+        >>> loop.nstates, bool(loop.poles().real.max() < 0)
+        (26, True)
+        """
+        return _closed_loop(plant, self.statespace(), max_states)
+
+
+def _statespace(A: np.ndarray, B: np.ndarray, C: np.ndarray):
+    """``control.StateSpace(A, B, C, 0)`` of a compensator: inputs ``y[j]``, outputs ``u[i]``, states ``xc[k]``."""
+    import control
+
+    return control.StateSpace(A, B, C, np.zeros((C.shape[0], B.shape[1])),
+                              inputs=[f"y[{j}]" for j in range(B.shape[1])],
+                              outputs=[f"u[{i}]" for i in range(C.shape[0])],
+                              states=[f"xc[{k}]" for k in range(A.shape[0])])
+
+
+def _closed_loop(plant, comp, max_states: int):
+    """``control.feedback`` of the projected plant and a compensator's ``StateSpace`` (``u = −K(s) y``)."""
+    import control
+
+    if (comp.ninputs, comp.noutputs) != (plant.noutputs, plant.ninputs):
+        raise ControlDimension(f"the plant has {plant.ninputs} inputs and {plant.noutputs} outputs, the "
+                               f"compensator {comp.noutputs} outputs and {comp.ninputs} inputs: they must match")
+    ss = plant.to_statespace(max_states)
+    loop = control.feedback(ss, comp)
+    loop.set_states(ss.state_labels + comp.state_labels)  # feedback() renumbers them all x[i]
+    return loop
 
 
 @checked_arguments
@@ -381,7 +555,7 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
     order : int
         Reduced order ``r``, at most the number of non-zero characteristic values.
     feedthrough : ndarray, (n_a, n_r), optional
-        ``D`` of the plant's measured output.
+        ``D`` of the plant's measured output (default ``sys.D``).
     noise : float
         Standard deviation of the measurement noise added in :meth:`ReducedCompensator.step`.
     seed : int
@@ -417,5 +591,5 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
     Vr = ZP @ (Vh[:order].T * sr)
     Wr = ZX @ (Um[:, :order] * sr)
     AVr = sys.operator.apply_A(Vr) - sys.B @ (K @ Vr) - L @ (sys.C @ Vr)
-    return ReducedCompensator(Wr.T @ AVr, Wr.T @ L, -K @ Vr, feedthrough=feedthrough, hsv=s, noise=noise,
-                              seed=seed)
+    return ReducedCompensator(Wr.T @ AVr, Wr.T @ L, -K @ Vr, feedthrough=sys.D if feedthrough is None else feedthrough,
+                              hsv=s, noise=noise, seed=seed)

@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 
-from descriptorlqr.compensator import LQGCompensator, reduce_lqg
+from descriptorlqr import synthetic
+from descriptorlqr.compensator import LQGCompensator, ReducedCompensator, lqg, reduce_lqg
 from descriptorlqr.equations.filter import lqe
 from descriptorlqr.flows.simulate import initial_perturbation, simulate
 
@@ -16,19 +18,139 @@ def design(model_factory):
     return m, rK, rL
 
 
-def _closed_loop_max_real(m, comp):
-    ss = m.sys.to_statespace()
-    A, B, C = np.array(ss.A), np.array(ss.B), np.array(ss.C)
-    Acl = np.block([[A, B @ comp.Cr], [comp.Br @ C, comp.Ar]])
-    return np.linalg.eigvals(Acl).real.max()
+def _pole_distance(poles, reference) -> float:
+    """Largest distance, relative to max(1, |λ|), of a one-to-one pairing of two sets of eigenvalues."""
+    d = np.abs(poles[:, None] - reference[None, :])
+    rows, cols = linear_sum_assignment(d)
+    assert rows.size == poles.size == reference.size
+    return float((d[rows, cols] / np.maximum(1.0, np.abs(reference[cols]))).max())
+
+
+def _separation_poles(sys, K, L):
+    """eig(Â − B̂K̂) ∪ eig(Â − L̂Ĉ) on the projected model, with K̂ = K T and L̂ = Tᵀ L."""
+    p = sys.projected()
+    return np.concatenate([np.linalg.eigvals(p.A - p.B @ (K @ p.T)), np.linalg.eigvals(p.A - (p.T.T @ L) @ p.C)])
+
+
+def _loop(sys, comp, **sign):
+    """The loop as a python-control user builds it (by default with the default sign=-1)."""
+    import control
+
+    return control.feedback(sys.to_statespace(), comp.statespace(), **sign)
 
 
 def test_reduced_compensator_order_needed(design):
     m, rK, rL = design
-    maxre = {r: _closed_loop_max_real(m, reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, r)) for r in (5, 10, 30, 50)}
+    maxre = {r: _loop(m.sys, reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, r)).poles().real.max()
+             for r in (5, 10, 30, 50)}
     print("closed-loop max Re by compensator order:", {r: round(v, 4) for r, v in maxre.items()})
-    assert maxre[50] < 0  # order 50 stabilises
+    assert maxre[50] < 0 and maxre[30] < 0  # order 30 already stabilises
     assert maxre[5] > 0  # too small an order does not: reduction has a visible effect
+
+
+def test_full_order_loop_has_the_separation_poles_flow(design):
+    """control.feedback(plant, comp.statespace()) with the default sign: eig(Â − B̂K̂) ∪ eig(Â − L̂Ĉ),
+    on the flow with its feedthrough D (which the compensator removes)."""
+    m, rK, rL = design
+    assert np.abs(m.sys.D).max() > 0
+    comp = LQGCompensator(m.sys, rK.K, rL.K)  # feedthrough defaults to sys.D = model.feedthrough
+    assert np.array_equal(comp.D, m.feedthrough)
+    poles = _loop(m.sys, comp).poles()
+    dist = _pole_distance(poles, _separation_poles(m.sys, rK.K, rL.K))
+    print(f"flow, {poles.size} closed-loop poles: distance to the separation poles {dist:.1e}, "
+          f"max Re {poles.real.max():.4f}")
+    assert dist < 1e-8 and poles.real.max() < 0
+
+
+@pytest.mark.parametrize("kind", ["ode", "index2", "index2 with D"])
+def test_full_order_loop_has_the_separation_poles(kind):
+    if kind == "ode":
+        sys = synthetic.random_ode(15, unstable=[0.3, 0.1], seed=3)
+    else:
+        sys = synthetic.random_index2(40, 6, seed=1)  # M ≠ I: Tᵀ L and TᵀM L differ
+    if kind == "index2 with D":
+        sys.D = np.random.default_rng(0).standard_normal((sys.noutputs, sys.ninputs))
+    comp = lqg(sys, lam=2.0, rv=0.1)
+    loop = comp.closed_loop()
+    dist = _pole_distance(loop.poles(), _separation_poles(sys, comp.K, comp.L))
+    again = _pole_distance(_loop(sys, comp).poles(), loop.poles())
+    print(f"{kind}: distance to the separation poles {dist:.1e}, max Re {loop.poles().real.max():.3f}")
+    assert dist < 1e-8 and again < 1e-12
+    # L̂ = Tᵀ L, not TᵀM L (L is a force): the observer poles are those lqe reports
+    p = sys.projected()
+    assert _pole_distance(np.linalg.eigvals(p.A - p.T.T @ comp.L @ p.C), sys.lqe(rv=0.1).E) < 1e-8
+    if kind != "ode":
+        assert _pole_distance(np.linalg.eigvals(p.A - p.T.T @ (sys.M @ comp.L) @ p.C), sys.lqe(rv=0.1).E) > 1e-2
+
+
+def test_signal_names(design):
+    m, rK, rL = design
+    for comp in (LQGCompensator(m.sys, rK.K, rL.K), reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 10)):
+        ss = comp.statespace()
+        assert ss.input_labels == [f"y[{j}]" for j in range(m.sys.noutputs)]
+        assert ss.output_labels == [f"u[{i}]" for i in range(m.sys.ninputs)]
+        assert ss.state_labels == [f"xc[{k}]" for k in range(comp.order)]
+        loop = comp.closed_loop(m.sys)
+        assert loop.input_labels == [f"u[{i}]" for i in range(m.sys.ninputs)]
+        assert loop.output_labels == [f"y[{j}]" for j in range(m.sys.noutputs)]
+        assert loop.state_labels[-comp.order:] == ss.state_labels
+
+
+def test_statespace_refuses_a_large_system_by_name(design):
+    from descriptorlqr import ControlDimension
+
+    m, rK, rL = design
+    with pytest.raises(ControlDimension, match="max_states"):
+        LQGCompensator(m.sys, rK.K, rL.K).statespace(max_states=100)
+    with pytest.raises(ControlDimension, match="max_states"):
+        reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 10).closed_loop(m.sys, max_states=100)
+    with pytest.raises(ControlDimension, match="the plant has 2 inputs and 7 outputs"):
+        ReducedCompensator(-np.eye(2), np.ones((2, 1)), np.ones((2, 2))).closed_loop(m.sys)
+
+
+def _compensators(sys):
+    K, S, _ = sys.lqr(lam=2.0)
+    L, P, _ = sys.lqe(rv=0.1)
+    return {"full": LQGCompensator(sys, K, L), "reduced": reduce_lqg(sys, K, L, S.Z, P.Z, order=12)}
+
+
+@pytest.mark.parametrize("which", ["full", "reduced"])
+def test_one_step_of_the_compensator_is_its_statespace(which):
+    """step(y, 0, dt) from rest is implicit Euler of statespace() with the control u = −K(s) y."""
+    sys = synthetic.random_index2(40, 6, seed=1)
+    comp, dt, y = _compensators(sys)[which], 0.05, np.array([1.0, -0.5, 0.25])
+    ss = comp.statespace()
+    A, B, C = (np.asarray(X) for X in (ss.A, ss.B, ss.C))
+    xi = np.linalg.solve(np.eye(A.shape[0]) / dt - A, B @ y)
+    u = comp.step(y, np.zeros(sys.ninputs), dt)
+    assert np.abs(u - (-C @ xi)).max() < 1e-10 * np.abs(u).max()
+
+
+@pytest.mark.parametrize("which", ["full", "reduced"])
+def test_linear_simulation_with_step_follows_the_dense_loop(which):
+    """The time stepping of the nonlinear simulation (controller.step(y, u, dt) sets the next u, the plant
+    steps implicitly), on the projected plant with feedthrough: the same trajectory as the dense closed loop."""
+    import scipy.linalg as sla
+
+    sys = synthetic.random_ode(15, unstable=[0.3, 0.1], seed=3)
+    sys.D = 0.1 * np.random.default_rng(0).standard_normal((sys.noutputs, sys.ninputs))
+    comp = _compensators(sys)[which]
+    p = sys.projected()
+    x0 = np.random.default_rng(1).standard_normal(sys.nstates)
+    dt, steps = 1e-3, 3000
+    x, u = x0.copy(), np.zeros(sys.ninputs)
+    step = np.linalg.inv(np.eye(sys.nstates) - dt * p.A)
+    for _ in range(steps):
+        u = comp.step(p.C @ x + sys.D @ u, u, dt)
+        x = step @ (x + dt * p.B @ u)
+    loop = comp.closed_loop(sys)
+    dense = (sla.expm(np.asarray(loop.A) * dt * steps) @ np.concatenate([x0, np.zeros(comp.order)]))[:sys.nstates]
+    rel = np.linalg.norm(x - dense) / np.linalg.norm(dense)
+    print(f"{which}: |x(3)| / |x(0)| = {np.linalg.norm(dense) / np.linalg.norm(x0):.3f}, "
+          f"time stepping vs dense {rel:.1e}")
+    assert rel < 2e-2
+    # the opposite sign diverges: the agreement is not an accident of a decaying loop
+    assert _loop(sys, comp, sign=1).poles().real.max() > 0
 
 
 def test_full_order_lqg_suppresses_shedding_from_outputs_only(design):

@@ -264,6 +264,38 @@ def _lqg_spies(monkeypatch):
     return spies
 
 
+def check_lqg_Q(ode, tmp_path, capsys, monkeypatch):
+    """Q reaches lqr unchanged, as a keyword (its meaning is lqr's: not looked at here), and not lqe."""
+    calls, spy = [], _Spy(compensator.lqe)
+    monkeypatch.setattr(compensator, "lqr", lambda sys, **kw: calls.append(kw) or dl.lqr(sys))
+    monkeypatch.setattr(compensator, "lqe", spy)
+    Q = object()
+    dl.lqg(ode, Q)
+    assert calls[-1]["Q"] is Q and "Q" not in spy.calls[-1]
+
+
+def check_lqg_R(ode, tmp_path, capsys, monkeypatch):
+    R = np.diag([2.0, 0.5])
+    comp = dl.lqg(ode, None, R)
+    assert _rel(comp.K, dl.lqr(ode, R=R).K) < 1e-12 and _rel(comp.K, dl.lqr(ode).K) > 1e-3
+
+
+def check_lqg_QN(ode, tmp_path, capsys, monkeypatch):
+    QN = np.diag([1.0, 2.0])
+    comp = dl.lqg(ode, None, None, QN)
+    assert _rel(comp.L, dl.lqe(ode, QN=QN).K) < 1e-12 and _rel(comp.L, dl.lqe(ode).K) > 1e-3
+    with pytest.raises(dl.ControlArgument, match="either as qw or as QN"):
+        dl.lqg(ode, QN=QN, qw=2.0)
+
+
+def check_lqg_RN(ode, tmp_path, capsys, monkeypatch):
+    RN = np.diag([0.1, 0.2, 0.3])
+    comp = dl.lqg(ode, None, None, None, RN)
+    assert _rel(comp.L, dl.lqe(ode, RN=RN).K) < 1e-12 and _rel(comp.L, dl.lqe(ode).K) > 1e-3
+    with pytest.raises(dl.ControlArgument, match="either as rv or as RN"):
+        dl.lqg(ode, RN=RN, rv=0.1)
+
+
 def check_lqg_lam(ode, tmp_path, capsys, monkeypatch):
     assert _rel(dl.lqg(ode, lam=3.0).K, dl.lqr(ode, lam=3.0).K) < 1e-12
 
