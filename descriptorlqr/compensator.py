@@ -36,14 +36,17 @@ __all__ = ["LQGCompensator", "ReducedCompensator", "lqg", "reduce_lqg"]
 class LQGCompensator:
     """Observer-based output feedback for a :class:`~descriptorlqr.DescriptorSystem`.
 
+    :meth:`step` advances it in time (the nonlinear simulation's use); :meth:`statespace` and
+    :meth:`closed_loop` give it, and its loop, as dense python-control systems for small plants.
+
     Parameters
     ----------
     sys : DescriptorSystem
         The plant.
     K : ndarray, (n_r, n_v)
-        State feedback.
+        State feedback ``u = −K x̂`` (a row acts on velocities: ``K̂ = K T`` in the projected model).
     L : ndarray, (n_v, n_a)
-        Observer gain.
+        Observer gain (a column is a force, like ``B``'s: ``L̂ = Tᵀ L`` in the projected model).
     feedthrough : ndarray, (n_a, n_r), optional
         ``D`` in ``y = C x + D u`` (default ``sys.D``; ``model.feedthrough`` for the flow models).
     noise : float
