@@ -5,7 +5,8 @@ the path).  At ``pytest_configure``, before the test modules are imported, every
 loaded ``control`` module that is python-control's ``lqr``, ``lqe`` or ``care`` (``control.lqr``,
 ``control.statefbk.lqr``, ``control.mateqn.care``, ``control.stochsys.care``, ...) becomes a
 wrapper that hands the same call to ``descriptorlqr.lqr``/``lqe``/``care``, adding
-``method=METHOD`` when the call names no ``method``.  After collection the test modules are
+``method=METHOD`` when the call names no ``method`` (descriptorlqr's own calls of python-control
+inside a wrapper reach the originals).  After collection the test modules are
 checked to hold no original.  ``pytest.raises`` is wrapped to note, around wrapper calls, which
 exception a test expects and whether it got it.
 
@@ -35,11 +36,13 @@ RECORDS: dict[str, dict] = {}
 ORIGINALS: dict = {}
 #: Exceptions raised by a wrapper (identity: did a test's failure come from descriptorlqr?).
 RAISED_BY_WRAPPER: list[BaseException] = []
-_current = {"nodeid": None, "calls": 0}
+_current = {"nodeid": None, "calls": 0, "inside": False}
 
 
 def _wrapper(name: str):
     def call(*args, **kwargs):
+        if _current["inside"]:  # descriptorlqr's own use of python-control (its dense CARE) reaches the original
+            return ORIGINALS[name](*args, **kwargs)
         record = RECORDS.setdefault(_current["nodeid"], {"calls": [], "raises": []})
         record["calls"].append({"function": name, "args": [type(a).__name__ for a in args],
                                 "kwargs": {k: type(v).__name__ for k, v in kwargs.items()},
@@ -47,11 +50,14 @@ def _wrapper(name: str):
         _current["calls"] += 1
         if "method" not in kwargs:
             kwargs["method"] = METHOD
+        _current["inside"] = True
         try:
             return getattr(descriptorlqr, name)(*args, **kwargs)
         except BaseException as exc:
             RAISED_BY_WRAPPER.append(exc)
             raise
+        finally:
+            _current["inside"] = False
 
     call.__name__ = call.__qualname__ = name
     return call

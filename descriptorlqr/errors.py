@@ -4,16 +4,15 @@
 same names (``except control.ControlArgument`` catches them) without importing python-control,
 which takes seconds: its ``exception`` module is a standard-library-only file, loaded on its own
 under its own name (``control.exception``), so that a later ``import control`` finds it and uses
-the same classes.  Without python-control the bases are ``TypeError`` and ``ValueError``, as
+the same classes (``benchmarks/import_time.py``: a few milliseconds).  Without python-control the bases are ``TypeError`` and ``ValueError``, as
 python-control's are.
 """
 
 from __future__ import annotations
 
-import importlib.abc
 import importlib.util
+import os
 import sys
-from pathlib import Path
 from types import ModuleType
 
 __all__ = ["ControlArgument", "ControlDimension", "ConvergenceError", "ShiftError", "SolverError", "StabilityError"]
@@ -30,9 +29,9 @@ def _python_control_exceptions() -> ModuleType | None:
         return None
     if package is None or not package.submodule_search_locations:
         return None
-    path = Path(next(iter(package.submodule_search_locations))) / "exception.py"
+    path = os.path.join(next(iter(package.submodule_search_locations)), "exception.py")
     spec = importlib.util.spec_from_file_location("control.exception", path)
-    if spec is None or not path.is_file():
+    if spec is None or not os.path.isfile(path):
         return None
     module = importlib.util.module_from_spec(spec)
     sys.modules["control.exception"] = module
@@ -74,8 +73,8 @@ class _BindingLoader:
         package.exception = self._exceptions
 
 
-class _BindOnImport(importlib.abc.MetaPathFinder):
-    """Finds ``control`` once, with a :class:`_BindingLoader`, then leaves ``sys.meta_path``."""
+class _BindOnImport:
+    """A ``sys.meta_path`` finder: finds ``control`` once, with a :class:`_BindingLoader`, then leaves."""
 
     def __init__(self, exceptions: ModuleType):
         self._exceptions = exceptions

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import ControlArgument
+from .errors import ControlArgument, ControlDimension
 
 __all__ = ["as_system", "is_system", "SystemCall", "lqr_call", "care_call", "lqe_call", "dense_solution",
            "one_of", "with_integrators"]
@@ -141,12 +141,18 @@ def _split(func: str, args: tuple, system_part: int, weights: int, forms: str):
     if is_system(args[0]):
         sys, rest, python_control = as_system(args[0]), args[1:], not _is_descriptor(args[0])
     else:
+        if not _matrix_like(args[0]):
+            as_system(args[0])  # refuses it by name
         if len(args) < system_part:
             raise ControlArgument(f"{func}() was given {len(args)} positional argument(s) and no system: {forms}")
         sys, rest, python_control = None, args[system_part:], True
     if len(rest) > weights:
         raise ControlArgument(f"{func}() takes at most {weights} weight(s) after the system, got {len(rest)}: {forms}")
     return sys, tuple(rest) + (None,) * (weights - len(rest)), python_control
+
+
+def _matrix_like(obj) -> bool:
+    return sp.issparse(obj) or isinstance(obj, np.ndarray | list | tuple | int | float | np.number)
 
 
 def _is_descriptor(obj) -> bool:
@@ -191,13 +197,16 @@ def care_call(args: tuple, E=None) -> SystemCall:
         if E is not None:
             raise ControlArgument("care() got E both positionally and as a keyword")
         E = weights[3]
-    return SystemCall(_from_matrices(args[0], args[1], None if E is None else _mass_matrix(E)), weights[:3],
+    A = _matrix("A", args[0])
+    return SystemCall(_from_matrices(A, args[1], None if E is None else _mass_matrix(E, A.shape[0])), weights[:3],
                       python_control)
 
 
-def _mass_matrix(E) -> np.ndarray:
+def _mass_matrix(E, n: int) -> np.ndarray:
     """python-control's ``E`` as the mass matrix: it must be symmetric positive definite here."""
     E = _matrix("E", E)
+    if E.shape != (n, n):
+        raise ControlDimension(f"E must have the shape of A ({n} x {n}), got {E.shape}")
     dense = E.toarray() if sp.issparse(E) else E
     symmetric = dense.shape[0] == dense.shape[1] and np.allclose(dense, dense.T, rtol=0, atol=1e-12 * abs(dense).max())
     try:

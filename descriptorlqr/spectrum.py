@@ -174,7 +174,7 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     op = _operator(sys, sigma, K, transpose, tol)
     rng = np.random.default_rng(seed)
     v0 = sys.operator.solve_mass(sys.operator.apply_M(rng.standard_normal(sys.n_v))).astype(op.dtype)
-    ncv = min(n_fin - 1, max(NCV_PER_EIGENVALUE * k, 20))
+    ncv = max(k + 2, min(n_fin - 1, max(NCV_PER_EIGENVALUE * k, 20)))  # ARPACK needs k + 1 < ncv <= n
     try:
         with openblas_single_thread():
             mu, V = spla.eigs(op, k=k, which="LM", v0=v0, ncv=ncv, tol=tol)

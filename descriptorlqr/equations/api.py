@@ -38,7 +38,8 @@ def choose_method(sys, method: str, K0=None, weight_rank: int | None = None) -> 
     dense up to :data:`DENSE_LQR_MAX_STATES` states (or, for a weight of rank above
     :data:`~descriptorlqr.equations.weights.LOW_RANK_SHARE` of the states, up to
     :data:`DENSE_MAX_STATES`) and RADI beyond.  python-control's names ``'slycot'`` and
-    ``'scipy'`` are the dense method."""
+    ``'scipy'`` are the dense method, and its default ``None`` is ``'auto'``."""
+    method = "auto" if method is None else method
     if not isinstance(method, str) or method not in METHODS + DENSE_SOLVERS:
         raise ControlArgument(f"method must be one of {METHODS + DENSE_SOLVERS}, got {method!r}")
     if method in DENSE_SOLVERS:
@@ -55,7 +56,7 @@ def choose_method(sys, method: str, K0=None, weight_rank: int | None = None) -> 
 
 @checked_arguments
 def lqr(*args, Q=None, R=None, N=None, lam: float | None = None, Qy=None, Q_factor=None, integral_action=None,
-        K0: np.ndarray | None = None, method: str = "auto", tol: float = 1e-10, maxiter: int | None = None,
+        K0: np.ndarray | None = None, method: str | None = "auto", tol: float = 1e-10, maxiter: int | None = None,
         shifts="auto", num_shifts: int | None = None, kchange_tol: float | None = None,
         line_search: bool | None = None, adi_tol: float | str | None = None, adi_maxiter: int | None = None,
         adi_kchange_tol: float | None = None, checkpoint=None, backend: str | None = None, verbose: bool = False,
@@ -97,9 +98,9 @@ def lqr(*args, Q=None, R=None, N=None, lam: float | None = None, Qy=None, Q_fact
     K0 : ndarray, optional
         Initial stabilising feedback for Newton–ADI (default: computed from the Bernoulli
         equation when the open loop is unstable, see the history's ``K0_source``).
-    method : {'auto', 'newton-adi', 'radi', 'dense', 'slycot', 'scipy'}
-        ``'auto'`` (default): ``'dense'`` up to :data:`DENSE_LQR_MAX_STATES` states, ``'radi'``
-        beyond (faster than Newton–ADI on the paper's grid, ``docs/benchmarks.md``),
+    method : {'auto', 'newton-adi', 'radi', 'dense', 'slycot', 'scipy', None}
+        ``'auto'`` (default; python-control's ``None`` is the same): ``'dense'`` up to
+        :data:`DENSE_LQR_MAX_STATES` states, ``'radi'`` beyond (faster than Newton–ADI on the paper's grid, ``docs/benchmarks.md``),
         ``'newton-adi'`` when ``K0`` is given.  ``'newton-adi'`` is Algorithm 2 of the paper
         (inexact by default),
         ``'dense'`` is ``control.care`` on the projected model; python-control's ``'slycot'`` and
@@ -238,10 +239,11 @@ def _lqr(sys, weight: Weights, *, K0, method, tol, maxiter, shifts, num_shifts, 
     run_options = RunOptions(tol=tol, factor=factor, checkpoint=checkpoint, progress=progress, verbose=verbose,
                              on_failure=on_failure, search_shifts=search_shifts)
     K0 = None if K0 is None else feedback_matrix(sys, K0)
+    auto = method in ("auto", None)
     name = choose_method(sys, method, K0, weight.rank(sys))
     if K0 is not None and name != "newton-adi":
         raise ControlArgument(f"method={name!r} computes its own start: pass K0 with method='newton-adi'")
-    options = method_options(name, chosen_by_auto=method == "auto", shifts=shifts, maxiter=maxiter,
+    options = method_options(name, chosen_by_auto=auto, shifts=shifts, maxiter=maxiter,
                              num_shifts=num_shifts, kchange_tol=kchange_tol, line_search=line_search, adi_tol=adi_tol,
                              adi_maxiter=adi_maxiter, adi_kchange_tol=adi_kchange_tol)
     if method in DENSE_SOLVERS:
@@ -251,7 +253,7 @@ def _lqr(sys, weight: Weights, *, K0, method, tol, maxiter, shifts, num_shifts, 
     else:
         for keyword in ("checkpoint", "search_shifts"):
             if getattr(run_options, keyword):
-                chosen = " (method='auto' chose 'dense' for this system)" if method == "auto" else ""
+                chosen = " (method='auto' chose 'dense' for this system)" if auto else ""
                 raise ControlArgument(f"the dense method computes every eigenvalue in one step: it takes no "
                                       f"{keyword}{chosen}")
     if backend is not None:

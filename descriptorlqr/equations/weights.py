@@ -16,7 +16,9 @@ factorisations are shared), except the cross term, which moves into the dynamics
 * ``N`` (``n_v × n_r``): with ``u = ũ − R⁻¹Nᵀ z`` the cost has no cross term and the weight
   ``Q − N R⁻¹ Nᵀ`` (it must be positive semidefinite); the dynamics become
   ``A − B R⁻¹ Nᵀ``, a low-rank update inside the operator (``sys.feedback``), and
-  ``K = K̃ + R⁻¹ Nᵀ``.
+  ``K = K̃ + R⁻¹ Nᵀ``.  On an index-2 system ``N`` and the factor of ``Q`` are replaced by their
+  dual projections (``Π N``: the same weights on ``ker Gᵀ``), so that ``K`` keeps ``K M⁻¹ G = 0``
+  like every feedback here.
 
 The large-scale methods need the weight of low rank (its factor is the right-hand side of
 every Lyapunov step); :data:`LOW_RANK_SHARE` says how low.
@@ -193,7 +195,7 @@ def _cross_weight(F: np.ndarray, N_scaled: np.ndarray) -> np.ndarray:
     floor = max(S.shape[0] * 1e2 * np.finfo(float).eps * abs(w).max(), np.finfo(float).tiny)
     if w.min() < -floor:
         raise ControlArgument(f"Q − N R⁻¹ Nᵀ must be positive semidefinite: it has the eigenvalue {w.min():.3g} "
-                              f"(the cost would not be bounded below)")
+                              f"(descriptorlqr's methods solve with its factor as the right-hand side)")
     keep = w > floor
     return W @ (V[:, keep] * np.sqrt(w[keep]))
 
@@ -236,8 +238,12 @@ def weights(sys, Q=None, R=None, lam=None, N=None, *, Qy=None, Q_factor=None) ->
             raise ControlDimension(f"N must have shape (n_v, n_r) = {(sys.n_v, sys.ninputs)}, got {np.shape(N)}")
         N = as_dense("N", N, sys.n_v, rows=True)
         L_R = np.eye(sys.ninputs) if input_factor is None else input_factor
-        N_scaled = sla.solve_triangular(L_R, N.T, lower=True).T  # N L_R⁻ᵀ
         F = np.sqrt(lam_) * sys.C.T if C is None else C.T
+        if sys.n_p:
+            # the same weights on ker Gᵀ (zᵀ Π W = zᵀ W there): F Fᵀ − Ñ Ñᵀ is then semidefinite exactly when it
+            # is on ker Gᵀ, and K does not react to gradient forces (K M⁻¹ G = 0) like every feedback here
+            N, F = sys.project_dual(N), sys.project_dual(F)
+        N_scaled = sla.solve_triangular(L_R, N.T, lower=True).T  # N L_R⁻ᵀ
         C = _cross_weight(F, N_scaled).T
         kind, lam_ = "state", 1.0
         cross = sla.solve_triangular(L_R, N_scaled.T, lower=True, trans="T")  # R⁻¹ Nᵀ
