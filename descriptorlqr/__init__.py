@@ -8,7 +8,9 @@ Public API (python-control style)::
 
 The public names are loaded on first use (PEP 562 module ``__getattr__``): ``import descriptorlqr``
 loads only the version, ``descriptorlqr.lqr`` the solvers (NumPy and SciPy), and
-``descriptorlqr.von_karman`` the flow front end (scikit-fem; gmsh when a mesh is generated).
+``descriptorlqr.von_karman`` the flow front end (scikit-fem; gmsh when a mesh is generated).  The
+functions that take a system are those of :mod:`descriptorlqr.interop`, which also take
+python-control's objects and call forms.
 """
 
 import importlib
@@ -23,16 +25,16 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 _HOME = {
     "LQGCompensator": "compensator",
     "ReducedCompensator": "compensator",
-    "lqg": "compensator",
-    "reduce_lqg": "compensator",
-    "care": "equations.api",
-    "lqr": "equations.api",
-    "bernoulli": "equations.bernoulli",
-    "stabilize": "equations.bernoulli",
-    "lqr_dense": "equations.dense",
-    "verify": "equations.dense",
-    "lqe": "equations.filter",
-    "lyap": "equations.lyapunov",
+    "lqg": "interop",
+    "reduce_lqg": "interop",
+    "care": "interop",
+    "lqr": "interop",
+    "bernoulli": "interop",
+    "stabilize": "interop",
+    "lqr_dense": "interop",
+    "verify": "interop",
+    "lqe": "interop",
+    "lyap": "interop",
     "ControlArgument": "errors",
     "ControlDimension": "errors",
     "ConvergenceError": "errors",
@@ -53,8 +55,8 @@ _HOME = {
     "save_mtx": "io",
     "save_npz": "io",
     "save_result": "io",
-    "finite_eigs": "spectrum",
-    "unstable_eigenpairs": "spectrum",
+    "finite_eigs": "interop",
+    "unstable_eigenpairs": "interop",
     "DescriptorSystem": "system",
 }
 

@@ -4,8 +4,8 @@
 same names (``except control.ControlArgument`` catches them) without importing python-control,
 which takes seconds: its ``exception`` module is a standard-library-only file, loaded on its own
 under its own name (``control.exception``), so that a later ``import control`` finds it and uses
-the same classes (``benchmarks/import_time.py``: a few milliseconds).  Without python-control the bases are ``TypeError`` and ``ValueError``, as
-python-control's are.
+the same classes (``benchmarks/import_time.py``: a few milliseconds).  Without python-control
+the bases are ``TypeError`` and ``ValueError``, as python-control's are.
 """
 
 from __future__ import annotations

@@ -796,6 +796,56 @@ class DescriptorSystem:
             other._projected = ProjectedModel(self._projected.A - (T.T @ U) @ (V.T @ T), T.T @ B, C @ T, T)
         return other
 
+    def with_integrators(self, integral_action) -> DescriptorSystem:
+        """The system with the integrators ``ξ' = C_i z`` of python-control's ``integral_action=C_i`` in its state.
+
+        ``M`` extends by the identity, ``A`` by the rows ``[C_i 0]``, and ``B``, ``G``, ``C`` (and a
+        closed loop's low-rank part) by zeros: the state is ``(z, ξ)``, and a feedback has
+        ``n_v + k`` columns, as in ``control.lqr(..., integral_action=C_i)``.
+
+        Parameters
+        ----------
+        integral_action : array_like, (k, n_v)
+            ``C_i``.
+
+        Returns
+        -------
+        DescriptorSystem
+            The augmented system (a new operator of the same backend).
+
+        Raises
+        ------
+        ControlArgument
+            If ``C_i`` has complex or non-finite entries, or the system has an operator of the user's
+            (it cannot be extended).
+        ControlDimension
+            If ``C_i`` does not have ``n_v`` columns.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_index2
+        >>> sys = random_index2(30, 5, seed=0)
+        >>> aug = sys.with_integrators(sys.C[:1])
+        >>> aug.n_v, aug.n_p, aug.nstates
+        (31, 5, 26)
+        """
+        C_i = as_dense("integral_action", integral_action, self.n_v, rows=False)
+        if not self.operator_is_builtin:
+            raise ControlArgument("integral_action extends the system's matrices: this system has an operator of its "
+                                  "own, which cannot be extended (build the system with integrators yourself)")
+        k = C_i.shape[0]
+        A = sp.bmat([[self.A, sp.csr_matrix((self.n_v, k))], [sp.csr_matrix(C_i), sp.csr_matrix((k, k))]],
+                    format="csr")
+        out = DescriptorSystem(sp.block_diag([self.M, sp.identity(k)], format="csr"), A,
+                               sp.vstack([self.G, sp.csr_matrix((k, self.n_p))], format="csr"),
+                               np.vstack([self.B, np.zeros((k, self.ninputs))]),
+                               np.hstack([self.C, np.zeros((self.noutputs, k))]), D=self.D, check_rank=False,
+                               backend=self.operator.backend, search_shifts=self.search_shifts)
+        if self._update is None:
+            return out
+        U, V = (np.vstack([W, np.zeros((k, W.shape[1]))]) for W in self._update)
+        return out._closed_loop(U, V, out.B, out.C, out.D)
+
     # -- the solvers, with this system as their first argument --------------------------------
     lqr = _delegate(lqr)
     care = _delegate(care)

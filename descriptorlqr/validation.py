@@ -2,7 +2,7 @@
 
 Matrices are copied to real arrays (complex entries with a non-zero imaginary part, non-finite
 entries and wrong shapes are refused); scalars are checked for range.  Nothing here knows about
-systems beyond their sizes (:mod:`descriptorlqr.interop` makes the systems).
+systems beyond their sizes.
 """
 
 from __future__ import annotations
@@ -184,9 +184,7 @@ def checked_arguments(func):
 
     Python's own ``TypeError`` for such a call names the argument too, but is not the toolbox's
     error class, so ``except ControlArgument`` would miss it; the message also lists the
-    arguments the function takes.  A first argument named ``sys`` is made a system by
-    :func:`~descriptorlqr.interop.as_system` (a python-control ``StateSpace`` is converted,
-    anything else that is not a system refused by name).
+    arguments the function takes.
 
     Example
     -------
@@ -203,15 +201,7 @@ def checked_arguments(func):
     positional = [n for n, p in signature.parameters.items() if n != "self"
                   and p.kind in (kinds.POSITIONAL_ONLY, kinds.POSITIONAL_OR_KEYWORD)]
     keywords = [n for n, p in signature.parameters.items() if p.kind is kinds.KEYWORD_ONLY]
-    var_positional = any(p.kind is kinds.VAR_POSITIONAL for p in signature.parameters.values())
-    if var_positional:  # python-control's call forms: the docstring's first line lists them
-        forms = (func.__doc__ or "").strip().splitlines()[0]
-        takes = f"the call forms are {forms}"
-    else:
-        takes = "it takes " + ", ".join(positional)
-    takes += f"; keyword-only: {', '.join(keywords)}" if keywords else ""
-
-    takes_system = bool(positional) and positional[0] == "sys"
+    takes = "it takes " + ", ".join(positional) + (f"; keyword-only: {', '.join(keywords)}" if keywords else "")
 
     @functools.wraps(func)
     def checked(*args, **kwargs):
@@ -219,13 +209,6 @@ def checked_arguments(func):
             signature.bind(*args, **kwargs)
         except TypeError as exc:
             raise ControlArgument(f"{func.__qualname__}(): {exc} ({takes})") from None
-        if takes_system:
-            from .interop import as_system
-
-            if args:
-                args = (as_system(args[0]), *args[1:])
-            else:
-                kwargs["sys"] = as_system(kwargs["sys"])
         return func(*args, **kwargs)
 
     return checked

@@ -62,8 +62,7 @@ def test_options_a_method_does_not_use_are_rejected(small):
         small.lqr(method="radi", adi_tol=1e-3)
     with pytest.raises(dl.ControlArgument, match=r"method='auto' chose 'dense'"):
         small.lqr(adi_tol=1e-3)
-    forms = r"lqr\(A, B, Q, R\[, N\]\); keyword-only: Q, R, N, lam"
-    with pytest.raises(dl.ControlArgument, match="unexpected keyword argument 'maxiter_radi'.*" + forms):
+    with pytest.raises(dl.ControlArgument, match="unexpected keyword argument 'maxiter_radi'.*keyword-only: lam, Qy"):
         small.lqr(method="radi", maxiter_radi=10)
     with pytest.raises(dl.ControlArgument, match="computes its own start"):
         small.lqr(method="radi", K0=np.zeros((2, 12)))

@@ -31,7 +31,8 @@ MEMBERS = ("descriptorlqr.equations.results.LQRResult", "descriptorlqr.equations
 MODULES = ("descriptorlqr.synthetic", "descriptorlqr.closed_loop", "descriptorlqr.plotting", "descriptorlqr.io",
            "descriptorlqr.flows.export", "descriptorlqr.flows.mesh", "descriptorlqr.flows.cylinder",
            "descriptorlqr.flows.von_karman", "descriptorlqr.flows.stability", "descriptorlqr.flows.catalog",
-           "descriptorlqr.flows.drawing", "descriptorlqr.sweep", "descriptorlqr.lti")
+           "descriptorlqr.flows.drawing", "descriptorlqr.sweep", "descriptorlqr.lti",
+           "descriptorlqr.interop")
 API_RST = Path(__file__).resolve().parents[1] / "docs" / "api.rst"
 
 

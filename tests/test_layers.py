@@ -12,7 +12,7 @@ LAYERS = [
     {"_version", "choices", "errors", "validation", "progress", "checkpoint", "operators", "linalg"},
     {"spectrum", "rational_krylov", "lti"},
     {"equations"},
-    {"system", "compensator"},
+    {"system", "compensator", "interop"},
     {"synthetic", "hard_systems", "io", "flows"},
     {"closed_loop", "plotting", "report", "sweep", "cli"},
 ]

@@ -627,7 +627,7 @@ def check_DescriptorSystem_operator(ode, tmp_path, capsys, monkeypatch):
 
 #: The entry points, their positional arguments besides the keywords checked, and each keyword's check.
 ENTRY_POINTS = {
-    "lqr": (dl.lqr, {"args"}), "care": (dl.care, {"args"}), "lqe": (dl.lqe, {"args"}), "lqg": (dl.lqg, {"sys"}),
+    "lqr": (dl.lqr, {"sys"}), "care": (dl.care, {"sys"}), "lqe": (dl.lqe, {"sys"}), "lqg": (dl.lqg, {"sys"}),
     "lyap": (dl.lyap, {"sys"}), "bernoulli": (dl.bernoulli, {"sys"}), "stabilize": (dl.stabilize, {"sys"}),
     "unstable_eigenpairs": (dl.unstable_eigenpairs, {"sys"}), "finite_eigs": (dl.finite_eigs, {"sys"}),
     "lqr_dense": (dl.lqr_dense, {"sys"}), "verify": (dl.verify, {"sys"}),

@@ -198,7 +198,7 @@ def test_systems_python_control_cannot_hand_over_are_refused_by_name(plant):
         dl.lqr(None)
     with pytest.raises(dl.ControlArgument, match="holds one as .sys"):
         dl.lyap(type("Model", (), {"sys": dl.DescriptorSystem.from_statespace(plant)})(), np.ones((6, 1)))
-    with pytest.raises(dl.ControlArgument, match="Q was given both positionally and as a keyword"):
+    with pytest.raises(dl.ControlArgument, match="multiple values for argument 'Q'"):
         dl.lqr(plant, np.eye(6), Q=np.eye(6))
     with pytest.raises(dl.ControlArgument, match="at most 3 weight"):
         dl.lqr(plant, np.eye(6), np.eye(2), None, 1.0)

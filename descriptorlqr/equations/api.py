@@ -11,7 +11,6 @@ import numpy as np
 
 from ..choices import BACKENDS, DENSE_SOLVERS, METHODS
 from ..errors import ControlArgument, ConvergenceError
-from ..interop import care_call, dense_solution, lqr_call, one_of, with_integrators
 from ..linalg.threads import openblas_single_thread
 from ..spectrum import refuse_search_options
 from ..validation import checked_arguments, feedback_matrix
@@ -55,16 +54,14 @@ def choose_method(sys, method: str, K0=None, weight_rank: int | None = None) -> 
 
 
 @checked_arguments
-def lqr(*args, Q=None, R=None, N=None, lam: float | None = None, Qy=None, Q_factor=None, integral_action=None,
+def lqr(sys, Q=None, R=None, N=None, *, lam: float | None = None, Qy=None, Q_factor=None, integral_action=None,
         K0: np.ndarray | None = None, method: str | None = "auto", tol: float = 1e-10, maxiter: int | None = None,
         shifts="auto", num_shifts: int | None = None, kchange_tol: float | None = None,
         line_search: bool | None = None, adi_tol: float | str | None = None, adi_maxiter: int | None = None,
         adi_kchange_tol: float | None = None, checkpoint=None, backend: str | None = None, verbose: bool = False,
         progress: bool | None = None, on_failure: str = "raise", factor: bool | str = "auto",
         search_shifts=()) -> LQRResult:
-    """lqr(sys, Q=None, R=None, N=None, **options) or lqr(A, B, Q, R[, N])
-
-    Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
+    """Riccati feedback ``u = −K z`` of the descriptor system, in the style of ``control.lqr``.
 
     The cost is ``∫ zᵀ Q z + uᵀ R u + 2 zᵀ N u dt``, by default the paper's ``∫ λ‖y‖² + ‖u‖² dt``
     with ``λ = 1``.  The returned tuple also has ``.history``
@@ -74,7 +71,8 @@ def lqr(*args, Q=None, R=None, N=None, lam: float | None = None, Qy=None, Q_fact
     Parameters
     ----------
     sys : DescriptorSystem or control.StateSpace
-        The system; or python-control's matrices ``A, B`` in its place (an ODE ``ẋ = Ax + Bu``).
+        The system; or python-control's matrices ``A, B`` in its place (an ODE ``ẋ = Ax + Bu``,
+        ``lqr(A, B, Q, R[, N])``; :mod:`descriptorlqr.interop`).
     Q : float or array_like or sparse, optional
         State weight ``zᵀ Q z`` as in ``control.lqr``: symmetric positive semidefinite ``n_v × n_v``
         (singular allowed), a number ``q`` meaning ``q I``.  The large-scale methods work with its
@@ -100,7 +98,8 @@ def lqr(*args, Q=None, R=None, N=None, lam: float | None = None, Qy=None, Q_fact
         equation when the open loop is unstable, see the history's ``K0_source``).
     method : {'auto', 'newton-adi', 'radi', 'dense', 'slycot', 'scipy', None}
         ``'auto'`` (default; python-control's ``None`` is the same): ``'dense'`` up to
-        :data:`DENSE_LQR_MAX_STATES` states, ``'radi'`` beyond (faster than Newton–ADI on the paper's grid, ``docs/benchmarks.md``),
+        :data:`DENSE_LQR_MAX_STATES` states, ``'radi'`` beyond (faster than Newton–ADI on the
+        paper's grid, ``docs/benchmarks.md``),
         ``'newton-adi'`` when ``K0`` is given.  ``'newton-adi'`` is Algorithm 2 of the paper
         (inexact by default),
         ``'dense'`` is ``control.care`` on the projected model; python-control's ``'slycot'`` and
@@ -210,26 +209,13 @@ def lqr(*args, Q=None, R=None, N=None, lam: float | None = None, Qy=None, Q_fact
     >>> K, S, E = res = lqr(sys, lam=2.0)
     >>> res.history.method, bool(E.real.max() < 0), res.history.certified_residual < 1e-10
     ('dense', True, True)
-
-    python-control's call, with its answer:
-
-    >>> K, X, E = lqr([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), 1.0)
-    >>> np.round(K, 6), np.round(X, 6)
-    (array([[1.      , 1.732051]]), array([[1.732051, 1.      ],
-           [1.      , 1.732051]]))
     """
-    call = lqr_call(args)
-    Q, R, N = (one_of(name, given, keyword) for name, given, keyword in zip(("Q", "R", "N"), call.weights, (Q, R, N),
-                                                                             strict=True))
-    sys = call.sys if integral_action is None else with_integrators(call.sys, integral_action)
-    res = _lqr(sys, weights(sys, Q, R, lam, N, Qy=Qy, Q_factor=Q_factor), K0=K0, method=method, tol=tol,
-               maxiter=maxiter, shifts=shifts, num_shifts=num_shifts, kchange_tol=kchange_tol,
-               line_search=line_search, adi_tol=adi_tol, adi_maxiter=adi_maxiter, adi_kchange_tol=adi_kchange_tol,
-               checkpoint=checkpoint, backend=backend, verbose=verbose, progress=progress, on_failure=on_failure,
-               factor=factor, search_shifts=search_shifts)
-    if call.python_control:
-        return LQRResult(res.K, dense_solution(res.S, sys.n_v), res.E, res.history)
-    return res
+    sys = sys if integral_action is None else sys.with_integrators(integral_action)
+    return _lqr(sys, weights(sys, Q, R, lam, N, Qy=Qy, Q_factor=Q_factor), K0=K0, method=method, tol=tol,
+                maxiter=maxiter, shifts=shifts, num_shifts=num_shifts, kchange_tol=kchange_tol,
+                line_search=line_search, adi_tol=adi_tol, adi_maxiter=adi_maxiter, adi_kchange_tol=adi_kchange_tol,
+                checkpoint=checkpoint, backend=backend, verbose=verbose, progress=progress, on_failure=on_failure,
+                factor=factor, search_shifts=search_shifts)
 
 
 def _lqr(sys, weight: Weights, *, K0, method, tol, maxiter, shifts, num_shifts, kchange_tol, line_search, adi_tol,
@@ -289,28 +275,24 @@ def _unscaled(res: LQRResult, weight: Weights) -> LQRResult:
 
 
 @checked_arguments
-def care(*args, Q=None, R=None, S=None, E=None, stabilizing: bool = True, **kwargs):
-    """care(sys, Q=None, R=None, **options) or care(A, B, Q, R=None, S=None, E=None, stabilizing=True)
+def care(sys, Q=None, R=None, S=None, *, stabilizing: bool = True, **kwargs):
+    """Solve the projected GARE, like ``control.care``: returns ``(S, E, K)`` in the place of its ``(X, L, G)``.
 
-    Solve the projected GARE, like ``control.care``.
-
-    For a :class:`~descriptorlqr.system.DescriptorSystem` it returns ``(S, E, K)`` (the factor
-    ``S`` of ``X`` in the place of ``control.care``'s ``X``); given python-control's matrices (or a
-    ``StateSpace``) it returns python-control's ``(X, L, G)`` with the dense ``X`` of
-    ``AᵀXE + EᵀXA − (EᵀXB + S)R⁻¹(BᵀXE + Sᵀ) + Q = 0``.
+    ``S`` is the low-rank factor of ``X``; python-control's matrix form ``care(A, B, Q[, R, S, E])``
+    (:mod:`descriptorlqr.interop`) returns the dense ``X`` of
+    ``AᵀXE + EᵀXA − (EᵀXB + S)R⁻¹(BᵀXE + Sᵀ) + Q = 0`` instead.
 
     Parameters
     ----------
     sys : DescriptorSystem or control.StateSpace
-        The system; or the matrices ``A, B`` in its place.
+        The system; or the matrices ``A, B`` in its place, and then ``E`` (symmetric positive
+        definite: the mass matrix) after ``S``.
     Q : float or ndarray, optional
         State weight, as in :func:`lqr` (``Qy``, ``Q_factor`` and ``lam`` are taken as keywords).
     R : ndarray, optional
         Input weight, as in :func:`lqr`.
     S : ndarray, optional
         python-control's cross term (:func:`lqr`'s ``N``).
-    E : ndarray, optional
-        The matrix form's ``E``: here the symmetric positive definite mass matrix ``M``.
     stabilizing : bool
         Only ``True``: the stabilising solution.
     **kwargs
@@ -318,11 +300,11 @@ def care(*args, Q=None, R=None, S=None, E=None, stabilizing: bool = True, **kwar
 
     Returns
     -------
-    S or X : LowRankFactor or ndarray
+    S : LowRankFactor or ndarray
         ``X ≈ S.Z S.Zᵀ``, or python-control's dense ``X``.
-    E or L : ndarray
+    E : ndarray
         Closed-loop finite eigenvalues, sorted by decreasing real part.
-    K or G : ndarray, (n_r, n_v)
+    K : ndarray, (n_r, n_v)
         The feedback ``R⁻¹(Bᵀ X M + Sᵀ)``.
 
     Raises
@@ -342,16 +324,8 @@ def care(*args, Q=None, R=None, S=None, E=None, stabilizing: bool = True, **kwar
     >>> S, E, K = care(random_ode(20, unstable=[0.5], seed=0), lam=1.0)
     >>> K.shape, bool(E.real.max() < 0)
     ((2, 20), True)
-    >>> X, L, G = care([[1.0]], [[1.0]], [[1.0]])   # python-control's matrix form
-    >>> np.round(X, 6), np.round(G, 6)
-    (array([[2.414214]]), array([[2.414214]]))
     """
     if stabilizing is not True:
         raise ControlArgument("stabilizing must be True: descriptorlqr computes the stabilising solution only")
-    call = care_call(args, E)
-    Q_given, R_given, S_given = call.weights
-    Q, R, N = one_of("Q", Q_given, Q), one_of("R", R_given, R), one_of("S", S_given, S)
-    K, X, L = lqr(call.sys, Q, R, N, **kwargs)
-    if call.python_control:
-        return dense_solution(X, call.sys.n_v), L, K
+    K, X, L = lqr(sys, Q, R, S, **kwargs)
     return X, L, K

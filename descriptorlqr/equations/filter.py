@@ -16,7 +16,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ControlArgument, ControlDimension
-from ..interop import dense_solution, lqe_call, one_of
 from ..validation import as_dense, checked_arguments, positive
 from .api import lqr
 from .results import LQRResult
@@ -30,18 +29,17 @@ NOT_FOR_LQE = ("Q", "R", "lam", "N", "Qy", "Q_factor", "integral_action", "K0")
 
 
 @checked_arguments
-def lqe(*args, QN=None, RN=None, NN=None, Bw: np.ndarray | None = None, qw: float | None = None,
+def lqe(sys, QN=None, RN=None, NN=None, *, Bw: np.ndarray | None = None, qw: float | None = None,
         rv: float | None = None, **kwargs):
-    """lqe(sys, QN=None, RN=None, NN=None, **options) or lqe(A, G, C, QN, RN[, NN])
-
-    Observer gain of the index-2 system, in the style of ``control.lqe``.
+    """Observer gain of the index-2 system, in the style of ``control.lqe``.
 
     The returned tuple also has ``.history`` (that of the dual Riccati solve).
 
     Parameters
     ----------
     sys : DescriptorSystem or control.StateSpace
-        The system; or python-control's ``A, G, C`` in its place (``G`` is the noise input).
+        The system; or python-control's ``A, G, C`` in its place (``G`` is the noise input,
+        ``lqe(A, G, C, QN, RN[, NN])``; :mod:`descriptorlqr.interop`).
     QN : float or ndarray, (k, k), optional
         Process-noise covariance (symmetric positive semidefinite), instead of ``qw``: the noise
         term is ``Bw QN Bwᵀ``.
@@ -93,18 +91,7 @@ def lqe(*args, QN=None, RN=None, NN=None, Bw: np.ndarray | None = None, qw: floa
     >>> L.shape, bool(E.real.max() < 0)
     ((20, 3), True)
     """
-    call, G = lqe_call(args)
-    QN, RN, NN = (one_of(name, given, keyword) for name, given, keyword in zip(("QN", "RN", "NN"), call.weights,
-                                                                              (QN, RN, NN), strict=True))
-    sys = call.sys
-    if G is not None:
-        if Bw is not None:
-            raise ControlArgument("lqe(A, G, C, ...) takes the noise input as G: Bw is for lqe(sys, ...)")
-        Bw = G
-    res = _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs)
-    if call.python_control:
-        return LQRResult(res.K, dense_solution(res.S, sys.n_v), res.E, res.history)
-    return res
+    return _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs)
 
 
 def _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs: dict) -> LQRResult:
