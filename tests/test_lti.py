@@ -191,7 +191,7 @@ def test_weighted_lqr_of_a_closed_loop_matches_python_control(method):
     p = sys.projected()
     Q, R = np.diag([1.0, 2.0, 0.5]), np.array([[2.0, 0.3], [0.3, 1.0]])
     Kref, _, _ = control.lqr(p.A - p.B @ (K1 @ p.T), p.B, p.C.T @ Q @ p.C, R)
-    res = sys.feedback(K1).lqr(Q=Q, R=R, method=method)
+    res = sys.feedback(K1).lqr(Qy=Q, R=R, method=method)
     err = np.abs(res.K @ p.T - Kref).max() / np.abs(Kref).max()
     print(f"weighted {method}: {err:.1e}, certified residual {res.history.certified_residual:.1e}")
     assert err < 1e-9 and res.history.converged

@@ -16,7 +16,7 @@ def _text(value) -> str:
 @pytest.mark.parametrize("factor", [True, False])
 def test_a_result_file_loads_back_exactly(tmp_path, factor):
     sys = random_index2(60, 10, unstable=[0.3, 0.1 + 2j], seed=3)
-    res = sys.lqr(np.diag([1.0, 2.0, 3.0]), method="radi", factor=factor)
+    res = sys.lqr(Qy=np.diag([1.0, 2.0, 3.0]), method="radi", factor=factor)
     back = dl.load_result(dl.save_result(res, tmp_path / "r.npz", level=None, note="synthetic"))
     np.testing.assert_array_equal(back.K, res.K)
     np.testing.assert_array_equal(back.E, res.E)
