@@ -41,7 +41,7 @@ class LQGCompensator:
 
     Parameters
     ----------
-    sys : DescriptorSystem
+    sys : DescriptorSystem or control.StateSpace
         The plant.
     K : ndarray, (n_r, n_v)
         State feedback ``u = −K x̂`` (a row acts on velocities: ``K̂ = K T`` in the projected model).
@@ -77,6 +77,9 @@ class LQGCompensator:
 
     def __init__(self, sys, K: np.ndarray, L: np.ndarray, feedthrough: np.ndarray | None = None,
                  noise: float = 0.0, seed: int = 0):
+        from .interop import as_system  # the front end imports this module: a python-control system converted here
+
+        sys = as_system(sys)
         self.sys = sys
         self.K = np.asarray(K, dtype=float)
         self.L = np.asarray(L, dtype=float)
@@ -268,7 +271,7 @@ def lqg(sys, Q=None, R=None, QN=None, RN=None, *, lam: float | None = None, qw: 
 
     Parameters
     ----------
-    sys : DescriptorSystem
+    sys : DescriptorSystem or control.StateSpace
         The plant.
     Q, R : optional
         Regulator weights, as ``Q`` and ``R`` of :func:`~descriptorlqr.lqr` (default there).
@@ -545,7 +548,7 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
 
     Parameters
     ----------
-    sys : DescriptorSystem
+    sys : DescriptorSystem or control.StateSpace
         The plant.
     K : ndarray, (n_r, n_v)
         Regulator feedback.

@@ -21,6 +21,7 @@ import scipy.sparse as sp
 from ._version import __version__
 from .equations.results import LQRHistory, LQRResult
 from .errors import ControlArgument
+from .interop import as_system
 from .linalg.lowrank import LowRankFactor
 from .system import DescriptorSystem
 
@@ -53,7 +54,7 @@ def save_mtx(sys: DescriptorSystem, prefix: str | os.PathLike) -> list[Path]:
 
     Parameters
     ----------
-    sys : DescriptorSystem
+    sys : DescriptorSystem or control.StateSpace
         The system (its ``D`` is not written: the layout has no file for it).
     prefix : str or path
         Path prefix of the five files (folders are created).
@@ -77,6 +78,7 @@ def save_mtx(sys: DescriptorSystem, prefix: str | os.PathLike) -> list[Path]:
     >>> [p.name for p in save_mtx(random_index2(20, 4), tempfile.mkdtemp() + "/sys_")]
     ['sys_M.mtx', 'sys_A.mtx', 'sys_G.mtx', 'sys_B.mtx', 'sys_C.mtx']
     """
+    sys = as_system(sys)
     _open_loop_only(sys, "save_mtx")
     paths = []
     for name in _NAMES:
@@ -283,7 +285,7 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
 
     Parameters
     ----------
-    sys : DescriptorSystem
+    sys : DescriptorSystem or control.StateSpace
         The system.
     path : str or path
         The file (folders are created).
@@ -309,6 +311,7 @@ def save_npz(sys: DescriptorSystem, path: str | os.PathLike, **extra) -> Path:
     >>> save_npz(random_ode(5), tempfile.mkdtemp() + "/ode").suffix
     '.npz'
     """
+    sys = as_system(sys)
     _open_loop_only(sys, "save_npz")
     path = Path(path)
     if path.suffix != ".npz":

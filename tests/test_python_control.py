@@ -182,8 +182,11 @@ def test_integral_action_on_an_index2_system(index2, method):
     lambda ss: dl.finite_eigs(ss, k=2),
     lambda ss: dl.lqr_dense(ss),
     lambda ss: dl.lqg(ss, lam=1.0),
-], ids=["lyap", "bernoulli", "stabilize", "finite_eigs", "lqr_dense", "lqg"])
-def test_a_statespace_is_taken_wherever_a_system_is(call):
+    lambda ss: dl.LQGCompensator(ss, dl.lqr(ss, np.eye(4), 1.0).K, dl.lqe(ss, 1.0, 1.0).K),
+    lambda ss: dl.save_npz(ss, "ss.npz"),
+], ids=["lyap", "bernoulli", "stabilize", "finite_eigs", "lqr_dense", "lqg", "LQGCompensator", "save_npz"])
+def test_a_statespace_is_taken_wherever_a_system_is(call, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     ss = control.ss(np.diag([-1.0, -2.0, 0.5, -3.0]), np.ones((4, 1)), np.ones((1, 4)), 0.0)
     call(ss)
 
