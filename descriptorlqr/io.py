@@ -100,7 +100,11 @@ def _validate_mtx(path: Path, name: str) -> None:
 
     SciPy's reader crashes the interpreter (SIGSEGV) on a file cut inside a number and reads a
     number cut short in the middle of a file (``2.0e``) as ``2.0``: every header field, the
-    count of entries, every index and every value is checked here, with numpy's parser.
+    count of entries, every index and every value is checked here, with numpy's parser, by the
+    rules of the format: a file ends with a newline after its last entry (one cut inside its
+    last number would parse), an ``integer`` field holds integers, and a ``symmetric``,
+    ``hermitian`` (``skew-symmetric``) file lists only entries on or below (below) the diagonal
+    of a square matrix.
     """
     def bad(why: str):
         return ControlArgument(f"{path} is not a valid Matrix Market file ({name}): {why}")
@@ -108,9 +112,10 @@ def _validate_mtx(path: Path, name: str) -> None:
     try:
         with open(path, "rb") as fh:
             banner = fh.readline().decode("ascii", "replace").split()
-            lines = fh.read().decode("ascii", "replace").splitlines()
+            rest = fh.read()
     except OSError as exc:
         raise ControlArgument(f"{path} could not be read ({name}): {exc}") from None
+    lines = rest.decode("ascii", "replace").splitlines()
     if len(banner) != 5 or banner[0].lower() != "%%matrixmarket" or banner[1].lower() != "matrix":
         raise bad("the first line is not a '%%MatrixMarket matrix ...' banner")
     fmt, field, symmetry = (b.lower() for b in banner[2:])
@@ -136,8 +141,15 @@ def _validate_mtx(path: Path, name: str) -> None:
         width = _MM_FIELDS[field]
     if len(entries) != expected:
         raise bad(f"{len(entries)} entries where the size line announces {expected} (a truncated file?)")
+    if symmetry != "general" and rows != cols:
+        raise bad(f"a {symmetry} matrix must be square, the size line says {rows} x {cols}")
     if not entries:
         return
+    if not rest.endswith(b"\n"):
+        # every line of the format ends with a newline: a file cut inside its last number would
+        # still parse (1.25e-03 cut to 1.25e-0 is 1000 times too large)
+        raise bad(f"it does not end with a newline after its last entry (line {entries[-1][0]}: "
+                  f"{entries[-1][1].strip()!r}): the file is cut short")
     text = "\n".join(ln for _, ln in entries)
     try:
         values = np.loadtxt(io.StringIO(text), dtype=float, ndmin=2)
@@ -147,11 +159,24 @@ def _validate_mtx(path: Path, name: str) -> None:
         raise bad(f"entries have {values.shape[1]} fields, the {fmt} {field} format has {width}")
     if not np.all(np.isfinite(values)):
         raise bad("an entry is not finite (NaN or inf)")
+    numbers = values[:, 2:] if fmt == "coordinate" else values
+    if field == "integer" and np.any(numbers != np.round(numbers)):
+        line = entries[int(np.flatnonzero(np.any(numbers != np.round(numbers), axis=1))[0])]
+        raise bad(f"the header says 'integer', but line {line[0]} holds {line[1].strip()!r}")
     if fmt == "coordinate":
         idx = values[:, :2]
         if np.any(idx != np.round(idx)) or np.any(idx[:, 0] < 1) or np.any(idx[:, 0] > rows) \
                 or np.any(idx[:, 1] < 1) or np.any(idx[:, 1] > cols):
             raise bad(f"a row or column index is not an integer in 1..{rows} / 1..{cols}")
+        # a symmetric (hermitian) file lists the lower triangle only, a skew-symmetric one below the
+        # diagonal: an entry above it would be added a second time by the reader
+        wrong = idx[:, 0] < idx[:, 1] if symmetry in ("symmetric", "hermitian") else \
+            idx[:, 0] <= idx[:, 1] if symmetry == "skew-symmetric" else np.zeros(len(idx), dtype=bool)
+        if np.any(wrong):
+            line = entries[int(np.flatnonzero(wrong)[0])]
+            where = "on or above" if symmetry == "skew-symmetric" else "above"
+            raise bad(f"the header says {symmetry!r}, which lists one triangle only, but line {line[0]} "
+                      f"({line[1].strip()!r}) is {where} the diagonal ({int(wrong.sum())} such entries)")
 
 
 def _read(path: Path, name: str):

@@ -160,6 +160,34 @@ def test_truncated_matrix_market_files_name_the_file(tmp_path):
         load_feedback(garbage)
 
 
+def test_matrix_market_files_are_read_by_the_rules_of_the_format(tmp_path):
+    """A header the entries contradict is refused: SciPy's reader would double, round or misread them."""
+    def write(name, text):
+        (tmp_path / name).write_text(text)
+        return tmp_path / name
+
+    lower = "%%MatrixMarket matrix coordinate real symmetric\n3 3 4\n1 1 2.0\n2 1 0.5\n2 2 3.0\n3 3 1.0\n"
+    assert np.array_equal(load_feedback(write("lower.mtx", lower)),
+                          [[2.0, 0.5, 0.0], [0.5, 3.0, 0.0], [0.0, 0.0, 1.0]])
+    both = lower.replace("3 3 4\n", "3 3 5\n") + "1 2 0.5\n"  # both triangles: 0.5 would be read as 1.0
+    above = r"both\.mtx .*'symmetric'.* line 7 \('1 2 0\.5'\) is above the diagonal"
+    with pytest.raises(dl.ControlArgument, match=above):
+        load_feedback(write("both.mtx", both))
+    skew = "%%MatrixMarket matrix coordinate real skew-symmetric\n2 2 2\n2 1 1.0\n1 1 1.0\n"
+    with pytest.raises(dl.ControlArgument, match="on or above the diagonal"):
+        load_feedback(write("skew.mtx", skew))
+    with pytest.raises(dl.ControlArgument, match="must be square"):
+        load_feedback(write("rect.mtx", "%%MatrixMarket matrix coordinate real symmetric\n2 3 1\n1 1 1.0\n"))
+    integer = "%%MatrixMarket matrix array integer general\n2 1\n3\n1.2969\n"
+    with pytest.raises(dl.ControlArgument, match=r"says 'integer', but line 4 holds '1\.2969'"):
+        load_feedback(write("integer.mtx", integer))
+    assert np.array_equal(load_feedback(write("whole.mtx", integer.replace("1.2969", "-2"))), [[3.0], [-2.0]])
+    full = "%%MatrixMarket matrix array real general\n2 1\n1.0\n1.25e-03\n"
+    assert load_feedback(write("full.mtx", full))[1, 0] == 1.25e-3
+    with pytest.raises(dl.ControlArgument, match=r"cut1\.mtx .*does not end with a newline.*'1\.25e-0'.*cut short"):
+        load_feedback(write("cut1.mtx", full[:-2]))  # cut inside the last number: 1.25e-0 parses, 1000x off
+
+
 def test_malformed_system_files_name_the_file(tmp_path, small):
     save_mtx(small, tmp_path / "ode_")
     A = tmp_path / "ode_A.mtx"
