@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import ControlArgument
 
-__all__ = ["save_checkpoint", "read_checkpoint"]
+__all__ = ["save_checkpoint", "read_checkpoint", "write_atomically"]
 
 
 def save_checkpoint(path, **arrays) -> Path:
@@ -41,10 +41,38 @@ def save_checkpoint(path, **arrays) -> Path:
     >>> int(read_checkpoint(path)["step"])
     3
     """
+    return write_atomically(path, arrays)
+
+
+def write_atomically(path, arrays: dict, *, compressed: bool = False) -> Path:
+    """Write ``arrays`` to the ``.npz`` file ``path`` through a temporary file beside it, then rename.
+
+    A run killed while writing leaves the previous file whole (the rename is atomic).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (its folder is made if missing).
+    arrays : dict
+        The named arrays.
+    compressed : bool
+        ``numpy.savez_compressed`` instead of ``numpy.savez``.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Example
+    -------
+    >>> import tempfile, pathlib
+    >>> write_atomically(pathlib.Path(tempfile.mkdtemp()) / "a.npz", {"x": np.ones(2)}, compressed=True).name
+    'a.npz'
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
+    (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
     tmp.replace(path)
     return path
 

@@ -19,6 +19,7 @@ import scipy.io
 import scipy.sparse as sp
 
 from ._version import __version__
+from .checkpoint import write_atomically
 from .equations.results import LQRHistory, LQRResult
 from .errors import ControlArgument
 from .interop import as_system
@@ -465,6 +466,10 @@ def save_result(res: LQRResult, path: str | os.PathLike, **metadata) -> Path:
     path = Path(path)
     if path.suffix != ".npz":
         raise ControlArgument(f"path must end in .npz, got {path}")
+    owned = sorted(set(metadata) & set(RESULT_OWN_KEYS))
+    if owned:
+        raise ControlArgument(f"metadata {owned} are the result's own fields (written from its history): "
+                              f"choose other names")
     h = res.history
     fields = {f.name: getattr(h, f.name) for f in dataclasses.fields(h) if f.name not in _HISTORY_ARRAYS}
     about = {"format": RESULT_FORMAT, "version": __version__, "method": h.method, "converged": h.converged,
@@ -474,9 +479,53 @@ def save_result(res: LQRResult, path: str | os.PathLike, **metadata) -> Path:
     arrays.update({f"history_{name}": np.asarray(getattr(h, name)) for name in _HISTORY_ARRAYS})
     if res.S is not None:
         arrays["Z"] = res.S.Z
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, **arrays)
-    return path
+    return write_atomically(path, arrays, compressed=True)  # a run killed meanwhile leaves the old file whole
+
+
+#: The fields of a result file's metadata that :func:`save_result` writes from the result itself.
+RESULT_OWN_KEYS = ("format", "version", "method", "converged", "certified_residual", "weights")
+#: The JSON types of the history's fields, by their annotation.
+_FIELD_TYPES = {"str": str, "list": list, "float": (int, float), "dict": dict, "bool": bool}
+
+
+def _vector(path: Path, name: str, data: dict) -> np.ndarray:
+    if name not in data:
+        raise ControlArgument(f"{path} is not a whole result file: it has no {name!r}")
+    v = data[name]
+    if v.ndim != 1 or v.dtype.kind not in "fc" or not np.all(np.isfinite(v)):
+        raise ControlArgument(f"{path}: {name!r} must be a finite vector of numbers, got {v.dtype} of shape {v.shape}")
+    return v
+
+
+def _result_arrays(path: Path, data: dict):
+    """``K``, ``E`` and the factor ``Z`` (or ``None``) of a result file, checked for type, shape and finiteness."""
+    K = data.get("K")
+    if K is None or K.ndim != 2 or K.dtype.kind != "f" or not np.all(np.isfinite(K)):
+        what = "missing" if K is None else f"{K.dtype} of shape {K.shape}" + (
+            " with non-finite entries" if K.dtype.kind == "f" and not np.all(np.isfinite(K)) else "")
+        raise ControlArgument(f"{path}: K must be a finite real matrix, got {what}")
+    E = _vector(path, "E", data)
+    Z = data.get("Z")
+    if Z is not None and (Z.ndim != 2 or Z.dtype.kind != "f" or Z.shape[0] != K.shape[1]
+                          or not np.all(np.isfinite(Z))):
+        raise ControlArgument(f"{path}: the factor Z must be a finite real matrix of n_v = {K.shape[1]} rows "
+                              f"(K's columns), got {Z.dtype} of shape {Z.shape}")
+    return K, E, Z
+
+
+def _history_fields(path: Path, fields) -> dict:
+    """The history's JSON fields, each of its declared type (``steps`` a list of dicts)."""
+    declared = {f.name: f for f in dataclasses.fields(LQRHistory)}
+    if not isinstance(fields, dict) or set(fields) - set(declared):
+        unknown = sorted(set(fields) - set(declared)) if isinstance(fields, dict) else type(fields).__name__
+        raise ControlArgument(f"{path}: the history holds {unknown}, which an LQRHistory does not")
+    for name, value in fields.items():
+        kind = _FIELD_TYPES.get(declared[name].type)
+        wrong = kind is not None and (not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool))
+        if wrong or (name == "steps" and not all(isinstance(step, dict) for step in value)):
+            raise ControlArgument(f"{path}: the history's {name!r} must be {declared[name].type}"
+                                  f"{' of dicts' if name == 'steps' else ''}, got {value!r:.60}")
+    return fields
 
 
 def load_result(path: str | os.PathLike) -> LQRResult:
@@ -526,8 +575,9 @@ def load_result(path: str | os.PathLike) -> LQRResult:
         raise ControlArgument(f"{path} is not a result file written by save_result") from None
     if about.get("format") != RESULT_FORMAT:
         raise ControlArgument(f"{path} holds {about.get('format')!r}, not {RESULT_FORMAT!r}")
-    history = LQRHistory(**fields, **{name: data[f"history_{name}"] for name in _HISTORY_ARRAYS})
-    S = LowRankFactor(data["Z"]) if "Z" in data else None
-    res = LQRResult(data["K"], S, data["E"], history)
+    K, E, Z = _result_arrays(path, data)
+    history = LQRHistory(**_history_fields(path, fields),
+                         **{name: _vector(path, f"history_{name}", data) for name in _HISTORY_ARRAYS})
+    res = LQRResult(K, None if Z is None else LowRankFactor(Z), E, history)
     res.metadata = about
     return res

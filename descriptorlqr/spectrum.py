@@ -29,6 +29,7 @@ live here.
 from __future__ import annotations
 
 import logging
+import numbers
 import warnings
 from dataclasses import dataclass
 
@@ -165,6 +166,8 @@ def finite_eigs(sys, k: int = 10, sigma: complex = 0.0, *, K: np.ndarray | None 
     array([0.1+2.j])
     """
     n_fin = sys.nstates
+    if isinstance(sigma, bool) or not isinstance(sigma, numbers.Number) or not np.isfinite(complex(sigma)):
+        raise ControlArgument(f"sigma must be a finite complex number, got {sigma!r}")
     if not 1 <= k < n_fin - 1:
         raise ControlArgument(f"k must satisfy 1 <= k < n_v - n_p - 1 = {n_fin - 1}, got {k}")
     if K is not None:

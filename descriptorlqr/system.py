@@ -151,8 +151,10 @@ class DescriptorSystem:
         self._B = as_dense("B", B, n_v, rows=True)
         self._C = as_dense("C", C, n_v, rows=False)
         self._D = self._checked_feedthrough(D)
-        if memory_budget is not None and not (isinstance(memory_budget, numbers.Real) and memory_budget > 0):
-            raise ControlArgument(f"memory_budget must be a positive number of bytes, got {memory_budget!r}")
+        if memory_budget is not None and (isinstance(memory_budget, bool | np.bool_)
+                                          or not isinstance(memory_budget, numbers.Real)
+                                          or not (np.isfinite(memory_budget) and memory_budget >= 1)):
+            raise ControlArgument(f"memory_budget must be a finite number of bytes (at least 1), got {memory_budget!r}")
         asym = abs(self.M - self.M.T).max() if self.M.nnz else 0.0
         scale = abs(self.M).max() if self.M.nnz else 1.0
         if asym > 1e-12 * scale:

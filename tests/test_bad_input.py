@@ -102,9 +102,9 @@ def test_empty_input_or_output_is_rejected(name, shape):
         dl.DescriptorSystem(**parts)
 
 
-@pytest.mark.parametrize("budget", [-1, 0, "1GB"])
-def test_memory_budget_must_be_positive(budget):
-    with pytest.raises(dl.ControlArgument, match="memory_budget must be a positive number"):
+@pytest.mark.parametrize("budget", [-1, 0, "1GB", float("inf"), True, 0.5])
+def test_memory_budget_must_be_a_finite_number_of_bytes(budget):
+    with pytest.raises(dl.ControlArgument, match=r"memory_budget must be a finite number of bytes \(at least 1\)"):
         dl.DescriptorSystem(**_parts(), memory_budget=budget)
 
 
@@ -272,3 +272,15 @@ def test_the_dense_method_takes_exactly_its_options(small):
         small.lqr(method="dense", search_shifts=[1 + 1j])
     res = small.lqr(method="dense", factor=False)  # honoured: no factor returned, still certified
     assert res.S is None and res.history.converged and res.history.certified_residual <= 1e-10
+
+
+def test_a_shift_that_is_not_a_finite_number_is_named(small):
+    for sigma in (float("nan"), "0.5", None):
+        with pytest.raises(dl.ControlArgument, match="sigma must be a finite complex number"):
+            small.eigs(k=2, sigma=sigma)
+
+
+@pytest.mark.parametrize("build", ["von_karman", "cylinder"])
+def test_a_reynolds_number_given_as_text_is_named(build):
+    with pytest.raises(dl.ControlArgument, match="Re must be a number, got '300'"):
+        getattr(dl, build)(level=0, Re="300")

@@ -91,6 +91,8 @@ def test_lqe_call_forms_give_python_controls_answer(plant):
     L, P, E = dl.lqe(plant.A, G, plant.C, np.eye(3), RN)
     Lc, Pc, _ = control.lqe(plant.A, G, plant.C, np.eye(3), RN)
     assert _rel(L, Lc) < 1e-8 and _rel(P, Pc) < 1e-8
+    with pytest.raises(dl.ControlDimension, match="RN must be a 2 x 2 matrix"):  # lqe's name, not the dual's R
+        dl.lqe(plant, QN, np.eye(3))
     singular = np.diag([1.0, 0.0])  # a singular noise covariance, as python-control takes it
     assert _rel(dl.lqe(plant, singular, RN)[0], control.lqe(plant, singular, RN)[0]) < 1e-8
 

@@ -40,3 +40,53 @@ def test_other_files_are_refused_by_name(tmp_path):
         dl.load_result(tmp_path / "other.npz")
     with pytest.raises(dl.ControlArgument, match="must end in .npz"):
         dl.save_result(random_index2(30, 5, seed=0).lqr(), tmp_path / "K.mtx")
+
+
+def _edited(path, tmp_path, **changes):
+    """A copy of the result file ``path`` with some arrays replaced (``None`` drops one)."""
+    with np.load(path) as f:
+        data = {k: f[k] for k in f.files}
+    for name, value in changes.items():
+        if value is None:
+            data.pop(name)
+        else:
+            data[name] = value
+    out = tmp_path / "edited.npz"
+    np.savez(out, **data)
+    return out
+
+
+def test_a_result_file_is_checked_before_it_is_believed(tmp_path):
+    res = random_index2(30, 5, seed=0).lqr(method="radi")
+    path = dl.save_result(res, tmp_path / "r.npz")
+    owned = r"metadata \['converged', 'method'\] are the result's own fields"
+    with pytest.raises(dl.ControlArgument, match=owned):
+        dl.save_result(res, tmp_path / "r.npz", converged=True, method="mine")
+    K = res.K.copy()
+    K[0, 0] = np.nan
+    with pytest.raises(dl.ControlArgument, match="K must be a finite real matrix, got float64 .* non-finite"):
+        dl.load_result(_edited(path, tmp_path, K=K))
+    wrong_rows = r"the factor Z must be a finite real matrix of n_v = 20 rows \(K's columns\), got float64"
+    with pytest.raises(dl.ControlArgument, match=wrong_rows):
+        dl.load_result(_edited(path, tmp_path, K=res.K[:, :20]))
+    history = json.loads(str(np.load(path)["history"]))
+    history["steps"] = "abc"
+    with pytest.raises(dl.ControlArgument, match="the history's 'steps' must be list of dicts, got 'abc'"):
+        dl.load_result(_edited(path, tmp_path, history=np.array(json.dumps(history))))
+    with pytest.raises(dl.ControlArgument, match="it has no 'E'"):
+        dl.load_result(_edited(path, tmp_path, E=None))
+    assert np.array_equal(dl.load_result(path).K, res.K)  # the file written is whole
+
+
+def test_save_result_replaces_a_file_atomically(tmp_path, monkeypatch):
+    res = random_index2(30, 5, seed=0).lqr()
+    path = dl.save_result(res, tmp_path / "K.npz")
+    before = path.read_bytes()
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt  # the run stops while the new file is written
+
+    monkeypatch.setattr(np, "savez_compressed", killed)
+    with pytest.raises(KeyboardInterrupt):
+        dl.save_result(res, path)
+    assert path.read_bytes() == before

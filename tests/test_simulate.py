@@ -4,6 +4,7 @@
 import numpy as np
 import pytest
 
+import descriptorlqr as dl
 from descriptorlqr import von_karman
 from descriptorlqr.closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
 from descriptorlqr.flows.simulate import (
@@ -223,6 +224,21 @@ def test_bad_arguments(model_factory):
         simulate(m, None, T=1.0, dt=0.01, scheme="implicit")
     with pytest.raises(ValueError, match="observe must be callable"):
         simulate(m, None, T=1.0, dt=0.01, observe=[1.0])
+    # each refused by name before any work (they used to fail inside numpy or run without a step)
+    with pytest.raises(dl.ControlArgument, match="dt must be a number, got '0.01'"):
+        simulate(m, None, T=1.0, dt="0.01")
+    with pytest.raises(ValueError, match="less than half a step dt = 0.01: the run would take no step"):
+        simulate(m, None, T=0.004, dt=0.01)
+    with pytest.raises(dl.ControlArgument, match="checkpoint_every must be"):
+        simulate(m, None, T=1.0, dt=0.01, checkpoint_every=0)
+    with pytest.raises(dl.ControlDimension, match=f"z0 must be a vector of the {m.free.size} free velocities"):
+        simulate(m, None, T=1.0, dt=0.01, z0=np.zeros(3))
+    with pytest.raises(dl.ControlArgument, match="z0 has non-finite entries"):
+        simulate(m, None, T=1.0, dt=0.01, z0=np.full(m.free.size, np.nan))
+    K = np.zeros((m.sys.ninputs, m.free.size))
+    K[0, 0] = np.nan
+    with pytest.raises(dl.ControlArgument, match="K has non-finite entries"):
+        simulate(m, K, T=1.0, dt=0.01)
 
 
 def test_demo_pipeline_on_level0(tmp_path):

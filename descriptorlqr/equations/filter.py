@@ -19,7 +19,7 @@ from ..errors import ControlArgument, ControlDimension
 from ..validation import as_dense, checked_arguments, positive
 from .api import lqr
 from .results import LQRResult
-from .weights import psd_factor
+from .weights import psd_factor, spd_factor
 
 __all__ = ["lqe", "NOT_FOR_LQE"]
 
@@ -113,6 +113,7 @@ def _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs: dict) -> LQRResult:
     # Bw QN Bwᵀ = (Bw F)(Bw F)ᵀ with QN = F Fᵀ; qw I is QN = qw I
     noise = Bw @ psd_factor("QN", QN, Bw.shape[1]) if QN is not None else np.sqrt(qw) * Bw
     RN = rv * np.eye(sys.noutputs) if RN is None else RN
+    spd_factor("RN", RN, sys.noutputs)  # refused under its own name, not as the dual problem's R
     if NN is not None:
         if np.shape(NN) != (Bw.shape[1], sys.noutputs):
             raise ControlDimension(f"NN must have shape (k, n_a) = {(Bw.shape[1], sys.noutputs)}, got {np.shape(NN)}")

@@ -19,6 +19,7 @@ unset: the paper's scaling), or ``ν`` is fixed and the profiles are scaled by `
 from __future__ import annotations
 
 import logging
+import numbers
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -259,6 +260,8 @@ def build_flow_model(setup: FlowSetup, Re: float, *, level: int | None = None, b
     >>> build_flow_model(setup, 100.0).summary()
     'channel, Re=100: n_v=1066, n_p=173, n_r=2, n_a=7'
     """
+    if isinstance(Re, bool) or not isinstance(Re, numbers.Real):
+        raise ControlArgument(f"Re must be a number, got {Re!r}")
     if not (np.isfinite(Re) and Re > 0):
         raise ValueError(f"Re must be positive and finite, got {Re!r}")
     name = f"{setup.name} level {level}" if level is not None else setup.name

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import numbers
 import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from ...validation import checked_arguments
+from ...errors import ControlArgument, ControlDimension
+from ...validation import checked_arguments, positive_integer
 from ..schemes import default_step
 from .loop import step_through
 from .perturbation import initial_perturbation
@@ -119,8 +121,14 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     # is the scheme's in the flow's time unit
     scheme_step = default_step(scheme)
     dt = scheme_step * model.setup.time_scale if dt is None else dt
+    for name, value in (("T", T), ("dt", dt)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ControlArgument(f"{name} must be a number, got {value!r}")
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
+    if round(T / dt) == 0:
+        raise ValueError(f"T = {T:g} is less than half a step dt = {dt:g}: the run would take no step")
+    checkpoint_every = positive_integer("checkpoint_every", checkpoint_every)
     if observe is not None and not callable(observe):
         raise ValueError(f"observe must be callable observe(t, v, p, dvdt), got {type(observe).__name__}")
     if scheme == "imex":
@@ -131,10 +139,10 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
                           "the flow; scheme='semi-implicit' has no such limit", RuntimeWarning, stacklevel=2)
     if record_every is None:
         record_every = max(1, int(round(0.05 * model.setup.time_scale / dt)))
+    z0 = initial_perturbation(model) if z0 is None else _initial_state(z0, model.free.size)
     controller, K = _feedback(model, K)
     ops = FlowOperators.of(model, K, backend)
     stepper = STEPPERS[scheme](model, ops, dt)
-    z0 = initial_perturbation(model) if z0 is None else np.asarray(z0, dtype=float)
     nsteps = int(round(T / dt))
     saved = read_run(checkpoint, ops.n, dt, scheme)
     if saved is None:
@@ -166,7 +174,22 @@ def _feedback(model, K) -> tuple[object | None, np.ndarray | None]:
         K = np.asarray(K, dtype=float)
         if K.shape != (model.sys.ninputs, model.free.size):
             raise ValueError(f"K must have shape {(model.sys.ninputs, model.free.size)}, got {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise ControlArgument("K has non-finite entries (NaN or inf)")
     return None, K
+
+
+def _initial_state(z0, n: int) -> np.ndarray:
+    """``z0`` as a real vector of the ``n`` free velocities, checked."""
+    try:
+        z0 = np.asarray(z0, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControlArgument(f"z0 could not be converted to a real vector: {exc}") from None
+    if z0.shape != (n,):
+        raise ControlDimension(f"z0 must be a vector of the {n} free velocities (model.free), got shape {z0.shape}")
+    if not np.all(np.isfinite(z0)):
+        raise ControlArgument("z0 has non-finite entries (NaN or inf)")
+    return z0
 
 
 def _record_initial_state(model, ops: FlowOperators, stepper: BDFStepper, recorder: Recorder,
