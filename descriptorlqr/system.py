@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import hashlib
 import numbers
 from dataclasses import dataclass
 
@@ -797,6 +798,35 @@ class DescriptorSystem:
             T = self._projected.T
             other._projected = ProjectedModel(self._projected.A - (T.T @ U) @ (V.T @ T), T.T @ B, C @ T, T)
         return other
+
+    def fingerprint(self) -> str:
+        """A SHA-256 of the matrices ``M, A, G, B, C, D`` (and a closed loop's low-rank part).
+
+        Checkpoints record it, so that a file written for one system is not resumed by another of
+        the same shape.
+
+        Returns
+        -------
+        str
+            The hexadecimal digest.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> a, b = random_ode(5, seed=0), random_ode(5, seed=1)
+        >>> a.fingerprint() == random_ode(5, seed=0).fingerprint(), a.fingerprint() == b.fingerprint()
+        (True, False)
+        """
+        digest = hashlib.sha256()
+        for mat in (self.M, self.A, self.G):
+            csr = mat if mat.has_sorted_indices else mat.sorted_indices()
+            digest.update(np.asarray(csr.shape, dtype=np.int64).tobytes())
+            for part in (csr.indptr.astype(np.int64), csr.indices.astype(np.int64), csr.data):
+                digest.update(np.ascontiguousarray(part).tobytes())
+        for arr in (self.B, self.C, self.D, *(self._update or ())):
+            digest.update(np.asarray(arr.shape, dtype=np.int64).tobytes())
+            digest.update(np.ascontiguousarray(arr, dtype=float).tobytes())
+        return digest.hexdigest()
 
     def with_integrators(self, integral_action) -> DescriptorSystem:
         """The system with the integrators ``ξ' = C_i z`` of python-control's ``integral_action=C_i`` in its state.

@@ -284,3 +284,17 @@ def test_a_shift_that_is_not_a_finite_number_is_named(small):
 def test_a_reynolds_number_given_as_text_is_named(build):
     with pytest.raises(dl.ControlArgument, match="Re must be a number, got '300'"):
         getattr(dl, build)(level=0, Re="300")
+
+
+def test_a_riccati_checkpoint_of_another_system_is_refused(tmp_path):
+    """A checkpoint of another system of the same shape was resumed and ended in 'certified residual 2.8e+05'."""
+    ck = tmp_path / "radi.npz"
+    first, other = synthetic.random_index2(40, 8, seed=1), synthetic.random_index2(40, 8, seed=2)
+    with pytest.warns(RuntimeWarning):
+        first.lqr(method="radi", maxiter=2, factor=False, checkpoint=ck, on_failure="warn")
+    assert ck.exists()
+    with pytest.raises(dl.ControlArgument, match=r"radi\.npz was written for another system or weight"):
+        other.lqr(method="radi", factor=False, checkpoint=ck)
+    with pytest.raises(dl.ControlArgument, match="another system or weight"):  # the same system, another weight
+        first.lqr(method="radi", factor=False, checkpoint=ck, R=2.0)
+    assert first.lqr(method="radi", factor=False, checkpoint=ck).history.K0_source == "checkpoint"

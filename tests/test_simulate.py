@@ -214,7 +214,7 @@ def test_a_run_that_no_longer_resolves_its_flow_warns(model_factory):
     assert loud.meta["max_courant"] > RESOLVED_COURANT
 
 
-def test_bad_arguments(model_factory):
+def test_bad_arguments(model_factory, tmp_path):
     m = model_factory(500.0)
     with pytest.raises(ValueError, match="dt"):
         simulate(m, None, T=1.0, dt=0.0)
@@ -235,6 +235,10 @@ def test_bad_arguments(model_factory):
         simulate(m, None, T=1.0, dt=0.01, z0=np.zeros(3))
     with pytest.raises(dl.ControlArgument, match="z0 has non-finite entries"):
         simulate(m, None, T=1.0, dt=0.01, z0=np.full(m.free.size, np.nan))
+    ck = tmp_path / "run.npz"
+    simulate(m, None, T=0.02, dt=0.01, checkpoint=ck, checkpoint_every=1)
+    with pytest.raises(dl.ControlArgument, match=r"run\.npz was written by another run \(its model or feedback"):
+        simulate(m, np.zeros((m.sys.ninputs, m.free.size)), T=0.04, dt=0.01, checkpoint=ck)  # resumed it before
     K = np.zeros((m.sys.ninputs, m.free.size))
     K[0, 0] = np.nan
     with pytest.raises(dl.ControlArgument, match="K has non-finite entries"):

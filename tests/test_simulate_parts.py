@@ -6,10 +6,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from descriptorlqr.errors import ControlArgument
 from descriptorlqr.flows.simulate import GMRES_RTOL, RESOLVED_COURANT, ConvectionEvaluator, initial_perturbation
 from descriptorlqr.flows.simulate.fgmres import fgmres
 from descriptorlqr.flows.simulate.recorder import Recorder
-from descriptorlqr.flows.simulate.resume import Checkpoints, read_run
+from descriptorlqr.flows.simulate.resume import Checkpoints, read_run, run_fingerprint
 from descriptorlqr.flows.simulate.step_limits import CourantMonitor
 from descriptorlqr.flows.simulate.step_matrix import FlowOperators
 from descriptorlqr.flows.simulate.steppers import FactorisationCycle, FlowState, ImexStepper, SemiImplicitStepper
@@ -101,23 +102,36 @@ def test_a_checkpoint_resumes_only_a_run_of_its_kind(tmp_path):
     now, before = FlowState(20, np.arange(4.0), np.ones(2)), FlowState(19, -np.arange(4.0), np.zeros(2))
     recorder = SimpleNamespace(dt=0.02, rows=[np.ones(6), 2 * np.ones(6)], observations=[np.ones(3)] * 2)
     stepper = SimpleNamespace(bdf2=SimpleNamespace(zref=np.full(5, 0.5)), guesses=[np.ones(7), np.zeros(7)])
-    checkpoints = Checkpoints(path, every=10, scheme="semi-implicit")
+    checkpoints = Checkpoints(path, every=10, scheme="semi-implicit", fingerprint="run-a")
     assert checkpoints.due(20) and not checkpoints.due(25) and not Checkpoints(None, 10, "imex").due(20)
     checkpoints.save(now, before, recorder, stepper)
-    saved = read_run(path, n=4, dt=0.02, scheme="semi-implicit")
+    saved = read_run(path, n=4, dt=0.02, scheme="semi-implicit", fingerprint="run-a")
     assert (saved.now.step, saved.before.step) == (20, 19)
     for got, want in [(saved.now.z, now.z), (saved.now.u, now.u), (saved.before.z, before.z),
                       (saved.before.u, before.u), (saved.zref, stepper.bdf2.zref), (saved.rows, recorder.rows),
                       (saved.observations, recorder.observations), (saved.guesses, stepper.guesses)]:
         np.testing.assert_array_equal(got, want)
-    assert read_run(path, n=5, dt=0.02, scheme="semi-implicit") is None
-    assert read_run(path, n=4, dt=0.01, scheme="semi-implicit") is None
-    assert read_run(path, n=4, dt=0.02, scheme="imex") is None
-    assert read_run(tmp_path / "none.npz", n=4, dt=0.02, scheme="imex") is None
-    assert read_run(None, n=4, dt=0.02, scheme="imex") is None
+    # another run's checkpoint is refused by name (it used to be skipped and overwritten, or resumed)
+    for kw, what in ((dict(n=5), "unknowns"), (dict(dt=0.01), "dt"), (dict(scheme="imex"), "scheme"),
+                     (dict(fingerprint="run-b"), r"model or feedback \(Re, mesh, K\)")):
+        args = {"n": 4, "dt": 0.02, "scheme": "semi-implicit", "fingerprint": "run-a", **kw}
+        with pytest.raises(ControlArgument, match=f"ck.npz was written by another run \\(its {what} differ"):
+            read_run(path, **args)
+    assert read_run(tmp_path / "none.npz", n=4, dt=0.02, scheme="imex", fingerprint="run-a") is None
+    assert read_run(None, n=4, dt=0.02, scheme="imex", fingerprint="run-a") is None
     stepper.bdf2.zref = None  # factorised about w alone: saved empty, resumed as None
     checkpoints.save(now, before, recorder, stepper)
-    assert read_run(path, n=4, dt=0.02, scheme="semi-implicit").zref is None
+    assert read_run(path, n=4, dt=0.02, scheme="semi-implicit", fingerprint="run-a").zref is None
+
+
+def test_the_run_fingerprint_tells_models_and_feedbacks_apart():
+    from descriptorlqr.synthetic import random_ode
+
+    at = {Re: SimpleNamespace(sys=random_ode(6, seed=int(Re)), Re=Re, level=0) for Re in (100.0, 300.0)}
+    K = np.ones((2, 6))
+    prints = {run_fingerprint(at[100.0], None, None), run_fingerprint(at[300.0], None, None),
+              run_fingerprint(at[100.0], K, None), run_fingerprint(at[100.0], 2 * K, None)}
+    assert len(prints) == 4 and run_fingerprint(at[100.0], K, None) == run_fingerprint(at[100.0], K.copy(), None)
 
 
 def test_the_courant_monitor_keeps_the_largest_and_warns_above_the_limit():

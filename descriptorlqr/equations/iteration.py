@@ -53,8 +53,13 @@ def remaining_steps(residuals: list[float], tol: float, seconds: float) -> str:
     return f", ~{steps} more step{'s' * (steps > 1)}, ~{steps * seconds:.0f} s at this step's cost"
 
 
-def load_checkpoint(path, sys, lam, kind: str):
-    """The arrays of a checkpoint of this ``kind`` written for ``sys`` and ``lam``, or ``None``."""
+def load_checkpoint(path, sys, lam, kind: str, fingerprint: str):
+    """The arrays of a checkpoint of this ``kind`` written for ``sys`` and ``lam``, or ``None``.
+
+    ``fingerprint`` is that of the system the run solves (:meth:`~descriptorlqr.system.DescriptorSystem.fingerprint`:
+    its matrices with the weights in its inputs and outputs); a checkpoint of another one, or of
+    none (an older file), is refused by name.
+    """
     if path is None or not Path(path).exists():
         return None
     data = read_checkpoint(path)
@@ -64,6 +69,11 @@ def load_checkpoint(path, sys, lam, kind: str):
         raise ControlArgument(f"checkpoint {path} does not fit this system / lam / method (kind "
                               f"{str(data.get('kind'))!r}, K shape {None if K is None else K.shape}, "
                               f"lam {data.get('lam')}); expected a {kind!r} checkpoint")
+    saved = str(data["fingerprint"]) if "fingerprint" in data else None
+    if saved != fingerprint:
+        what = "names no system (written by an older version)" if saved is None else \
+            f"was written for another system or weight (fingerprint {saved[:12]}…, this one {fingerprint[:12]}…)"
+        raise ControlArgument(f"checkpoint {path} {what}: it is not resumed; remove it or give another path")
     return data
 
 

@@ -325,9 +325,14 @@ class RiccatiRun:
         return num
 
     # -- checkpoints ---------------------------------------------------------------------------
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        """The fingerprint of the system this run solves (weights included), which its checkpoints carry."""
+        return self.sys.fingerprint()
+
     def resumed(self, kind: str) -> dict | None:
         """The arrays of this run's checkpoint file if it exists (checked to fit the system, ``λ`` and ``kind``)."""
-        return load_checkpoint(self.options.checkpoint, self.sys, self.lam, kind)
+        return load_checkpoint(self.options.checkpoint, self.sys, self.lam, kind, self.fingerprint)
 
     def save_due(self) -> bool:
         """Whether a checkpoint is due (one is written at most every :data:`CHECKPOINT_SECONDS`)."""
@@ -337,7 +342,7 @@ class RiccatiRun:
         """Write the checkpoint (no-op without a file): ``arrays``, ``kind``, ``λ`` and the open-loop eigenvalues."""
         if self.options.checkpoint is None:
             return
-        save_checkpoint(self.options.checkpoint, kind=kind, lam=self.lam,
+        save_checkpoint(self.options.checkpoint, kind=kind, lam=self.lam, fingerprint=self.fingerprint,
                         open_loop_unstable=self.history.open_loop_unstable, **arrays)
         self._last_save = time.perf_counter()
 

@@ -16,7 +16,7 @@ from .loop import step_through
 from .perturbation import initial_perturbation
 from .recorder import Recorder
 from .result import SimulationResult
-from .resume import Checkpoints, read_run
+from .resume import Checkpoints, read_run, run_fingerprint
 from .step_limits import CONVECTIVE_CFL, convective_step_limit
 from .step_matrix import FlowOperators, initial_rates
 from .steppers import STEPPERS, BDFStepper, FlowState
@@ -54,8 +54,9 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
         Times at which the velocity field is stored (``result.snapshots``; ParaView files:
         :func:`~descriptorlqr.flows.export.write_time_series`).
     checkpoint : path, optional
-        ``.npz`` file for resumable checkpoints; an existing compatible checkpoint (same
-        number of unknowns, ``dt`` and scheme) is resumed.
+        ``.npz`` file for resumable checkpoints; an existing checkpoint of the same run (number of
+        unknowns, ``dt``, scheme, and the fingerprint of the model and ``K``) is resumed, another one
+        refused by name.  Not with an output-feedback controller (its state is not saved).
     checkpoint_every : int
         Steps between checkpoints.
     progress : bool, optional
@@ -144,7 +145,11 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     ops = FlowOperators.of(model, K, backend)
     stepper = STEPPERS[scheme](model, ops, dt)
     nsteps = int(round(T / dt))
-    saved = read_run(checkpoint, ops.n, dt, scheme)
+    if controller is not None and checkpoint is not None:
+        raise ControlArgument("checkpoint= with an output-feedback controller: the controller's state is not saved, "
+                              "so the run could not be resumed; run it without a checkpoint")
+    fingerprint = run_fingerprint(model, K, controller)
+    saved = read_run(checkpoint, ops.n, dt, scheme, fingerprint)
     if saved is None:
         recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times)
         now, before = FlowState(0, z0, np.zeros(ops.n_inputs)), None
@@ -153,8 +158,8 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
         recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times, saved.rows, saved.observations)
         stepper.resume(saved.zref, saved.guesses)
         now, before = saved.now, saved.before
-    wall = step_through(model, stepper, recorder, Checkpoints(checkpoint, checkpoint_every, scheme), controller,
-                        now, before, T, progress)
+    checkpoints = Checkpoints(checkpoint, checkpoint_every, scheme, fingerprint)
+    wall = step_through(model, stepper, recorder, checkpoints, controller, now, before, T, progress)
     meta = {"Re": model.Re, "level": model.level, "dt": dt, "T": T, "wall_seconds": wall,
             "K_norm": float(np.linalg.norm(K)) if K is not None else 0.0, "perturbation": "projected Gaussian bump",
             "controller": "state feedback" if K is not None else ("output feedback" if controller else "none"),
