@@ -332,6 +332,8 @@ class RiccatiRun:
 
     def resumed(self, kind: str) -> dict | None:
         """The arrays of this run's checkpoint file if it exists (checked to fit the system, ``λ`` and ``kind``)."""
+        if self.options.checkpoint is None:  # no file: no fingerprint to hash
+            return None
         return load_checkpoint(self.options.checkpoint, self.sys, self.lam, kind, self.fingerprint)
 
     def save_due(self) -> bool:

@@ -148,7 +148,7 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     if controller is not None and checkpoint is not None:
         raise ControlArgument("checkpoint= with an output-feedback controller: the controller's state is not saved, "
                               "so the run could not be resumed; run it without a checkpoint")
-    fingerprint = run_fingerprint(model, K, controller)
+    fingerprint = "" if checkpoint is None else run_fingerprint(model, K, controller)  # hashed only for a file
     saved = read_run(checkpoint, ops.n, dt, scheme, fingerprint)
     if saved is None:
         recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times)
