@@ -29,7 +29,8 @@ MEMBERS = ("descriptorlqr.equations.results.LQRResult", "descriptorlqr.equations
                   "descriptorlqr.flows.simulate.initial_perturbation",
                   "descriptorlqr.flows.simulate.convective_step_limit")
 MODULES = ("descriptorlqr.synthetic", "descriptorlqr.closed_loop", "descriptorlqr.plotting", "descriptorlqr.io",
-           "descriptorlqr.flows.export", "descriptorlqr.flows.mesh", "descriptorlqr.flows.cylinder",
+           "descriptorlqr.flows.export", "descriptorlqr.flows.mesh", "descriptorlqr.flows.geo_script",
+           "descriptorlqr.flows.cylinder",
            "descriptorlqr.flows.von_karman", "descriptorlqr.flows.stability", "descriptorlqr.flows.catalog",
            "descriptorlqr.flows.drawing", "descriptorlqr.sweep", "descriptorlqr.lti",
            "descriptorlqr.interop")

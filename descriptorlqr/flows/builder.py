@@ -99,6 +99,9 @@ class FlowSetup:
     source : str, path or callable
         The geometry: a ``.geo`` or ``.msh`` file, or a function that draws it with the gmsh API
         (:func:`~descriptorlqr.flows.mesh.mesh_from_gmsh`).
+    trusted_source : bool
+        Whether a ``.geo`` source may act outside its geometry (run commands, write files); by
+        default such a file is refused before gmsh reads it.
     inflow : mapping
         Boundary group → inflow :data:`Profile` (a function of the points or :class:`Parabolic`).
     walls : sequence of str
@@ -167,6 +170,7 @@ class FlowSetup:
     search_shifts: tuple = (0.5, 0.5 + 3j, 0.5 + 6j)
     name: str = "flow"
     published_sizes: Mapping = field(default_factory=dict)
+    trusted_source: bool = False
 
     def __post_init__(self) -> None:
         for name in ("reference_length", "reference_velocity", "time_scale"):
@@ -269,7 +273,7 @@ def build_flow_model(setup: FlowSetup, Re: float, *, level: int | None = None, b
         timings = {}
         t0 = time.perf_counter()
         report.phase("mesh")
-        gm = mesh_from_gmsh(setup.source)
+        gm = mesh_from_gmsh(setup.source, trusted=setup.trusted_source)
         _check_groups(setup, gm)
         timings["mesh"] = time.perf_counter() - t0
         report.update(1)

@@ -9,6 +9,8 @@ sets (``probes`` for example).
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +19,7 @@ import numpy as np
 from skfem import MeshTri
 
 from ..errors import ControlArgument
+from .geo_script import check_geo_script
 
 __all__ = ["GmshMesh", "mesh_from_gmsh"]
 
@@ -46,7 +49,7 @@ class GmshMesh:
     points: dict = field(default_factory=dict)
 
 
-def mesh_from_gmsh(source: str | Path | Callable[[], None]) -> GmshMesh:
+def mesh_from_gmsh(source: str | Path | Callable[[], None], *, trusted: bool = False) -> GmshMesh:
     """Mesh a gmsh geometry and return it with its physical groups.
 
     Parameters
@@ -56,6 +59,11 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None]) -> GmshMesh:
         function without arguments that builds the geometry into the current gmsh model with the
         gmsh Python API (physical groups included; it may set mesh sizes and generate the mesh
         itself, else it is meshed here).
+    trusted : bool
+        Whether a ``.geo`` file may act outside its geometry.  By default a file that would run a
+        command, write or delete files or end the process while gmsh reads it (``SystemCall``,
+        ``Printf(...) > "file"``, ...; :func:`~descriptorlqr.flows.geo_script.check_geo_script`)
+        is refused before gmsh sees it.
 
     Returns
     -------
@@ -66,10 +74,19 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None]) -> GmshMesh:
     ------
     ControlArgument
         If ``source`` is neither a ``.geo``/``.msh`` file nor a callable, the file does not
-        exist, the mesh has no triangles (or has elements that are not triangles), or there is no
-        named 1D physical group.
+        exist, is a ``.geo`` file that would act outside its geometry (unless ``trusted``), cannot
+        be read or meshed by gmsh (its message, with the file's name: a syntax error, a truncated
+        ``.msh``), the mesh has no triangles (or has elements that are not triangles), or there is
+        no named 1D physical group.
     Exception
-        gmsh's own error (a ``.geo`` syntax error, a failing mesher), re-raised.
+        What a ``source`` function raises, re-raised.
+
+    Notes
+    -----
+    When gmsh is not initialised by the caller, it is initialised here without reading the
+    user's gmsh configuration files (``~/.gmshrc``, ``~/.gmsh-options``: their mesh options would
+    change the mesh) and with its FLTK preferences in a private temporary folder (gmsh rewrites
+    ``~/.fltk/fltk.org/fltk.prefs`` when initialised).
 
     Examples
     --------
@@ -94,11 +111,13 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None]) -> GmshMesh:
             raise ControlArgument(f"source must be a .geo or .msh file or a callable, got {source!r}")
         if not path.is_file():
             raise ControlArgument(f"source: no such file {str(path)!r}")
+        if path.suffix == ".geo" and not trusted:
+            check_geo_script(path)
     import gmsh
 
     own = not gmsh.isInitialized()
     if own:
-        gmsh.initialize(interruptible=False)
+        _initialize_isolated(gmsh)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         if callable(source):
@@ -106,16 +125,38 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None]) -> GmshMesh:
             source()
             gmsh.model.geo.synchronize()
             gmsh.model.occ.synchronize()
+            _mesh_if_needed(gmsh)
         else:
-            gmsh.open(str(path))
-        if not _has_triangles(gmsh):
-            gmsh.model.mesh.generate(2)
+            try:
+                gmsh.open(str(path))
+                _mesh_if_needed(gmsh)
+            except Exception as exc:
+                raise ControlArgument(f"source {str(path)!r}: gmsh cannot read or mesh it: {exc}") from None
         out = _read_current_model(gmsh)
         gmsh.model.remove()
     finally:
         if own:
             gmsh.finalize()
     return out
+
+
+def _initialize_isolated(gmsh) -> None:
+    """Initialise gmsh without the user's configuration files and away from their FLTK preferences."""
+    home = os.environ.get("HOME")
+    with tempfile.TemporaryDirectory(prefix="descriptorlqr-gmsh-") as private:
+        os.environ["HOME"] = private
+        try:
+            gmsh.initialize(readConfigFiles=False, interruptible=False)
+        finally:
+            if home is None:
+                del os.environ["HOME"]
+            else:
+                os.environ["HOME"] = home
+
+
+def _mesh_if_needed(gmsh) -> None:
+    if not _has_triangles(gmsh):
+        gmsh.model.mesh.generate(2)
 
 
 def _has_triangles(gmsh) -> bool:
