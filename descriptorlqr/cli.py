@@ -115,7 +115,7 @@ def _saved_feedback(args) -> tuple[np.ndarray | None, dict]:
 def cmd_simulate(args) -> int:
     from .closed_loop import decay_rate, shedding_frequency
     from .flows.export import write_fields, write_time_series
-    from .flows.schemes import default_step
+    from .flows.schemes import run_step
     from .flows.simulate import convective_step_limit, initial_perturbation, simulate
     from .plotting import plot_outputs, save
 
@@ -130,7 +130,7 @@ def cmd_simulate(args) -> int:
     model = _model(args)
     if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
         raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
-    args.dt = default_step(args.scheme) * model.setup.time_scale if args.dt is None else args.dt
+    args.dt = run_step(args.scheme, args.T, model.setup.time_scale, args.dt)
     limit = convective_step_limit(model)
     if args.scheme == "imex" and args.dt > limit:
         raise ValueError(f"--dt {args.dt:g} exceeds the step that resolves the convection of the IMEX scheme on this "

@@ -19,7 +19,7 @@ def run_demo(args) -> int:
     """Run the main job (see ``descriptorlqr demo --help``) and write ``<out>/report.md``."""
     from .closed_loop import decay_rate, run_closed_loop_experiment, shedding_frequency
     from .flows.catalog import MODELS, build
-    from .flows.schemes import default_step
+    from .flows.schemes import run_step
     from .plotting import animate, plot_outputs, plot_snapshots, save
 
     out = Path(args.out)
@@ -28,7 +28,7 @@ def run_demo(args) -> int:
     t0 = time.perf_counter()
     model = build(args.model, level=args.level, Re=args.re, backend=args.backend)
     times["model"] = time.perf_counter() - t0
-    args.dt = default_step(args.scheme) * model.setup.time_scale if args.dt is None else args.dt
+    args.dt = run_step(args.scheme, args.T, model.setup.time_scale, args.dt)
     defaults = MODELS[args.model]
     s = model.sizes()
     print(f"{model.summary()}  [{times['model']:.1f} s]", flush=True)

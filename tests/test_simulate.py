@@ -1,5 +1,6 @@
 """Nonlinear closed-loop simulation on level 0 (and level 1, slow)."""
 
+import warnings
 
 import numpy as np
 import pytest
@@ -214,6 +215,21 @@ def test_a_run_that_no_longer_resolves_its_flow_warns(model_factory):
     assert loud.meta["max_courant"] > RESOLVED_COURANT
 
 
+def test_a_step_that_does_not_resolve_the_shedding_is_flagged_and_T_is_exact(model_factory):
+    """Level 0, Re 300: at dt 0.25 (7.6 steps per shedding period) BDF2 turns the growing shedding
+    into a decaying one at 18 % lower frequency (benchmarks/simulate_resolution.py); that run warns."""
+    m = model_factory(300.0)
+    with pytest.warns(RuntimeWarning, match="dt = 0.25 does not resolve the flow's dynamics: about [0-9.]+ steps per"):
+        coarse = simulate(m, None, T=5.0, dt=0.25, progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a resolved run does not warn
+        fine = simulate(m, None, T=1.0, dt=0.02, progress=False)
+    assert coarse.meta["steps_per_period"] < 10 < 40 < fine.meta["steps_per_period"]
+    assert fine.meta["local_error"] < 1e-3 < coarse.meta["local_error"]
+    short = simulate(m, None, T=0.05, progress=False)  # the default 0.02 shortened to 0.05 / 3
+    assert short.t[-1] == pytest.approx(0.05, abs=1e-15) and short.meta["dt"] == pytest.approx(0.05 / 3)
+
+
 def test_bad_arguments(model_factory, tmp_path):
     m = model_factory(500.0)
     with pytest.raises(ValueError, match="dt"):
@@ -227,8 +243,12 @@ def test_bad_arguments(model_factory, tmp_path):
     # each refused by name before any work (they used to fail inside numpy or run without a step)
     with pytest.raises(dl.ControlArgument, match="dt must be a number, got '0.01'"):
         simulate(m, None, T=1.0, dt="0.01")
-    with pytest.raises(ValueError, match="less than half a step dt = 0.01: the run would take no step"):
+    with pytest.raises(ValueError, match="T = 0.004 is 0.4 steps of dt = 0.01, not a whole number: the run would end "
+                                         "at 0.01; give a T that is a multiple of dt, or leave dt unset"):
         simulate(m, None, T=0.004, dt=0.01)
+    with pytest.raises(ValueError, match="T = 0.015 is 1.5 steps of dt = 0.01, not a whole number: the run would end "
+                                         "at 0.02"):
+        simulate(m, None, T=0.015, dt=0.01)
     with pytest.raises(dl.ControlArgument, match="checkpoint_every must be"):
         simulate(m, None, T=1.0, dt=0.01, checkpoint_every=0)
     with pytest.raises(dl.ControlDimension, match=f"z0 must be a vector of the {m.free.size} free velocities"):

@@ -8,6 +8,7 @@ import pytest
 
 from descriptorlqr.errors import ControlArgument
 from descriptorlqr.flows.simulate import GMRES_RTOL, RESOLVED_COURANT, ConvectionEvaluator, initial_perturbation
+from descriptorlqr.flows.simulate.accuracy import RESOLVED_STEPS_PER_PERIOD, StepResolution
 from descriptorlqr.flows.simulate.fgmres import fgmres
 from descriptorlqr.flows.simulate.recorder import Recorder
 from descriptorlqr.flows.simulate.resume import Checkpoints, read_run, run_fingerprint
@@ -100,7 +101,11 @@ def test_the_recorder_keeps_rows_observations_and_snapshots(model_factory):
 def test_a_checkpoint_resumes_only_a_run_of_its_kind(tmp_path):
     path = tmp_path / "ck.npz"
     now, before = FlowState(20, np.arange(4.0), np.ones(2)), FlowState(19, -np.arange(4.0), np.zeros(2))
-    recorder = SimpleNamespace(dt=0.02, rows=[np.ones(6), 2 * np.ones(6)], observations=[np.ones(3)] * 2)
+    resolution = StepResolution(np.linalg.norm, 0.5, 4.0, 7)
+    for k in range(3):
+        resolution.see(np.full(4, float(k)))
+    recorder = SimpleNamespace(dt=0.02, rows=[np.ones(6), 2 * np.ones(6)], observations=[np.ones(3)] * 2,
+                               resolution=resolution)
     stepper = SimpleNamespace(bdf2=SimpleNamespace(zref=np.full(5, 0.5)), guesses=[np.ones(7), np.zeros(7)])
     checkpoints = Checkpoints(path, every=10, scheme="semi-implicit", fingerprint="run-a")
     assert checkpoints.due(20) and not checkpoints.due(25) and not Checkpoints(None, 10, "imex").due(20)
@@ -109,7 +114,8 @@ def test_a_checkpoint_resumes_only_a_run_of_its_kind(tmp_path):
     assert (saved.now.step, saved.before.step) == (20, 19)
     for got, want in [(saved.now.z, now.z), (saved.now.u, now.u), (saved.before.z, before.z),
                       (saved.before.u, before.u), (saved.zref, stepper.bdf2.zref), (saved.rows, recorder.rows),
-                      (saved.observations, recorder.observations), (saved.guesses, stepper.guesses)]:
+                      (saved.observations, recorder.observations), (saved.guesses, stepper.guesses),
+                      (saved.resolution, (0.5, 4.0, 7)), (saved.older, np.zeros(4))]:
         np.testing.assert_array_equal(got, want)
     # another run's checkpoint is refused by name (it used to be skipped and overwritten, or resumed)
     for kw, what in ((dict(n=5), "unknowns"), (dict(dt=0.01), "dt"), (dict(scheme="imex"), "scheme"),
@@ -157,3 +163,33 @@ def test_fgmres_converges_stops_and_starts_from_a_guess():
     x, its, ok = fgmres(lambda v: A @ v, lambda v: v, b, 1e-12, 3)
     assert (its, ok) == (3, False) and np.linalg.norm(A @ x - b) < np.linalg.norm(b)
     assert fgmres(lambda v: A @ v, lambda v: v, b, 1e-12, 5, x0=exact)[1:] == (0, True)
+
+
+def test_step_resolution_reads_the_steps_per_period_off_the_third_differences():
+    norm = lambda z: float(np.linalg.norm(z))  # noqa: E731
+    for steps in (8.0, 40.0):  # an oscillation, 2π/(ω dt) steps per period, measured to 2 %
+        res = StepResolution(norm)
+        for t in np.arange(400) * (2 * np.pi / steps):
+            res.see(np.array([np.cos(t), np.sin(t)]))
+        assert res.steps_per_period() == pytest.approx(steps, rel=0.02)
+        assert (res.warning(0.1) is None) == (steps >= RESOLVED_STEPS_PER_PERIOD)
+    decay = StepResolution(norm)  # a decaying mode e^{-λt}: 2π/(λ dt) "steps per period" too
+    for z in np.exp(-0.05 * np.arange(300)):
+        decay.see(np.array([z]))
+    assert decay.steps_per_period() == pytest.approx(2 * np.pi / 0.05, rel=0.03)
+    few, still = StepResolution(norm), StepResolution(norm)
+    for _ in range(3):
+        few.see(np.ones(2))
+    for _ in range(10):
+        still.see(np.ones(2))
+    assert np.isnan(few.steps_per_period()) and still.steps_per_period() == np.inf and still.warning(0.1) is None
+    whole, first = StepResolution(norm), StepResolution(norm)  # resumed from its sums and last three states
+    states = [np.array([np.cos(0.3 * k), np.sin(0.3 * k)]) for k in range(50)]
+    for z in states[:20]:
+        first.see(z)
+    second = StepResolution(norm, first.error_sum, first.size_sum, first.samples)
+    for z in (first.older_state(), *states[18:]):
+        second.see(z)
+    for z in states:
+        whole.see(z)
+    assert second.local_error() == pytest.approx(whole.local_error(), rel=1e-13)

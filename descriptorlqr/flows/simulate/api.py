@@ -11,7 +11,8 @@ import numpy as np
 
 from ...errors import ControlArgument, ControlDimension
 from ...validation import checked_arguments, positive_integer
-from ..schemes import default_step
+from ..schemes import run_step
+from .accuracy import FIRST_STEP
 from .loop import step_through
 from .perturbation import initial_perturbation
 from .recorder import Recorder
@@ -43,8 +44,10 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     T : float
         End time.
     dt : float, optional
-        Step size (default :data:`DEFAULT_STEP` of the scheme, 0.02 semi-implicit and 0.01 IMEX,
-        times the setup's ``time_scale``: 0.005 and 0.0025 s for the DFG cylinder).
+        Step size; ``T`` must be a whole number of steps.  Default: :data:`DEFAULT_STEP` of the
+        scheme, 0.02 semi-implicit and 0.01 IMEX, times the setup's ``time_scale`` (0.005 and
+        0.0025 s for the DFG cylinder), shortened to end exactly at ``T``
+        (:func:`~descriptorlqr.flows.schemes.run_step`).
     z0 : ndarray, optional
         Initial perturbation at the free DOFs (default :func:`initial_perturbation`).
     record_every : int, optional
@@ -91,8 +94,11 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     Raises
     ------
     ValueError
-        If ``T`` or ``dt`` is not positive and finite, ``K`` has the wrong shape, ``scheme`` is
+        If ``T`` or ``dt`` is not positive and finite, ``T`` is not a whole number of steps
+        ``dt``, ``K`` has the wrong shape, ``scheme`` is
         not one of :data:`SCHEMES`, or ``observe`` is not callable.
+    ControlArgument
+        If ``T`` or ``dt`` is not a number, or ``checkpoint`` was written by another run.
     SimulationError
         If the state becomes non-finite; the message gives the time.
 
@@ -101,8 +107,12 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     RuntimeWarning
         If the flow's Courant number ``dt · max|v| / h_min`` at a recorded time exceeds
         :data:`RESOLVED_COURANT` (a run that stays finite but no longer resolves its convection,
-        e.g. a control that ran away; ``meta['max_courant']`` holds the largest), and for
-        ``scheme='imex'`` above :func:`convective_step_limit`.
+        e.g. a control that ran away; ``meta['max_courant']`` holds the largest); if ``dt``
+        does not resolve the dynamics of the perturbation, fewer than
+        :data:`~descriptorlqr.flows.simulate.accuracy.RESOLVED_STEPS_PER_PERIOD` steps per period
+        by BDF2's local error estimated from the states' third differences
+        (:class:`~descriptorlqr.flows.simulate.accuracy.StepResolution`; ``meta['steps_per_period']``,
+        ``meta['local_error']``); and for ``scheme='imex'`` above :func:`convective_step_limit`.
 
     Examples
     --------
@@ -119,16 +129,20 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     (3, 1)
     """
     # ValueError naming the argument for an unknown scheme, also when dt is given; the default step
-    # is the scheme's in the flow's time unit
-    scheme_step = default_step(scheme)
-    dt = scheme_step * model.setup.time_scale if dt is None else dt
+    # is the scheme's in the flow's time unit, shortened to end at T
+    step_given = dt is not None
+    dt = run_step(scheme, T, model.setup.time_scale, dt)
     for name, value in (("T", T), ("dt", dt)):
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ControlArgument(f"{name} must be a number, got {value!r}")
     if not (dt > 0 and T > 0 and np.isfinite(dt) and np.isfinite(T)):
         raise ValueError(f"T and dt must be positive and finite, got T={T}, dt={dt}")
-    if round(T / dt) == 0:
-        raise ValueError(f"T = {T:g} is less than half a step dt = {dt:g}: the run would take no step")
+    nsteps = int(round(T / dt))
+    if nsteps == 0 or abs(nsteps * dt - T) > 1e-9 * T:
+        raise ValueError(f"T = {T:g} is {T / dt:.4g} steps of dt = {dt:g}, not a whole number: the run would end "
+                         f"at {max(nsteps, 1) * dt:g}; give a T that is a multiple of dt"
+                         + (", or leave dt unset (the default step is then shortened to end at T)" if step_given
+                            else ""))
     checkpoint_every = positive_integer("checkpoint_every", checkpoint_every)
     if observe is not None and not callable(observe):
         raise ValueError(f"observe must be callable observe(t, v, p, dvdt), got {type(observe).__name__}")
@@ -137,14 +151,13 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
         if dt > limit:
             warnings.warn(f"dt = {dt:g} exceeds the step that resolves the convection of the IMEX scheme on this "
                           f"mesh, about {limit:.3g} (Courant number {CONVECTIVE_CFL:g}): the scheme's damping changes "
-                          "the flow; scheme='semi-implicit' has no such limit", RuntimeWarning, stacklevel=2)
+                          "the flow; scheme='semi-implicit' has no such limit", RuntimeWarning, stacklevel=3)
     if record_every is None:
         record_every = max(1, int(round(0.05 * model.setup.time_scale / dt)))
     z0 = initial_perturbation(model) if z0 is None else _initial_state(z0, model.free.size)
     controller, K = _feedback(model, K)
     ops = FlowOperators.of(model, K, backend)
     stepper = STEPPERS[scheme](model, ops, dt)
-    nsteps = int(round(T / dt))
     if controller is not None and checkpoint is not None:
         raise ControlArgument("checkpoint= with an output-feedback controller: the controller's state is not saved, "
                               "so the run could not be resumed; run it without a checkpoint")
@@ -155,7 +168,12 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
         now, before = FlowState(0, z0, np.zeros(ops.n_inputs)), None
         _record_initial_state(model, ops, stepper, recorder, now)
     else:
-        recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times, saved.rows, saved.observations)
+        recorder = Recorder(model, dt, record_every, nsteps, observe, snapshot_times, saved.rows, saved.observations,
+                            saved.resolution)
+        for step, z in ((saved.now.step - 2, saved.older), (saved.before.step, saved.before.z),
+                        (saved.now.step, saved.now.z)):
+            if z.size and step >= FIRST_STEP:
+                recorder.resolution.see(z)
         stepper.resume(saved.zref, saved.guesses)
         now, before = saved.now, saved.before
     checkpoints = Checkpoints(checkpoint, checkpoint_every, scheme, fingerprint)
@@ -164,9 +182,11 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
             "K_norm": float(np.linalg.norm(K)) if K is not None else 0.0, "perturbation": "projected Gaussian bump",
             "controller": "state feedback" if K is not None else ("output feedback" if controller else "none"),
             "z0_norm": recorder.energy_norm(z0), "scheme": scheme, **stepper.meta(),
-            "max_courant": recorder.courant.largest}
-    if (warning := recorder.courant.warning()) is not None:
-        warnings.warn(warning, RuntimeWarning, stacklevel=2)
+            "max_courant": recorder.courant.largest, "local_error": recorder.resolution.local_error(),
+            "steps_per_period": recorder.resolution.steps_per_period()}
+    for warning in (recorder.courant.warning(), recorder.resolution.warning(dt)):
+        if warning is not None:
+            warnings.warn(warning, RuntimeWarning, stacklevel=3)
     return recorder.result(meta)
 
 

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from ...progress import Progress
+from .accuracy import FIRST_STEP
 from .recorder import Recorder
 from .result import SimulationError
 from .resume import Checkpoints
@@ -62,6 +63,8 @@ def step_through(model, stepper: BDFStepper, recorder: Recorder, checkpoints: Ch
             if not np.all(np.isfinite(new.z)):
                 raise SimulationError(f"the state became non-finite at t = {step * dt:.4g} (step {step}); "
                                       "reduce dt or the feedback gain")
+            if step >= FIRST_STEP:
+                recorder.resolution.see(new.z)
             if recorder.due(step):
                 recorder.record(new, stepper.rate(new, now, before) if recorder.observe is not None else None)
             before, now = now, new

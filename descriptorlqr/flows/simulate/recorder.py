@@ -6,6 +6,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
+from .accuracy import StepResolution
 from .result import SimulationResult
 from .step_limits import CourantMonitor
 from .steppers import FlowState
@@ -36,10 +37,13 @@ class Recorder:
         When to keep the velocity field.
     rows, observations : list, optional
         What a checkpointed run had recorded before it was resumed.
+    resolution : tuple, optional
+        The ``(error_sum, size_sum, samples)`` of its :class:`StepResolution` when it was checkpointed.
     """
 
     def __init__(self, model, dt: float, record_every: int, nsteps: int, observe: Callable | None,
-                 snapshot_times: Iterable[float], rows: list | None = None, observations: list | None = None):
+                 snapshot_times: Iterable[float], rows: list | None = None, observations: list | None = None,
+                 resolution: tuple = (0.0, 0.0, 0)):
         self.model, self.dt, self.record_every, self.nsteps, self.observe = model, dt, record_every, nsteps, observe
         self.C = model.sys.C
         self.Mf = model.fe.M.tocsr()[model.free][:, model.free]
@@ -48,6 +52,7 @@ class Recorder:
         self.snapshot_times = sorted(float(s) for s in snapshot_times)
         self.snapshots: dict = {}
         self.courant = CourantMonitor.of(model, dt)
+        self.resolution = StepResolution(self.energy_norm, resolution[0], resolution[1], int(resolution[2]))
 
     def due(self, step: int) -> bool:
         """Whether ``step`` is a recorded one."""

@@ -2,7 +2,8 @@
 
 A checkpoint holds the last two states (``z``, ``u`` and ``z_old``, ``u_old``), what was recorded
 (``rec``, ``obs``), the reference velocity of the BDF2 factorisation (``zref``, empty for ``w``
-alone) and the semi-implicit scheme's initial guesses (``guess``), with the run's number of
+alone), the semi-implicit scheme's initial guesses (``guess``) and the step-resolution estimate
+(``resolution``, the state before the last two ``z_older``), with the run's number of
 unknowns ``n``, ``dt``, ``scheme`` and a fingerprint of the model and the feedback: a run
 resumes only a checkpoint of its own kind, and refuses another one by name.  The files
 go through :mod:`descriptorlqr.checkpoint` (atomic writes, checked reads).
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +42,10 @@ class SavedRun:
         The velocity about which its BDF2 step matrix was factorised (``None``: ``w`` alone).
     guesses : list
         The semi-implicit scheme's last solutions (its GMRES initial guesses).
+    resolution : tuple
+        The run's :class:`~descriptorlqr.flows.simulate.accuracy.StepResolution` sums.
+    older : ndarray
+        The state before ``before`` (empty if the run had not got that far), for the estimate.
     """
 
     now: FlowState
@@ -49,6 +54,8 @@ class SavedRun:
     observations: list
     zref: np.ndarray | None
     guesses: list
+    resolution: tuple = (0.0, 0.0, 0)
+    older: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def run_fingerprint(model, K, controller) -> str:
@@ -99,7 +106,9 @@ def read_run(path: str | Path | None, n: int, dt: float, scheme: str, fingerprin
     zref = ck["zref"] if "zref" in ck and ck["zref"].size else None
     return SavedRun(now=FlowState(step, ck["z"], ck["u"]), before=FlowState(step - 1, ck["z_old"], ck["u_old"]),
                     rows=list(ck["rec"]), observations=list(ck["obs"]) if "obs" in ck else [], zref=zref,
-                    guesses=list(ck["guess"]) if "guess" in ck else [])
+                    guesses=list(ck["guess"]) if "guess" in ck else [],
+                    resolution=tuple(ck["resolution"].tolist()) if "resolution" in ck else (0.0, 0.0, 0),
+                    older=ck["z_older"] if "z_older" in ck else np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -133,5 +142,8 @@ class Checkpoints:
         save_checkpoint(self.path, n=now.z.size, dt=recorder.dt, step=now.step, z=now.z, z_old=before.z, u=now.u,
                         u_old=before.u, rec=np.array(recorder.rows), obs=np.array(recorder.observations),
                         scheme=self.scheme, fingerprint=self.fingerprint,
+                        resolution=np.array([recorder.resolution.error_sum, recorder.resolution.size_sum,
+                                             recorder.resolution.samples]),
+                        z_older=recorder.resolution.older_state(),
                         zref=zref if zref is not None else np.zeros(0),
                         guess=np.array(guesses).reshape(len(guesses), -1) if guesses else np.zeros((0, now.z.size)))
