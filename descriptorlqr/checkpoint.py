@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import ControlArgument
 
-__all__ = ["save_checkpoint", "read_checkpoint", "write_atomically"]
+__all__ = ["save_checkpoint", "read_checkpoint", "read_npz_arrays", "write_atomically"]
 
 
 def save_checkpoint(path, **arrays) -> Path:
@@ -105,9 +105,49 @@ def read_checkpoint(path) -> dict:
     ...
     descriptorlqr.errors.ControlArgument: checkpoint ... is not a readable .npz file ...
     """
+    return read_npz_arrays(path, f"checkpoint {path}", "; delete it to start afresh")
+
+
+def read_npz_arrays(path, what: str, advice: str = "") -> dict:
+    """The arrays of the ``.npz`` archive ``path`` (no pickled objects), or an error naming ``what``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        How the error names the file (``"checkpoint out/ck.npz"``).
+    advice : str
+        Appended to the error.
+
+    Returns
+    -------
+    dict
+        ``{name: ndarray}``.
+
+    Raises
+    ------
+    ControlArgument
+        If the file is not a readable ``.npz`` archive: truncated, corrupt, a single ``.npy``
+        array, or one holding pickled objects.
+
+    Example
+    -------
+    >>> import tempfile, pathlib
+    >>> one = pathlib.Path(tempfile.mkdtemp()) / "x.npy"
+    >>> np.save(one, np.ones(3))
+    >>> read_npz_arrays(one, "system file x.npy")
+    Traceback (most recent call last):
+    ...
+    descriptorlqr.errors.ControlArgument: system file x.npy holds a single array (a .npy file), not an .npz archive
+    """
     try:
-        with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
+        with open(path, "rb") as handle:
+            loaded = np.load(handle, allow_pickle=False)
+            if not isinstance(loaded, np.lib.npyio.NpzFile):
+                raise ControlArgument(f"{what} holds a single array (a .npy file), not an .npz archive{advice}")
+            with loaded as f:
+                return {k: f[k] for k in f.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ControlArgument(f"checkpoint {path} is not a readable .npz file ({type(exc).__name__}: {exc}); "
-                              "delete it to start afresh") from None
+        raise ControlArgument(f"{what} is not a readable .npz file (truncated or corrupt?): "
+                              f"{type(exc).__name__}: {exc}{advice}") from None

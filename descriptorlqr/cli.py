@@ -108,7 +108,7 @@ def _saved_feedback(args) -> tuple[np.ndarray | None, dict]:
         return None, {}
     if Path(args.K).suffix == ".npz":
         saved = load_result(args.K)
-        return saved.K, saved.metadata
+        return saved.K, {**saved.metadata, "system_fingerprint": saved.history.fingerprints.get("system")}
     return load_feedback(args.K), {}
 
 
@@ -130,6 +130,10 @@ def cmd_simulate(args) -> int:
     model = _model(args)
     if K is not None and K.shape != (model.sys.ninputs, model.sys.n_v):
         raise ValueError(f"K from {args.K} has shape {K.shape}, the model needs {(model.sys.ninputs, model.sys.n_v)}")
+    saved_for = computed_for.get("system_fingerprint")
+    if saved_for is not None and saved_for != model.sys.fingerprint():
+        print(f"warning: K in {args.K} was computed for another system than this model's (the fingerprint of its "
+              "matrices differs: another model, level, Re or mesh)", file=sys.stderr)
     args.dt = run_step(args.scheme, args.T, model.setup.time_scale, args.dt)
     limit = convective_step_limit(model)
     if args.scheme == "imex" and args.dt > limit:
@@ -335,6 +339,18 @@ def _model_defaults(args) -> None:
             setattr(args, option, value)
 
 
+def _refuse_options_before_the_command(parser: argparse.ArgumentParser, argv: list[str]) -> None:
+    """Name the unknown options of a command line without a command (argparse would only ask for COMMAND)."""
+    commands = set(EXAMPLES)
+    if any(token in commands for token in argv):
+        return
+    known = {"-h", "--help", "--version", "-v", "--verbose"}
+    unknown = [token for token in argv if token.startswith("-") and token not in known]
+    if unknown:
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}; the options of a command go after it "
+                     f"(descriptorlqr COMMAND --help lists them; commands: {', '.join(sorted(commands))})")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``descriptorlqr`` console script.
 
@@ -342,6 +358,8 @@ def main(argv: list[str] | None = None) -> int:
     that fails) is one line on stderr and exit code 2; a run that finishes unconverged is exit 1.
     """
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    _refuse_options_before_the_command(parser, argv)
     args = parser.parse_args(argv)
     _model_defaults(args)
     import matplotlib

@@ -11,7 +11,6 @@ import dataclasses
 import io
 import json
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ import scipy.io
 import scipy.sparse as sp
 
 from ._version import __version__
-from .checkpoint import write_atomically
+from .checkpoint import read_npz_arrays, write_atomically
 from .equations.results import LQRHistory, LQRResult
 from .errors import ControlArgument
 from .interop import as_system
@@ -392,19 +391,13 @@ def load_npz(path: str | os.PathLike, **kwargs) -> DescriptorSystem:
     if not path.exists():
         raise FileNotFoundError(f"npz file not found: {path}")
     keys = [f"{n}_{part}" for n in ("M", "A", "G") for part in ("data", "indices", "indptr", "shape")] + ["B", "C"]
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            missing = [k for k in keys if k not in f]
-            if missing:
-                raise ControlArgument(f"{path} lacks the arrays {missing}: not a file written by save_npz")
-            arrays = {k: f[k] for k in keys}
-            D = f["D"] if "D" in f else None  # files written before systems carried D have none
-            if "search_shifts" in f:  # where a flow model's instabilities are: its K0 search needs them
-                kwargs.setdefault("search_shifts", tuple(f["search_shifts"]))
-    except ControlArgument:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise ControlArgument(f"{path} is not a readable .npz file (truncated or corrupt?): {exc}") from None
+    arrays = read_npz_arrays(path, str(path))
+    missing = [k for k in keys if k not in arrays]
+    if missing:
+        raise ControlArgument(f"{path} lacks the arrays {missing}: not a file written by save_npz")
+    D = arrays.get("D")  # files written before systems carried D have none
+    if "search_shifts" in arrays:  # where a flow model's instabilities are: its K0 search needs them
+        kwargs.setdefault("search_shifts", tuple(arrays["search_shifts"]))
     mats = []
     for n in ("M", "A", "G"):
         try:
@@ -506,10 +499,12 @@ def _result_arrays(path: Path, data: dict):
         raise ControlArgument(f"{path}: K must be a finite real matrix, got {what}")
     E = _vector(path, "E", data)
     Z = data.get("Z")
-    if Z is not None and (Z.ndim != 2 or Z.dtype.kind != "f" or Z.shape[0] != K.shape[1]
+    # a feedback K is n_r × n_v, a filter gain L (lqe) n_v × n_y: the factor has n_v rows
+    if Z is not None and (Z.ndim != 2 or Z.dtype.kind != "f" or Z.shape[0] not in K.shape
                           or not np.all(np.isfinite(Z))):
-        raise ControlArgument(f"{path}: the factor Z must be a finite real matrix of n_v = {K.shape[1]} rows "
-                              f"(K's columns), got {Z.dtype} of shape {Z.shape}")
+        raise ControlArgument(f"{path}: the factor Z must be a finite real matrix of n_v rows, K's columns "
+                              f"({K.shape[1]}, a feedback) or rows ({K.shape[0]}, a filter gain), got {Z.dtype} of "
+                              f"shape {Z.shape}")
     return K, E, Z
 
 
@@ -528,13 +523,16 @@ def _history_fields(path: Path, fields) -> dict:
     return fields
 
 
-def load_result(path: str | os.PathLike) -> LQRResult:
+def load_result(path: str | os.PathLike, system: DescriptorSystem | None = None) -> LQRResult:
     """Read a result written by :func:`save_result`; the metadata are in ``.metadata``.
 
     Parameters
     ----------
     path : str or path
         The ``.npz`` file.
+    system : DescriptorSystem, optional
+        The system the result must belong to: the file's fingerprint of the system it was
+        computed for (``history.fingerprints['system']``) must be this one's.
 
     Returns
     -------
@@ -549,25 +547,22 @@ def load_result(path: str | os.PathLike) -> LQRResult:
         If the file does not exist.
     ControlArgument
         If the file is truncated or corrupt, not written by :func:`save_result`, or of another
-        result format.
+        result format; with ``system``, if the file was computed for another system or records
+        no fingerprint (an older file).
 
     Examples
     --------
     >>> import tempfile
     >>> from descriptorlqr.synthetic import random_ode
-    >>> res = random_ode(10, unstable=[0.3], seed=0).lqr(lam=2.0)
-    >>> back = load_result(save_result(res, tempfile.mkdtemp() + "/K.npz"))
-    >>> back.history.method, back.S.Z.shape == res.S.Z.shape
-    ('dense', True)
+    >>> sys = random_ode(10, unstable=[0.3], seed=0)
+    >>> back = load_result(save_result(sys.lqr(lam=2.0), tempfile.mkdtemp() + "/K.npz"), system=sys)
+    >>> back.history.method, back.S.Z.shape
+    ('dense', (10, 10))
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"result file not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ControlArgument(f"{path} is not a readable .npz file (truncated or corrupt?): {exc}") from None
+    data = read_npz_arrays(path, str(path))
     try:
         about = json.loads(str(data["metadata"]))
         fields = json.loads(str(data["history"]))
@@ -578,6 +573,19 @@ def load_result(path: str | os.PathLike) -> LQRResult:
     K, E, Z = _result_arrays(path, data)
     history = LQRHistory(**_history_fields(path, fields),
                          **{name: _vector(path, f"history_{name}", data) for name in _HISTORY_ARRAYS})
+    if system is not None:
+        _check_fingerprint(path, history, system)
     res = LQRResult(K, None if Z is None else LowRankFactor(Z), E, history)
     res.metadata = about
     return res
+
+
+def _check_fingerprint(path: Path, history: LQRHistory, system) -> None:
+    """Refuse a result file computed for another system than ``system``."""
+    saved = history.fingerprints.get("system") if isinstance(history.fingerprints, dict) else None
+    if saved is None:
+        raise ControlArgument(f"{path} records no fingerprint of the system it was computed for (an older file): it "
+                              "cannot be checked against this system; solve again, or load it without system=")
+    if saved != as_system(system).fingerprint():
+        raise ControlArgument(f"{path} was computed for another system: its fingerprint of the system's matrices "
+                              f"({saved[:12]}…) is not this system's; K belongs to the system it was solved for")

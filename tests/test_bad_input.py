@@ -298,3 +298,38 @@ def test_a_riccati_checkpoint_of_another_system_is_refused(tmp_path):
     with pytest.raises(dl.ControlArgument, match="another system or weight"):  # the same system, another weight
         first.lqr(method="radi", factor=False, checkpoint=ck, R=2.0)
     assert first.lqr(method="radi", factor=False, checkpoint=ck).history.K0_source == "checkpoint"
+
+
+@pytest.mark.parametrize(("weights", "name"), [({"lam": 1e300}, "lam"), ({"Q": 1e200 * np.eye(12)}, "Q"),
+                                               ({"Qy": np.diag([1e160, 1.0, 1.0])}, "Qy")])
+def test_a_weight_beyond_double_precision_is_named(small, weights, name):
+    """lam=1e300 used to end in slycot's text or an 'ill-conditioned' verdict: its residual's squares overflow."""
+    for method in ("dense", "radi"):
+        with pytest.raises(dl.ControlArgument, match=f"{name}: the state weight has norm up to .* beyond 1e\\+150"):
+            small.lqr(method=method, **weights)
+
+
+def test_a_zero_state_weight_is_solved_densely_or_named_for_the_iterations(small):
+    """Q = 0: the dense answer is the Bernoulli feedback; RADI and Newton-ADI divided by the weight's norm."""
+    dense = small.lqr(np.zeros((12, 12)), method="dense")
+    K0 = dl.stabilize(small)
+    assert np.linalg.norm(dense.K - K0) <= 1e-10 * np.linalg.norm(K0) and dense.E.real.max() < 0
+    for method in ("radi", "newton-adi"):
+        with pytest.raises(dl.ControlArgument, match=f"the state weight is zero: {method} measures its residual"):
+            small.lqr(np.zeros((12, 12)), method=method)
+
+
+def test_a_single_array_file_is_not_taken_for_an_archive(tmp_path, small):
+    one = tmp_path / "K.npy"
+    np.save(one, np.ones((2, 12)))
+    with pytest.raises(dl.ControlArgument, match="K.npy holds a single array \\(a .npy file\\), not an .npz archive"):
+        load_npz(one)
+    with pytest.raises(dl.ControlArgument, match="K.npy holds a single array"):
+        dl.load_result(one)
+
+
+def test_an_option_before_the_command_is_named(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--foo"])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and "unrecognized arguments: --foo; the options of a command go after it" in err

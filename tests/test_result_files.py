@@ -66,7 +66,7 @@ def test_a_result_file_is_checked_before_it_is_believed(tmp_path):
     K[0, 0] = np.nan
     with pytest.raises(dl.ControlArgument, match="K must be a finite real matrix, got float64 .* non-finite"):
         dl.load_result(_edited(path, tmp_path, K=K))
-    wrong_rows = r"the factor Z must be a finite real matrix of n_v = 20 rows \(K's columns\), got float64"
+    wrong_rows = r"the factor Z must be a finite real matrix of n_v rows, K's columns \(20, a feedback\) or rows"
     with pytest.raises(dl.ControlArgument, match=wrong_rows):
         dl.load_result(_edited(path, tmp_path, K=res.K[:, :20]))
     history = json.loads(str(np.load(path)["history"]))
@@ -90,3 +90,23 @@ def test_save_result_replaces_a_file_atomically(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         dl.save_result(res, path)
     assert path.read_bytes() == before
+
+
+def test_a_result_file_knows_the_system_it_was_computed_for(tmp_path):
+    """A K of system A loaded against system B of the same shape is refused by name (not silently applied)."""
+    a, b = random_index2(30, 5, seed=0), random_index2(30, 5, seed=1)
+    res = a.lqr(method="radi")
+    path = dl.save_result(res, tmp_path / "K.npz")
+    assert np.array_equal(dl.load_result(path, system=a).K, res.K)
+    with pytest.raises(dl.ControlArgument, match=r"K.npz was computed for another system: its fingerprint"):
+        dl.load_result(path, system=b)
+    history = json.loads(str(np.load(path)["history"]))
+    assert history["fingerprints"]["system"] == a.fingerprint()
+    assert history["fingerprints"]["weights"] != a.lqr(method="radi", lam=2.0).history.fingerprints["weights"]
+    del history["fingerprints"]
+    older = _edited(path, tmp_path, history=np.array(json.dumps(history)))
+    assert dl.load_result(older).history.fingerprints == {}  # an older file still loads on its own
+    with pytest.raises(dl.ControlArgument, match="records no fingerprint of the system"):
+        dl.load_result(older, system=a)
+    L = a.lqe(rv=0.1)  # the filter's file names the plant, not the dual system it solved
+    assert dl.load_result(dl.save_result(L, tmp_path / "L.npz"), system=a).history.method == L.history.method

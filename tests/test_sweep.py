@@ -133,6 +133,23 @@ def test_a_file_of_another_sweep_is_refused_and_a_larger_grid_resumes_it(serial,
         run_sweep(GRID, tmp_path / "other.json", progress=False)
 
 
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda row: row.pop("history"), "is marked 'ok' but has no 'history'"),
+    (lambda row: row.update(history=None), "has 'history' of type NoneType"),
+    (lambda row: row.update(K_norm="big"), "has 'K_norm' of type str"),
+    (lambda row: row["history"].update(certified_residual="1e-12"), "has no certified residual in its history"),
+])
+def test_a_kept_row_that_lost_what_it_shows_is_refused_by_name(serial, tmp_path, edit, message):
+    """A row without its history used to be kept and fail in table() with a KeyError traceback."""
+    data = json.loads(serial.path.read_text())
+    key = list(data["rows"])[0]
+    edit(data["rows"][key])
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=f"edited.json: row '{key}' {message}, so it cannot be kept"):
+        run_sweep(GRID, path, progress=False)
+
+
 def test_a_failing_solve_is_a_failed_row_and_runs_again_on_resume(tmp_path, one_blas_thread):
     task = SweepTask(level=0, Re=60, options={"shifts": "projection"})  # a Newton-ADI strategy: lqr refuses it
     result = run_sweep([task], tmp_path / "failing.json", progress=False)

@@ -236,6 +236,12 @@ def _lqr(sys, weight: Weights, *, K0, method, tol, maxiter, shifts, num_shifts, 
         options = DenseOptions(solver=method)
     if name != "dense":
         refuse_search_options(sys, search_shifts=run_options.search_shifts)
+        if weight.is_zero(sys):
+            chosen = " (chosen by method='auto' for this size)" if auto else ""
+            raise ControlArgument(f"the state weight is zero: {name}{chosen} measures its residual relative to the "
+                                  "weight and cannot. The LQR feedback is then the smallest stabilising one, the "
+                                  "Bernoulli feedback of dl.stabilize(sys) (K = 0 for a stable system); "
+                                  "method='dense' solves it for a small system")
     else:
         for keyword in ("checkpoint", "search_shifts"):
             if getattr(run_options, keyword):
@@ -261,14 +267,15 @@ def _lqr(sys, weight: Weights, *, K0, method, tol, maxiter, shifts, num_shifts, 
                                  K0=None if K0 is None else weight.scaled_feedback(K0))
     except ConvergenceError as exc:
         if exc.result is not None:
-            exc.result = _unscaled(exc.result, weight)
+            exc.result = _unscaled(exc.result, weight, sys)
         raise
-    return _unscaled(res, weight)
+    return _unscaled(res, weight, sys)
 
 
-def _unscaled(res: LQRResult, weight: Weights) -> LQRResult:
-    """The result for the original inputs, with the weights in the history."""
+def _unscaled(res: LQRResult, weight: Weights, sys) -> LQRResult:
+    """The result for the original inputs, with the weights and the fingerprints of what was solved in the history."""
     res.history.weights = weight.describe()
+    res.history.fingerprints = {"system": sys.fingerprint(), "weights": weight.fingerprint()}
     if not weight.changes_feedback:
         return res
     return LQRResult(weight.feedback(res.K), res.S, res.E, res.history)

@@ -108,6 +108,7 @@ def _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs: dict) -> LQRResult:
     rv = 1.0 if rv is None else positive("rv", rv)
     if QN is None and RN is None and NN is None:
         Kd, P, E = res = lqr(sys.dual(Bw, qw, rv), lam=1.0, **kwargs)
+        res.history.fingerprints["system"] = sys.fingerprint()  # the plant, not its dual
         return LQRResult(Kd.T / np.sqrt(rv), P, E, res.history)
     Bw = sys.B if Bw is None else as_dense("Bw", Bw, sys.n_v, rows=True)
     # Bw QN Bwᵀ = (Bw F)(Bw F)ᵀ with QN = F Fᵀ; qw I is QN = qw I
@@ -119,4 +120,5 @@ def _lqe(sys, Bw, qw, rv, QN, RN, NN, kwargs: dict) -> LQRResult:
             raise ControlDimension(f"NN must have shape (k, n_a) = {(Bw.shape[1], sys.noutputs)}, got {np.shape(NN)}")
         NN = Bw @ as_dense("NN", NN, Bw.shape[1], rows=True)  # the dual problem's cross term
     Kd, P, E = res = lqr(sys.dual(noise), R=RN, N=NN, **kwargs)  # Kd = RN⁻¹(C P M + NNᵀ Bwᵀ): L = Kdᵀ
+    res.history.fingerprints["system"] = sys.fingerprint()  # the plant, not its dual
     return LQRResult(Kd.T, P, E, res.history)

@@ -78,6 +78,10 @@ class LQRHistory:
         ``R`` (``'identity'`` or ``'matrix'``); see :mod:`descriptorlqr.equations.weights`.
     backend : str
         The operator's sparse direct solver (or the name a user's operator gives itself).
+    fingerprints : dict
+        ``system``: :meth:`~descriptorlqr.DescriptorSystem.fingerprint` of the system solved
+        (before its weights), ``weights``: a SHA-256 of the weights' content; result files carry
+        them, and :func:`~descriptorlqr.io.load_result` refuses a file of another system.
 
     Attributes
     ----------
@@ -111,6 +115,7 @@ class LQRHistory:
     factor_dropped: dict = field(default_factory=dict)
     weights: dict = field(default_factory=dict)
     backend: str = ""
+    fingerprints: dict = field(default_factory=dict)
 
     @property
     def residuals(self) -> list[float]:

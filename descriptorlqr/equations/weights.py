@@ -26,17 +26,20 @@ every Lyapunov step); :data:`LOW_RANK_SHARE` says how low.
 
 from __future__ import annotations
 
+import hashlib
 import numbers
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..errors import ControlArgument, ControlDimension
 from ..validation import as_dense, positive
 
-__all__ = ["Weights", "weights", "spd_factor", "psd_factor", "SYMMETRY_TOL", "LOW_RANK_SHARE", "DENSE_FACTOR_MAX"]
+__all__ = ["Weights", "weights", "spd_factor", "psd_factor", "SYMMETRY_TOL", "LOW_RANK_SHARE", "DENSE_FACTOR_MAX",
+           "WEIGHT_NORM_MAX"]
 
 #: Relative asymmetry ``‖W − Wᵀ‖ / ‖W‖`` accepted in a weight matrix (rounding of a computed one).
 SYMMETRY_TOL = 1e-12
@@ -45,6 +48,9 @@ SYMMETRY_TOL = 1e-12
 LOW_RANK_SHARE = 0.1
 #: Rows and columns of the non-zero block of a state weight that is factorised densely at most.
 DENSE_FACTOR_MAX = 3000
+#: Largest norm of the state weight ``Q`` (``λ ‖C‖²`` for ``lam``): the Riccati residual's terms are of
+#: its size, and the certificate's Gram matrices hold their squares, which overflow beyond about 1e300.
+WEIGHT_NORM_MAX = 1e150
 
 
 @dataclass(frozen=True)
@@ -76,6 +82,11 @@ class Weights:
         """Rank of the weight's factor: the columns of the right-hand side of each Lyapunov step."""
         return sys.noutputs if self.output_factor is None else self.output_factor.shape[0]
 
+    def is_zero(self, sys) -> bool:
+        """Whether the state weight is zero (``Q = 0``, or outputs ``C = 0``)."""
+        C = sys.C if self.output_factor is None else self.output_factor
+        return (C.count_nonzero() if sp.issparse(C) else np.count_nonzero(C)) == 0
+
     def system(self, sys):
         """``sys`` with the outputs and inputs of these weights, and ``A − B R⁻¹Nᵀ`` with a cross term."""
         if self.cross is not None:
@@ -100,6 +111,18 @@ class Weights:
     def changes_feedback(self) -> bool:
         """Whether :meth:`feedback` differs from its argument."""
         return self.input_factor is not None or self.cross is not None
+
+    def fingerprint(self) -> str:
+        """A SHA-256 of the weights' content: ``λ``, the output and input factors and the cross term."""
+        digest = hashlib.sha256(repr((self.kind, float(self.lam))).encode())
+        for part in (self.output_factor, self.input_factor, self.cross):
+            if part is not None:
+                dense = part.toarray() if sp.issparse(part) else np.asarray(part, dtype=float)
+                digest.update(np.asarray(dense.shape, dtype=np.int64).tobytes())
+                digest.update(np.ascontiguousarray(dense).tobytes())
+            else:
+                digest.update(b"none")
+        return digest.hexdigest()
 
     def describe(self) -> dict:
         """What the history records."""
@@ -249,4 +272,15 @@ def weights(sys, Q=None, R=None, lam=None, N=None, *, Qy=None, Q_factor=None) ->
         cross = sla.solve_triangular(L_R, N_scaled.T, lower=True, trans="T")  # R⁻¹ Nᵀ
     if C is not None and C.shape[0] == 0:  # a zero weight: one zero output keeps the system well formed
         C = np.zeros((1, sys.n_v))
+    _check_range(given[0] if given else "lam", lam_, sys.C if C is None else C)
     return Weights(kind, lam_, C, input_factor, cross)
+
+
+def _check_range(name: str, lam: float, C) -> None:
+    """Refuse a state weight ``λ CᵀC`` whose norm double precision cannot certify (:data:`WEIGHT_NORM_MAX`)."""
+    norm_C = spla.norm(C) if sp.issparse(C) else np.linalg.norm(C)
+    size = lam * float(norm_C) ** 2
+    if not size <= WEIGHT_NORM_MAX:
+        raise ControlArgument(f"{name}: the state weight has norm up to {size:.1e}, beyond {WEIGHT_NORM_MAX:.0e}: the "
+                              "Riccati residual's terms are that large and their squares overflow double precision, "
+                              "so no solution could be certified; scale the weight (or the outputs) down")

@@ -52,7 +52,33 @@ def _load(path: Path, tasks: list[SweepTask]) -> dict:
     foreign = [k for k in data["rows"] if k not in keys]
     if foreign:
         raise ValueError(_mismatch(path, foreign, data["rows"], tasks))
+    for key, row in data["rows"].items():
+        if (problem := _kept_row_problem(row)) is not None:
+            raise ValueError(f"{path}: row {key!r} {problem}, so it cannot be kept (the file was edited or written by "
+                             "another program); delete the row (or the file) to run it again")
     return data
+
+
+#: What a finished ("ok") row must hold to be kept and shown: field → the types it may have.
+_KEPT_FIELDS = {"converged": (bool,), "K_norm": (int, float), "seconds": (dict,), "attempt": (int,),
+                "worker": (dict, type(None)), "history": (dict,)}
+
+
+def _kept_row_problem(row) -> str | None:
+    """What is wrong with a row of a sweep file that would be kept (``None``: nothing, or not a finished row)."""
+    if not isinstance(row, dict):
+        return f"is a {type(row).__name__}, not a row"
+    if row.get("status") != "ok":
+        return None
+    for name, types in _KEPT_FIELDS.items():
+        if name not in row:
+            return f"is marked 'ok' but has no {name!r}"
+        if not isinstance(row[name], types) or (types != (bool,) and isinstance(row[name], bool)):
+            return f"has {name!r} of type {type(row[name]).__name__}"
+    residual = row["history"].get("certified_residual", "missing")
+    if residual is not None and (isinstance(residual, bool) or not isinstance(residual, (int, float))):
+        return "has no certified residual in its history"
+    return None
 
 
 def _write(path: Path, data: dict) -> None:
