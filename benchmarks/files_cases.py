@@ -186,8 +186,8 @@ CASES = [
     ("`simulate(level 0, Re 300, T=5, dt=0.25)`: warning, `meta['steps_per_period']`", _s("""
         m = model(300)
         w, out = warned(lambda: sim(m, T=5, dt=0.25))
-        report(f"{w}; steps_per_period = {out.meta.get('steps_per_period')}" if not isinstance(out, str)
-               else f"{w}; {out}")
+        spp = out if isinstance(out, str) else out.meta.get("steps_per_period")
+        report(f"{w}; steps_per_period = {spp:.3g}" if isinstance(spp, float) else f"{w}; {spp}")
     """)),
     ("`simulate(model, T=0.004, dt=0.01)`", _s("""
         r = sim(model(300), T=0.004, dt=0.01)
