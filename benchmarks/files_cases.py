@@ -187,7 +187,8 @@ CASES = [
         m = model(300)
         w, out = warned(lambda: sim(m, T=5, dt=0.25))
         spp = out if isinstance(out, str) else out.meta.get("steps_per_period")
-        report(f"{w}; steps_per_period = {spp:.3g}" if isinstance(spp, float) else f"{w}; {spp}")
+        report(f"{w}; " + (f"steps_per_period = {spp:.3g}" if isinstance(spp, float) else
+                           f"steps_per_period = {spp}" if spp is None else spp))
     """)),
     ("`simulate(model, T=0.004, dt=0.01)`", _s("""
         r = sim(model(300), T=0.004, dt=0.01)

@@ -22,6 +22,7 @@ from .linalg import projection
 from .linalg.backends import spd_factorize
 from .linalg.feedback import FeedbackOperator
 from .linalg.ode import ODEOperator
+from .linalg.rank import RANK_GAP, column_rank_gap
 from .linalg.saddle import SaddlePointSolver
 from .operators import Operator, TransposedOperator
 from .spectrum import finite_eigs
@@ -82,7 +83,8 @@ class DescriptorSystem:
         Positive number of bytes of cached factorisations (see
         :class:`~descriptorlqr.linalg.saddle.SaddlePointSolver`).
     check_rank : bool
-        Check that ``G`` has full column rank (a dense QR, done only when ``n_p <= 2000``).
+        Check that ``G`` has full column rank (:func:`~descriptorlqr.linalg.rank.column_rank_gap`: a
+        sparse factorisation of ``GᵀG`` and inverse iteration).
     search_shifts : sequence of complex, optional
         Where unstable eigenvalues of this system are expected (a flow model knows its
         shedding frequencies); the large-scale eigenvalue searches look there besides their own
@@ -164,10 +166,10 @@ class DescriptorSystem:
             mass_factor = spd_factorize(self.M)
         except SolverError as exc:
             raise ControlArgument(f"M must be symmetric positive definite, but {exc}") from None
-        if check_rank and 0 < self.n_p <= 2000:
-            r = np.linalg.matrix_rank(self.G.toarray())
-            if r < self.n_p:
-                raise ControlArgument(f"G must have full column rank {self.n_p}, but its rank is {r}")
+        if check_rank and self.n_p and (gap := column_rank_gap(self.G)) < RANK_GAP:
+            raise ControlArgument(f"G must have full column rank {self.n_p}, but it is rank deficient: σ_min(G) / "
+                                  f"σ_max(G) ≈ {gap:.1e} (below {RANK_GAP:g}; e.g. a pressure fixed only up to a "
+                                  "constant when no boundary is an outflow)")
         try:
             self.search_shifts = tuple(complex(s) for s in np.atleast_1d(search_shifts))
         except (TypeError, ValueError):
