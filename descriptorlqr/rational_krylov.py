@@ -92,12 +92,15 @@ class RationalSearch:
     rightmost : tuple or None
         With ``rightmost``: ``(lam, V)``, the converged Ritz pairs right of the imaginary axis
         (``None`` if one of them failed the recomputed residual).
+    rightmost_settled : bool
+        With ``rightmost``: whether the ``rightmost`` Ritz values of largest real part all converged.
     """
 
     found: list = field(default_factory=list)
     dimension: int = 0
     solves: int = 0
     rightmost: tuple | None = None
+    rightmost_settled: bool = False
 
     @property
     def unsettled(self) -> list:
@@ -107,7 +110,8 @@ class RationalSearch:
 
 def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpose: bool = False,
                     tol: float = 1e-8, widen: bool = False, rightmost: int = 0, verify: str = "all",
-                    seed: int = 0, groups: list[list[int]] | None = None) -> RationalSearch:
+                    seed: int = 0, groups: list[list[int]] | None = None,
+                    rightmost_until_unstable: bool = False) -> RationalSearch:
     """The ``k`` finite eigenvalues nearest each of ``shifts`` from one rational Krylov space.
 
     Parameters
@@ -146,6 +150,10 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         with the next group's, and so on — one space, so that what the earlier poles built
         serves the later shifts.  A group that does not fit is not a pole (its shifts settle
         only if the space finds their eigenvalues anyway).  Default: all shifts in one group.
+    rightmost_until_unstable : bool
+        The infinite pole takes no more steps once a settled shift has an unstable eigenvalue
+        (the search for ``K0``: what it leaves is checked on the closed loop, and the rightmost
+        search is needed only where the shifts find nothing).
 
     Returns
     -------
@@ -183,10 +191,17 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     poles = shifts + ([INFINITE] if rightmost else [])  # the shifts, moved where singular, and ∞
     infinite = [len(shifts)] if rightmost else []
 
+    unstable_seen = []
+
     def unsettled(j):
         if j == len(shifts):  # the infinite pole: its rightmost Ritz values converged, or its steps spent
+            if rightmost_until_unstable and unstable_seen:
+                return False
             return space.infinite_steps < RIGHTMOST_STEPS and not _rightmost(space, tol, rightmost)[2]
-        return _settled(space, poles[j], wanted, j, tol, widen, sys.nstates) is None
+        near = _settled(space, poles[j], wanted, j, tol, widen, sys.nstates)
+        if near is not None and np.any(near[0].real > 0):
+            unstable_seen.append(j)
+        return near is None
 
     # the origin's factorisation outlives its group where it fits: the shift setup's Arnoldi and
     # the closed-loop check solve there next
@@ -223,7 +238,7 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         order = np.lexsort((-lam.imag, -lam.real))
         out.found.append((sigma, lam[order], V[:, order]))
     if rightmost:
-        theta, Y, _ = _rightmost(space, tol, rightmost)
+        theta, Y, out.rightmost_settled = _rightmost(space, tol, rightmost)
         out.rightmost = (theta, space.vectors(Y))
     _verify(sys, out, K, transpose, tol, only_unstable=verify == "unstable")
     log.info("rational Krylov search at %s: dimension %d, %d solves, %d shift(s) unsettled",

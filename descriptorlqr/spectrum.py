@@ -342,13 +342,28 @@ def unstable_eigenpairs(sys, *, search_shifts=(), k: int | None = None, tol: flo
     return found
 
 
-def find_unstable(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8, detector: bool = True):
-    """:func:`unstable_eigenpairs` without its argument checks (for the solvers, which checked theirs)."""
+def find_unstable(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 1e-8, detector: bool = True,
+                  rightmost_pole: bool = False):
+    """:func:`unstable_eigenpairs` without its argument checks (for the solvers, which checked theirs).
+
+    ``rightmost_pole``: the rightmost-eigenvalue search is the infinite pole of the same rational
+    space (:func:`_searches`), and the return has a fourth entry, whether its rightmost Ritz
+    values converged.
+    """
     if analysed_densely(sys):
-        return _dense_unstable(sys)
+        return (*_dense_unstable(sys), True) if rightmost_pole else _dense_unstable(sys)
     lams, Hs, dists = [], [], []
+    shifts = _search_shifts(sys, search_shifts)
+    if rightmost_pole:
+        searches, (far, Vfar), settled = _searches(sys, shifts, k, tol, widen=True, verify="unstable",
+                                                   rightmost=DETECTOR_COUNT, rightmost_until_unstable=True)
+        lams.append(far)
+        Hs.append(Vfar)
+        dists.append(np.full(far.size, np.inf))
+    else:
+        searches = _searches(sys, shifts, k, tol, widen=True, verify="unstable")
     # the closed-loop rounds of K0 and the final closed-loop check stand behind this search
-    for s, lam, V in _searches(sys, _search_shifts(sys, search_shifts), k, tol, widen=True, verify="unstable"):
+    for s, lam, V in searches:
         for li, vi in ((lam, V), (lam.conj(), V.conj())) if complex(s).imag != 0 else ((lam, V),):
             lams.append(li)
             Hs.append(vi)
@@ -361,7 +376,8 @@ def find_unstable(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 
     lam = np.concatenate(lams)
     H = np.concatenate(Hs, axis=1)
     dist = np.concatenate(dists)
-    return polish_unstable(sys, lam, H, dist)
+    out = polish_unstable(sys, lam, H, dist)
+    return (*out, settled) if rightmost_pole else out
 
 
 def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
@@ -385,8 +401,8 @@ def closed_loop_unstable(sys, K: np.ndarray, *, search_shifts=()) -> np.ndarray:
     # the shifts are extra strength here: a shift the space does not settle, or all of them where
     # their factorisations do not fit the cache, is left out rather than searched by ARPACK (a
     # factorisation and a space per shift)
-    near, far = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT, verify="unstable",
-                          fallback=False)
+    near, (far, _), _ = _searches(sys, shifts, SEARCH_COUNT, 1e-8, K=K, rightmost=DETECTOR_COUNT,
+                                  verify="unstable", fallback=False)
     lam = np.concatenate([far] + [z[z.real > 0] for _, z, _ in near])
     lam = np.concatenate([lam, lam.conj()])
     lam, _ = _unique(lam, np.zeros((1, lam.size)), rtol=1e-6)
@@ -451,11 +467,13 @@ def _unique_shifts(shifts) -> list:
 
 
 def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False,
-              rightmost: int = 0, verify: str = "all", fallback: bool = True):
+              rightmost: int = 0, verify: str = "all", fallback: bool = True, rightmost_until_unstable: bool = False):
     """``(σ, lam, V)`` per shift: its ``k`` nearest eigenpairs (``k`` widened while all are unstable, with ``widen``).
 
-    With ``rightmost``, also the converged unstable eigenvalues of the rational space's
-    rightmost-eigenvalue part (its infinite pole): ``(found, far)``.  ``fallback=False`` leaves
+    With ``rightmost``, also the converged unstable eigenpairs of the rational space's
+    rightmost-eigenvalue part (its infinite pole) and whether its ``rightmost`` Ritz values of
+    largest real part converged: ``(found, (lam, V), settled)`` (ARPACK's rightmost search where
+    a pair failed the recomputed residual, ``settled`` then ``False``).  ``fallback=False`` leaves
     out the shifts the rational space did not settle instead of searching them with ARPACK.
 
     The shifts are searched in one rational Krylov space
@@ -466,7 +484,8 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     off a singular one).
     """
     search = rational_search(sys, shifts, k, K=K, transpose=transpose, tol=tol, widen=widen, rightmost=rightmost,
-                             verify=verify, groups=pole_groups(sys, shifts) or [[]])
+                             verify=verify, groups=pole_groups(sys, shifts) or [[]],
+                             rightmost_until_unstable=rightmost_until_unstable)
     found, rightmost_pairs = search.found, search.rightmost
     out = []
     for s, f in zip(shifts, found, strict=True):
@@ -479,8 +498,8 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
         out.append(f)
     if not rightmost:
         return out
-    far = rightmost_pairs[0] if rightmost_pairs is not None else rightmost_search(sys, K)[0]
-    return out, far
+    far = rightmost_pairs if rightmost_pairs is not None else rightmost_search(sys, K)
+    return out, far, rightmost_pairs is not None and search.rightmost_settled
 
 
 def _widening_search(sys, sigma, k: int, tol: float):
@@ -719,7 +738,7 @@ def closed_loop_spectrum(sys, K: np.ndarray, *, shifts=(), count: int = CLOSED_L
         return ClosedLoopSpectrum(lam, lam[lam.real >= 0], "dense")
     found = []
     poles = _unique_shifts((origin(sys), *np.atleast_1d(np.asarray(shifts, dtype=complex))))
-    near, far = _searches(sys, poles, SEARCH_COUNT, 1e-8, K=K, transpose=transpose, rightmost=DETECTOR_COUNT)
+    near, (far, _), _ = _searches(sys, poles, SEARCH_COUNT, 1e-8, K=K, transpose=transpose, rightmost=DETECTOR_COUNT)
     for s, lam, _ in near:
         found.extend([lam, lam.conj()] if complex(s).imag else [lam])
     found.extend([far, far.conj()])

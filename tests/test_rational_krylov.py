@@ -164,7 +164,7 @@ def test_poles_that_do_not_fit_the_cache_are_left_to_arpack():
     search = rational_search(sys, [0.0, 0.5 + 2j], k=6, rightmost=4)
     assert search.unsettled == [0, 1] and search.dimension == 0 and search.rightmost is None
     assert rational_krylov.pole_groups(sys, [0.0, 0.5 + 2j]) == [[0], [1]]
-    near, far = spectrum._searches(sys, [0.0, 0.5 + 2j], 6, 1e-8, rightmost=4)  # a space at 0, ARPACK at 0.5 + 2i
+    near, _, _ = spectrum._searches(sys, [0.0, 0.5 + 2j], 6, 1e-8, rightmost=4)  # a space at 0, ARPACK at 0.5 + 2i
     ev = _dense(sys)
     for s, lam, _ in near:
         nearest = ev[np.argsort(np.abs(ev - s))[:6]]
@@ -185,7 +185,7 @@ def test_shifts_that_do_not_fit_together_are_searched_in_groups_that_do(monkeypa
 
     monkeypatch.setattr(spectrum, "finite_eigs", no_arpack)
     monkeypatch.setattr(spectrum, "rightmost_search", no_arpack)
-    near, far = spectrum._searches(sys, shifts, 6, 1e-8, rightmost=4)
+    near, (far, _), _ = spectrum._searches(sys, shifts, 6, 1e-8, rightmost=4)
     ev = _dense(sys)
     assert [s for s, _, _ in near] == shifts
     for s, lam, _ in near:

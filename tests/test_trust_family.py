@@ -191,10 +191,12 @@ def test_search_finds_all_24_unstable_modes(large_paths):
 
 
 def test_search_adds_what_the_first_round_missed(large_paths, monkeypatch):
-    """An unstable mode the searches at the shifts do not reach is found on the closed loop.
+    """An unstable mode the searches at the shifts do not reach (+60) is found by the same space.
 
-    The closed loop with the first ``K0`` (0.3 mirrored) is searched, then the one with the second;
-    ARPACK's rightmost search on the open loop does not run."""
+    The rational space's infinite pole (the rightmost search) converges it beside 0.3 in the first
+    search, so one ``K0`` moves both and one closed-loop search confirms it (it took a second
+    ``K0`` and a second closed-loop search when the space had no infinite pole); ARPACK's
+    rightmost search on the open loop does not run."""
     sys = synthetic.random_ode(40, unstable=[0.3, 60.0], seed=9)
     calls = []
     real_search = spectrum.closed_loop_unstable
@@ -209,7 +211,7 @@ def test_search_adds_what_the_first_round_missed(large_paths, monkeypatch):
     monkeypatch.setattr(bernoulli_module, "closed_loop_unstable", recorded)
     monkeypatch.setattr(bernoulli_module, "rightmost_search", open_loop_detector)
     b = sys.bernoulli()
-    assert calls == [True, True]
+    assert calls == [True]
     assert b.eigenvalues.size == 2 and np.min(np.abs(b.eigenvalues - 60.0)) < 1e-8
 
 

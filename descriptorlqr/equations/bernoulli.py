@@ -242,7 +242,10 @@ def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT, strict: 
         result = feedback_from_subspace(sys, unstable, shift=not strict)
         result.on_axis = unstable.on_axis
         return result
-    lam, H, W = find_unstable(sys, search_shifts=search_shifts, k=k, detector=False)
+    # the rightmost search shares the space: where its Ritz values converge (no unstable one among
+    # them), a system whose shifts found nothing unstable needs no separate rightmost search
+    lam, H, W, rightmost_settled = find_unstable(sys, search_shifts=search_shifts, k=k, detector=False,
+                                                 rightmost_pole=True)
     for _ in range(MAX_ROUNDS):
         chosen = lam.real > search_band(sys, lam) if strict else np.ones(lam.size, bool)
         result = feedback_from_subspace(sys, UnstableSubspace(lam[chosen], H[:, chosen], W[:, chosen], True),
@@ -250,6 +253,8 @@ def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT, strict: 
         # the searches at the shifts saw their discs; what K0 leaves unstable elsewhere is now extreme
         if lam.size:
             missed = closed_loop_unstable(sys, result.K0, search_shifts=search_shifts)
+        elif rightmost_settled:  # the open loop's rightmost Ritz values converged, and are stable
+            missed = np.zeros(0, complex)
         else:  # the open loop again: only the rightmost eigenvalues are new
             missed, _ = rightmost_search(sys)
         if missed.size == 0:
