@@ -111,7 +111,7 @@ class RationalSearch:
 def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpose: bool = False,
                     tol: float = 1e-8, widen: bool = False, rightmost: int = 0, verify: str = "all",
                     seed: int = 0, groups: list[list[int]] | None = None,
-                    rightmost_until_unstable: bool = False) -> RationalSearch:
+                    rightmost_until_unstable: bool = False, rightmost_steps: int = RIGHTMOST_STEPS) -> RationalSearch:
     """The ``k`` finite eigenvalues nearest each of ``shifts`` from one rational Krylov space.
 
     Parameters
@@ -154,6 +154,8 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         The infinite pole takes no more steps once a settled shift has an unstable eigenvalue
         (the search for ``K0``: what it leaves is checked on the closed loop, and the rightmost
         search is needed only where the shifts find nothing).
+    rightmost_steps : int
+        Steps of the infinite pole at most (checked with the shifts, so a few more may be taken).
 
     Returns
     -------
@@ -197,7 +199,7 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         if j == len(shifts):  # the infinite pole: its rightmost Ritz values converged, or its steps spent
             if rightmost_until_unstable and unstable_seen:
                 return False
-            return space.infinite_steps < RIGHTMOST_STEPS and not _rightmost(space, tol, rightmost)[2]
+            return space.infinite_steps < rightmost_steps and not _rightmost(space, tol, rightmost)[2]
         near = _settled(space, poles[j], wanted, j, tol, widen, sys.nstates)
         if near is not None and np.any(near[0].real > 0):
             unstable_seen.append(j)

@@ -40,7 +40,7 @@ import scipy.sparse.linalg as spla
 from .errors import ControlArgument, ConvergenceError, SolverError
 from .linalg.threads import openblas_all_threads, openblas_single_thread
 from .operators import feedback_update, real_pole
-from .rational_krylov import pole_groups, rational_search
+from .rational_krylov import RIGHTMOST_STEPS, pole_groups, rational_search
 from .validation import checked_arguments, complex_points, flag, positive, positive_integer
 
 __all__ = ["finite_eigs", "unstable_eigenpairs", "find_unstable", "analysed_densely", "refuse_search_options",
@@ -80,6 +80,11 @@ NCV_PER_EIGENVALUE = 5
 #: pairs settle the check in about 100 solve calls where the nearest alone took 490
 #: (``docs/benchmarks.md``, "The closed-loop check").
 CHECK_COMPLEX_SHIFTS = 2
+#: Steps of the infinite pole (the rightmost-eigenvalue search) in the first search for ``K0``: the
+#: rightmost Ritz values of the stable heat and Stokes systems of ``benchmarks/work_around_solve.py``
+#: converge in 28 and 33; where they have not converged by then (a stiff flow), ARPACK's rightmost
+#: search with restarts runs after the shifts found nothing.
+K0_RIGHTMOST_STEPS = 40
 
 
 def check_shifts(adi_shifts) -> tuple:
@@ -356,7 +361,8 @@ def find_unstable(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 
     shifts = _search_shifts(sys, search_shifts)
     if rightmost_pole:
         searches, (far, Vfar), settled = _searches(sys, shifts, k, tol, widen=True, verify="unstable",
-                                                   rightmost=DETECTOR_COUNT, rightmost_until_unstable=True)
+                                                   rightmost=DETECTOR_COUNT, rightmost_until_unstable=True,
+                                                   rightmost_steps=K0_RIGHTMOST_STEPS)
         lams.append(far)
         Hs.append(Vfar)
         dists.append(np.full(far.size, np.inf))
@@ -467,7 +473,8 @@ def _unique_shifts(shifts) -> list:
 
 
 def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False,
-              rightmost: int = 0, verify: str = "all", fallback: bool = True, rightmost_until_unstable: bool = False):
+              rightmost: int = 0, verify: str = "all", fallback: bool = True, rightmost_until_unstable: bool = False,
+              rightmost_steps: int = RIGHTMOST_STEPS):
     """``(σ, lam, V)`` per shift: its ``k`` nearest eigenpairs (``k`` widened while all are unstable, with ``widen``).
 
     With ``rightmost``, also the converged unstable eigenpairs of the rational space's
@@ -485,7 +492,7 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     """
     search = rational_search(sys, shifts, k, K=K, transpose=transpose, tol=tol, widen=widen, rightmost=rightmost,
                              verify=verify, groups=pole_groups(sys, shifts) or [[]],
-                             rightmost_until_unstable=rightmost_until_unstable)
+                             rightmost_until_unstable=rightmost_until_unstable, rightmost_steps=rightmost_steps)
     found, rightmost_pairs = search.found, search.rightmost
     out = []
     for s, f in zip(shifts, found, strict=True):
