@@ -37,3 +37,24 @@ def dense_factory():
 @pytest.fixture()
 def rng():
     return np.random.default_rng(1234)
+
+
+def _write_msh(geo, msh):
+    """Mesh the ``.geo`` file with gmsh (without the user's configuration files) and write it to ``msh``."""
+    import gmsh
+
+    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(geo))
+        gmsh.model.mesh.generate(2)
+        gmsh.write(str(msh))
+    finally:
+        gmsh.finalize()
+    return msh
+
+
+@pytest.fixture(scope="session")
+def write_msh():
+    """``write_msh(geo, msh)`` meshes a ``.geo`` file with gmsh and writes the ``.msh`` file."""
+    return _write_msh

@@ -51,17 +51,8 @@ def test_geo_file_control_profile_and_lifting(slot_model):
     assert np.linalg.norm(m.sys.B) > 0 and np.abs(m.sys.G.T @ m.sys.project_velocity(m.lifting)).max() < 1e-10
 
 
-def test_msh_file_and_python_function_give_the_same_mesh(tmp_path):
-    import gmsh
-
-    gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.open(str(SLOT))
-        gmsh.model.mesh.generate(2)
-        gmsh.write(str(tmp_path / "slot.msh"))
-    finally:
-        gmsh.finalize()
+def test_msh_file_and_python_function_give_the_same_mesh(tmp_path, write_msh):
+    write_msh(SLOT, tmp_path / "slot.msh")
     from_geo, from_msh = mesh_from_gmsh(SLOT), mesh_from_gmsh(tmp_path / "slot.msh")
     assert from_geo.mesh.t.shape == from_msh.mesh.t.shape
     np.testing.assert_allclose(from_geo.mesh.p, from_msh.mesh.p, atol=1e-12)

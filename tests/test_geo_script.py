@@ -81,21 +81,10 @@ def test_gmsh_neither_reads_nor_rewrites_the_users_configuration(tmp_path, monke
     assert sorted(p.name for p in home.iterdir()) == [".fltk", ".gmsh-options"]
 
 
-def test_unreadable_files_name_the_file_and_gmsh_reason(tmp_path):
+def test_unreadable_files_name_the_file_and_gmsh_reason(tmp_path, write_msh):
     with pytest.raises(ControlArgument, match=r"syn.geo': gmsh cannot read or mesh it: .*syntax error"):
         mesh_from_gmsh(_geo(tmp_path, "Point(1) = {0, 0, 0;\n", "syn.geo"))
-    full = _geo(tmp_path, SQUARE)
-    import gmsh
-
-    gmsh.initialize(readConfigFiles=False, interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.open(str(full))
-        gmsh.model.mesh.generate(2)
-        gmsh.write(str(tmp_path / "full.msh"))
-    finally:
-        gmsh.finalize()
-    text = (tmp_path / "full.msh").read_text()
+    text = write_msh(_geo(tmp_path, SQUARE), tmp_path / "full.msh").read_text()
     half = _geo(tmp_path, text[: len(text) // 2], "half.msh")
     with pytest.raises(ControlArgument, match="half.msh': gmsh cannot read or mesh it: Could not read"):
         mesh_from_gmsh(half)

@@ -43,7 +43,8 @@ The package, by job: :mod:`.api` (:func:`simulate`: argument checks, set-up) →
 :mod:`.step_matrix` (the factorised BDF step) and :mod:`.fgmres`; :mod:`.convection` (the
 matrix-free convection), :mod:`.recorder` (what a run keeps, its :class:`SimulationResult`),
 :mod:`.resume` (checkpoints through :mod:`descriptorlqr.checkpoint`), :mod:`.step_limits`
-(:func:`convective_step_limit`, the Courant number of a run), :mod:`.perturbation` (the default
+(:func:`convective_step_limit`, the Courant number of a run), :mod:`.accuracy` (BDF2's local error
+estimated from the states: whether ``dt`` resolves the run), :mod:`.perturbation` (the default
 initial condition), :mod:`.result`.  The scheme names and default steps are in
 :mod:`descriptorlqr.flows.schemes`, which the command line reads without importing this package.
 """
