@@ -229,13 +229,16 @@ def bernoulli(sys, *, search_shifts=(), k: int | None = None) -> BernoulliResult
 
 
 def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT, strict: bool = False,
-                       clearance: float = 0.0) -> BernoulliResult:
+                       clearance: float = 0.0, verify: bool = True) -> BernoulliResult:
     """:func:`bernoulli` without its argument checks (for the solvers, which checked theirs).
 
     ``strict``: only the strictly unstable eigenvalues, by an unshifted Bernoulli equation, so
     that ``R(X0) = λCᵀC`` holds (what RADI starts from); eigenvalues on the imaginary axis are
     then left to the Riccati iteration.  ``clearance`` (systems analysed densely): stable
     eigenvalues with ``|Re λ| ≤ clearance`` are moved too (by the shifted equation).
+    ``verify=False`` (large systems): ``K0`` from the first search, without the closed-loop
+    rounds that look for what it missed — for RADI, which converges to the stabilising solution
+    from any ``X0`` with ``R(X0) = λCᵀC`` and whose result's closed loop is searched anyway.
     """
     if analysed_densely(sys):  # the set is complete
         unstable = unstable_subspace(sys, strict=strict, clearance=clearance)
@@ -250,6 +253,8 @@ def bernoulli_feedback(sys, *, search_shifts=(), k: int = SEARCH_COUNT, strict: 
         chosen = lam.real > search_band(sys, lam) if strict else np.ones(lam.size, bool)
         result = feedback_from_subspace(sys, UnstableSubspace(lam[chosen], H[:, chosen], W[:, chosen], True),
                                         shift=not strict)
+        if not verify:
+            return result
         # the searches at the shifts saw their discs; what K0 leaves unstable elsewhere is now extreme
         if lam.size:
             missed = closed_loop_unstable(sys, result.K0, search_shifts=search_shifts)

@@ -273,8 +273,10 @@ class RiccatiRun:
             # eigenvalues; Newton takes any stabilising K0, also for those on the imaginary axis
             strict = hist.method == "radi"
             tau = abs(float(np.real(sys.operator.anchor_shift(np.float64))))
+            # Newton's Lyapunov equations need a stabilising K0, so its closed loop is searched
+            # for what the first search missed; RADI does not, and its result's closed loop is
             bern = bernoulli_feedback(sys, search_shifts=self.options.search_shifts, strict=strict,
-                                      clearance=0.0 if strict else NEWTON_CLEARANCE * tau)
+                                      clearance=0.0 if strict else NEWTON_CLEARANCE * tau, verify=not strict)
             if bern.on_axis:
                 # eigenvalues on the imaginary axis stay in A − BK0; the shifts come from a closed
                 # loop that moves them too, whose Ritz values are off the axis

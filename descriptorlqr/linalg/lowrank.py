@@ -21,6 +21,8 @@ GRAM_DROP = 1e-15
 #: through the Gram matrix; smaller ones (whose normalisation its rounding would spoil) are
 #: orthogonalised column by column.
 NORMALISE_WEIGHT = 1e-8
+#: :func:`compress_factor` takes a factor of at most this many columns in one piece.
+ONE_PASS_COLUMNS = 1024
 #: New directions whose M-inner products with the basis are all below this are orthogonal to it
 #: to rounding (:func:`extend_basis` then skips its last pass for them).
 ORTHOGONAL = 8 * np.finfo(float).eps
@@ -154,7 +156,10 @@ def _chunks(Z, size: int):
 def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """``Q`` (M-orthonormal) and symmetric ``X̃`` with ``Z Zᵀ ≈ Q X̃ Qᵀ``, dropping weights below ``drop · ‖X‖``.
 
-    The columns are taken ``chunk`` at a time: ``[Y, Z_c] U``, with ``U`` the eigenvectors of
+    A factor of at most :data:`ONE_PASS_COLUMNS` columns is taken in one piece (one Gram matrix
+    and one eigendecomposition: on level 1, 886 columns, 0.46 s against 0.63 s in chunks of 256,
+    and each dropped weight may be ``drop`` itself instead of ``drop`` over the number of chunks).
+    Longer ones are taken ``chunk`` at a time: ``[Y, Z_c] U``, with ``U`` the eigenvectors of
     the small Gram matrix whose eigenvalues are kept, replaces ``Y`` (an orthogonal transformation,
     so no accuracy is lost to the conditioning of ``Z``), and ``Y`` never has more columns than
     the numerical rank plus one chunk.  Low-rank factors are far from full rank (a RADI factor of
@@ -169,6 +174,8 @@ def compress_factor(Z, M, *, drop: float = GRAM_DROP, chunk: int = 256) -> tuple
     Z : ndarray (n, r), or a list of column blocks
     M : sparse SPD matrix
     """
+    if sum(b.shape[1] for b in _as_blocks(Z)) <= ONE_PASS_COLUMNS:
+        chunk = ONE_PASS_COLUMNS
     cols = list(_chunks(Z, chunk))
     n = cols[0].shape[0] if cols else (Z.shape[0] if isinstance(Z, np.ndarray) else 0)
     Y, w = np.zeros((n, 0)), np.zeros(0)  # Yᵀ M Y = diag(w)
