@@ -215,6 +215,24 @@ def test_search_adds_what_the_first_round_missed(large_paths, monkeypatch):
     assert b.eigenvalues.size == 2 and np.min(np.abs(b.eigenvalues - 60.0)) < 1e-8
 
 
+def test_radi_converges_from_the_first_search_k0(large_paths):
+    """RADI's K0 comes from the first search alone: here it finds 10 of the 12 unstable eigenvalues.
+
+    RADI converges from ``X0`` with ``R(X0) = λCᵀC`` to the stabilising solution all the same
+    (the dense CARE's K), and its closed loop is searched; Newton–ADI, whose Lyapunov equations
+    need a stabilising K0, still searches K0's closed loop and moves all 12."""
+    sys = synthetic.random_ode(60, unstable=list(np.linspace(0.1, 1.0, 10)) + [0.2 + 5j], seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # ill-conditioned: ten unstable modes in [0.1, 1]
+        dense = sys.lqr(lam=1.0, method="dense").K
+        radi = sys.lqr(lam=1.0, method="radi")
+        newton = sys.lqr(lam=1.0, method="newton-adi")
+    assert radi.history.open_loop_unstable.size == 10 and newton.history.open_loop_unstable.size == 12
+    for res in (radi, newton):
+        assert res.history.converged and res.E.real.max() < 0
+        assert np.linalg.norm(res.K - dense) / np.linalg.norm(dense) < 1e-9
+
+
 def test_unreachable_mode_is_named_on_the_large_path(large_paths):
     with pytest.raises(dl.StabilityError, match="cannot be reached"):
         synthetic.unstabilizable_ode(20, unreachable=0.5).bernoulli()
