@@ -288,6 +288,41 @@ def test_the_sketch_sees_a_wrong_factor_that_the_recurrence_hides(family, name):
         assert true > 1e-11 and 0.3 * true <= estimate <= 4 * true
 
 
+#: Whether the certificate of RADI's factor takes the bound: on oseen-square the Bernoulli head's
+#: eigenvectors (converged to about 1e-8) leave a part of ``F̂X̂`` outside the basis at 15 % of the
+#: residual in it, and the exact norm is computed (the bound is 2 % above it there).
+BOUND_TAKEN = {"ode-issue-seed0": True, "ode-spd-mass": True, "oseen-square": False, "index2-random": True}
+
+
+@pytest.mark.parametrize("name", sorted(BOUND_TAKEN))
+def test_the_residual_bound_is_taken_only_within_one_percent(family, name, monkeypatch):
+    """The certificate's bound (``F̂Q̂`` not orthonormalised) is never below the exact norm and,
+    where taken without a target, within ``BOUND_SLACK`` of it: RADI's factor, and the same with
+    a direction of weight 1e-8 and 1e-4 of ``‖X‖`` added (residuals 1e-8 … 0.2). With
+    ``target=tol`` a bound that meets the tolerance is taken (oseen-square's too)."""
+    sys, lam, _ = family[name]
+    Z = sys.lqr(lam=lam, method="radi").S.Z
+    Z = np.hstack(Z) if isinstance(Z, list) else Z
+    Cp = np.sqrt(lam) * sys.project_dual(sys.C.T)
+    u = sys.operator.solve_mass(sys.operator.apply_M(np.random.default_rng(0).standard_normal((Z.shape[0], 1))))
+    u *= np.linalg.norm(Z, 2) / np.linalg.norm(u)
+    exacts = []
+    for factor in [Z] + [np.hstack([Z, eps * u]) for eps in (1e-4, 1e-2)]:
+        cert = certify.riccati_residual(sys, factor, Cp)
+        with monkeypatch.context() as m:
+            m.setattr(certify, "BOUND_SLACK", -1.0)  # never the bound
+            exact = certify.riccati_residual(sys, factor, Cp)
+        print(f"{name}: certificate {cert.residual:.6e} (bound {cert.bound}), exact {exact.residual:.6e}")
+        assert not exact.bound and exact.residual * (1 - 1e-8) <= cert.residual
+        assert cert.residual <= (1 + certify.BOUND_SLACK) * exact.residual
+        assert cert.floor == pytest.approx(exact.floor, rel=1e-6)
+        assert cert.backward_error == pytest.approx(exact.backward_error, rel=0.02)
+        exacts.append((cert.bound, exact.residual))
+    assert exacts[0][0] is BOUND_TAKEN[name]
+    with_target = certify.riccati_residual(sys, Z, Cp, target=TOL)
+    assert with_target.bound and exacts[0][1] <= with_target.residual <= TOL
+
+
 def test_force_norms_do_not_cancel_on_gradients(family):
     """The sketch's residual columns are mostly gradients ``G μ`` (removed by the projection):
     their projected norm must come from the small solenoidal part, not from a cancelling

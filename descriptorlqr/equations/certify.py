@@ -10,10 +10,13 @@ the right-hand side only, in the coordinates of an M-orthonormal basis ``T`` of 
 
 ``Z`` is made M-orthonormal (``Z = Q S`` by :func:`~descriptorlqr.linalg.lowrank.compress_factor`:
 Gram matrix, eigendecomposition, one more pass for accuracy); ``F̂ Q̂`` is one mass
-saddle-point solve per column of ``Q``; the parts of ``F̂ Q̂``
-and ``Ĉ`` outside ``span Q̂`` are orthonormalised too; and ``R̂`` becomes a small symmetric
-matrix in that basis, whose eigenvalues give ``‖R̂‖₂``.  The cost is ``O(n r²)`` flops for a
-factor of ``r`` columns (measured in ``docs/benchmarks.md``); no dense ``n × n`` array is formed.
+saddle-point solve per column of ``Q``.  An ADI or RADI factor spans a space that ``F̂`` maps
+into itself and the span of ``Ĉ`` (up to the solves' errors), so first only ``Ĉ`` is added to
+the basis: ``R̂`` in it, a small symmetric matrix, and the norm of the part of ``F̂ X̂`` outside
+it bound ``‖R̂‖₂`` from above (:func:`_bounded`), within 1 % of it where that part is rounding.
+Elsewhere the part of ``F̂ Q̂`` outside ``span Q̂`` is orthonormalised too, and ``R̂`` in that
+basis gives ``‖R̂‖₂`` exactly (:func:`_exact`).  The cost is ``O(n r²)`` flops for a factor of
+``r`` columns (measured in ``docs/benchmarks.md``); no dense ``n × n`` array is formed.
 """
 
 from __future__ import annotations
@@ -83,6 +86,9 @@ class Certificate:
         unit roundoff for an ``X`` as good as double precision makes it, whatever its scale.
     x_norm, xb_norm, reference, b_norm : float
         ``‖X̂‖₂``, ``‖X̂B̂‖₂``, ``‖ĈĈᵀ‖₂`` and ``‖B̂‖₂`` (for the conditioning estimate).
+    bound : bool
+        ``residual`` is an upper bound of the exact norm (within 1 % of it, or below the
+        tolerance), computed without orthonormalising ``F̂Q̂`` (:func:`_bounded`).
     """
 
     residual: float
@@ -96,15 +102,19 @@ class Certificate:
     xb_norm: float = float("nan")
     reference: float = float("nan")
     b_norm: float = float("nan")
+    bound: bool = False
 
 
-def _residual(sys, Z, C_velocity, apply_F, B):
-    """``‖R̂‖₂``, ``‖ĈĈᵀ‖₂`` and the rounding floor for ``R̂ = ĈĈᵀ + F̂X̂ + X̂F̂ᵀ − X̂B̂B̂ᵀX̂``.
+def _residual(sys, Z, C_velocity, apply_F, B, target: float | None = None):
+    """``‖R̂‖₂`` (or a bound on it), ``‖ĈĈᵀ‖₂`` and the rounding floor for ``R̂ = ĈĈᵀ + F̂X̂ + X̂F̂ᵀ − X̂B̂B̂ᵀX̂``.
 
     ``B = None``: no quadratic term.  ``C_velocity`` is ``T Ĉ`` (velocity vectors in
     ``ker Gᵀ``), ``apply_F(V)`` the velocity operator whose Leray part is ``T F̂ Tᵀ M``.
-    Returns the two norms, the floor (absolute), the rank, ``Q, X̃`` with ``X = Q X̃ Qᵀ``, ``M Q``
-    and the scale ``‖ĈĈᵀ‖ + 2‖F̂X̂‖ + ‖X̂B̂‖²`` of the backward error.
+    Returns the two norms, the floor (absolute), the rank, ``Q, X̃`` with ``X = Q X̃ Qᵀ``, ``M Q``,
+    the scale ``‖ĈĈᵀ‖ + 2‖F̂X̂‖ + ‖X̂B̂‖²`` of the backward error, and whether the norm is the
+    bound of :func:`_bounded` (else the exact norm of :func:`_exact`).  The bound is taken where
+    it is within :data:`BOUND_SLACK` of the exact norm or meets ``target`` (relative to
+    ``‖ĈĈᵀ‖``); it certifies no less, since it is never below the exact norm.
 
     The floor is the first-order effect on ``R̂`` of a perturbation of ``X̂`` by
     ``(GRAM_DROP + 4 eps) ‖X̂‖``: what representing ``X`` in a basis can resolve.
@@ -112,34 +122,111 @@ def _residual(sys, Z, C_velocity, apply_F, B):
     M = mass_product(sys.operator)
     Q, Xs = compress_factor(Z, M)
     _make_room(sys, Q)
-    r = Q.shape[1]
     MQ = sparse_times(M, Q)
-    Q2, H, S2, MQ2 = extend_basis(Q, sys.operator.solve_mass(apply_F(Q)), M, MQ=MQ, with_mass=True)
-    Q3, c12, c3 = extend_basis([Q, Q2], C_velocity, M, MQ=[MQ, MQ2])
-    r2, r3 = Q2.shape[1], Q3.shape[1]
-    c = np.vstack([c12, c3])
-    FQ = np.vstack([H, S2, np.zeros((r3, r))])  # F̂ Q̂ in the basis [Q, Q2, Q3]
-    FX = FQ @ Xs
-    small = c @ c.T
-    small[:, :r] += FX
-    small[:r, :] += FX.T
-    sensitivity = 2 * _norm2(FQ) if r else 0.0
+    FQ = sys.operator.solve_mass(apply_F(Q))
+    if Q.shape[1]:
+        bounded = _bounded(Q, MQ, FQ, Xs, C_velocity, M, B)
+        norm, exact_at_least = bounded[0], bounded[-1]
+        if norm <= (1 + BOUND_SLACK) * exact_at_least or (target is not None and norm <= target * bounded[1]):
+            return (*bounded[:4], Q, Xs, MQ, bounded[4], True)
+    norm, ref, floor, r, scale = _exact(Q, MQ, FQ, Xs, C_velocity, M, B)
+    return norm, ref, floor, r, Q, Xs, MQ, scale, False
+
+
+#: The certificate takes the bound of :func:`_bounded` where it exceeds the exact residual norm by
+#: at most this fraction (it cannot exceed it by more where the part of ``F̂X̂`` outside the basis is
+#: below a tenth of the residual in it) or meets the tolerance.
+BOUND_SLACK = 0.01
+
+
+def _floor_and_scale(FQ_gram: np.ndarray, Xs: np.ndarray, QB, ref: float, r: int):
+    """``(floor, scale, ‖X̂‖)`` from ``(F̂Q̂)ᵀM(F̂Q̂)``, ``X̃`` and ``Q̂ᵀB̂`` (``None``: no quadratic term)."""
+    eps = np.finfo(float).eps
+    sensitivity = 2 * np.sqrt(_largest_eigenvalue(FQ_gram)) if r else 0.0
     x_norm = _norm2(Xs) if r else 0.0
     quadratic = 0.0
-    if B is not None:
-        QB = Q.T @ B
+    if QB is not None and r:
+        XB = Xs @ QB
+        sensitivity += 2 * np.linalg.norm(QB, 2) * np.linalg.norm(XB, 2)
+        quadratic = float(np.linalg.norm(XB, 2) ** 2)
+    fx_norm = np.sqrt(_largest_eigenvalue(Xs @ FQ_gram @ Xs)) if r else 0.0
+    floor = (GRAM_DROP + 4 * eps) * x_norm * sensitivity + 4 * eps * ref
+    return float(floor), ref + 2 * fx_norm + quadratic, x_norm
+
+
+def _largest_eigenvalue(S: np.ndarray) -> float:
+    """The largest eigenvalue of a symmetric positive semidefinite ``S`` (0 for an empty one)."""
+    k = S.shape[0]
+    if not k:
+        return 0.0
+    S = 0.5 * (S + S.T)
+    return max(float(sla.eigvalsh(S, subset_by_index=[k - 1, k - 1])[0]), 0.0)
+
+
+def _small_residual(FQ_basis: np.ndarray, c: np.ndarray, Xs: np.ndarray, QB) -> np.ndarray:
+    """``R̂`` in a basis whose first ``r`` vectors are ``Q``: ``F̂Q̂`` and ``Ĉ`` in it given, ``X̃`` on ``Q``."""
+    r = Xs.shape[0]
+    small = c @ c.T
+    FX = FQ_basis @ Xs
+    small[:, :r] += FX
+    small[:r, :] += FX.T
+    if QB is not None:
         XB = Xs @ QB
         small[:r, :r] -= XB @ XB.T
-        sensitivity += 2 * np.linalg.norm(QB, 2) * np.linalg.norm(XB, 2) if r else 0.0
-        quadratic = float(np.linalg.norm(XB, 2) ** 2) if r else 0.0
-    rho = r + r2 + r3
-    small = 0.5 * (small[:rho, :rho] + small[:rho, :rho].T)
-    norm = float(np.abs(sla.eigvalsh(small)).max()) if rho else 0.0
+    return 0.5 * (small + small.T)
+
+
+def _bounded(Q, MQ, FQ, Xs, C_velocity, M, B):
+    """A bound on ``‖R̂‖₂`` without orthonormalising ``F̂Q̂``: ``(bound, ref, floor, r, scale, s)``.
+
+    ``F̂`` maps the span of an ADI or RADI factor into itself and the span of ``Ĉ`` (the
+    recurrences' residual factors lie there), so in the basis ``[Q, Q_c]`` (``Q_c`` the part of
+    ``Ĉ`` outside ``span Q``) ``F̂Q̂ = Q H + Q_c H_c + E`` with ``E`` of the size of the solves'
+    errors.  ``E`` is computed by two Gram–Schmidt passes and not orthonormalised: with ``S``,
+    ``R̂`` in the basis, and ``e = ‖E X̃‖``,
+
+        R̂ = [Q, Q_c] S [Q, Q_c]ᵀ + E X̃ Qᵀ + Q X̃ Eᵀ,   s = ‖S‖₂ ≤ ‖R̂‖₂ ≤ (s + √(s² + 4e²)) / 2
+
+    (the norm of a block matrix is at most that of the matrix of its blocks' norms).  ``s`` is
+    returned last, a lower bound of the exact norm.
+    """
+    r = Q.shape[1]
+    Qc, c1, cc, MQc = extend_basis(Q, C_velocity, M, MQ=MQ, with_mass=True)
+    E = np.array(FQ, order="F")
+    H = np.zeros((r, r))
+    Hc = np.zeros((Qc.shape[1], r))
+    for _ in range(2):  # twice is enough
+        h, hc = MQ.T @ E, MQc.T @ E
+        E -= Q @ h
+        E -= Qc @ hc
+        H += h
+        Hc += hc
+    E_gram = E.T @ sparse_times(M, E)
+    basis = np.vstack([H, Hc])
+    FQ_gram = basis.T @ basis + E_gram
+    QB = None if B is None else Q.T @ B
+    small = _small_residual(basis, np.vstack([c1, cc]), Xs, QB)
+    s = float(np.abs(sla.eigvalsh(small)).max()) if small.size else 0.0
+    e = np.sqrt(_largest_eigenvalue(Xs @ E_gram @ Xs))
+    c = np.vstack([c1, cc])
     ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
-    eps = np.finfo(float).eps
-    floor = (GRAM_DROP + 4 * eps) * x_norm * sensitivity + 4 * eps * ref
-    scale = ref + (_norm2(FX) * 2 if r else 0.0) + quadratic
-    return norm, ref, float(floor), r, Q, Xs, MQ, scale
+    floor, scale, _ = _floor_and_scale(FQ_gram, Xs, QB, ref, r)
+    return 0.5 * (s + np.sqrt(s * s + 4 * e * e)), ref, floor, r, scale, s
+
+
+def _exact(Q, MQ, FQ, Xs, C_velocity, M, B):
+    """``‖R̂‖₂`` in an M-orthonormal basis of ``[Q, F̂Q̂, Ĉ]``: ``(norm, ref, floor, r, scale)``."""
+    r = Q.shape[1]
+    Q2, H, S2, MQ2 = extend_basis(Q, FQ, M, MQ=MQ, with_mass=True)
+    Q3, c12, c3 = extend_basis([Q, Q2], C_velocity, M, MQ=[MQ, MQ2])
+    c = np.vstack([c12, c3])
+    basis = np.vstack([H, S2, np.zeros((Q3.shape[1], r))])  # F̂ Q̂ in the basis [Q, Q2, Q3]
+    QB = None if B is None or not r else Q.T @ B
+    small = _small_residual(basis, c, Xs, QB)
+    norm = float(np.abs(sla.eigvalsh(small)).max()) if small.size else 0.0
+    ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
+    floor, scale, _ = _floor_and_scale(basis.T @ basis, Xs, QB, ref, r)
+    return norm, ref, floor, r, scale
 
 
 def _make_room(sys, Q: np.ndarray) -> None:
@@ -167,7 +254,7 @@ def _norm2(A: np.ndarray) -> float:
     return float(np.sqrt(max(sla.eigvalsh(G, subset_by_index=[k - 1, k - 1])[0], 0.0))) if k else 0.0
 
 
-def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
+def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray, *, target: float | None = None) -> Certificate:
     """Certified relative residual of ``Cp Cpᵀ + Aᵀ X M + M X A − M X B Bᵀ X M`` for ``X = Z Zᵀ``.
 
     Parameters
@@ -177,6 +264,9 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
         Factor with columns in ``ker Gᵀ``.
     Cp : ndarray, (n_v, p)
         Projected right-hand side factor (``√λ Π Cᵀ``).
+    target : float, optional
+        The tolerance the caller checks the residual against: a bound on the residual that
+        meets it is returned without computing the exact norm (:attr:`Certificate.bound`).
 
     Returns
     -------
@@ -192,8 +282,8 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
     True
     """
     t0 = time.perf_counter()
-    norm, ref, floor, r, Q, Xs, MQ, scale = _residual(sys, Z, sys.operator.solve_mass(Cp),
-                                                       lambda V: sys.operator.apply_A(V, transpose=True), sys.B)
+    norm, ref, floor, r, Q, Xs, MQ, scale, bound = _residual(
+        sys, Z, sys.operator.solve_mass(Cp), lambda V: sys.operator.apply_A(V, transpose=True), sys.B, target)
     K = (sys.B.T @ Q) @ Xs @ MQ.T if r else np.zeros((sys.ninputs, sys.n_v))
     tiny = np.finfo(float).tiny
     ref = max(ref, tiny)
@@ -201,7 +291,7 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray) -> Certificate:
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K,
                        backward_error=norm / max(scale, tiny), x_norm=_norm2(Xs) if r else 0.0,
                        xb_norm=float(np.linalg.norm(Xs @ (Q.T @ sys.B), 2)) if r else 0.0, reference=ref,
-                       b_norm=b_norm)
+                       b_norm=b_norm, bound=bound)
 
 
 def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None = None,
@@ -230,11 +320,12 @@ def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None
         return out if K is None else out - B @ (K @ V)
 
     Wv = sys.operator.solve_mass(np.asarray(W, dtype=float))
-    norm, ref, floor, r, _, Xs, _, scale = _residual(sys, Z, Wv, apply_F, None)
+    norm, ref, floor, r, _, Xs, _, scale, bound = _residual(sys, Z, Wv, apply_F, None)
     tiny = np.finfo(float).tiny
     ref = max(ref, tiny)
     return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0,
-                       backward_error=norm / max(scale, tiny), x_norm=_norm2(Xs) if r else 0.0, reference=ref)
+                       backward_error=norm / max(scale, tiny), x_norm=_norm2(Xs) if r else 0.0, reference=ref,
+                       bound=bound)
 
 
 def force_norms(sys, F: np.ndarray) -> np.ndarray:
@@ -381,9 +472,9 @@ def finish_lqr(sys, K: np.ndarray, factor, hist, *, Cp: np.ndarray, tol: float, 
     cert = None
     if factor is not None:
         with openblas_all_threads():
-            cert = riccati_residual(sys, factor, Cp)
+            cert = riccati_residual(sys, factor, Cp, target=tol)
         certified, floor, K_out = cert.residual, cert.floor, K if direct_k else cert.K
-        info = {"method": "factored", "rank": cert.rank, "backward_error": cert.backward_error}
+        info = {"method": "factored", "rank": cert.rank, "backward_error": cert.backward_error, "bound": cert.bound}
     elif sketch is not None and recurrence is not None:
         def apply(V):
             return recurrence.U @ (recurrence.d[:, None] * (recurrence.U.T @ V))
