@@ -151,7 +151,7 @@ def _floor_and_scale(FQ_gram: np.ndarray, Xs: np.ndarray, QB, ref: float, r: int
         quadratic = float(np.linalg.norm(XB, 2) ** 2)
     fx_norm = np.sqrt(_largest_eigenvalue(Xs @ FQ_gram @ Xs)) if r else 0.0
     floor = (GRAM_DROP + 4 * eps) * x_norm * sensitivity + 4 * eps * ref
-    return float(floor), ref + 2 * fx_norm + quadratic, x_norm
+    return float(floor), float(ref + 2 * fx_norm + quadratic), x_norm
 
 
 def _largest_eigenvalue(S: np.ndarray) -> float:
@@ -211,7 +211,7 @@ def _bounded(Q, MQ, FQ, Xs, C_velocity, M, B):
     c = np.vstack([c1, cc])
     ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
     floor, scale, _ = _floor_and_scale(FQ_gram, Xs, QB, ref, r)
-    return 0.5 * (s + np.sqrt(s * s + 4 * e * e)), ref, floor, r, scale, s
+    return float(0.5 * (s + np.sqrt(s * s + 4 * e * e))), ref, floor, r, scale, s
 
 
 def _exact(Q, MQ, FQ, Xs, C_velocity, M, B):
