@@ -111,7 +111,8 @@ class RationalSearch:
 def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpose: bool = False,
                     tol: float = 1e-8, widen: bool = False, rightmost: int = 0, verify: str = "all",
                     seed: int = 0, groups: list[list[int]] | None = None,
-                    rightmost_until_unstable: bool = False, rightmost_steps: int = RIGHTMOST_STEPS) -> RationalSearch:
+                    rightmost_until_unstable: bool = False, rightmost_steps: int = RIGHTMOST_STEPS,
+                    recheck: bool = True) -> RationalSearch:
     """The ``k`` finite eigenvalues nearest each of ``shifts`` from one rational Krylov space.
 
     Parameters
@@ -156,6 +157,12 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         search is needed only where the shifts find nothing).
     rightmost_steps : int
         Steps of the infinite pole at most (checked with the shifts, so a few more may be taken).
+    recheck : bool
+        The pairs of a pole that settled before the space stopped growing are computed again
+        from the final space (a nearer eigenvalue that has appeared since unsettles it again).
+        ``False`` returns them as they settled, for a search that a closed-loop search follows
+        anyway (the first search for ``K0``: on level 1 the re-checks were 0.26 s of its 0.57 s
+        of dense eigenproblems).
 
     Returns
     -------
@@ -194,15 +201,20 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     infinite = [len(shifts)] if rightmost else []
 
     unstable_seen = []
+    settled = {}  # pole index -> its pairs when it settled (``recheck=False`` returns these)
 
     def unsettled(j):
         if j == len(shifts):  # the infinite pole: its rightmost Ritz values converged, or its steps spent
-            if rightmost_until_unstable and unstable_seen:
-                return False
-            return space.infinite_steps < rightmost_steps and not _rightmost(space, tol, rightmost)[2]
+            done = (rightmost_until_unstable and bool(unstable_seen) or space.infinite_steps >= rightmost_steps
+                    or _rightmost(space, tol, rightmost)[2])
+            if done and not recheck:
+                settled[j] = _rightmost(space, tol, rightmost)
+            return not done
         near = _settled(space, poles[j], wanted, j, tol, widen, sys.nstates)
         if near is not None and np.any(near[0].real > 0):
             unstable_seen.append(j)
+        if near is not None:
+            settled[j] = near
         return near is None
 
     # the origin's factorisation outlives its group where it fits: the shift setup's Arnoldi and
@@ -229,7 +241,8 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
     out = RationalSearch(dimension=space.p, solves=space.solves)
     shifts = poles[: len(shifts)]  # as moved off singular ones
     for j, s in enumerate(shifts):  # all of them again: the space has grown since some were settled
-        near = _settled(space, s, wanted, j, tol, widen, sys.nstates)
+        near = settled.get(j) if not recheck else None
+        near = _settled(space, s, wanted, j, tol, widen, sys.nstates) if near is None else near
         sigma = s.real if s.imag == 0 else s
         if near is None:
             out.found.append(None)
@@ -240,7 +253,8 @@ def rational_search(sys, shifts, k: int, *, K: np.ndarray | None = None, transpo
         order = np.lexsort((-lam.imag, -lam.real))
         out.found.append((sigma, lam[order], V[:, order]))
     if rightmost:
-        theta, Y, out.rightmost_settled = _rightmost(space, tol, rightmost)
+        found = settled.get(len(shifts)) if not recheck else None
+        theta, Y, out.rightmost_settled = _rightmost(space, tol, rightmost) if found is None else found
         out.rightmost = (theta, space.vectors(Y))
     _verify(sys, out, K, transpose, tol, only_unstable=verify == "unstable")
     log.info("rational Krylov search at %s: dimension %d, %d solves, %d shift(s) unsettled",
@@ -539,8 +553,11 @@ class _Space:
         return self._pairs[s][1]
 
     def vectors(self, Y: np.ndarray) -> np.ndarray:
-        """Unit-norm eigenvector columns ``V H̲ y`` (real products: ``V`` is never copied to complex)."""
-        C = self.H[: self.p, : self.q] @ Y
+        """Unit-norm eigenvector columns ``V H̲ y`` (real products: ``V`` is never copied to complex).
+
+        ``Y`` may have fewer rows than the space has columns: coefficients from when it was smaller.
+        """
+        C = self.H[: self.p, : Y.shape[0]] @ Y
         Vt = self.V[: self.p].T
         X = Vt @ C.real + 1j * (Vt @ C.imag)
         return X / np.linalg.norm(X, axis=0)

@@ -360,9 +360,10 @@ def find_unstable(sys, *, search_shifts=(), k: int = SEARCH_COUNT, tol: float = 
     lams, Hs, dists = [], [], []
     shifts = _search_shifts(sys, search_shifts)
     if rightmost_pole:
+        # a closed-loop search follows (K0's rounds, or the check of RADI's result): no re-check
         searches, (far, Vfar), settled = _searches(sys, shifts, k, tol, widen=True, verify="unstable",
                                                    rightmost=DETECTOR_COUNT, rightmost_until_unstable=True,
-                                                   rightmost_steps=K0_RIGHTMOST_STEPS)
+                                                   rightmost_steps=K0_RIGHTMOST_STEPS, recheck=False)
         lams.append(far)
         Hs.append(Vfar)
         dists.append(np.full(far.size, np.inf))
@@ -474,7 +475,7 @@ def _unique_shifts(shifts) -> list:
 
 def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = False, widen: bool = False,
               rightmost: int = 0, verify: str = "all", fallback: bool = True, rightmost_until_unstable: bool = False,
-              rightmost_steps: int = RIGHTMOST_STEPS):
+              rightmost_steps: int = RIGHTMOST_STEPS, recheck: bool = True):
     """``(σ, lam, V)`` per shift: its ``k`` nearest eigenpairs (``k`` widened while all are unstable, with ``widen``).
 
     With ``rightmost``, also the converged unstable eigenpairs of the rational space's
@@ -492,7 +493,8 @@ def _searches(sys, shifts, k: int, tol: float, *, K=None, transpose: bool = Fals
     """
     search = rational_search(sys, shifts, k, K=K, transpose=transpose, tol=tol, widen=widen, rightmost=rightmost,
                              verify=verify, groups=pole_groups(sys, shifts) or [[]],
-                             rightmost_until_unstable=rightmost_until_unstable, rightmost_steps=rightmost_steps)
+                             rightmost_until_unstable=rightmost_until_unstable, rightmost_steps=rightmost_steps,
+                             recheck=recheck)
     found, rightmost_pairs = search.found, search.rightmost
     out = []
     for s, f in zip(shifts, found, strict=True):

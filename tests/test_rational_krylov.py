@@ -61,6 +61,30 @@ def test_nearest_eigenvalues_of_every_shift_for_fewer_solves_than_arpack(mass):
     _check_nearest(sys, search, shifts, 8)
 
 
+def test_without_recheck_the_pairs_are_those_of_when_each_pole_settled(monkeypatch):
+    """``recheck=False`` (the first search for K0) returns each pole's pairs as they settled: the
+    same nearest eigenvalues and eigenpairs, with fewer dense harmonic-Ritz eigenproblems."""
+    sys = synthetic.random_ode(300, unstable=[0.4, 0.1 + 2j, 0.3 + 1j], seed=1)
+    shifts = [0.0, 0.5 + 1j, 0.3 + 2.5j]
+    calls = []
+    harmonic = rational_krylov._Space.harmonic_ritz
+
+    def counted(space, s, tol):
+        calls.append((space.p, space.q) != space._pairs.get(s, (None,))[0])
+        return harmonic(space, s, tol)
+
+    monkeypatch.setattr(rational_krylov._Space, "harmonic_ritz", counted)
+    eigenproblems = {}
+    for recheck in (True, False):
+        calls.clear()
+        search = rational_search(sys, shifts, k=8, rightmost=6, recheck=recheck)
+        eigenproblems[recheck] = sum(calls)
+        assert search.unsettled == []
+        _check_nearest(sys, search, shifts, 8)
+    print(f"harmonic-Ritz eigenproblems: {eigenproblems}")
+    assert eigenproblems[False] < eigenproblems[True]
+
+
 def test_index2_system_and_closed_loop_transposed():
     sys = synthetic.random_index2(260, 40, unstable=[0.5, 0.2 + 1.5j], seed=3)
     K = np.random.default_rng(0).standard_normal((sys.ninputs, sys.n_v)) * 0.1
