@@ -140,7 +140,7 @@ BOUND_SLACK = 0.01
 
 
 def _floor_and_scale(FQ_gram: np.ndarray, Xs: np.ndarray, QB, ref: float, r: int):
-    """``(floor, scale, ‖X̂‖)`` from ``(F̂Q̂)ᵀM(F̂Q̂)``, ``X̃`` and ``Q̂ᵀB̂`` (``None``: no quadratic term)."""
+    """``(floor, scale)`` from ``(F̂Q̂)ᵀM(F̂Q̂)``, ``X̃`` and ``Q̂ᵀB̂`` (``None``: no quadratic term)."""
     eps = np.finfo(float).eps
     sensitivity = 2 * np.sqrt(_largest_eigenvalue(FQ_gram)) if r else 0.0
     x_norm = _norm2(Xs) if r else 0.0
@@ -151,7 +151,7 @@ def _floor_and_scale(FQ_gram: np.ndarray, Xs: np.ndarray, QB, ref: float, r: int
         quadratic = float(np.linalg.norm(XB, 2) ** 2)
     fx_norm = np.sqrt(_largest_eigenvalue(Xs @ FQ_gram @ Xs)) if r else 0.0
     floor = (GRAM_DROP + 4 * eps) * x_norm * sensitivity + 4 * eps * ref
-    return float(floor), float(ref + 2 * fx_norm + quadratic), x_norm
+    return float(floor), float(ref + 2 * fx_norm + quadratic)
 
 
 def _largest_eigenvalue(S: np.ndarray) -> float:
@@ -210,7 +210,7 @@ def _bounded(Q, MQ, FQ, Xs, C_velocity, M, B):
     e = np.sqrt(_largest_eigenvalue(Xs @ E_gram @ Xs))
     c = np.vstack([c1, cc])
     ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
-    floor, scale, _ = _floor_and_scale(FQ_gram, Xs, QB, ref, r)
+    floor, scale = _floor_and_scale(FQ_gram, Xs, QB, ref, r)
     return float(0.5 * (s + np.sqrt(s * s + 4 * e * e))), ref, floor, r, scale, s
 
 
@@ -225,7 +225,7 @@ def _exact(Q, MQ, FQ, Xs, C_velocity, M, B):
     small = _small_residual(basis, c, Xs, QB)
     norm = float(np.abs(sla.eigvalsh(small)).max()) if small.size else 0.0
     ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
-    floor, scale, _ = _floor_and_scale(basis.T @ basis, Xs, QB, ref, r)
+    floor, scale = _floor_and_scale(basis.T @ basis, Xs, QB, ref, r)
     return norm, ref, floor, r, scale
 
 
