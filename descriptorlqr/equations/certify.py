@@ -105,16 +105,32 @@ class Certificate:
     bound: bool = False
 
 
-def _residual(sys, Z, C_velocity, apply_F, B, target: float | None = None):
+@dataclass
+class _Residual:
+    """What :func:`_residual` recomputes: ``‖R̂‖₂`` (or its bound), ``‖ĈĈᵀ‖₂``, the floor (absolute), the
+    backward error's scale ``‖ĈĈᵀ‖ + 2‖F̂X̂‖ + ‖X̂B̂‖²``, ``‖X̂‖₂``, ``‖X̂B̂‖₂``, whether the norm is the
+    bound, and ``Q, X̃`` with ``X = Q X̃ Qᵀ`` and ``M Q``."""
+
+    norm: float
+    ref: float
+    floor: float
+    scale: float
+    x_norm: float
+    xb_norm: float
+    bound: bool
+    Q: np.ndarray
+    Xs: np.ndarray
+    MQ: np.ndarray
+
+
+def _residual(sys, Z, C_velocity, apply_F, B, target: float | None = None) -> _Residual:
     """``‖R̂‖₂`` (or a bound on it), ``‖ĈĈᵀ‖₂`` and the rounding floor for ``R̂ = ĈĈᵀ + F̂X̂ + X̂F̂ᵀ − X̂B̂B̂ᵀX̂``.
 
     ``B = None``: no quadratic term.  ``C_velocity`` is ``T Ĉ`` (velocity vectors in
-    ``ker Gᵀ``), ``apply_F(V)`` the velocity operator whose Leray part is ``T F̂ Tᵀ M``.
-    Returns the two norms, the floor (absolute), the rank, ``Q, X̃`` with ``X = Q X̃ Qᵀ``, ``M Q``,
-    the scale ``‖ĈĈᵀ‖ + 2‖F̂X̂‖ + ‖X̂B̂‖²`` of the backward error, and whether the norm is the
-    bound of :func:`_bounded` (else the exact norm of :func:`_exact`).  The bound is taken where
-    it is within :data:`BOUND_SLACK` of the exact norm or meets ``target`` (relative to
-    ``‖ĈĈᵀ‖``); it certifies no less, since it is never below the exact norm.
+    ``ker Gᵀ``), ``apply_F(V)`` the velocity operator whose Leray part is ``T F̂ Tᵀ M``.  The norm
+    is the bound of :func:`_bounded` where it is within :data:`BOUND_SLACK` of the exact norm or
+    meets ``target`` (relative to ``‖ĈĈᵀ‖``), else the exact norm of :func:`_exact`; the bound
+    certifies no less, since it is never below the exact norm.
 
     The floor is the first-order effect on ``R̂`` of a perturbation of ``X̂`` by
     ``(GRAM_DROP + 4 eps) ‖X̂‖``: what representing ``X`` in a basis can resolve.
@@ -125,12 +141,11 @@ def _residual(sys, Z, C_velocity, apply_F, B, target: float | None = None):
     MQ = sparse_times(M, Q)
     FQ = sys.operator.solve_mass(apply_F(Q))
     if Q.shape[1]:
-        bounded = _bounded(Q, MQ, FQ, Xs, C_velocity, M, B)
-        norm, exact_at_least = bounded[0], bounded[-1]
-        if norm <= (1 + BOUND_SLACK) * exact_at_least or (target is not None and norm <= target * bounded[1]):
-            return (*bounded[:4], Q, Xs, MQ, bounded[4], True)
-    norm, ref, floor, r, scale = _exact(Q, MQ, FQ, Xs, C_velocity, M, B)
-    return norm, ref, floor, r, Q, Xs, MQ, scale, False
+        (norm, ref, floor, scale, norms), lower = _bounded(Q, MQ, FQ, Xs, C_velocity, M, B)
+        if norm <= (1 + BOUND_SLACK) * lower or (target is not None and norm <= target * ref):
+            return _Residual(norm, ref, floor, scale, *norms, True, Q, Xs, MQ)
+    norm, ref, floor, scale, norms = _exact(Q, MQ, FQ, Xs, C_velocity, M, B)
+    return _Residual(norm, ref, floor, scale, *norms, False, Q, Xs, MQ)
 
 
 #: The certificate takes the bound of :func:`_bounded` where it exceeds the exact residual norm by
@@ -139,19 +154,20 @@ def _residual(sys, Z, C_velocity, apply_F, B, target: float | None = None):
 BOUND_SLACK = 0.01
 
 
-def _floor_and_scale(FQ_gram: np.ndarray, Xs: np.ndarray, QB, ref: float, r: int):
-    """``(floor, scale)`` from ``(F̂Q̂)ᵀM(F̂Q̂)``, ``X̃`` and ``Q̂ᵀB̂`` (``None``: no quadratic term)."""
+def _floor_and_scale(FQ_gram: np.ndarray, Xs: np.ndarray, QB, ref: float):
+    """``(floor, scale, (‖X̂‖, ‖X̂B̂‖))`` from ``(F̂Q̂)ᵀM(F̂Q̂)``, ``X̃`` and ``Q̂ᵀB̂`` (``None``: no quadratic term)."""
     eps = np.finfo(float).eps
+    r = Xs.shape[0]
     sensitivity = 2 * np.sqrt(_largest_eigenvalue(FQ_gram)) if r else 0.0
     x_norm = _norm2(Xs) if r else 0.0
-    quadratic = 0.0
+    quadratic = xb_norm = 0.0
     if QB is not None and r:
-        XB = Xs @ QB
-        sensitivity += 2 * np.linalg.norm(QB, 2) * np.linalg.norm(XB, 2)
-        quadratic = float(np.linalg.norm(XB, 2) ** 2)
+        xb_norm = float(np.linalg.norm(Xs @ QB, 2))
+        sensitivity += 2 * np.linalg.norm(QB, 2) * xb_norm
+        quadratic = xb_norm**2
     fx_norm = np.sqrt(_largest_eigenvalue(Xs @ FQ_gram @ Xs)) if r else 0.0
     floor = (GRAM_DROP + 4 * eps) * x_norm * sensitivity + 4 * eps * ref
-    return float(floor), float(ref + 2 * fx_norm + quadratic)
+    return float(floor), float(ref + 2 * fx_norm + quadratic), (x_norm, xb_norm)
 
 
 def _largest_eigenvalue(S: np.ndarray) -> float:
@@ -176,8 +192,16 @@ def _small_residual(FQ_basis: np.ndarray, c: np.ndarray, Xs: np.ndarray, QB) -> 
     return 0.5 * (small + small.T)
 
 
+def _norms(FQ_basis: np.ndarray, FQ_gram: np.ndarray, c: np.ndarray, Xs: np.ndarray, QB):
+    """``(‖R̂‖₂ in the basis, ‖ĈĈᵀ‖₂, floor, scale, (‖X̂‖, ‖X̂B̂‖))`` from ``F̂Q̂`` and ``Ĉ`` in a basis."""
+    small = _small_residual(FQ_basis, c, Xs, QB)
+    norm = float(np.abs(sla.eigvalsh(small)).max()) if small.size else 0.0
+    ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
+    return (norm, ref, *_floor_and_scale(FQ_gram, Xs, QB, ref))
+
+
 def _bounded(Q, MQ, FQ, Xs, C_velocity, M, B):
-    """A bound on ``‖R̂‖₂`` without orthonormalising ``F̂Q̂``: ``(bound, ref, floor, r, scale, s)``.
+    """A bound on ``‖R̂‖₂`` without orthonormalising ``F̂Q̂``: ``((bound, ref, floor, scale, norms), s)``.
 
     ``F̂`` maps the span of an ADI or RADI factor into itself and the span of ``Ĉ`` (the
     recurrences' residual factors lie there), so in the basis ``[Q, Q_c]`` (``Q_c`` the part of
@@ -187,8 +211,8 @@ def _bounded(Q, MQ, FQ, Xs, C_velocity, M, B):
 
         R̂ = [Q, Q_c] S [Q, Q_c]ᵀ + E X̃ Qᵀ + Q X̃ Eᵀ,   s = ‖S‖₂ ≤ ‖R̂‖₂ ≤ (s + √(s² + 4e²)) / 2
 
-    (the norm of a block matrix is at most that of the matrix of its blocks' norms).  ``s`` is
-    returned last, a lower bound of the exact norm.
+    (the norm of a block matrix is at most that of the matrix of its blocks' norms).  ``s``, a
+    lower bound of the exact norm, is returned beside.
     """
     r = Q.shape[1]
     Qc, c1, cc, MQc = extend_basis(Q, C_velocity, M, MQ=MQ, with_mass=True)
@@ -203,30 +227,20 @@ def _bounded(Q, MQ, FQ, Xs, C_velocity, M, B):
         Hc += hc
     E_gram = E.T @ sparse_times(M, E)
     basis = np.vstack([H, Hc])
-    FQ_gram = basis.T @ basis + E_gram
     QB = None if B is None else Q.T @ B
-    small = _small_residual(basis, np.vstack([c1, cc]), Xs, QB)
-    s = float(np.abs(sla.eigvalsh(small)).max()) if small.size else 0.0
+    s, ref, floor, scale, norms = _norms(basis, basis.T @ basis + E_gram, np.vstack([c1, cc]), Xs, QB)
     e = np.sqrt(_largest_eigenvalue(Xs @ E_gram @ Xs))
-    c = np.vstack([c1, cc])
-    ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
-    floor, scale = _floor_and_scale(FQ_gram, Xs, QB, ref, r)
-    return float(0.5 * (s + np.sqrt(s * s + 4 * e * e))), ref, floor, r, scale, s
+    return (float(0.5 * (s + np.sqrt(s * s + 4 * e * e))), ref, floor, scale, norms), s
 
 
 def _exact(Q, MQ, FQ, Xs, C_velocity, M, B):
-    """``‖R̂‖₂`` in an M-orthonormal basis of ``[Q, F̂Q̂, Ĉ]``: ``(norm, ref, floor, r, scale)``."""
+    """``‖R̂‖₂`` in an M-orthonormal basis of ``[Q, F̂Q̂, Ĉ]``: ``(norm, ref, floor, scale, norms)``."""
     r = Q.shape[1]
     Q2, H, S2, MQ2 = extend_basis(Q, FQ, M, MQ=MQ, with_mass=True)
     Q3, c12, c3 = extend_basis([Q, Q2], C_velocity, M, MQ=[MQ, MQ2])
-    c = np.vstack([c12, c3])
     basis = np.vstack([H, S2, np.zeros((Q3.shape[1], r))])  # F̂ Q̂ in the basis [Q, Q2, Q3]
     QB = None if B is None or not r else Q.T @ B
-    small = _small_residual(basis, c, Xs, QB)
-    norm = float(np.abs(sla.eigvalsh(small)).max()) if small.size else 0.0
-    ref = float(np.linalg.norm(c, 2) ** 2) if c.size else 0.0
-    floor, scale = _floor_and_scale(basis.T @ basis, Xs, QB, ref, r)
-    return norm, ref, floor, r, scale
+    return _norms(basis, basis.T @ basis, np.vstack([c12, c3]), Xs, QB)
 
 
 def _make_room(sys, Q: np.ndarray) -> None:
@@ -280,16 +294,16 @@ def riccati_residual(sys, Z: np.ndarray, Cp: np.ndarray, *, target: float | None
     True
     """
     t0 = time.perf_counter()
-    norm, ref, floor, r, Q, Xs, MQ, scale, bound = _residual(
-        sys, Z, sys.operator.solve_mass(Cp), lambda V: sys.operator.apply_A(V, transpose=True), sys.B, target)
-    K = (sys.B.T @ Q) @ Xs @ MQ.T if r else np.zeros((sys.ninputs, sys.n_v))
+    res = _residual(sys, Z, sys.operator.solve_mass(Cp), lambda V: sys.operator.apply_A(V, transpose=True), sys.B,
+                    target)
+    r = res.Q.shape[1]
+    K = (sys.B.T @ res.Q) @ res.Xs @ res.MQ.T if r else np.zeros((sys.ninputs, sys.n_v))
     tiny = np.finfo(float).tiny
-    ref = max(ref, tiny)
+    ref = max(res.ref, tiny)
     b_norm = float(np.sqrt(max(np.linalg.eigvalsh(sys.B.T @ sys.operator.solve_mass(sys.B)).max(), 0.0)))  # ‖TᵀB‖₂
-    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0, K=K,
-                       backward_error=norm / max(scale, tiny), x_norm=_norm2(Xs) if r else 0.0,
-                       xb_norm=float(np.linalg.norm(Xs @ (Q.T @ sys.B), 2)) if r else 0.0, reference=ref,
-                       b_norm=b_norm, bound=bound)
+    return Certificate(res.norm / ref, res.floor / ref, r, time.perf_counter() - t0, K=K,
+                       backward_error=res.norm / max(res.scale, tiny), x_norm=res.x_norm, xb_norm=res.xb_norm,
+                       reference=ref, b_norm=b_norm, bound=res.bound)
 
 
 def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None = None,
@@ -318,12 +332,12 @@ def lyapunov_residual(sys, Z: np.ndarray, W: np.ndarray, *, K: np.ndarray | None
         return out if K is None else out - B @ (K @ V)
 
     Wv = sys.operator.solve_mass(np.asarray(W, dtype=float))
-    norm, ref, floor, r, _, Xs, _, scale, bound = _residual(sys, Z, Wv, apply_F, None)
+    res = _residual(sys, Z, Wv, apply_F, None)
     tiny = np.finfo(float).tiny
-    ref = max(ref, tiny)
-    return Certificate(norm / ref, floor / ref, r, time.perf_counter() - t0,
-                       backward_error=norm / max(scale, tiny), x_norm=_norm2(Xs) if r else 0.0, reference=ref,
-                       bound=bound)
+    ref = max(res.ref, tiny)
+    return Certificate(res.norm / ref, res.floor / ref, res.Q.shape[1], time.perf_counter() - t0,
+                       backward_error=res.norm / max(res.scale, tiny), x_norm=res.x_norm, reference=ref,
+                       bound=res.bound)
 
 
 def force_norms(sys, F: np.ndarray) -> np.ndarray:
