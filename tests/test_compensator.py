@@ -115,42 +115,88 @@ def _compensators(sys):
 
 
 @pytest.mark.parametrize("which", ["full", "reduced"])
-def test_one_step_of_the_compensator_is_its_statespace(which):
-    """step(y, 0, dt) from rest is implicit Euler of statespace() with the control u = −K(s) y."""
+def test_two_steps_of_the_compensator_are_bdf2_of_its_statespace(which):
+    """step(y, 0, dt) from rest, twice, is BDF1 and then BDF2 of statespace() with the control u = −K(s) y."""
     sys = synthetic.random_index2(40, 6, seed=1)
-    comp, dt, y = _compensators(sys)[which], 0.05, np.array([1.0, -0.5, 0.25])
+    comp, dt = _compensators(sys)[which], 0.05
+    y1, y2 = np.array([1.0, -0.5, 0.25]), np.array([0.3, 0.2, -1.0])
     ss = comp.statespace()
     A, B, C = (np.asarray(X) for X in (ss.A, ss.B, ss.C))
-    xi = np.linalg.solve(np.eye(A.shape[0]) / dt - A, B @ y)
-    u = comp.step(y, np.zeros(sys.ninputs), dt)
-    assert np.abs(u - (-C @ xi)).max() < 1e-10 * np.abs(u).max()
+    xi1 = np.linalg.solve(1.0 / dt * np.eye(A.shape[0]) - A, B @ y1)
+    xi2 = np.linalg.solve(1.5 / dt * np.eye(A.shape[0]) - A, 2.0 * xi1 / dt + B @ y2)
+    u1 = comp.step(y1, np.zeros(sys.ninputs), dt)
+    u2 = comp.step(y2, np.zeros(sys.ninputs), dt)
+    assert np.abs(u1 - (-C @ xi1)).max() < 1e-10 * np.abs(u1).max()
+    assert np.abs(u2 - (-C @ xi2)).max() < 1e-10 * np.abs(u2).max()
+
+
+def _bdf2_loop(sys, comp, x0, dt, steps):
+    """The projected plant stepped by BDF2 (BDF1 first) with the compensator's next measurement implicit,
+    as ``simulate`` steps the flow: ``u = ū + G x`` solved with the plant's step.  Here ``y = Ĉ x + D u``, so
+    ``y − D u = Ĉ x`` and ``G = H Ĉ`` (the flow's ``y = C z`` of the step's unknowns needs ``loop_gain``).
+
+    Returns the plant's states and the compensator's (each step's, from ``t = 0``).
+    """
+    p = sys.projected()
+    comp.reset()
+    xs, states, x_old, x = [x0], [comp.xi if hasattr(comp, "xi") else comp.xhat], x0, x0
+    for n in range(steps):
+        c, hist = (1.0, x) if n == 0 else (1.5, 2.0 * x - 0.5 * x_old)
+        G = comp.direct_gain(dt, first=n == 0) @ p.C
+        ubar = comp.predict(dt)
+        x_new = np.linalg.solve(c / dt * np.eye(sys.nstates) - p.A - p.B @ G, hist / dt + p.B @ ubar)
+        u = ubar + G @ x_new
+        comp.observe(p.C @ x_new + sys.D @ u, u)
+        assert np.allclose(comp.control(), u, rtol=1e-10, atol=1e-14)  # the implicit law is the compensator's
+        x_old, x = x, x_new
+        xs.append(x)
+        states.append(comp.xi if hasattr(comp, "xi") else comp.xhat)
+    return np.array(xs), np.array(states)
 
 
 @pytest.mark.parametrize("which", ["full", "reduced"])
-def test_linear_simulation_with_step_follows_the_dense_loop(which):
-    """The time stepping of the nonlinear simulation (controller.step(y, u, dt) sets the next u, the plant
-    steps implicitly), on the projected plant with feedthrough: the same trajectory as the dense closed loop."""
+def test_the_implicit_loop_follows_the_dense_loop_to_second_order(which):
+    """BDF2 plant and compensator with the new measurement implicit (simulate's loop), on a projected plant with
+    feedthrough: the dense closed loop's trajectory, with the error of a second-order scheme."""
     import scipy.linalg as sla
 
     sys = synthetic.random_ode(15, unstable=[0.3, 0.1], seed=3)
     sys.D = 0.1 * np.random.default_rng(0).standard_normal((sys.noutputs, sys.ninputs))
     comp = _compensators(sys)[which]
-    p = sys.projected()
     x0 = np.random.default_rng(1).standard_normal(sys.nstates)
-    dt, steps = 1e-3, 3000
-    x, u = x0.copy(), np.zeros(sys.ninputs)
-    step = np.linalg.inv(np.eye(sys.nstates) - dt * p.A)
-    for _ in range(steps):
-        u = comp.step(p.C @ x + sys.D @ u, u, dt)
-        x = step @ (x + dt * p.B @ u)
     loop = comp.closed_loop(sys)
-    dense = (sla.expm(np.asarray(loop.A) * dt * steps) @ np.concatenate([x0, np.zeros(comp.order)]))[:sys.nstates]
-    rel = np.linalg.norm(x - dense) / np.linalg.norm(dense)
+    dense = (sla.expm(np.asarray(loop.A) * 3.0) @ np.concatenate([x0, np.zeros(comp.order)]))[:sys.nstates]
+    errors = {}
+    for dt in (0.01, 0.005):
+        x = _bdf2_loop(sys, comp, x0, dt, int(round(3.0 / dt)))[0][-1]
+        errors[dt] = np.linalg.norm(x - dense) / np.linalg.norm(dense)
     print(f"{which}: |x(3)| / |x(0)| = {np.linalg.norm(dense) / np.linalg.norm(x0):.3f}, "
-          f"time stepping vs dense {rel:.1e}")
-    assert rel < 2e-2
+          f"errors {errors}, order {np.log2(errors[0.01] / errors[0.005]):.2f}")
+    assert errors[0.005] < 2e-4
+    assert np.log2(errors[0.01] / errors[0.005]) > 1.7  # second order, not the first order of a delayed loop
     # the opposite sign diverges: the agreement is not an accident of a decaying loop
     assert _loop(sys, comp, sign=1).poles().real.max() > 0
+
+
+def test_the_estimation_error_of_the_implicit_loop_is_bdf2_of_the_observer():
+    """Discrete separation: with plant and observer stepped by the same scheme (BDF1, then BDF2) and the new
+    measurement implicit, the error e = x − ξ (ξ = TᵀM x̂) obeys that scheme applied to Â − L̂Ĉ exactly."""
+    sys = synthetic.random_ode(15, unstable=[0.3, 0.1], seed=3)
+    sys.D = 0.1 * np.random.default_rng(0).standard_normal((sys.noutputs, sys.ninputs))
+    comp = _compensators(sys)["full"]
+    p = sys.projected()
+    dt, steps = 0.01, 50
+    xs, xhats = _bdf2_loop(sys, comp, np.random.default_rng(1).standard_normal(sys.nstates), dt, steps)
+    err = xs - xhats @ (p.T.T @ sys.M).T
+    S = 1.5 / dt * np.eye(sys.nstates) - (p.A - (p.T.T @ comp.L) @ p.C)
+    first = np.linalg.solve(1.0 / dt * np.eye(sys.nstates) - (p.A - (p.T.T @ comp.L) @ p.C), err[0] / dt)
+    departure = max([np.linalg.norm(err[1] - first) / np.linalg.norm(err[1])]
+                    + [np.linalg.norm(err[n] - np.linalg.solve(S, (2.0 * err[n - 1] - 0.5 * err[n - 2]) / dt))
+                       / np.linalg.norm(err[n]) for n in range(2, steps + 1)])
+    decay = np.linalg.norm(err[-1]) / np.linalg.norm(err[0])
+    print(f"the error's largest departure from the scheme applied to A − LC over {steps} steps: {departure:.1e}; "
+          f"|e(0.5)| / |e(0)| = {decay:.2e}")
+    assert departure < 1e-9 and decay < 1.0
 
 
 def test_full_order_lqg_suppresses_shedding_from_outputs_only(design):

@@ -17,7 +17,8 @@ import pytest
 import scipy.linalg as sla
 
 import descriptorlqr as dl
-from descriptorlqr import compensator, spectrum, synthetic
+from descriptorlqr import spectrum, synthetic
+from descriptorlqr.compensator import full as full_order
 from descriptorlqr.equations import newton
 
 
@@ -302,17 +303,17 @@ def check_lqe_kwargs(ode, tmp_path, capsys, monkeypatch):
 
 
 def _lqg_spies(monkeypatch):
-    spies = _Spy(compensator.lqr), _Spy(compensator.lqe)
-    monkeypatch.setattr(compensator, "lqr", spies[0])
-    monkeypatch.setattr(compensator, "lqe", spies[1])
+    spies = _Spy(full_order.lqr), _Spy(full_order.lqe)
+    monkeypatch.setattr(full_order, "lqr", spies[0])
+    monkeypatch.setattr(full_order, "lqe", spies[1])
     return spies
 
 
 def check_lqg_Q(ode, tmp_path, capsys, monkeypatch):
     """Q reaches lqr unchanged, as a keyword (its meaning is lqr's: not looked at here), and not lqe."""
-    calls, spy = [], _Spy(compensator.lqe)
-    monkeypatch.setattr(compensator, "lqr", lambda sys, **kw: calls.append(kw) or dl.lqr(sys))
-    monkeypatch.setattr(compensator, "lqe", spy)
+    calls, spy = [], _Spy(full_order.lqe)
+    monkeypatch.setattr(full_order, "lqr", lambda sys, **kw: calls.append(kw) or dl.lqr(sys))
+    monkeypatch.setattr(full_order, "lqe", spy)
     Q = object()
     dl.lqg(ode, Q)
     assert calls[-1]["Q"] is Q and "Q" not in spy.calls[-1]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numbers
 import warnings
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from ...errors import ControlArgument, ControlDimension
 from ...validation import checked_arguments, positive_integer
 from ..schemes import run_step
 from .accuracy import FIRST_STEP
+from .controllers import MeasureAtNewTime, MeasureFirst
 from .loop import step_through
 from .perturbation import initial_perturbation
 from .recorder import Recorder
@@ -36,11 +38,13 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     ----------
     model : FlowModel
     K : ndarray (n_r, n_v) or compensator, optional
-        State feedback on the free velocity DOFs (applied implicitly), or an output-feedback
-        controller with ``reset()`` and ``step(y, u, dt) -> u`` (e.g.
-        :class:`~descriptorlqr.compensator.LQGCompensator`), which sees only the measured
-        ``y = C (v − w)`` and sets the control of the next step; ``None`` runs the
-        uncontrolled flow.
+        State feedback on the free velocity DOFs (applied implicitly); or an output-feedback
+        controller, which sees only the measured ``y = C (v − w)``: a compensator of
+        :mod:`descriptorlqr.compensator` (stepped by BDF2 with the new measurement implicit in
+        the flow's step, :mod:`~descriptorlqr.compensator.stepping`), or any object with
+        ``reset()`` and ``step(y, u, dt) -> u``, which measures the current state and sets the
+        control of the next step (:mod:`~descriptorlqr.flows.simulate.controllers`); ``None``
+        runs the uncontrolled flow.
     T : float
         End time.
     dt : float, optional
@@ -155,9 +159,11 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     if record_every is None:
         record_every = max(1, int(round(0.05 * model.setup.time_scale / dt)))
     z0 = initial_perturbation(model) if z0 is None else _initial_state(z0, model.free.size)
-    controller, K = _feedback(model, K)
-    ops = FlowOperators.of(model, K, backend)
-    stepper = STEPPERS[scheme](model, ops, dt)
+    controller, K = _feedback(model, K, dt, z0)
+    direct = getattr(controller, "direct", None)
+    ops = FlowOperators.of(model, K if controller is None else direct, backend)
+    first_ops = replace(ops, K=controller.direct_first) if direct is not None else ops
+    stepper = STEPPERS[scheme](model, ops, dt, first_ops)
     if controller is not None and checkpoint is not None:
         raise ControlArgument("checkpoint= with an output-feedback controller: the controller's state is not saved, "
                               "so the run could not be resumed; run it without a checkpoint")
@@ -190,11 +196,20 @@ def simulate(model, K=None, *, T: float = 40.0, dt: float | None = None, z0: np.
     return recorder.result(meta)
 
 
-def _feedback(model, K) -> tuple[object | None, np.ndarray | None]:
-    """``(controller, K)`` of the argument ``K``: an output-feedback controller (reset) or a checked state feedback."""
+def _feedback(model, K, dt: float, z0: np.ndarray):
+    """``(controller, K)`` of the argument ``K``: a checked state feedback, or a controller (reset).
+
+    A compensator of :mod:`descriptorlqr.compensator` measures at the new time, its direct part
+    in the step matrices (``controller.direct``, ``direct_first``); another object with
+    ``reset()`` and ``step(y, u, dt)`` measures before each step
+    (:mod:`~descriptorlqr.flows.simulate.controllers`).
+    """
+    if all(hasattr(K, name) for name in ("predict", "observe", "direct_gain", "reset")):
+        K.reset()
+        return MeasureAtNewTime(K, model.sys.C, dt), None
     if hasattr(K, "step"):
         K.reset()
-        return K, None
+        return MeasureFirst(K, model.sys.C @ z0, model.sys.ninputs), None
     if K is not None:
         K = np.asarray(K, dtype=float)
         if K.shape != (model.sys.ninputs, model.free.size):

@@ -34,8 +34,9 @@ def step_through(model, stepper: BDFStepper, recorder: Recorder, checkpoints: Ch
     checkpoints : Checkpoints
         Where the run writes its checkpoints.
     controller : object or None
-        An output-feedback controller, ``step(y, u, dt) -> u``: it sees the measured output of
-        the current state and sets the control of the next step.
+        An output-feedback controller of :mod:`~descriptorlqr.flows.simulate.controllers`:
+        ``predict(dt)`` gives the next step's control from the past (the step matrix adds a
+        direct part, if any), ``observe(y, u)`` takes the new measurement.
     now, before : FlowState
         The current and the previous state (``before=None`` at the initial state: BDF1 first).
     T : float
@@ -58,8 +59,10 @@ def step_through(model, stepper: BDFStepper, recorder: Recorder, checkpoints: Ch
     with Progress(f"simulate level {model.level}, Re {model.Re:g}", nsteps, logger=log, show=progress) as report:
         report.update(now.step)
         for step in range(now.step + 1, nsteps + 1):
-            control = None if controller is None else np.asarray(controller.step(C @ now.z, now.u, dt), dtype=float)
+            control = None if controller is None else np.asarray(controller.predict(dt), dtype=float)
             new = stepper.first_step(now, control) if before is None else stepper.step(now, before, control)
+            if controller is not None:
+                controller.observe(C @ new.z, new.u)
             if not np.all(np.isfinite(new.z)):
                 raise SimulationError(f"the state became non-finite at t = {step * dt:.4g} (step {step}); "
                                       "reduce dt or the feedback gain")

@@ -2,11 +2,12 @@
 
 A stepper advances a :class:`FlowState` by one step, ``first_step(now, control)`` from the
 initial state and ``step(now, before, control)`` after it, and returns the new state.
-``control`` is the boundary control an output-feedback controller set for the step (``None``:
-no controller; state feedback is part of the step matrix).  The schemes differ in the
-convection ``N(z)`` of the perturbation: :class:`SemiImplicitStepper` linearises it about the
-extrapolation ``z* = 2zⁿ − zⁿ⁻¹`` and solves by flexible GMRES, :class:`ImexStepper` evaluates it
-at ``z*`` explicitly and solves once.
+``control`` is the boundary control an output-feedback controller set for the step from the past
+(``None``: no controller); state feedback, and a controller's direct part ``G zⁿ⁺¹``
+(:mod:`~descriptorlqr.flows.simulate.controllers`), are part of the step matrix
+(``u = control − K z``).  The schemes differ in the convection ``N(z)`` of the perturbation:
+:class:`SemiImplicitStepper` linearises it about the extrapolation ``z* = 2zⁿ − zⁿ⁻¹`` and solves
+by flexible GMRES, :class:`ImexStepper` evaluates it at ``z*`` explicitly and solves once.
 """
 
 from __future__ import annotations
@@ -69,16 +70,19 @@ class BDFStepper(ABC):
         Its operators under the run's state feedback.
     dt : float
         The step.
+    first_ops : FlowOperators, optional
+        The operators of the first (BDF1) step, if its feedback differs (a compensator's direct
+        part, :mod:`~descriptorlqr.flows.simulate.controllers`); default ``ops``.
     """
 
     #: the initial guesses a checkpoint keeps (the semi-implicit scheme's last solutions)
     guesses: list | tuple = ()
 
-    def __init__(self, model, ops: FlowOperators, dt: float):
+    def __init__(self, model, ops: FlowOperators, dt: float, first_ops: FlowOperators | None = None):
         self.model, self.ops, self.dt = model, ops, dt
         self.convection = ConvectionEvaluator(model.fe.velocity)
         self.bdf2 = StepMatrix(1.5 / dt, ops)
-        self.start = StepMatrix(1.0 / dt, ops)  # BDF1: the first step only
+        self.start = StepMatrix(1.0 / dt, ops if first_ops is None else first_ops)  # BDF1: the first step only
 
     def first_step(self, now: FlowState, control: np.ndarray | None) -> FlowState:
         """BDF1 from the initial state ``now``, with the extrapolation ``z* = zⁿ``."""
@@ -102,12 +106,11 @@ class BDFStepper(ABC):
     def _advance(self, now: FlowState, matrix: StepMatrix, zstar: np.ndarray, history: np.ndarray,
                  control: np.ndarray | None) -> FlowState:
         x = self._solve(matrix, zstar, history, control)
-        ops = self.ops
+        ops = matrix.ops  # the first step's feedback may be its own
         z = x[:ops.n]
+        u = control if control is not None else np.zeros(ops.n_inputs)
         if ops.K is not None:
-            u = -(ops.K @ z)
-        else:
-            u = control if control is not None else np.zeros(ops.n_inputs)
+            u = u - ops.K @ z
         return FlowState(now.step + 1, z, u, x[ops.n:])
 
     @abstractmethod
@@ -182,8 +185,8 @@ class SemiImplicitStepper(BDFStepper):
     solutions.  Parameters as :class:`BDFStepper`.
     """
 
-    def __init__(self, model, ops: FlowOperators, dt: float):
-        super().__init__(model, ops, dt)
+    def __init__(self, model, ops: FlowOperators, dt: float, first_ops: FlowOperators | None = None):
+        super().__init__(model, ops, dt, first_ops)
         self.counts = GmresCounts()
         self.cycle = FactorisationCycle()
         self.refactor_pending = False

@@ -1,0 +1,216 @@
+"""Reduced LQG compensators: LQG balanced truncation from the two Riccati factors."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..linalg.dense import DenseLU
+from ..linalg.lowrank import compress_columns
+from ..validation import checked_arguments
+from .dense_loop import closed_loop_statespace, compensator_statespace
+from .stepping import SteppedCompensator
+
+__all__ = ["ReducedCompensator", "reduce_lqg"]
+
+
+class ReducedCompensator(SteppedCompensator):
+    """Dense reduced-order compensator ``ξ' = Ar ξ + Br (y − D u)``, ``u = Cr ξ``.
+
+    Built by :func:`reduce_lqg` (``Cr = −K V_r``); stepped by BDF1, then BDF2, with a dense LU
+    per step size (:mod:`~descriptorlqr.compensator.stepping`).  ``Cr`` gives the control itself;
+    :meth:`statespace` has the sign convention of ``control.feedback``, ``u = −K(s) y`` with
+    ``K(s) = (Ar − Br D Cr, Br, −Cr, 0)``.
+
+    Parameters
+    ----------
+    Ar : ndarray, (r, r)
+        State matrix.
+    Br : ndarray, (r, n_a)
+        Input matrix (driven by ``y − D u``).
+    Cr : ndarray, (n_r, r)
+        Output matrix (the control).
+    feedthrough : ndarray, (n_a, n_r), optional
+        ``D`` of the plant's measured output (default zero).
+    hsv : ndarray, optional
+        The LQG characteristic values of the truncation (kept as ``.hsv``).
+    noise : float
+        Standard deviation of the measurement noise added in the steps.
+    seed : int
+        Seed of that noise.
+
+    Attributes
+    ----------
+    order : int
+        The reduced order ``r``.
+    xi : ndarray, (r,)
+        The compensator state.
+
+    Examples
+    --------
+    >>> comp = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2)))
+    >>> comp.order, comp.step(np.ones(3), np.zeros(1), dt=0.1).round(4)
+    (2, array([0.5455]))
+    """
+
+    def __init__(self, Ar, Br, Cr, feedthrough=None, hsv=None, noise: float = 0.0, seed: int = 0):
+        self.Ar, self.Br, self.Cr = np.asarray(Ar), np.asarray(Br), np.asarray(Cr)
+        self.D = np.zeros((self.Br.shape[1], self.Cr.shape[0])) if feedthrough is None else np.asarray(feedthrough)
+        self.hsv = hsv
+        self.noise = float(noise)
+        self.seed = seed
+        self._lu = {}
+        self.reset()
+
+    @property
+    def order(self) -> int:
+        """The reduced order ``r``."""
+        return self.Ar.shape[0]
+
+    @property
+    def xi(self) -> np.ndarray:
+        """The compensator state."""
+        return self._s
+
+    def _state_size(self) -> int:
+        return self.order
+
+    def _apply_E(self, s: np.ndarray) -> np.ndarray:
+        return s
+
+    def _solve(self, c: float, rhs: np.ndarray) -> np.ndarray:
+        if c not in self._lu:
+            self._lu = {**dict(list(self._lu.items())[-1:]), c: DenseLU(c * np.eye(self.order) - self.Ar)}
+        return self._lu[c].solve(rhs)
+
+    def _input_matrix(self) -> np.ndarray:
+        return self.Br
+
+    def _output(self, s: np.ndarray) -> np.ndarray:
+        return self.Cr @ s
+
+    def statespace(self):
+        """The compensator as a ``control.StateSpace`` ``K(s)`` with ``u = −K(s) y``.
+
+        With ``u = Cr ξ`` the feedthrough's ``D u`` is folded into the state matrix:
+
+            ξ' = (Ar − Br D Cr) ξ + Br y,   u = −(−Cr) ξ.
+
+        Its inputs are the plant's outputs ``y[0], ...``, its outputs the plant's inputs
+        ``u[0], ...``, its states ``xc[0], ...`` (for :func:`reduce_lqg`, ``ξ = W_rᵀ M x̂`` and
+        ``x̂ ≈ V_r ξ``); ``control.feedback(sys.to_statespace(), comp.statespace())`` (default
+        ``sign=-1``) is the closed loop (:meth:`closed_loop`).
+
+        Returns
+        -------
+        control.StateSpace
+            ``(Ar − Br D Cr, Br, −Cr, 0)``.
+
+        Examples
+        --------
+        >>> ss = ReducedCompensator(-np.eye(2), np.ones((2, 3)), np.ones((1, 2))).statespace()
+        >>> ss.nstates, ss.input_labels, ss.output_labels, ss.C
+        (2, ['y[0]', 'y[1]', 'y[2]'], ['u[0]'], array([[-1., -1.]]))
+        """
+        return compensator_statespace(self.Ar - self.Br @ (self.D @ self.Cr), self.Br, -self.Cr)
+
+    def closed_loop(self, plant, max_states: int = 3000):
+        """The linear closed loop of the projected plant with this compensator, built by ``control.feedback``.
+
+        Parameters
+        ----------
+        plant : DescriptorSystem
+            The plant whose outputs feed the compensator.
+        max_states : int
+            Refuse plants with more states than this (as
+            :meth:`~descriptorlqr.DescriptorSystem.to_statespace`).
+
+        Returns
+        -------
+        control.StateSpace
+            ``control.feedback(plant.to_statespace(), self.statespace())``: inputs ``u[i]`` (added
+            to the control), outputs ``y[i]``, states ``x[i]`` (the plant's) and ``xc[k]``; its
+            eigenvalues are ``.poles()``.
+
+        Raises
+        ------
+        ControlDimension
+            If the plant has more than ``max_states`` states, or its numbers of inputs and outputs
+            are not the compensator's.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> K, S, _ = sys.lqr(lam=1.0)
+        >>> L, P, _ = sys.lqe(rv=0.1)
+        >>> loop = reduce_lqg(sys, K, L, S.Z, P.Z, order=6).closed_loop(sys)
+        >>> loop.nstates, bool(loop.poles().real.max() < 0)
+        (26, True)
+        """
+        return closed_loop_statespace(plant, self.statespace(), max_states)
+
+
+@checked_arguments
+def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthrough=None, noise: float = 0.0,
+               seed: int = 0) -> ReducedCompensator:
+    """LQG balanced truncation (Jonckheere–Silverman) by the square-root method on low-rank factors.
+
+    With ``X ≈ ZX ZXᵀ`` (regulator) and ``P ≈ ZP ZPᵀ`` (filter), the SVD
+    ``ZXᵀ M ZP = U Σ Vᵀ`` gives the LQG characteristic values ``Σ`` and the projections
+    ``V_r = ZP V₁ Σ₁^{-1/2}``, ``W_r = ZX U₁ Σ₁^{-1/2}`` (``W_rᵀ M V_r = I``; both in ``ker Gᵀ``,
+    so the pressure drops out); the reduced compensator is ``(W_rᵀ (A − BK − LC) V_r, W_rᵀ L,
+    −K V_r)``.  Valid for unstable plants.
+
+    Parameters
+    ----------
+    sys : DescriptorSystem or control.StateSpace
+        The plant.
+    K : ndarray, (n_r, n_v)
+        Regulator feedback.
+    L : ndarray, (n_v, n_a)
+        Observer gain.
+    ZX : ndarray, (n_v, k)
+        Low-rank factor of the regulator Riccati solution (``lqr(...).S.Z``).
+    ZP : ndarray, (n_v, l)
+        Low-rank factor of the filter Riccati solution (``lqe(...).S.Z``).
+    order : int
+        Reduced order ``r``, at most the number of non-zero characteristic values.
+    feedthrough : ndarray, (n_a, n_r), optional
+        ``D`` of the plant's measured output (default ``sys.D``).
+    noise : float
+        Standard deviation of the measurement noise added in :meth:`ReducedCompensator.step`.
+    seed : int
+        Seed of that noise.
+
+    Returns
+    -------
+    ReducedCompensator
+        The reduced compensator, with the characteristic values ``Σ`` as ``.hsv``.
+
+    Raises
+    ------
+    ValueError
+        If ``order`` is not in ``[1, number of characteristic values]``.
+    ControlArgument
+        If an argument is unknown.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> sys = random_ode(20, unstable=[0.3], seed=0)
+    >>> K, S, _ = sys.lqr(lam=1.0)
+    >>> L, P, _ = sys.lqe(rv=0.1)
+    >>> red = reduce_lqg(sys, K, L, S.Z, P.Z, order=4)
+    >>> red.order, bool(np.all(np.diff(red.hsv) <= 0))
+    (4, True)
+    """
+    ZX, ZP = compress_columns(ZX), compress_columns(ZP)
+    Um, s, Vh = np.linalg.svd(ZX.T @ sys.operator.apply_M(ZP), full_matrices=False)
+    if not 1 <= order <= s.size:
+        raise ValueError(f"order must be in [1, {s.size}], got {order}")
+    sr = s[:order] ** -0.5
+    Vr = ZP @ (Vh[:order].T * sr)
+    Wr = ZX @ (Um[:, :order] * sr)
+    AVr = sys.operator.apply_A(Vr) - sys.B @ (K @ Vr) - L @ (sys.C @ Vr)
+    return ReducedCompensator(Wr.T @ AVr, Wr.T @ L, -K @ Vr, feedthrough=sys.D if feedthrough is None else feedthrough,
+                              hsv=s, noise=noise, seed=seed)
