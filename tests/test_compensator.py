@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from descriptorlqr import synthetic
+from descriptorlqr import ControlArgument, StabilityError, synthetic
 from descriptorlqr.compensator import LQGCompensator, ReducedCompensator, lqg, reduce_lqg
+from descriptorlqr.compensator.loop import loop_spectrum
 from descriptorlqr.equations.filter import lqe
 from descriptorlqr.flows.simulate import initial_perturbation, simulate
 
@@ -40,12 +41,76 @@ def _loop(sys, comp, **sign):
 
 
 def test_reduced_compensator_order_needed(design):
+    """An unstable reduced loop is refused (the full plant's loop is searched); the refused compensator's loop,
+    built by python-control, is indeed unstable, and the accepted one's spectrum is python-control's."""
     m, rK, rL = design
-    maxre = {r: _loop(m.sys, reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, r)).poles().real.max()
-             for r in (5, 10, 30, 50)}
+    with pytest.raises(StabilityError, match="order 5 .* does not stabilise the plant") as refused:
+        reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 5)
+    assert _loop(m.sys, refused.value.result).poles().real.max() > 0  # reduction has a visible effect
+    maxre = {}
+    for r in (30, 50):
+        red = reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, r)
+        poles = _loop(m.sys, red).poles()
+        maxre[r] = poles.real.max()
+        assert _pole_distance(red.loop.eigenvalues, poles) < 1e-8 and red.loop.method == "dense"
     print("closed-loop max Re by compensator order:", {r: round(v, 4) for r, v in maxre.items()})
     assert maxre[50] < 0 and maxre[30] < 0  # order 30 already stabilises
-    assert maxre[5] > 0  # too small an order does not: reduction has a visible effect
+
+
+def test_the_loop_spectrum_of_a_large_loop_is_searched_and_has_the_separation_poles(design):
+    """Plant + full-order compensator on the level-0 flow: 1786 states, past the dense limit, so the loop is
+    searched (sparse, through SMW); its rightmost eigenvalues are those of A − BK and A − LC."""
+    m, rK, rL = design
+    spec = loop_spectrum(m.sys, LQGCompensator(m.sys, rK.K, rL.K))
+    separation = _separation_poles(m.sys, rK.K, rL.K)
+    separation = separation[np.argsort(-separation.real)]
+    found = spec.eigenvalues[:6]
+    dist = max(np.abs(separation - z).min() / max(1.0, abs(z)) for z in found)
+    print(f"loop of {2 * m.sys.nstates} states ({spec.method}): rightmost {np.round(found[:4], 4)}, "
+          f"separation {np.round(separation[:4], 4)}, distance {dist:.1e}")
+    assert spec.method == "search" and spec.unstable.size == 0
+    assert dist < 1e-6 and abs(found[0].real - separation[0].real) < 1e-6
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_lqg_balanced_truncation_bound_guarantees_a_stable_loop_for_normalised_weights(seed):
+    """Every order whose bound ε_r is below the margin (1 + γ₁²)^(-1/2) gives a stable loop with the full plant
+    (normalised weights: λ = 1, R = I, qw = rv = 1); with the weights of the flows (rv = 0.1) it need not."""
+    from descriptorlqr.compensator.balancing import LQGBalancing
+
+    checked = 0
+    for sys in (synthetic.random_ode(20, unstable=[0.3, 0.1 + 1j], seed=seed),
+                synthetic.random_index2(40, 6, seed=seed)):
+        K, S, _ = sys.lqr(lam=1.0)
+        L, P, _ = sys.lqe(rv=1.0)
+        bal = LQGBalancing(sys, S.Z, P.Z)
+        guaranteed = [r for r in range(1, bal.values.size + 1) if bal.error_bound(r) < bal.stability_margin]
+        assert guaranteed and guaranteed[-1] == bal.values.size
+        for r in guaranteed:
+            red = reduce_lqg(sys, K, L, S.Z, P.Z, r, check=False, balancing=bal)
+            assert red.closed_loop(sys).poles().real.max() < 0, (r, bal.error_bound(r), bal.stability_margin)
+            checked += 1
+    assert checked >= 10
+
+
+def test_the_order_for_an_error_bound_is_the_smallest_that_meets_it():
+    sys = synthetic.random_ode(20, unstable=[0.3], seed=0)
+    comp = lqg(sys, lam=1.0, rv=0.1)
+    bal = comp.balancing
+    assert comp.balancing is bal  # balanced once
+    bounds = [bal.error_bound(r) for r in range(bal.values.size + 1)]
+    assert all(a >= b for a, b in zip(bounds, bounds[1:], strict=False)) and bounds[-1] == 0.0
+    for target in (1e-1, 1e-2, 1e-4):
+        red = comp.reduce(error_bound=target)
+        assert red.error_bound <= target < bal.error_bound(red.order - 1)
+        same = reduce_lqg(sys, comp.K, comp.L, comp.regulator.S.Z, comp.estimator.S.Z, red.order)
+        assert np.allclose(same.Ar, red.Ar) and red.loop.unstable.size == 0
+    with pytest.raises(ValueError, match="one of them"):
+        comp.reduce(3, error_bound=1e-2)
+    with pytest.raises(ValueError, match="error_bound must be positive"):
+        comp.reduce(error_bound=0.0)
+    with pytest.raises(ControlArgument, match="no Riccati factors.*lqg"):
+        LQGCompensator(sys, comp.K, comp.L).reduce(3)
 
 
 def test_full_order_loop_has_the_separation_poles_flow(design):

@@ -20,7 +20,9 @@ from ..equations.filter import lqe
 from ..errors import ControlArgument, ControlDimension
 from ..operators import feedback_update
 from ..validation import checked_arguments
+from .balancing import LQGBalancing
 from .dense_loop import closed_loop_statespace, compensator_statespace
+from .reduced import ReducedCompensator, reduce_lqg
 from .stepping import SteppedCompensator
 
 __all__ = ["LQGCompensator", "lqg"]
@@ -48,6 +50,9 @@ class LQGCompensator(SteppedCompensator):
         Standard deviation of additive measurement noise in the steps (0: none).
     seed : int
         Seed of the measurement noise.
+    factors : tuple of ndarray, optional
+        ``(ZX, ZP)``, factors of the regulator and filter Riccati solutions
+        (``lqr(...).S.Z``, ``lqe(...).S.Z``), for :meth:`reduce`.
 
     Attributes
     ----------
@@ -55,11 +60,14 @@ class LQGCompensator(SteppedCompensator):
         State dimension of the compensator (``n_v − n_p`` on ``ker Gᵀ``).
     xhat : ndarray, (n_v,)
         The observer state.
+    regulator, estimator : LQRResult or None
+        The results of the two Riccati solves (:func:`lqg` sets them: ``K``, ``S``, the
+        closed-loop eigenvalues of ``A − BK``; ``L``, ``P``, those of ``A − LC``).
 
     Raises
     ------
     ControlDimension
-        If ``K`` or ``L`` has the wrong shape.
+        If ``K`` or ``L`` has the wrong shape, or a factor has not ``n_v`` rows.
 
     Examples
     --------
@@ -71,7 +79,7 @@ class LQGCompensator(SteppedCompensator):
     """
 
     def __init__(self, sys, K: np.ndarray, L: np.ndarray, feedthrough: np.ndarray | None = None,
-                 noise: float = 0.0, seed: int = 0):
+                 noise: float = 0.0, seed: int = 0, factors: tuple | None = None):
         from ..interop import as_system  # the front end imports this module: a python-control system converted here
 
         sys = as_system(sys)
@@ -85,7 +93,77 @@ class LQGCompensator(SteppedCompensator):
         self.D = sys.D if feedthrough is None else np.asarray(feedthrough)
         self.noise = float(noise)
         self.seed = seed
+        if factors is not None and any(np.shape(Z)[0] != sys.n_v for Z in factors):
+            raise ControlDimension(f"the factors must have {sys.n_v} rows, got shapes {[np.shape(Z) for Z in factors]}")
+        self._factors = factors
+        self._balancing = None
+        self.regulator = self.estimator = None
         self.reset()
+
+    @property
+    def balancing(self) -> LQGBalancing:
+        """The LQG balancing of the two factors (compressed and decomposed once, on first use).
+
+        Raises
+        ------
+        ControlArgument
+            If the compensator has no factors.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> comp = lqg(random_ode(20, unstable=[0.3], seed=0), lam=1.0, rv=0.1)
+        >>> bool(comp.balancing.values[0] >= comp.balancing.values[-1])
+        True
+        """
+        if self._factors is None:
+            raise ControlArgument("this compensator has no Riccati factors to reduce: build it with lqg(), or give "
+                                  "LQGCompensator(..., factors=(S.Z, P.Z)) from lqr and lqe")
+        if self._balancing is None:
+            self._balancing = LQGBalancing(self.sys, *self._factors)
+        return self._balancing
+
+    def reduce(self, order: int | None = None, *, error_bound: float | None = None,
+               check: bool = True) -> ReducedCompensator:
+        """The reduced compensator of LQG balanced truncation (:func:`~descriptorlqr.compensator.reduce_lqg`).
+
+        The factors are balanced once per compensator (:attr:`balancing`); the reduced one keeps
+        this one's feedthrough, noise and seed.
+
+        Parameters
+        ----------
+        order : int, optional
+            The reduced order.
+        error_bound : float, optional
+            Instead of ``order``: the largest error bound ``ε_r`` allowed.
+        check : bool
+            Refuse a reduced compensator whose loop with this plant is not stable (default).
+
+        Returns
+        -------
+        ReducedCompensator
+            With ``.hsv``, ``.error_bound`` and (with ``check``) ``.loop``.
+
+        Raises
+        ------
+        ControlArgument
+            If the compensator has no factors.
+        StabilityError
+            With ``check``, if the loop with the plant is not stable.
+        ValueError
+            For an order out of range, or neither or both of ``order`` and ``error_bound``.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> comp = lqg(random_ode(20, unstable=[0.3], seed=0), lam=1.0, rv=0.1)
+        >>> red = comp.reduce(error_bound=1e-2)
+        >>> red.order, red.loop.unstable.size
+        (8, 0)
+        """
+        balancing = self.balancing  # refuses a compensator without factors, by name
+        return reduce_lqg(self.sys, self.K, self.L, *self._factors, order, error_bound=error_bound, check=check,
+                          feedthrough=self.D, noise=self.noise, seed=self.seed, balancing=balancing)
 
     @property
     def order(self) -> int:
@@ -238,7 +316,8 @@ def lqg(sys, Q=None, R=None, QN=None, RN=None, *, lam: float | None = None, qw: 
     Returns
     -------
     LQGCompensator
-        The compensator with ``K`` and ``L``.
+        The compensator with ``K`` and ``L``, the two results as ``regulator`` and ``estimator``,
+        and their factors (where the solves kept them) for :meth:`LQGCompensator.reduce`.
 
     Raises
     ------
@@ -265,6 +344,10 @@ def lqg(sys, Q=None, R=None, QN=None, RN=None, *, lam: float | None = None, qw: 
         raise ControlArgument(f"lqg() passes its options to both Riccati solves, so it takes no {one_of_the_two} "
                               "(an option of one of them): compute K with lqr and L with lqe and give them to "
                               "LQGCompensator")
-    K = lqr(sys, Q=Q, R=R, lam=lam, method=method, **kwargs).K
-    L = lqe(sys, Bw=Bw, qw=qw, rv=rv, QN=QN, RN=RN, method=method, **kwargs).K
-    return LQGCompensator(sys, K, L, feedthrough=feedthrough, noise=noise, seed=seed)
+    regulator = lqr(sys, Q=Q, R=R, lam=lam, method=method, **kwargs)
+    estimator = lqe(sys, Bw=Bw, qw=qw, rv=rv, QN=QN, RN=RN, method=method, **kwargs)
+    factors = None if regulator.S is None or estimator.S is None else (regulator.S.Z, estimator.S.Z)
+    comp = LQGCompensator(sys, regulator.K, estimator.K, feedthrough=feedthrough, noise=noise, seed=seed,
+                          factors=factors)
+    comp.regulator, comp.estimator = regulator, estimator
+    return comp

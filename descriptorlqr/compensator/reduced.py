@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import StabilityError
 from ..linalg.dense import DenseLU
-from ..linalg.lowrank import compress_columns
 from ..validation import checked_arguments
+from .balancing import LQGBalancing
 from .dense_loop import closed_loop_statespace, compensator_statespace
+from .loop import loop_spectrum
 from .stepping import SteppedCompensator
 
 __all__ = ["ReducedCompensator", "reduce_lqg"]
@@ -44,6 +46,10 @@ class ReducedCompensator(SteppedCompensator):
         The reduced order ``r``.
     xi : ndarray, (r,)
         The compensator state.
+    error_bound : float or None
+        ``ε_r`` of the truncation (:func:`reduce_lqg`), else ``None``.
+    loop : ClosedLoopSpectrum or None
+        The spectrum of the loop with the full plant that :func:`reduce_lqg` checked, else ``None``.
 
     Examples
     --------
@@ -56,6 +62,8 @@ class ReducedCompensator(SteppedCompensator):
         self.Ar, self.Br, self.Cr = np.asarray(Ar), np.asarray(Br), np.asarray(Cr)
         self.D = np.zeros((self.Br.shape[1], self.Cr.shape[0])) if feedthrough is None else np.asarray(feedthrough)
         self.hsv = hsv
+        self.error_bound = None
+        self.loop = None
         self.noise = float(noise)
         self.seed = seed
         self._lu = {}
@@ -151,15 +159,20 @@ class ReducedCompensator(SteppedCompensator):
 
 
 @checked_arguments
-def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthrough=None, noise: float = 0.0,
-               seed: int = 0) -> ReducedCompensator:
+def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int | None = None, *, error_bound: float | None = None,
+               check: bool = True, feedthrough=None, noise: float = 0.0, seed: int = 0,
+               balancing: LQGBalancing | None = None) -> ReducedCompensator:
     """LQG balanced truncation (Jonckheere–Silverman) by the square-root method on low-rank factors.
 
-    With ``X ≈ ZX ZXᵀ`` (regulator) and ``P ≈ ZP ZPᵀ`` (filter), the SVD
-    ``ZXᵀ M ZP = U Σ Vᵀ`` gives the LQG characteristic values ``Σ`` and the projections
-    ``V_r = ZP V₁ Σ₁^{-1/2}``, ``W_r = ZX U₁ Σ₁^{-1/2}`` (``W_rᵀ M V_r = I``; both in ``ker Gᵀ``,
-    so the pressure drops out); the reduced compensator is ``(W_rᵀ (A − BK − LC) V_r, W_rᵀ L,
-    −K V_r)``.  Valid for unstable plants.
+    The projections of :class:`~descriptorlqr.compensator.balancing.LQGBalancing` (``V_r``,
+    ``W_r`` with ``W_rᵀ M V_r = I``, both in ``ker Gᵀ``, so the pressure drops out) give the
+    reduced compensator ``(W_rᵀ (A − BK − LC) V_r, W_rᵀ L, −K V_r)``; valid for unstable plants.
+    The order is given, or the smallest whose error bound ``ε_r`` (the normalised coprime-factor
+    bound of LQG balanced truncation) is at most ``error_bound``.  With ``check`` the linear loop of
+    the full plant with the reduced compensator is searched
+    (:func:`~descriptorlqr.compensator.loop.loop_spectrum`: all of its eigenvalues for small
+    plants, the rightmost by the sparse searches for large ones), and a compensator whose loop is
+    not stable is refused: the bound guarantees a stable loop only for normalised weights.
 
     Parameters
     ----------
@@ -173,24 +186,37 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
         Low-rank factor of the regulator Riccati solution (``lqr(...).S.Z``).
     ZP : ndarray, (n_v, l)
         Low-rank factor of the filter Riccati solution (``lqe(...).S.Z``).
-    order : int
+    order : int, optional
         Reduced order ``r``, at most the number of non-zero characteristic values.
+    error_bound : float, optional
+        Instead of ``order``: the largest ``ε_r`` allowed.
+    check : bool
+        Search the loop with the full plant and refuse an unstable one (default).
     feedthrough : ndarray, (n_a, n_r), optional
         ``D`` of the plant's measured output (default ``sys.D``).
     noise : float
-        Standard deviation of the measurement noise added in :meth:`ReducedCompensator.step`.
+        Standard deviation of the measurement noise added in the compensator's steps.
     seed : int
         Seed of that noise.
+    balancing : LQGBalancing, optional
+        The balancing of ``ZX`` and ``ZP`` if computed already (an
+        :class:`~descriptorlqr.compensator.full.LQGCompensator` keeps its own): they are not
+        compressed again.
 
     Returns
     -------
     ReducedCompensator
-        The reduced compensator, with the characteristic values ``Σ`` as ``.hsv``.
+        The reduced compensator, with the characteristic values as ``.hsv``, its bound
+        ``ε_r`` as ``.error_bound`` and (with ``check``) its loop's spectrum as ``.loop``.
 
     Raises
     ------
     ValueError
-        If ``order`` is not in ``[1, number of characteristic values]``.
+        If ``order`` is not in ``[1, number of characteristic values]``, ``error_bound`` not positive,
+        or neither or both of them are given.
+    StabilityError
+        With ``check``, if the loop with the full plant has an eigenvalue in the closed right
+        half-plane (``error.result`` is the compensator).
     ControlArgument
         If an argument is unknown.
 
@@ -200,17 +226,33 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int, *, feedthr
     >>> sys = random_ode(20, unstable=[0.3], seed=0)
     >>> K, S, _ = sys.lqr(lam=1.0)
     >>> L, P, _ = sys.lqe(rv=0.1)
-    >>> red = reduce_lqg(sys, K, L, S.Z, P.Z, order=4)
-    >>> red.order, bool(np.all(np.diff(red.hsv) <= 0))
-    (4, True)
+    >>> red = reduce_lqg(sys, K, L, S.Z, P.Z, order=6)
+    >>> red.order, bool(np.all(np.diff(red.hsv) <= 0)), red.loop.unstable.size
+    (6, True, 0)
+    >>> red = reduce_lqg(sys, K, L, S.Z, P.Z, error_bound=1e-3)
+    >>> red.order, bool(red.error_bound <= 1e-3)
+    (11, True)
     """
-    ZX, ZP = compress_columns(ZX), compress_columns(ZP)
-    Um, s, Vh = np.linalg.svd(ZX.T @ sys.operator.apply_M(ZP), full_matrices=False)
-    if not 1 <= order <= s.size:
-        raise ValueError(f"order must be in [1, {s.size}], got {order}")
-    sr = s[:order] ** -0.5
-    Vr = ZP @ (Vh[:order].T * sr)
-    Wr = ZX @ (Um[:, :order] * sr)
+    bal = LQGBalancing(sys, ZX, ZP) if balancing is None else balancing
+    if (order is None) == (error_bound is None):
+        raise ValueError(f"give the order or the error bound, one of them: got order={order!r}, "
+                         f"error_bound={error_bound!r}")
+    if error_bound is not None:
+        if not error_bound > 0:
+            raise ValueError(f"error_bound must be positive, got {error_bound!r}")
+        order = bal.order_for(error_bound)
+    if not 1 <= order <= bal.values.size:
+        raise ValueError(f"order must be in [1, {bal.values.size}], got {order}")
+    Vr, Wr = bal.projections(order)
     AVr = sys.operator.apply_A(Vr) - sys.B @ (K @ Vr) - L @ (sys.C @ Vr)
-    return ReducedCompensator(Wr.T @ AVr, Wr.T @ L, -K @ Vr, feedthrough=sys.D if feedthrough is None else feedthrough,
-                              hsv=s, noise=noise, seed=seed)
+    red = ReducedCompensator(Wr.T @ AVr, Wr.T @ L, -K @ Vr, feedthrough=sys.D if feedthrough is None else feedthrough,
+                             hsv=bal.values, noise=noise, seed=seed)
+    red.error_bound = bal.error_bound(order)
+    if check:
+        red.loop = loop_spectrum(sys, red)
+        if red.loop.unstable.size:
+            raise StabilityError(f"the reduced compensator of order {order} (error bound {red.error_bound:.2e}, the "
+                                 f"full loop's margin {bal.stability_margin:.2e}) does not stabilise the plant: its "
+                                 f"loop has the eigenvalues {np.round(red.loop.unstable, 4)} ({red.loop.method} "
+                                 "search); take a larger order", result=red)
+    return red
