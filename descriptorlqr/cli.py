@@ -258,8 +258,14 @@ def _demo_parser(sub) -> None:
     _run_options(p, "T_demo")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--output-feedback", action="store_true",
-                   help="also run LQG from the model's probes: full-order and reduced compensators")
-    p.add_argument("--order", type=int, default=50, help="order of the reduced compensator (default 50)")
+                   help="also run LQG from the model's probes: full-order and reduced compensators, their linear "
+                        "loops, and the controllers on nearby plants (Re -10 %%, +10 %%, the next finer level)")
+    p.add_argument("--error-bounds", type=float, nargs="+", default=[1e-1, 1e-2, 1e-3],
+                   help="with --output-feedback: the reduced compensators' orders are the smallest whose LQG "
+                        "balanced-truncation error bound meets each of these (default 0.1 0.01 0.001)")
+    p.add_argument("--order", type=int, default=None, help="with --output-feedback: one more reduced order")
+    p.add_argument("--no-robustness", action="store_true",
+                   help="with --output-feedback: skip the runs on nearby plants")
     p.add_argument("--noise", type=float, default=0.0, help="measurement noise std for the LQG runs (default 0)")
     p.set_defaults(func=cmd_demo)
 

@@ -16,7 +16,7 @@ import matplotlib.tri
 import numpy as np
 
 __all__ = ["plot_spectrum", "plot_newton", "plot_outputs", "plot_snapshots", "animate", "save", "vertical_velocity",
-           "FIG13_CMAP"]
+           "plot_characteristic_values", "FIG13_CMAP"]
 
 
 def save(fig, path: str | Path) -> Path:
@@ -196,6 +196,53 @@ def plot_outputs(results: dict, title: str = "Closed-loop outputs and controls")
         if ax.get_legend_handles_labels()[0]:  # no controls drawn without feedback
             ax.legend(fontsize=8, loc="upper right")
     fig.suptitle(title)
+    return fig
+
+
+def plot_characteristic_values(balancing, orders: dict | None = None, title: str = "LQG characteristic values"):
+    """The LQG characteristic values ``γ_k`` and the error bound ``ε_r`` over the order, with the orders tried.
+
+    Parameters
+    ----------
+    balancing : LQGBalancing
+        The balancing of an LQG design (:attr:`LQGCompensator.balancing
+        <descriptorlqr.compensator.LQGCompensator.balancing>`).
+    orders : dict, optional
+        ``{order: stable}``: the reduced orders tried, marked as accepted (loop stable) or refused.
+    title : str
+        Title of the axes.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel, logarithmic; the margin ``(1 + γ₁²)^{-1/2}`` as a horizontal line.
+
+    Examples
+    --------
+    >>> from descriptorlqr.synthetic import random_ode
+    >>> from descriptorlqr.compensator import lqg
+    >>> comp = lqg(random_ode(20, unstable=[0.3], seed=0), lam=1.0, rv=0.1)
+    >>> fig = plot_characteristic_values(comp.balancing, {3: False, 8: True})
+    >>> [t.get_text() for t in fig.axes[0].get_legend().get_texts()][:2]
+    ['γ_k', 'error bound ε_r']
+    """
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    gamma = balancing.values
+    k = np.arange(1, gamma.size + 1)
+    tiny = np.finfo(float).tiny
+    ax.semilogy(k, np.maximum(gamma, tiny), ".", label="γ_k")
+    r = np.arange(0, gamma.size + 1)
+    bounds = np.array([balancing.error_bound(i) for i in r])
+    ax.semilogy(r[bounds > 0], bounds[bounds > 0], "-", label="error bound ε_r")
+    ax.axhline(balancing.stability_margin, color="0.5", ls=":", label="margin (1 + γ₁²)^(-1/2)")
+    for order, stable in (orders or {}).items():
+        ax.semilogy([order], [max(balancing.error_bound(order), tiny)], "o" if stable else "x", ms=9,
+                    mfc="none", color="tab:green" if stable else "tab:red",
+                    label=f"order {order}: {'loop stable' if stable else 'refused (loop unstable)'}")
+    ax.set_xlabel("k, or the reduced order r")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
     return fig
 
 

@@ -52,7 +52,7 @@ def run_demo(args) -> int:
         animate(model, runs["K"], out / "controlled.gif")
     paraview = _paraview_files(model, runs, t_snap, out / "paraview")
 
-    lqg_numbers = _output_feedback(model, res, args, out, runs) if args.output_feedback else None
+    lqg_numbers = _output_feedback(model, res, K0, args, out, runs) if args.output_feedback else None
     omega = shedding_frequency(runs["no feedback"])
     im_unstable = float(np.max(np.abs(unstable.imag))) if unstable.size else float("nan")
     numbers = {
@@ -129,47 +129,127 @@ def _paraview_files(model, runs: dict, t_snap: float, folder: Path) -> list[Path
     return files
 
 
-def _output_feedback(model, res, args, out, runs) -> dict:
-    """LQG runs (full order and reduced) next to the state feedback; figure ``output_feedback.png``."""
-    from .compensator import LQGCompensator, reduce_lqg
-    from .equations.filter import lqe
-    from .flows.simulate import initial_perturbation, simulate
-    from .plotting import plot_outputs, save
+def _output_feedback(model, res, K0, args, out, runs) -> dict:
+    """LQG from the probes: the design, reduced orders, the table of runs and linear loops, robustness; figures."""
+    from functools import partial
+
+    from .closed_loop import decay_rate
+    from .errors import StabilityError
+    from .flows.catalog import build
+    from .output_feedback import design_lqg, linear_eigenvalues, loop_runs, nearby_plants
+    from .plotting import plot_characteristic_values, plot_outputs, plot_spectrum, save
 
     t0 = time.perf_counter()
-    rL = lqe(model.sys, rv=1e-2, method="radi", factor=True)  # the reduction needs the factor
-    t_lqe = time.perf_counter() - t0
-    # the Newton–ADI factor of the last step is the factor of X itself (Kleinman form)
-    full = LQGCompensator(model.sys, res.K, rL.K, feedthrough=model.feedthrough, noise=args.noise)
-    reduced = reduce_lqg(model.sys, res.K, rL.K, res.S.Z, rL.S.Z, args.order, feedthrough=model.feedthrough,
-                         noise=args.noise)
-    z0 = initial_perturbation(model, amplitude=args.amplitude)
-    print(f"  LQG: observer gain in {t_lqe:.1f} s; full order {full.order}, reduced order {reduced.order}", flush=True)
-    lqg_runs = {"state feedback K": runs["K"]}
-    for label, comp in ((f"LQG full order ({full.order})", full), (f"LQG reduced (order {reduced.order})", reduced)):
-        print(f"  simulating '{label}'", flush=True)
-        lqg_runs[label] = simulate(model, comp, T=args.T, dt=args.dt, z0=z0, scheme=args.scheme)
-    save(plot_outputs(lqg_runs, title=f"State feedback vs LQG from the probes, level {args.level}, Re={args.re:g}, "
-                                      f"λ={args.lam:g} (noise {args.noise:g})"),
-         out / "output_feedback.png")
-    return {"observer_seconds": t_lqe, "full_order": full.order, "reduced_order": reduced.order,
-            "lqg_characteristic_values": reduced.hsv[: max(args.order, 10)].tolist(),
-            "runs": {k: r.decay() for k, r in lqg_runs.items()}, "noise": args.noise,
-            "probes": model.probes.shape[0]}
+    full, reduced = design_lqg(model, res, rv=LQG_RV, noise=args.noise, error_bounds=args.error_bounds,
+                               orders=[args.order] if args.order else [])
+    t_design = time.perf_counter() - t0
+    accepted = {r: c for r, c in reduced.items() if not isinstance(c, StabilityError)}
+    orders = {r: {"error_bound": float((c.result if isinstance(c, StabilityError) else c).error_bound),
+                  "stable": r in accepted,
+                  "rightmost": _pair((c.result if isinstance(c, StabilityError) else c).loop.eigenvalues[0])}
+              for r, c in reduced.items()}
+    print(f"  LQG: observer and reduction in {t_design:.1f} s; full order {full.order}, reduced orders "
+          + ", ".join(f"{r} ({'stable' if v['stable'] else 'refused'})" for r, v in orders.items()), flush=True)
+
+    # the design plant: the state-feedback runs of the demo, then the compensators'
+    rows = []
+    for label, controller in (("no feedback", None), ("K0", K0), ("K", res.K)):
+        r = runs[label]
+        ny = np.linalg.norm(r.y, axis=1)
+        rows.append({"controller": label, "rightmost": _pair(linear_eigenvalues(model, controller)[0]),
+                     "y_peak": float(ny.max()), "y_final_over_peak": float(r.decay()["y_final_over_peak"]),
+                     "decay_rate": decay_rate(r)})
+    controllers = {f"LQG full order ({full.order})": full,
+                   **{f"LQG reduced, order {r}": c for r, c in accepted.items()}}
+    design = loop_runs({"design": model}, controllers, T=args.T, dt=args.dt, amplitude=args.amplitude,
+                       scheme=args.scheme)
+    rows += [{**d.as_dict(), "controller": d.controller, "rightmost": _pair(d.rightmost)} for d in design]
+    save(plot_outputs({"state feedback K": runs["K"], **{d.controller: d.result for d in design if d.result}},
+                      title=f"State feedback vs LQG from the probes, level {args.level}, Re={args.re:g}, "
+                            f"λ={args.lam:g} (noise {args.noise:g})"), out / "output_feedback.png")
+    save(plot_spectrum({"A − BK": res.E, "A − LC": full.estimator.E,
+                        **{f"loop, {d.controller}": d.eigenvalues for d in design if d.eigenvalues is not None}},
+                       title="Linear loops with the compensators (finite eigenvalues found)"), out / "lqg_spectra.png")
+    save(plot_characteristic_values(full.balancing, {r: v["stable"] for r, v in orders.items()},
+                                    title=f"LQG characteristic values, level {args.level}, Re={args.re:g}"),
+         out / "characteristic_values.png")
+
+    robustness = []
+    if not args.no_robustness:
+        plants = nearby_plants(partial(build, args.model, backend=args.backend), args.level, args.re)
+        smallest = min(accepted) if accepted else None
+        tried = {"K": res.K, f"LQG full order ({full.order})": full,
+                 **({f"LQG reduced, order {smallest}": accepted[smallest]} if smallest else {})}
+        print("  robustness: the design's controllers on nearby plants", flush=True)
+        robust = loop_runs(plants, tried, T=args.T, dt=args.dt, amplitude=args.amplitude, scheme=args.scheme)
+        robustness = [{**d.as_dict(), "rightmost": _pair(d.rightmost)} for d in robust]
+        save(plot_outputs({f"{d.plant}: {d.controller}": d.result for d in robust if d.result is not None},
+                          title=f"The controllers of level {args.level}, Re={args.re:g} on nearby plants"),
+             out / "robustness.png")
+    return {"observer_rv": LQG_RV, "design_seconds": t_design, "full_order": full.order, "orders": orders,
+            "error_bounds": list(args.error_bounds), "margin": full.balancing.stability_margin,
+            "lqg_characteristic_values": full.balancing.values[:60].tolist(), "rows": rows,
+            "robustness": robustness, "noise": args.noise, "probes": model.probes.shape[0],
+            "observer_rightmost": _pair(full.estimator.E[0])}
+
+
+#: Measurement-noise intensity of the demo's observer (``lqe(rv=...)``): the observer gain is
+#: about ``1/rv`` times that of ``rv = 1``; measured in ``docs/benchmarks.md``, "LQG on the cylinder".
+LQG_RV = 1e-2
+
+
+def _pair(z) -> list:
+    """A complex number as ``[re, im]`` (JSON)."""
+    z = complex(z)
+    return [z.real, z.imag]
+
+
+def _z(pair) -> str:
+    return "—" if not np.isfinite(pair[0]) else f"{pair[0]:+.4f} {pair[1]:+.4f}j"
 
 
 def _lqg_report(n: dict) -> str:
-    rows = "\n".join(f"| {k} | {v['y_final_over_peak']:.2e} | {v['state_final_over_peak']:.2e} |"
-                     for k, v in n["runs"].items())
+    rows = "\n".join(f"| {r['controller']} | {r['y_peak']:.3e} | {r['y_final_over_peak']:.2e} | "
+                     f"{r['decay_rate']:.3f} | {_z(r['rightmost'])} |" for r in n["rows"])
+    orders = "\n".join(f"| {r} | {v['error_bound']:.2e} | {_z(v['rightmost'])} | "
+                       f"{'stable' if v['stable'] else 'refused: unstable loop'} |" for r, v in n["orders"].items())
+    robust = "\n".join(f"| {r['plant']} | {r['controller']} | {_z(r['rightmost'])} | {r['y_final_over_peak']:.2e} | "
+                       f"{r['decay_rate']:.3f} | {r['note']} |" for r in n["robustness"])
+    robust_section = f"""
+### Robustness: the design's controllers on nearby plants
+
+| plant | controller | linear loop's rightmost eigenvalue | final/peak ‖y‖ | decay rate | note |
+|---|---|---|---|---|---|
+{robust}
+
+![robustness](robustness.png)
+""" if n["robustness"] else ""
     return f"""
 ## Output feedback (LQG from the {n['probes']} probes, measurement noise {n['noise']:g})
 
-| run | final/peak ‖y‖ | final/peak ‖v − w‖ |
-|---|---|---|
+Observer: `lqe(rv={n['observer_rv']:g})`, rightmost eigenvalue of A − LC {_z(n['observer_rightmost'])};
+full order {n['full_order']}. The linear loop of plant and compensator is searched like `lqr`'s closed-loop
+check; for the full-order compensator on its own plant its eigenvalues are those of A − BK and A − LC.
+
+| run | peak ‖y‖ | final/peak ‖y‖ | decay rate of ‖y‖ | linear loop's rightmost eigenvalue |
+|---|---|---|---|---|
 {rows}
 
 ![output feedback](output_feedback.png)
-"""
+
+### Reduced compensators (LQG balanced truncation)
+
+Orders from the error bounds {', '.join(f'{b:g}' for b in n['error_bounds'])} (ε_r = 2 Σ_{{k>r}} γ_k/√(1+γ_k²));
+a reduced compensator whose loop with the full plant has an unstable eigenvalue is refused. The margin
+(1 + γ₁²)^(-1/2) = {n['margin']:.3e} guarantees a stable loop for ε_r below it only for normalised weights
+(λ = 1, rv = 1), which this design does not use.
+
+| order | error bound ε_r | loop's rightmost eigenvalue | |
+|---|---|---|---|
+{orders}
+
+![characteristic values](characteristic_values.png) ![loop spectra](lqg_spectra.png)
+{robust_section}"""
 
 
 def _report(n: dict, args, hist) -> str:

@@ -14,7 +14,7 @@ LAYERS = [
     {"equations"},
     {"system", "compensator", "interop"},
     {"synthetic", "hard_systems", "io", "flows"},
-    {"closed_loop", "plotting", "report", "sweep", "cli"},
+    {"closed_loop", "output_feedback", "plotting", "report", "sweep", "cli"},
 ]
 
 
