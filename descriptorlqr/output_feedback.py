@@ -33,7 +33,7 @@ RE_CHANGES = (-0.1, 0.1)
 class LoopRun:
     """One controller on one plant: its linear loop and its nonlinear run.
 
-    Attributes
+    Parameters
     ----------
     plant, controller : str
         Labels.
@@ -48,6 +48,12 @@ class LoopRun:
         The linear loop's eigenvalues found (all, or the rightmost searched).
     result : SimulationResult or None
         The nonlinear run.
+
+    Examples
+    --------
+    >>> row = LoopRun("design", "LQG", -0.25 + 0j, 1e-3, 1e-6, 0.25)
+    >>> row.as_dict()["rightmost"]
+    [-0.25, 0.0]
     """
 
     plant: str
@@ -61,7 +67,19 @@ class LoopRun:
     result: object = None
 
     def as_dict(self) -> dict:
-        """JSON-ready values (the eigenvalue as ``[re, im]``)."""
+        """JSON-ready values (the eigenvalue as ``[re, im]``; not the eigenvalues and the run).
+
+        Returns
+        -------
+        dict
+            ``plant``, ``controller``, ``rightmost``, ``y_peak``, ``y_final_over_peak``,
+            ``decay_rate``, ``note``.
+
+        Examples
+        --------
+        >>> sorted(LoopRun("design", "K", -1 + 0j, 1.0, 0.5, 0.1).as_dict())[:3]
+        ['controller', 'decay_rate', 'note']
+        """
         return {"plant": self.plant, "controller": self.controller,
                 "rightmost": [float(np.real(self.rightmost)), float(np.imag(self.rightmost))],
                 "y_peak": self.y_peak, "y_final_over_peak": self.y_final_over_peak, "decay_rate": self.decay_rate,

@@ -150,7 +150,8 @@ def test_full_order_loop_has_the_separation_poles(kind):
 
 def test_signal_names(design):
     m, rK, rL = design
-    for comp in (LQGCompensator(m.sys, rK.K, rL.K), reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 10)):
+    # order 10 does not stabilise this plant (check=False keeps it): the names do not depend on that
+    for comp in (LQGCompensator(m.sys, rK.K, rL.K), reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 10, check=False)):
         ss = comp.statespace()
         assert ss.input_labels == [f"y[{j}]" for j in range(m.sys.noutputs)]
         assert ss.output_labels == [f"u[{i}]" for i in range(m.sys.ninputs)]
@@ -168,7 +169,7 @@ def test_statespace_refuses_a_large_system_by_name(design):
     with pytest.raises(ControlDimension, match="max_states"):
         LQGCompensator(m.sys, rK.K, rL.K).statespace(max_states=100)
     with pytest.raises(ControlDimension, match="max_states"):
-        reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 10).closed_loop(m.sys, max_states=100)
+        reduce_lqg(m.sys, rK.K, rL.K, rK.S.Z, rL.S.Z, 10, check=False).closed_loop(m.sys, max_states=100)
     with pytest.raises(ControlDimension, match="the plant has 2 inputs and 7 outputs"):
         ReducedCompensator(-np.eye(2), np.ones((2, 1)), np.ones((2, 2))).closed_loop(m.sys)
 

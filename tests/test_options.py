@@ -588,6 +588,29 @@ def check_reduce_lqg_seed(ode, tmp_path, capsys, monkeypatch):
     assert not np.allclose(first.step(y, u, 0.1), second.step(y, u, 0.1))
 
 
+def check_reduce_lqg_error_bound(ode, tmp_path, capsys, monkeypatch):
+    red = dl.reduce_lqg(ode, *_reduce_inputs(ode), error_bound=1e-2)
+    assert red.error_bound <= 1e-2 and red.order < ode.nstates
+
+
+def check_reduce_lqg_check(ode, tmp_path, capsys, monkeypatch):
+    args = _reduce_inputs(ode)
+    assert dl.reduce_lqg(ode, *args, order=3).loop is not None
+    assert dl.reduce_lqg(ode, *args, order=3, check=False).loop is None
+
+
+def check_reduce_lqg_balancing(ode, tmp_path, capsys, monkeypatch):
+    from descriptorlqr.compensator.balancing import LQGBalancing
+
+    K, L, ZX, ZP = _reduce_inputs(ode)
+    bal = LQGBalancing(ode, ZX, ZP)
+    spy = _Spy(bal.projections)
+    monkeypatch.setattr(bal, "projections", spy)
+    assert np.allclose(dl.reduce_lqg(ode, K, L, ZX, ZP, order=3, balancing=bal).Ar,
+                       dl.reduce_lqg(ode, K, L, ZX, ZP, order=3).Ar)
+    assert len(spy.calls) == 1  # the given balancing was used, not a new one
+
+
 def _parts(ode):
     return dict(M=ode.M, A=ode.A, G=ode.G, B=ode.B, C=ode.C)
 

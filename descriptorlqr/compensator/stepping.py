@@ -37,6 +37,21 @@ class SteppedCompensator(ABC):
 
     Subclasses give the state's size and the four operations below; ``D``, ``noise`` and
     ``seed`` are set by their constructors before :meth:`reset`.
+
+    Examples
+    --------
+    A loop of one's own that takes the new measurement implicitly (``y = x``, no feedthrough):
+
+    >>> from descriptorlqr.compensator import ReducedCompensator
+    >>> comp = ReducedCompensator(-np.eye(1), np.ones((1, 1)), -np.ones((1, 1)))
+    >>> x = 1.0
+    >>> for _ in range(3):
+    ...     H = comp.direct_gain(0.1, first=comp.starting)
+    ...     a = comp.predict(0.1)
+    ...     x = (x / 0.1 + a[0]) / (1 / 0.1 - H[0, 0])   # implicit Euler of x' = u with u = a + H x
+    ...     comp.observe(np.array([x]), a + H[0] * x)
+    >>> round(float(x), 4)   # x' = u, ξ' = −ξ + x, u = −ξ: eigenvalues −0.5 ± 0.87i
+    0.9488
     """
 
     D: np.ndarray
