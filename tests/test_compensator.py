@@ -317,3 +317,18 @@ def test_level1_re300_lqg_from_outputs_only():
         d = simulate(m, comp, T=60.0, dt=0.01, z0=z0, scheme="imex").decay()
         print(f"level 1 Re 300, compensator order {comp.order}: final/peak y {d['y_final_over_peak']:.2e}")
         assert d["y_final_over_peak"] < 1e-2
+
+
+def test_the_loop_of_a_closed_loop_plant_keeps_its_low_rank_part():
+    """A plant made by feedback (its system matrix A − U Vᵀ) and a compensator of another system: the loop's
+    spectrum is python-control's for the same plant and compensator."""
+    sys = synthetic.random_index2(40, 6, seed=2)
+    comp = lqg(sys, lam=1.0, rv=0.1)
+    plant = sys.feedback(0.05 * np.random.default_rng(3).standard_normal((sys.ninputs, sys.n_v)))
+    assert plant.lowrank_update is not None
+    spec = loop_spectrum(plant, comp)
+    dist = _pole_distance(spec.eigenvalues, _loop(plant, comp).poles())
+    print(f"loop of a feedback plant: {spec.eigenvalues.size} eigenvalues, distance to python-control's {dist:.1e}")
+    assert dist < 1e-8
+    own = lqg(plant, lam=1.0, rv=0.1)  # a compensator whose own system carries the low-rank part
+    assert _pole_distance(loop_spectrum(plant, own).eigenvalues, _loop(plant, own).poles()) < 1e-8
