@@ -1,4 +1,4 @@
-"""Taylor–Hood P2–P1 forms and assembly with scikit-fem.
+"""Taylor–Hood P2–P1 forms and assembly with scikit-fem, on triangles (2D) or tetrahedra (3D).
 
 Conventions (system-theoretic signs, section 2.2 of the paper):
 ``M`` mass, ``S`` vector Laplacian (``-S z`` ~ ``Δz``), ``D`` with ``D[i, j] = ∫ φ_j div ψ_i``
@@ -13,10 +13,25 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from skfem import Basis, BilinearForm, ElementTriP1, ElementTriP2, ElementVector, MeshTri, asm
+from skfem import (
+    Basis,
+    BilinearForm,
+    ElementTetP1,
+    ElementTetP2,
+    ElementTriP1,
+    ElementTriP2,
+    ElementVector,
+    Mesh,
+    MeshTet,
+    MeshTri,
+    asm,
+)
 from skfem.helpers import ddot, div, dot, grad, mul
 
-__all__ = ["TaylorHood", "mass", "laplace", "divergence", "convection", "reaction"]
+__all__ = ["TaylorHood", "ELEMENTS", "mass", "laplace", "divergence", "convection", "reaction"]
+
+#: The P2 and P1 elements of each mesh type: the forms below do not depend on the dimension.
+ELEMENTS = {MeshTri: (ElementTriP2, ElementTriP1), MeshTet: (ElementTetP2, ElementTetP1)}
 
 
 @BilinearForm
@@ -50,7 +65,8 @@ class TaylorHood:
 
     Attributes
     ----------
-    mesh : skfem.MeshTri
+    mesh : skfem.MeshTri or skfem.MeshTet
+        Triangles (2D) or tetrahedra (3D).
     velocity, pressure : skfem.Basis
         Vector P2 and scalar P1 bases.
     M, S, D : scipy.sparse.csr_matrix
@@ -58,7 +74,7 @@ class TaylorHood:
         (``D`` is ``n_velocity x n_pressure``).
     """
 
-    mesh: MeshTri
+    mesh: Mesh
     velocity: Basis
     pressure: Basis
     M: sp.csr_matrix
@@ -66,10 +82,27 @@ class TaylorHood:
     D: sp.csr_matrix
 
     @classmethod
-    def assemble(cls, mesh: MeshTri) -> TaylorHood:
-        """Build the bases and assemble the constant matrices on ``mesh``."""
-        velocity = Basis(mesh, ElementVector(ElementTriP2()), intorder=4)
-        pressure = velocity.with_element(ElementTriP1())
+    def assemble(cls, mesh: Mesh) -> TaylorHood:
+        """Build the bases and assemble the constant matrices on ``mesh`` (a MeshTri or a MeshTet).
+
+        Raises
+        ------
+        ValueError
+            If the mesh is of another type (quadrilaterals, hexahedra, higher order).
+
+        Examples
+        --------
+        >>> from skfem import MeshTet
+        >>> fe = TaylorHood.assemble(MeshTet.init_tensor(*(np.linspace(0, 1, 3),) * 3))
+        >>> fe.dim, len(fe.components), fe.D.shape[1] == fe.mesh.p.shape[1]
+        (3, 3, True)
+        """
+        kind = type(mesh)
+        if kind not in ELEMENTS:
+            raise ValueError(f"Taylor–Hood P2–P1 needs a MeshTri or a MeshTet, got a {kind.__name__}")
+        p2, p1 = ELEMENTS[kind]
+        velocity = Basis(mesh, ElementVector(p2()), intorder=4)
+        pressure = velocity.with_element(p1())
         M = asm(mass, velocity).tocsr()
         S = asm(laplace, velocity).tocsr()
         D = asm(divergence, pressure, velocity).tocsr()
@@ -88,6 +121,11 @@ class TaylorHood:
         return K @ w
 
     @property
+    def dim(self) -> int:
+        """The space dimension (2 or 3)."""
+        return self.mesh.dim()
+
+    @property
     def components(self) -> list[np.ndarray]:
-        """DOF indices of the x- and y-velocity components."""
+        """DOF indices of the velocity components (x, y and, in 3D, z)."""
         return self.velocity.split_indices()
