@@ -47,3 +47,35 @@ def test_plane_poiseuille_flow_is_reproduced_exactly(mesh):
 def test_other_meshes_are_refused_by_name():
     with pytest.raises(ValueError, match="MeshTri or a MeshTet, got a MeshQuad"):
         TaylorHood.assemble(MeshQuad.init_tensor(np.linspace(0, 1, 3), np.linspace(0, 1, 3)))
+
+
+def test_a_gmsh_volume_gives_tetrahedra_with_named_surfaces_and_exact_poiseuille_flow():
+    """A box meshed by gmsh: a MeshTet whose 'inflow' facets lie on x = 0 and whose groups cover the boundary;
+    the unstructured tetrahedra reproduce the plane Poiseuille flow exactly too."""
+    import gmsh
+
+    from descriptorlqr.flows.mesh import mesh_from_gmsh
+
+    def box():
+        gmsh.model.occ.addBox(0, 0, 0, 2, 1, 1)
+        gmsh.model.occ.synchronize()
+        faces = {round(gmsh.model.occ.getCenterOfMass(2, tag)[0], 6): tag for _, tag in gmsh.model.getEntities(2)}
+        inflow = faces[0.0]
+        gmsh.model.addPhysicalGroup(2, [inflow], name="inflow")
+        gmsh.model.addPhysicalGroup(2, [t for _, t in gmsh.model.getEntities(2) if t != inflow], name="rest")
+        gmsh.model.addPhysicalGroup(3, [1], name="fluid")
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.4)
+
+    mesh = mesh_from_gmsh(box).mesh
+    assert mesh.dim() == 3 and mesh.t.shape[0] == 4
+    inflow, rest = mesh.boundaries["inflow"], mesh.boundaries["rest"]
+    assert np.abs(mesh.p[0, mesh.facets[:, inflow]]).max() == 0.0
+    assert np.array_equal(np.sort(np.concatenate([inflow, rest])), np.sort(mesh.boundary_facets()))
+    fe = TaylorHood.assemble(mesh)
+    X = fe.velocity.doflocs
+    u = np.zeros(fe.velocity.N)
+    u[fe.components[0]] = X[1, fe.components[0]] * (1.0 - X[1, fe.components[0]])
+    z, _ = _stokes_with_dirichlet_data(fe, u, 0.01)
+    print(f"gmsh box: {mesh.t.shape[1]} tetrahedra, {inflow.size} inflow facets, "
+          f"velocity error {np.abs(z - u).max():.1e}")
+    assert np.abs(z - u).max() < 1e-12

@@ -1,10 +1,11 @@
-"""A 2D gmsh mesh with physical groups, handed to scikit-fem in memory.
+"""A gmsh mesh with physical groups, handed to scikit-fem in memory: triangles in 2D, tetrahedra in 3D.
 
 The source is a ``.geo`` file (meshed here), a ``.msh`` file (read as it is) or a Python function
 that builds the geometry with the gmsh API into the current gmsh model (meshed here unless the
-function did).  Physical groups of dimension 1 become the named boundaries of the
-:class:`skfem.MeshTri` (``mesh.boundaries``), physical groups of dimension 0 become named point
-sets (``probes`` for example).
+function did).  A model with volumes is a 3D mesh (:class:`skfem.MeshTet`), else a 2D one
+(:class:`skfem.MeshTri`).  Physical groups of one dimension less than the mesh (curves in 2D,
+surfaces in 3D) become its named boundaries (``mesh.boundaries``), physical groups of dimension 0
+named point sets (``probes`` for example).
 """
 
 from __future__ import annotations
@@ -16,36 +17,39 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from skfem import MeshTri
+from skfem import MeshTet, MeshTri
 
 from ..errors import ControlArgument
 from .geo_script import check_geo_script
 
 __all__ = ["GmshMesh", "mesh_from_gmsh"]
 
-#: gmsh element types: 3-node and 6-node triangles, 2-node and 3-node lines.
-_TRIANGLES, _LINES = (2, 9), (1, 8)
+#: gmsh element types: 3-node and 6-node triangles, 2-node and 3-node lines, 4-node and 10-node tetrahedra.
+_TRIANGLES, _LINES, _TETRAHEDRA = (2, 9), (1, 8), (4, 11)
+#: Per mesh dimension: the cell types, their corners, the facet types and their corners, the mesh class.
+_KINDS = {2: (_TRIANGLES, 3, _LINES, 2, MeshTri), 3: (_TETRAHEDRA, 4, _TRIANGLES, 3, MeshTet)}
 
 
 @dataclass
 class GmshMesh:
-    """A triangle mesh with the physical groups of its gmsh source.
+    """A triangle or tetrahedron mesh with the physical groups of its gmsh source.
 
     Parameters
     ----------
-    mesh : skfem.MeshTri
-        Vertices and triangles; ``mesh.boundaries`` maps each 1D physical group to its facets.
+    mesh : skfem.MeshTri or skfem.MeshTet
+        Vertices and cells; ``mesh.boundaries`` maps each physical group of the facets' dimension
+        (curves in 2D, surfaces in 3D) to its facets.
     points : dict
-        Name of each 0D physical group → ``(k, 2)`` array of its point coordinates.
+        Name of each 0D physical group → ``(k, d)`` array of its point coordinates.
 
     Examples
     --------
-    >>> from skfem import MeshTri
+    >>> from skfem import MeshTet, MeshTri
     >>> GmshMesh(MeshTri(), {"probes": np.zeros((1, 2))}).points["probes"].shape
     (1, 2)
     """
 
-    mesh: MeshTri
+    mesh: MeshTri | MeshTet
     points: dict = field(default_factory=dict)
 
 
@@ -55,7 +59,8 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None], *, trusted: bool = F
     Parameters
     ----------
     source : str, path or callable
-        A ``.geo`` file (meshed in 2D here), a ``.msh`` file (its mesh is used as stored), or a
+        A ``.geo`` file (meshed here: in 3D if it has volumes, else in 2D), a ``.msh`` file (its
+        mesh is used as stored), or a
         function without arguments that builds the geometry into the current gmsh model with the
         gmsh Python API (physical groups included; it may set mesh sizes and generate the mesh
         itself, else it is meshed here).
@@ -68,7 +73,8 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None], *, trusted: bool = F
     Returns
     -------
     GmshMesh
-        The mesh, with one named boundary per 1D physical group and one point set per 0D one.
+        The mesh (triangles, or tetrahedra where the model has volumes), with one named boundary
+        per physical group of the facets' dimension (1 in 2D, 2 in 3D) and one point set per 0D one.
 
     Raises
     ------
@@ -76,8 +82,8 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None], *, trusted: bool = F
         If ``source`` is neither a ``.geo``/``.msh`` file nor a callable, the file does not
         exist, is a ``.geo`` file that would act outside its geometry (unless ``trusted``), cannot
         be read or meshed by gmsh (its message, with the file's name: a syntax error, a truncated
-        ``.msh``), the mesh has no triangles (or has elements that are not triangles), or there is
-        no named 1D physical group.
+        ``.msh``), the mesh has no triangles (tetrahedra) or has cells of another type, or there is
+        no named physical group of the facets' dimension.
     Exception
         What a ``source`` function raises, re-raised.
 
@@ -104,6 +110,19 @@ def mesh_from_gmsh(source: str | Path | Callable[[], None], *, trusted: bool = F
     >>> gm = mesh_from_gmsh(square)
     >>> sorted(gm.mesh.boundaries), gm.mesh.boundaries["sides"].size
     (['bottom_top', 'sides'], 16)
+
+    A box: a volume, so tetrahedra, and surfaces as its boundaries:
+
+    >>> def box():
+    ...     gmsh.model.occ.addBox(0, 0, 0, 2, 1, 1)
+    ...     gmsh.model.occ.synchronize()
+    ...     gmsh.model.addPhysicalGroup(2, [1], name="inflow")
+    ...     gmsh.model.addPhysicalGroup(2, [2, 3, 4, 5, 6], name="rest")
+    ...     gmsh.model.addPhysicalGroup(3, [1], name="fluid")
+    ...     gmsh.option.setNumber("Mesh.MeshSizeMax", 0.5)
+    >>> gm = mesh_from_gmsh(box)
+    >>> gm.mesh.dim(), gm.mesh.t.shape[0], sorted(gm.mesh.boundaries)   # tetrahedra: 4 corners
+    (3, 4, ['inflow', 'rest'])
     """
     if not callable(source):
         path = Path(source)
@@ -155,68 +174,78 @@ def _initialize_isolated(gmsh) -> None:
 
 
 def _mesh_if_needed(gmsh) -> None:
-    if not _has_triangles(gmsh):
-        gmsh.model.mesh.generate(2)
+    dim = 3 if gmsh.model.getEntities(3) else 2
+    if not _has_elements(gmsh, dim):
+        gmsh.model.mesh.generate(dim)
 
 
-def _has_triangles(gmsh) -> bool:
-    types, _, _ = gmsh.model.mesh.getElements(2)
-    return any(int(t) in _TRIANGLES for t in types)
+def _has_elements(gmsh, dim: int) -> bool:
+    types, _, _ = gmsh.model.mesh.getElements(dim)
+    return any(int(t) in _KINDS[dim][0] for t in types)
 
 
 def _read_current_model(gmsh) -> GmshMesh:
+    dim = 3 if _has_elements(gmsh, 3) else 2
+    cell_types, corners, facet_types, facet_corners, kind = _KINDS[dim]
+    shape = "tetrahedra" if dim == 3 else "triangles"
     tags, coords, _ = gmsh.model.mesh.getNodes()
-    types, _, nodes = gmsh.model.mesh.getElements(2)
-    other = sorted({int(t) for t in types} - set(_TRIANGLES))
+    types, _, nodes = gmsh.model.mesh.getElements(dim)
+    other = sorted({int(t) for t in types} - set(cell_types))
     if other:
-        raise ControlArgument(f"source: the mesh has 2D elements of gmsh type(s) {other}; only triangles are supported")
-    tri = [np.asarray(n, dtype=np.int64).reshape(-1, 3 if int(t) == 2 else 6)[:, :3]
-           for t, n in zip(types, nodes, strict=True)]
-    if not tri:
-        raise ControlArgument("source: the mesh has no triangles (is there a plane surface?)")
-    tri = np.vstack(tri)
+        raise ControlArgument(f"source: the mesh has {dim}D elements of gmsh type(s) {other}; only {shape} are "
+                              "supported")
+    cells = [np.asarray(n, dtype=np.int64).reshape(-1, _nodes_of(int(t)))[:, :corners]
+             for t, n in zip(types, nodes, strict=True)]
+    if not cells:
+        raise ControlArgument(f"source: the mesh has no {shape} (is there a plane surface?)" if dim == 2 else
+                              f"source: the mesh has no {shape}")
+    cells = np.vstack(cells)
     lookup = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
     lookup[tags.astype(np.int64)] = np.arange(tags.size)
-    used = np.unique(tri)
+    used = np.unique(cells)
     index = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
     index[used] = np.arange(used.size)
-    p = coords.reshape(-1, 3)[lookup[used], :2].T
-    mesh = MeshTri(np.ascontiguousarray(p), np.ascontiguousarray(index[tri].T))
+    p = coords.reshape(-1, 3)[lookup[used], :dim].T
+    mesh = kind(np.ascontiguousarray(p), np.ascontiguousarray(index[cells].T))
 
     boundaries, points = {}, {}
-    for dim, group in gmsh.model.getPhysicalGroups():
-        name = gmsh.model.getPhysicalName(dim, group) or f"group{group}"
-        entities = gmsh.model.getEntitiesForPhysicalGroup(dim, group)
-        if dim == 1:
-            boundaries[name] = _group_facets(gmsh, mesh, entities, index)
-        elif dim == 0:
+    for group_dim, group in gmsh.model.getPhysicalGroups():
+        name = gmsh.model.getPhysicalName(group_dim, group) or f"group{group}"
+        entities = gmsh.model.getEntitiesForPhysicalGroup(group_dim, group)
+        if group_dim == dim - 1:
+            boundaries[name] = _group_facets(gmsh, mesh, entities, index, facet_types, facet_corners)
+        elif group_dim == 0:
             node_tags = np.concatenate([gmsh.model.mesh.getNodes(0, int(e))[0] for e in entities]).astype(np.int64)
-            points[name] = coords.reshape(-1, 3)[lookup[node_tags], :2]
+            points[name] = coords.reshape(-1, 3)[lookup[node_tags], :dim]
     if not boundaries:
-        raise ControlArgument("source: the geometry has no named 1D physical group (inflow, walls, ...)")
+        raise ControlArgument(f"source: the geometry has no named {dim - 1}D physical group (inflow, walls, ...)")
     return GmshMesh(mesh.with_boundaries(boundaries), points)
 
 
-def _group_facets(gmsh, mesh: MeshTri, entities, index: np.ndarray) -> np.ndarray:
-    """Facet indices of ``mesh`` along the line elements of the given curves."""
-    pairs = []
+def _nodes_of(gmsh_type: int) -> int:
+    """Nodes per element of a gmsh element type of :data:`_KINDS`."""
+    return {1: 2, 8: 3, 2: 3, 9: 6, 4: 4, 11: 10}[gmsh_type]
+
+
+def _group_facets(gmsh, mesh, entities, index: np.ndarray, facet_types, corners: int) -> np.ndarray:
+    """Facet indices of ``mesh`` along the boundary elements (lines in 2D, triangles in 3D) of the given entities."""
+    found_elements = []
     for entity in entities:
-        types, _, nodes = gmsh.model.mesh.getElements(1, int(entity))
+        types, _, nodes = gmsh.model.mesh.getElements(mesh.dim() - 1, int(entity))
         for t, n in zip(types, nodes, strict=True):
-            if int(t) in _LINES:
-                pairs.append(np.asarray(n, dtype=np.int64).reshape(-1, 2 if int(t) == 1 else 3)[:, :2])
-    if not pairs:
+            if int(t) in facet_types:
+                found_elements.append(np.asarray(n, dtype=np.int64).reshape(-1, _nodes_of(int(t)))[:, :corners])
+    if not found_elements:
         return np.zeros(0, dtype=np.int64)
-    pairs = np.sort(index[np.vstack(pairs)], axis=1)
-    n = mesh.p.shape[1]
-    keys = np.sort(mesh.facets, axis=0)
-    facet_keys = keys[0].astype(np.int64) * n + keys[1]
-    order = np.argsort(facet_keys)
-    wanted = pairs[:, 0] * n + pairs[:, 1]
-    pos = np.searchsorted(facet_keys, wanted, sorter=order)
-    pos = np.minimum(pos, order.size - 1)
-    found = facet_keys[order[pos]] == wanted
-    if not found.all():
-        raise ControlArgument(f"source: {int((~found).sum())} line elements of a physical group are not edges "
-                              "of the triangles (a curve not embedded in the surface?)")
-    return np.sort(order[pos])
+    wanted = np.sort(index[np.vstack(found_elements)], axis=1)
+    table = np.sort(mesh.facets, axis=0).T.astype(np.int64)
+    _, inverse = np.unique(np.vstack([table, wanted]), axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    facet_of = np.full(inverse.max() + 1, -1, dtype=np.int64)
+    facet_of[inverse[: table.shape[0]]] = np.arange(table.shape[0])
+    pos = facet_of[inverse[table.shape[0]:]]
+    if (pos < 0).any():
+        what = "edges of the triangles (a curve not embedded in the surface?)" if mesh.dim() == 2 else \
+            "faces of the tetrahedra (a surface not part of the volume's boundary?)"
+        raise ControlArgument(f"source: {int((pos < 0).sum())} boundary elements of a physical group are not {what}")
+    return np.sort(pos)
