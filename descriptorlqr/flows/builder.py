@@ -40,14 +40,15 @@ __all__ = ["FlowSetup", "Parabolic", "build_flow_model"]
 
 log = logging.getLogger(__name__)
 
-#: A boundary profile: a function of points ``x`` (shape ``(2, n)``) returning velocities ``(2, n)``,
-#: or a :class:`Parabolic` profile, which the builder evaluates from the boundary's own shape.
+#: A boundary profile: a function of points ``x`` (shape ``(d, n)``, ``d`` the mesh's dimension)
+#: returning velocities ``(d, n)``, or (in 2D) a :class:`Parabolic` profile, which the builder
+#: evaluates from the boundary's own shape.
 Profile = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
 class Parabolic:
-    """Parabolic profile ``peak · 4 s (1 − s)`` pointing into the fluid, along a boundary group.
+    """Parabolic profile ``peak · 4 s (1 − s)`` pointing into the fluid, along a boundary group (2D).
 
     ``s ∈ [0, 1]`` is the arc length along the group's curve (one connected chain of boundary
     facets) divided by its length, and the direction is the unit normal into the fluid: a
@@ -113,10 +114,10 @@ class FlowSetup:
         Do-nothing boundary groups.  Every boundary facet must belong to an inflow, wall, control
         or outflow group.
     probes : str or array_like
-        A 0D physical group or an ``(n, 2)`` array of mesh vertices where the output measures the
+        A 0D physical group or an ``(n, d)`` array of mesh vertices where the output measures the
         velocity component ``probe_component``.
-    probe_component : {0, 1}
-        Measured velocity component (1: vertical).
+    probe_component : {0, 1, 2}
+        Measured velocity component (1: vertical in 2D; 2 only in 3D).
     obstacle : sequence of str
         Boundary groups of the body whose force :meth:`FlowModel.forces` reports.
     reference_length, reference_velocity : float
@@ -179,8 +180,8 @@ class FlowSetup:
                 raise ControlArgument(f"{name} must be positive and finite, got {value!r}")
         if self.viscosity is not None and not (np.isfinite(self.viscosity) and self.viscosity > 0):
             raise ControlArgument(f"viscosity must be positive and finite or None, got {self.viscosity!r}")
-        if self.probe_component not in (0, 1):
-            raise ControlArgument(f"probe_component must be 0 or 1, got {self.probe_component!r}")
+        if self.probe_component not in (0, 1, 2):
+            raise ControlArgument(f"probe_component must be 0, 1 or 2, got {self.probe_component!r}")
         if not self.controls:
             raise ControlArgument("controls must name at least one boundary group")
         for role in ("inflow", "controls"):
@@ -277,7 +278,7 @@ def build_flow_model(setup: FlowSetup, Re: float, *, level: int | None = None, b
         _check_groups(setup, gm)
         timings["mesh"] = time.perf_counter() - t0
         report.update(1)
-        report.phase(f"assembly, {gm.mesh.t.shape[1]} triangles")
+        report.phase(f"assembly, {gm.mesh.t.shape[1]} {'tetrahedra' if gm.mesh.dim() == 3 else 'triangles'}")
         t0 = time.perf_counter()
         fe = TaylorHood.assemble(gm.mesh)
         timings["assembly"] = time.perf_counter() - t0
@@ -338,10 +339,11 @@ def _check_groups(setup: FlowSetup, gm: GmshMesh) -> None:
     for role in ("inflow", "walls", "controls", "outflow", "obstacle"):
         for group in getattr(setup, role):
             if group not in have:
-                raise ControlArgument(f"{role}: {group!r} is not a 1D physical group of the geometry; it has "
-                                      f"{sorted(have)}")
+                raise ControlArgument(f"{role}: {group!r} is not a {gm.mesh.dim() - 1}D physical group of the "
+                                      f"geometry; it has {sorted(have)}")
             if have[group].size == 0:
-                raise ControlArgument(f"{role}: the physical group {group!r} has no mesh edge")
+                raise ControlArgument(f"{role}: the physical group {group!r} has no mesh "
+                                      f"{'face' if gm.mesh.dim() == 3 else 'edge'}")
     if isinstance(setup.probes, str) and setup.probes not in gm.points:
         raise ControlArgument(f"probes: {setup.probes!r} is not a 0D physical group of the geometry; it has "
                               f"{sorted(gm.points)}")
@@ -350,8 +352,13 @@ def _check_groups(setup: FlowSetup, gm: GmshMesh) -> None:
     loose = np.setdiff1d(gm.mesh.boundary_facets(), named)
     if loose.size:
         mid = gm.mesh.p[:, gm.mesh.facets[:, loose[0]]].mean(axis=1)
-        raise ControlArgument(f"{loose.size} boundary edges belong to no inflow, wall, control or outflow group of "
-                              f"the setup (the first at ({mid[0]:.4g}, {mid[1]:.4g})); name them in the setup")
+        where = ", ".join(f"{c:.4g}" for c in mid)
+        raise ControlArgument(f"{loose.size} boundary {'faces' if gm.mesh.dim() == 3 else 'edges'} belong to no "
+                              f"inflow, wall, control or outflow group of the setup (the first at ({where})); name "
+                              "them in the setup")
+    if setup.probe_component >= gm.mesh.dim():
+        raise ControlArgument(f"probe_component {setup.probe_component} is not a velocity component of a "
+                              f"{gm.mesh.dim()}D flow")
 
 
 def _set_profile(fe: TaylorHood, group: str, profile, out: np.ndarray) -> None:
@@ -361,15 +368,19 @@ def _set_profile(fe: TaylorHood, group: str, profile, out: np.ndarray) -> None:
     locs = vb.doflocs
     comps = fe.components
     nodes = np.unique(dofs.all())
+    d = fe.dim
     if isinstance(profile, Parabolic):
+        if d != 2:
+            raise ControlArgument(f"the Parabolic profile of {group!r} is defined along a curve (2D); on the "
+                                  "surfaces of a 3D flow give a function of the points")
         s, normal = _arc_parameter_and_normal(fe, group, locs[:, nodes])
         values = profile.values(s, normal)
     else:
         values = np.asarray(profile(locs[:, nodes]), dtype=float)
-        if values.shape != (2, nodes.size):
-            raise ControlArgument(f"the profile of {group!r} must return an array of shape (2, n) for points of "
-                                  f"shape (2, n), got {values.shape}")
-    for c in range(2):
+        if values.shape != (d, nodes.size):
+            raise ControlArgument(f"the profile of {group!r} must return an array of shape ({d}, n) for points of "
+                                  f"shape ({d}, n), got {values.shape}")
+    for c in range(d):
         mask = np.isin(nodes, comps[c])
         out[nodes[mask]] = values[c, mask]
 
@@ -442,16 +453,18 @@ def _stationary_solve(sys: DescriptorSystem, rhs_mom: np.ndarray, rhs_div: np.nd
 def _probe_matrix(fe: TaylorHood, free: np.ndarray, probes: np.ndarray, component: int) -> np.ndarray:
     """Rows selecting a velocity component at the mesh vertices at the probe points."""
     p = fe.mesh.p
-    if probes.ndim != 2 or probes.shape[1] != 2 or probes.shape[0] == 0:
-        raise ValueError(f"probes must be an (n, 2) array of points with n ≥ 1, got shape {probes.shape}")
+    d = p.shape[0]
+    if probes.ndim != 2 or probes.shape[1] != d or probes.shape[0] == 0:
+        raise ValueError(f"probes must be an (n, {d}) array of points with n ≥ 1, got shape {probes.shape}")
     dofs = fe.velocity.nodal_dofs[component]
     pos = np.full(fe.velocity.N, -1)
     pos[free] = np.arange(free.size)
     C = np.zeros((len(probes), free.size))
     for k, pt in enumerate(probes):
-        vtx = int(np.argmin(np.hypot(p[0] - pt[0], p[1] - pt[1])))
-        if np.hypot(*(p[:, vtx] - pt)) > 1e-8:
-            raise ValueError(f"probe {pt} is not a mesh vertex (nearest at distance {np.hypot(*(p[:, vtx] - pt)):.2e})")
+        distance = np.linalg.norm(p - pt[:, None], axis=0)
+        vtx = int(np.argmin(distance))
+        if distance[vtx] > 1e-8:
+            raise ValueError(f"probe {pt} is not a mesh vertex (nearest at distance {distance[vtx]:.2e})")
         col = pos[dofs[vtx]]
         if col < 0:
             raise ValueError(f"probe {pt} lies on a Dirichlet boundary")
