@@ -135,9 +135,7 @@ def design_lqg(model, regulator, *, rv: float = 1e-2, noise: float = 0.0, error_
     if regulator.S is None:
         raise ControlArgument("design_lqg needs the regulator's factor: solve lqr with factor=True")
     estimator = lqe(model.sys, rv=rv, method="radi", factor=True)
-    full = LQGCompensator(model.sys, regulator.K, estimator.K, feedthrough=model.feedthrough, noise=noise,
-                          factors=(regulator.S.Z, estimator.S.Z))
-    full.regulator, full.estimator = regulator, estimator
+    full = LQGCompensator.from_results(model.sys, regulator, estimator, feedthrough=model.feedthrough, noise=noise)
     wanted = sorted({full.balancing.order_for(b) for b in error_bounds} | {int(r) for r in orders})
     reduced = {}
     for r in wanted:
@@ -215,6 +213,8 @@ def linear_eigenvalues(plant, controller) -> np.ndarray:
         lam = rightmost_eigs(sys)
     elif isinstance(controller, np.ndarray):
         lam = closed_loop_spectrum(sys, controller).eigenvalues
+    elif getattr(controller, "loop_plant", None) is sys:  # reduce_lqg searched this loop already
+        lam = controller.loop.eigenvalues
     else:
         lam = loop_spectrum(sys, controller).eigenvalues
     return lam[np.lexsort((-lam.imag, -lam.real))]

@@ -144,10 +144,9 @@ def _output_feedback(model, res, K0, args, out, runs) -> dict:
                                orders=[args.order] if args.order else [])
     t_design = time.perf_counter() - t0
     accepted = {r: c for r, c in reduced.items() if not isinstance(c, StabilityError)}
-    orders = {r: {"error_bound": float((c.result if isinstance(c, StabilityError) else c).error_bound),
-                  "stable": r in accepted,
-                  "rightmost": _pair((c.result if isinstance(c, StabilityError) else c).loop.eigenvalues[0])}
-              for r, c in reduced.items()}
+    tried = {r: c.result if isinstance(c, StabilityError) else c for r, c in reduced.items()}  # refused ones too
+    orders = {r: {"error_bound": float(c.error_bound), "stable": r in accepted,
+                  "rightmost": _pair(c.loop.eigenvalues[0])} for r, c in tried.items()}
     print(f"  LQG: observer and reduction in {t_design:.1f} s; full order {full.order}, reduced orders "
           + ", ".join(f"{r} ({'stable' if v['stable'] else 'refused'})" for r, v in orders.items()), flush=True)
 
@@ -178,10 +177,10 @@ def _output_feedback(model, res, K0, args, out, runs) -> dict:
     if not args.no_robustness:
         plants = nearby_plants(partial(build, args.model, backend=args.backend), args.level, args.re)
         smallest = min(accepted) if accepted else None
-        tried = {"K": res.K, f"LQG full order ({full.order})": full,
-                 **({f"LQG reduced, order {smallest}": accepted[smallest]} if smallest else {})}
+        on_nearby = {"K": res.K, f"LQG full order ({full.order})": full,
+                     **({f"LQG reduced, order {smallest}": accepted[smallest]} if smallest else {})}
         print("  robustness: the design's controllers on nearby plants", flush=True)
-        robust = loop_runs(plants, tried, T=args.T, dt=args.dt, amplitude=args.amplitude, scheme=args.scheme)
+        robust = loop_runs(plants, on_nearby, T=args.T, dt=args.dt, amplitude=args.amplitude, scheme=args.scheme)
         robustness = [{**d.as_dict(), "rightmost": _pair(d.rightmost)} for d in robust]
         save(plot_outputs({f"{d.plant}: {d.controller}": d.result for d in robust if d.result is not None},
                           title=f"The controllers of level {args.level}, Re={args.re:g} on nearby plants"),

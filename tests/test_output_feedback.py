@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
+from descriptorlqr import output_feedback
 from descriptorlqr.errors import StabilityError
-from descriptorlqr.output_feedback import design_lqg, loop_runs
+from descriptorlqr.output_feedback import design_lqg, linear_eigenvalues, loop_runs
 
 
 @pytest.fixture(scope="module")
@@ -15,18 +16,21 @@ def designed(model_factory):
     return m, regulator, full, reduced
 
 
-def test_the_design_reduces_to_the_orders_of_the_bounds_and_refuses_unstable_loops(designed):
+def test_the_design_reduces_to_the_orders_of_the_bounds_and_refuses_unstable_loops(designed, monkeypatch):
     m, regulator, full, reduced = designed
     bal = full.balancing
     assert set(reduced) == {5, bal.order_for(1e-1), bal.order_for(1e-3)}
     assert full.estimator.E.real.max() < 0 and np.array_equal(full.K, regulator.K)
     refused = {r: c for r, c in reduced.items() if isinstance(c, StabilityError)}
     accepted = {r: c for r, c in reduced.items() if not isinstance(c, StabilityError)}
+    # the loop reduce_lqg checked with this plant is not searched again
+    monkeypatch.setattr(output_feedback, "loop_spectrum", lambda *a, **k: pytest.fail("searched again"))
     print("orders:", {r: ("refused" if r in refused else "stable", round(bal.error_bound(r), 4)) for r in reduced})
     assert 5 in refused and refused[5].result.loop.unstable.size  # too small: the loop with the plant is unstable
     assert bal.order_for(1e-3) in accepted
     for r, comp in accepted.items():
         assert comp.order == r and comp.error_bound <= bal.error_bound(r) and comp.loop.unstable.size == 0
+        assert np.array_equal(np.sort_complex(linear_eigenvalues(m, comp)), np.sort_complex(comp.loop.eigenvalues))
 
 
 def test_loop_runs_give_the_linear_loop_and_the_nonlinear_run(designed, model_factory):

@@ -98,7 +98,40 @@ class LQGCompensator(SteppedCompensator):
         self._factors = factors
         self._balancing = None
         self.regulator = self.estimator = None
+        # BK + LC of every step's solve, as the low-rank update [B L][K; C]
+        self._update = feedback_update(np.vstack([self.K, sys.C]), np.hstack([sys.B, self.L]), False)
         self.reset()
+
+    @classmethod
+    def from_results(cls, sys, regulator, estimator, **options) -> LQGCompensator:
+        """The compensator of an ``lqr`` and an ``lqe`` result, keeping both and their factors.
+
+        Parameters
+        ----------
+        sys : DescriptorSystem or control.StateSpace
+            The plant.
+        regulator, estimator : LQRResult
+            Of :func:`~descriptorlqr.lqr` (``K``) and :func:`~descriptorlqr.lqe` (``L``).
+        **options
+            ``feedthrough``, ``noise``, ``seed`` of the constructor.
+
+        Returns
+        -------
+        LQGCompensator
+            With ``regulator``, ``estimator`` and, where both kept their factor, the factors.
+
+        Examples
+        --------
+        >>> from descriptorlqr.synthetic import random_ode
+        >>> sys = random_ode(20, unstable=[0.3], seed=0)
+        >>> comp = LQGCompensator.from_results(sys, sys.lqr(lam=1.0), sys.lqe(rv=0.1))
+        >>> comp.reduce(error_bound=1e-2).order
+        8
+        """
+        factors = None if regulator.S is None or estimator.S is None else (regulator.S.Z, estimator.S.Z)
+        comp = cls(sys, regulator.K, estimator.K, factors=factors, **options)
+        comp.regulator, comp.estimator = regulator, estimator
+        return comp
 
     @property
     def balancing(self) -> LQGBalancing:
@@ -183,9 +216,7 @@ class LQGCompensator(SteppedCompensator):
 
     def _solve(self, c: float, rhs: np.ndarray) -> np.ndarray:
         # (c M − A + BK + LC) x = rhs  <=>  (A − c M − [B L][K; C]) x = −rhs, in ker Gᵀ
-        sys = self.sys
-        update = feedback_update(np.vstack([self.K, sys.C]), np.hstack([sys.B, self.L]), False)
-        return sys.operator.solve(-c, -rhs, transpose=False, update=update)
+        return self.sys.operator.solve(-c, -rhs, transpose=False, update=self._update)
 
     def _input_matrix(self) -> np.ndarray:
         return self.L
@@ -346,8 +377,4 @@ def lqg(sys, Q=None, R=None, QN=None, RN=None, *, lam: float | None = None, qw: 
                               "LQGCompensator")
     regulator = lqr(sys, Q=Q, R=R, lam=lam, method=method, **kwargs)
     estimator = lqe(sys, Bw=Bw, qw=qw, rv=rv, QN=QN, RN=RN, method=method, **kwargs)
-    factors = None if regulator.S is None or estimator.S is None else (regulator.S.Z, estimator.S.Z)
-    comp = LQGCompensator(sys, regulator.K, estimator.K, feedthrough=feedthrough, noise=noise, seed=seed,
-                          factors=factors)
-    comp.regulator, comp.estimator = regulator, estimator
-    return comp
+    return LQGCompensator.from_results(sys, regulator, estimator, feedthrough=feedthrough, noise=noise, seed=seed)

@@ -26,8 +26,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import ControlDimension
 from ..spectrum import ClosedLoopSpectrum, closed_loop_spectrum
+from .dense_loop import check_sizes
 
 __all__ = ["loop_system", "loop_spectrum"]
 
@@ -68,9 +68,7 @@ def loop_system(plant, compensator):
 
     full = hasattr(compensator, "sys")
     n_r, n_a = compensator.D.shape[1], compensator.D.shape[0]
-    if (plant.ninputs, plant.noutputs) != (n_r, n_a):
-        raise ControlDimension(f"the plant has {plant.ninputs} inputs and {plant.noutputs} outputs, the compensator "
-                               f"{n_r} outputs and {n_a} inputs: they must match")
+    check_sizes(plant, n_r, n_a)
     dD = plant.D - compensator.D
     if full:
         c = compensator.sys

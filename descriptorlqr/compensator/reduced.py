@@ -50,6 +50,8 @@ class ReducedCompensator(SteppedCompensator):
         ``ε_r`` of the truncation (:func:`reduce_lqg`), else ``None``.
     loop : ClosedLoopSpectrum or None
         The spectrum of the loop with the full plant that :func:`reduce_lqg` checked, else ``None``.
+    loop_plant : DescriptorSystem or None
+        That plant.
 
     Examples
     --------
@@ -63,7 +65,7 @@ class ReducedCompensator(SteppedCompensator):
         self.D = np.zeros((self.Br.shape[1], self.Cr.shape[0])) if feedthrough is None else np.asarray(feedthrough)
         self.hsv = hsv
         self.error_bound = None
-        self.loop = None
+        self.loop = self.loop_plant = None
         self.noise = float(noise)
         self.seed = seed
         self._lu = {}
@@ -249,7 +251,7 @@ def reduce_lqg(sys, K, L, ZX: np.ndarray, ZP: np.ndarray, order: int | None = No
                              hsv=bal.values, noise=noise, seed=seed)
     red.error_bound = bal.error_bound(order)
     if check:
-        red.loop = loop_spectrum(sys, red)
+        red.loop, red.loop_plant = loop_spectrum(sys, red), sys
         if red.loop.unstable.size:
             raise StabilityError(f"the reduced compensator of order {order} (error bound {red.error_bound:.2e}, the "
                                  f"full loop's margin {bal.stability_margin:.2e}) does not stabilise the plant: its "
